@@ -1,0 +1,14 @@
+#!/usr/bin/env bash
+# Set up (scripts/setup.sh), render a short sequence of a shipped scene, check it, run stereo VO on
+# it, print the ATE and write a plot. Output goes to out/demo/.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+bash scripts/setup.sh
+export PYOPENGL_PLATFORM=osmesa
+out=out/demo
+.venv/bin/synth render scenes/kitti_urban.yaml --out "$out/data" --frames 60 --seed 1 --force
+.venv/bin/synth check "$out/data"
+.venv/bin/vo run "$out/data" --mode stereo --out "$out/vo"
+.venv/bin/vo eval --gt "$out/data/poses/00.txt" --est "$out/vo/00.txt" --align se3 \
+    --json "$out/eval.json" --plot "$out/eval.png"
+echo "demo: plot written to $out/eval.png"

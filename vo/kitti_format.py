@@ -1,0 +1,205 @@
+"""The KITTI odometry layout (CONTRACT.md), one place per convention.
+
+File names, calib.txt, times.txt, depth PNG encoding, Velodyne .bin scans and gray images are read
+and written here and nowhere else. Pose files (KITTI / TUM / EuRoC) live in ``vo.eval.io``.
+Every reader raises ``InputError`` naming the file (and the key or line) on bad input.
+"""
+
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from vo.errors import InputError
+
+DEPTH_SCALE = 256.0
+"""depth_0/*.png stores uint16 ``round(metres * 256)``; 0 means no surface."""
+
+DEPTH_MAX_M = 65535 / DEPTH_SCALE
+"""Largest depth a uint16 PNG can hold (255.996 m); farther surfaces are written as 0 (no surface)."""
+
+CALIB_KEYS = ("P0", "P1", "P2", "P3", "Tr")
+
+
+def frame_name(index: int) -> str:
+    """Zero-padded six-digit frame name, ``000000`` for the first frame."""
+    if index < 0:
+        raise ValueError(f"negative frame index {index}")
+    return f"{index:06d}"
+
+
+def sequence_dir(root: str | os.PathLike, sequence: str) -> Path:
+    return Path(root) / "sequences" / sequence
+
+
+def check_sequence_name(sequence: str) -> str:
+    if len(sequence) != 2 or not sequence.isdigit():
+        raise InputError(f"--sequence {sequence!r}: expected two digits such as 00")
+    return sequence
+
+
+@dataclass(frozen=True)
+class Calib:
+    """Projection matrices of a rectified rig (3x4 each) and the LIDAR -> camera 0 transform.
+
+    ``P1[0, 3] = -fx * baseline_m``. ``P2``, ``P3`` and ``Tr`` may be absent in real KITTI input.
+    ``Tr`` is stored as a 4x4 ``T_c0_lidar``.
+    """
+
+    P0: np.ndarray
+    P1: np.ndarray
+    P2: np.ndarray | None = None
+    P3: np.ndarray | None = None
+    T_c0_lidar: np.ndarray | None = None
+
+    @property
+    def K(self) -> np.ndarray:
+        return self.P0[:, :3].copy()
+
+    @property
+    def baseline_m(self) -> float:
+        """Stereo baseline between camera 0 and camera 1 (positive when camera 1 is to the right)."""
+        return float(-(self.P1[0, 3] - self.P0[0, 3]) / self.P1[0, 0])
+
+
+def _parse_numbers(path: Path, key: str, text: str, count: int) -> np.ndarray:
+    try:
+        values = np.array([float(v) for v in text.split()], dtype=float)
+    except ValueError:
+        raise InputError(f"{path}: key {key}: not a list of numbers") from None
+    if values.size != count:
+        raise InputError(f"{path}: key {key}: expected {count} numbers, got {values.size}")
+    if not np.all(np.isfinite(values)):
+        raise InputError(f"{path}: key {key}: non-finite value")
+    return values
+
+
+def read_calib(path: str | os.PathLike) -> Calib:
+    """Read a KITTI odometry calib.txt. P0 and P1 are required; P2, P3, Tr are optional."""
+    path = Path(path)
+    try:
+        text = path.read_text()
+    except OSError as e:
+        raise InputError(f"{path}: cannot read calibration: {e.strerror}") from None
+    entries: dict[str, np.ndarray] = {}
+    for lineno, line in enumerate(text.splitlines(), 1):
+        if not line.strip():
+            continue
+        if ":" not in line:
+            raise InputError(f"{path}:{lineno}: expected 'KEY: numbers'")
+        key, rest = line.split(":", 1)
+        key = key.strip()
+        if key == "Tr_velo_to_cam":  # older KITTI raw naming
+            key = "Tr"
+        if key not in CALIB_KEYS:
+            raise InputError(f"{path}:{lineno}: unknown key {key!r} (expected one of {', '.join(CALIB_KEYS)})")
+        if key in entries:
+            raise InputError(f"{path}:{lineno}: duplicate key {key}")
+        entries[key] = _parse_numbers(path, key, rest, 12).reshape(3, 4)
+    for key in ("P0", "P1"):
+        if key not in entries:
+            raise InputError(f"{path}: missing key {key}")
+    T = None
+    if "Tr" in entries:
+        T = np.eye(4)
+        T[:3, :] = entries["Tr"]
+    return Calib(entries["P0"], entries["P1"], entries.get("P2"), entries.get("P3"), T)
+
+
+def format_calib(calib: Calib) -> str:
+    lines = []
+    for key in CALIB_KEYS:
+        if key == "Tr":
+            M = None if calib.T_c0_lidar is None else calib.T_c0_lidar[:3, :]
+        else:
+            M = getattr(calib, key)
+        if M is None:
+            continue
+        lines.append(f"{key}: " + " ".join(f"{v:.12e}" for v in np.asarray(M, dtype=float).reshape(-1)))
+    return "\n".join(lines) + "\n"
+
+
+def read_times(path: str | os.PathLike) -> np.ndarray:
+    """One timestamp in seconds per line; strictly increasing."""
+    path = Path(path)
+    try:
+        lines = path.read_text().split()
+    except OSError as e:
+        raise InputError(f"{path}: cannot read timestamps: {e.strerror}") from None
+    try:
+        t = np.array([float(v) for v in lines], dtype=float)
+    except ValueError:
+        raise InputError(f"{path}: not a list of numbers") from None
+    if not np.all(np.isfinite(t)):
+        raise InputError(f"{path}: non-finite timestamp")
+    bad = np.nonzero(np.diff(t) <= 0)[0]
+    if bad.size:
+        raise InputError(f"{path}:{bad[0] + 2}: timestamps not strictly increasing")
+    return t
+
+
+def format_times(times_s: np.ndarray) -> str:
+    return "".join(f"{t:.6e}\n" for t in np.asarray(times_s, dtype=float))
+
+
+def encode_depth(depth_m: np.ndarray) -> np.ndarray:
+    """Planar z-depth in metres -> uint16 ``round(m * 256)``; non-finite, <= 0 or too far -> 0."""
+    d = np.asarray(depth_m, dtype=np.float64)
+    valid = np.isfinite(d) & (d > 0) & (d * DEPTH_SCALE <= 65535.0)
+    out = np.zeros(d.shape, dtype=np.uint16)
+    out[valid] = np.rint(d[valid] * DEPTH_SCALE).astype(np.uint16)
+    return out
+
+
+def decode_depth(depth_u16: np.ndarray) -> np.ndarray:
+    """uint16 depth image -> float32 metres, 0 where there is no surface."""
+    return np.asarray(depth_u16, dtype=np.float32) / np.float32(DEPTH_SCALE)
+
+
+def read_depth(path: str | os.PathLike) -> np.ndarray:
+    """Read a depth_0 PNG as float32 metres (0 = no surface)."""
+    import cv2
+
+    path = Path(path)
+    img = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
+    if img is None:
+        raise InputError(f"{path}: cannot read depth image (missing or corrupt)")
+    if img.dtype != np.uint16 or img.ndim != 2:
+        raise InputError(f"{path}: depth image must be single-channel uint16, got {img.dtype} {img.shape}")
+    return decode_depth(img)
+
+
+def read_gray(path: str | os.PathLike) -> np.ndarray:
+    """Read an 8-bit gray image; colour input is converted; corrupt or missing files raise InputError."""
+    import cv2
+
+    path = Path(path)
+    img = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
+    if img is None:
+        raise InputError(f"{path}: cannot read image (missing or corrupt)")
+    if img.ndim == 3:
+        img = cv2.cvtColor(img, cv2.COLOR_BGRA2GRAY if img.shape[2] == 4 else cv2.COLOR_BGR2GRAY)
+    if img.dtype != np.uint8:
+        raise InputError(f"{path}: expected an 8-bit image, got {img.dtype}")
+    return img
+
+
+def read_velodyne(path: str | os.PathLike) -> np.ndarray:
+    """Read a KITTI Velodyne scan: float32 rows (x, y, z, reflectance) in the LIDAR frame."""
+    path = Path(path)
+    try:
+        raw = path.read_bytes()
+    except OSError as e:
+        raise InputError(f"{path}: cannot read LIDAR scan: {e.strerror}") from None
+    if len(raw) % 16:
+        raise InputError(f"{path}: size {len(raw)} bytes is not a multiple of 16 (4 float32 per point)")
+    return np.frombuffer(raw, dtype="<f4").reshape(-1, 4).copy()
+
+
+def velodyne_bytes(points_xyzr: np.ndarray) -> bytes:
+    """Serialise (n, 4) points to the KITTI .bin layout (little-endian float32)."""
+    pts = np.ascontiguousarray(np.asarray(points_xyzr, dtype="<f4").reshape(-1, 4))
+    return pts.tobytes()
