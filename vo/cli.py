@@ -1,7 +1,8 @@
 """The ``vo`` command line: parse, load, call, save. The work lives in the library modules.
 
 Each subcommand module exposes ``add_arguments(parser)`` and ``run(args) -> int`` and is imported
-only when its subcommand runs, so ``vo eval --help`` does not pay for OpenCV and vice versa.
+only when its subcommand is named on the command line, so ``vo eval`` does not pay for OpenCV and vice
+versa.
 """
 
 from __future__ import annotations
@@ -20,21 +21,25 @@ SUBCOMMANDS = {
 }
 
 
-def build_parser() -> argparse.ArgumentParser:
+def build_parser(argv: list[str] | None = None) -> argparse.ArgumentParser:
+    """The full parser; only the subcommand named in ``argv`` (if any) has its module imported."""
+    argv = sys.argv[1:] if argv is None else argv
+    chosen = next((a for a in argv if a in SUBCOMMANDS), None)
     parser = argparse.ArgumentParser(prog="vo", description="Visual odometry and trajectory evaluation.")
     parser.add_argument("--version", action="version", version=f"vo {__version__}")
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
     for name, (module, help_text) in SUBCOMMANDS.items():
         p = sub.add_parser(name, help=help_text, description=help_text)
-        mod = importlib.import_module(module)
-        mod.add_arguments(p)
-        p.set_defaults(_module=mod)
+        if name == chosen:
+            mod = importlib.import_module(module)
+            mod.add_arguments(p)
+            p.set_defaults(_module=mod)
     return parser
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = build_parser()
-    args = parser.parse_args(argv)
+    argv = sys.argv[1:] if argv is None else list(argv)
+    args = build_parser(argv).parse_args(argv)
     return run_main("vo", lambda: args._module.run(args))
 
 
