@@ -95,7 +95,8 @@ def read_calib(path: str | os.PathLike) -> Calib:
         if key == "Tr_velo_to_cam":  # older KITTI raw naming
             key = "Tr"
         if key not in CALIB_KEYS:
-            raise InputError(f"{path}:{lineno}: unknown key {key!r} (expected one of {', '.join(CALIB_KEYS)})")
+            expected = ", ".join(CALIB_KEYS)
+            raise InputError(f"{path}:{lineno}: unknown key {key!r} (expected one of {expected})")
         if key in entries:
             raise InputError(f"{path}:{lineno}: duplicate key {key}")
         entries[key] = _parse_numbers(path, key, rest, 12).reshape(3, 4)
@@ -118,7 +119,8 @@ def format_calib(calib: Calib) -> str:
             M = getattr(calib, key)
         if M is None:
             continue
-        lines.append(f"{key}: " + " ".join(f"{v:.12e}" for v in np.asarray(M, dtype=float).reshape(-1)))
+        # repr() is the shortest text that reads back to the same float: round trips are exact.
+        lines.append(f"{key}: " + " ".join(repr(float(v)) for v in np.asarray(M, dtype=float).reshape(-1)))
     return "\n".join(lines) + "\n"
 
 

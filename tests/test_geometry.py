@@ -1,0 +1,50 @@
+"""SE(3)/SO(3) helpers: inverses, exp/log, quaternion conventions (xyzw, w >= 0)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from vo.geometry import (
+    R_from_quat_xyzw,
+    inv_T,
+    is_rotation,
+    make_T,
+    quat_xyzw_from_R,
+    rotation_angle,
+    so3_exp,
+    so3_log,
+    transform_points,
+)
+
+
+def test_exp_log_round_trip_and_angle():
+    rng = np.random.default_rng(3)
+    for _ in range(20):
+        w = rng.normal(size=3)
+        w *= rng.uniform(0.0, 3.0) / np.linalg.norm(w)
+        R = so3_exp(w)
+        assert is_rotation(R, 1e-12)
+        np.testing.assert_allclose(so3_log(R), w, atol=1e-10)
+        assert rotation_angle(R) == pytest.approx(np.linalg.norm(w), abs=1e-7)
+
+
+def test_inverse_of_stack_and_points():
+    rng = np.random.default_rng(4)
+    T = np.stack([make_T(so3_exp(rng.normal(size=3)), rng.normal(size=3)) for _ in range(5)])
+    np.testing.assert_allclose(inv_T(T) @ T, np.broadcast_to(np.eye(4), T.shape), atol=1e-12)
+    p = rng.normal(size=(7, 3))
+    np.testing.assert_allclose(transform_points(inv_T(T[0]), transform_points(T[0], p)), p, atol=1e-12)
+
+
+def test_quaternion_order_is_xyzw():
+    # 90 degrees about z: q = (0, 0, sin 45, cos 45) in x, y, z, w order.
+    R = so3_exp([0.0, 0.0, np.pi / 2])
+    np.testing.assert_allclose(quat_xyzw_from_R(R), [0, 0, np.sqrt(0.5), np.sqrt(0.5)], atol=1e-12)
+    np.testing.assert_allclose(R_from_quat_xyzw([0, 0, np.sqrt(0.5), np.sqrt(0.5)]), R, atol=1e-12)
+    assert quat_xyzw_from_R(so3_exp([0, 0, 3.0]))[3] >= 0
+
+
+def test_is_rotation_rejects_scaled_and_reflected():
+    assert not is_rotation(np.eye(3) * 1.01)
+    assert not is_rotation(np.diag([1.0, 1.0, -1.0]))
