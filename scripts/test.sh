@@ -9,5 +9,5 @@ if [ -z "${SYNTHVO_REFDATA:-}" ] && [ -d ../shared/data ]; then
     SYNTHVO_REFDATA="$(cd ../shared/data && pwd)"
     export SYNTHVO_REFDATA
 fi
-.venv/bin/ruff check synth vo tests benchmarks
+.venv/bin/ruff check .
 .venv/bin/python -m pytest -q "$@"
