@@ -1,0 +1,241 @@
+"""Pose files: KITTI poses, TUM trajectories and EuRoC ground-truth CSV, read and written here only.
+
+Formats (the same as evo's ``tools/file_interface.py`` reads them):
+
+- KITTI: one pose a line, 12 numbers, the first three rows of ``T_c0_ci`` row-major. No stamps.
+- TUM: ``t_s tx ty tz qx qy qz qw`` separated by spaces (quaternion x, y, z, w: TUM order).
+- EuRoC ASL ground truth: ``t_ns, px, py, pz, qw, qx, qy, qz, ...`` (comma separated, w first,
+  nanosecond stamps; further columns such as velocities and biases are ignored).
+
+Lines starting with ``#`` and blank lines are skipped. Readers raise ``InputError`` with
+``FILE:LINE: what`` on a malformed line, a non-finite number, a rotation that is not orthonormal
+within ``ROTATION_TOL`` (KITTI) or a quaternion whose norm is off by more than ``QUAT_NORM_TOL``
+(TUM, EuRoC), and on unsorted or duplicate stamps. Rotations are kept as read (not
+re-orthonormalised) and quaternions are normalised, as evo does, so that metrics agree with evo.
+
+Writers print every number with Python's shortest round-trip ``repr``, so reading a written file
+gives back exactly the same floats, and write atomically (a temporary file, then ``os.replace``).
+"""
+
+from __future__ import annotations
+
+import os
+import tempfile
+from pathlib import Path
+
+import numpy as np
+
+from vo.errors import InputError
+
+ROTATION_TOL = 1e-4
+"""Largest ``|R R^T - I|`` entry and ``|det R - 1|`` accepted in a KITTI pose file (files written with
+7 significant digits, such as KITTI's ground truth, are off by about 1e-7)."""
+
+QUAT_NORM_TOL = 1e-3
+"""Largest ``| |q| - 1 |`` accepted in a TUM or EuRoC file (the quaternion is then normalised)."""
+
+
+# --------------------------------------------------------------------------------------------- parsing
+
+
+def _read_rows(path: Path, delim: str | None, min_cols: int, max_cols: int | None, what: str):
+    """Numbers of every data line of ``path``: (matrix (n, cols) float, 1-based line numbers (n,))."""
+    try:
+        text = path.read_text(encoding="utf-8-sig")
+    except FileNotFoundError:
+        raise InputError(f"{path}: no such file") from None
+    except IsADirectoryError:
+        raise InputError(f"{path}: is a directory, expected a {what} file") from None
+    except UnicodeDecodeError:
+        raise InputError(f"{path}: not a text file (expected {what})") from None
+    except OSError as e:
+        raise InputError(f"{path}: cannot read: {e.strerror}") from None
+    rows: list[list[str]] = []
+    line_nos: list[int] = []
+    for i, line in enumerate(text.splitlines(), start=1):
+        s = line.strip()
+        if not s or s.startswith("#"):
+            continue
+        fields = [f.strip() for f in s.split(delim)] if delim else s.split()
+        n = len(fields)
+        if n < min_cols or (max_cols is not None and n > max_cols):
+            want = f"{min_cols}" if max_cols == min_cols else f"at least {min_cols}"
+            raise InputError(f"{path}:{i}: expected {want} numbers for {what}, got {n}")
+        rows.append(fields[:max_cols] if max_cols else fields[:min_cols])
+        line_nos.append(i)
+    if not rows:
+        raise InputError(f"{path}: no poses (empty {what} file)")
+    lines = np.asarray(line_nos)
+    try:
+        mat = np.array(rows, dtype=float)
+    except ValueError:
+        for fields, i in zip(rows, line_nos, strict=True):
+            for f in fields:
+                try:
+                    float(f)
+                except ValueError:
+                    raise InputError(f"{path}:{i}: not a number: {f!r}") from None
+        raise  # pragma: no cover - np.array failed although every field parses
+    bad = ~np.isfinite(mat).all(axis=1)
+    if bad.any():
+        raise InputError(f"{path}:{lines[np.argmax(bad)]}: non-finite value (NaN or inf)")
+    return mat, lines
+
+
+def _check_stamps(path: Path, stamps_s: np.ndarray, lines: np.ndarray, keep_duplicates: bool) -> None:
+    if stamps_s.size < 2:
+        return
+    d = np.diff(stamps_s)
+    bad = d < 0 if keep_duplicates else d <= 0
+    if bad.any():
+        k = int(np.argmax(bad)) + 1
+        if d[k - 1] == 0:
+            what = "duplicate"
+            hint = "; keep_duplicates (vo eval --keep-duplicate-stamps) keeps them as evo does"
+        else:
+            what, hint = "unsorted", ""
+        raise InputError(
+            f"{path}:{lines[k]}: {what} timestamp {float(stamps_s[k])!r} (line {lines[k - 1]}: "
+            f"{float(stamps_s[k - 1])!r}), stamps must increase{hint}"
+        )
+
+
+def _T_from_position_quat_wxyz(path: Path, xyz: np.ndarray, quat_wxyz: np.ndarray, lines: np.ndarray):
+    norms = np.linalg.norm(quat_wxyz, axis=1)
+    bad = np.abs(norms - 1.0) > QUAT_NORM_TOL
+    if bad.any():
+        k = int(np.argmax(bad))
+        raise InputError(
+            f"{path}:{lines[k]}: quaternion norm {norms[k]:.6g} is not 1 (tolerance {QUAT_NORM_TOL:g})"
+        )
+    q = quat_wxyz / norms[:, None]
+    w, x, y, z = q.T
+    n = q.shape[0]
+    T = np.zeros((n, 4, 4))
+    T[:, 0, 0] = 1.0 - 2.0 * (y * y + z * z)
+    T[:, 0, 1] = 2.0 * (x * y - z * w)
+    T[:, 0, 2] = 2.0 * (x * z + y * w)
+    T[:, 1, 0] = 2.0 * (x * y + z * w)
+    T[:, 1, 1] = 1.0 - 2.0 * (x * x + z * z)
+    T[:, 1, 2] = 2.0 * (y * z - x * w)
+    T[:, 2, 0] = 2.0 * (x * z - y * w)
+    T[:, 2, 1] = 2.0 * (y * z + x * w)
+    T[:, 2, 2] = 1.0 - 2.0 * (x * x + y * y)
+    T[:, :3, 3] = xyz
+    T[:, 3, 3] = 1.0
+    return T
+
+
+def rotation_errors(R: np.ndarray) -> np.ndarray:
+    """Per-rotation distance from SO(3): max of ``|R R^T - I|`` entries and ``|det R - 1|``, shape (n,)."""
+    R = np.asarray(R, dtype=float)
+    orth = np.abs(R @ np.swapaxes(R, -1, -2) - np.eye(3)).max(axis=(-1, -2))
+    return np.maximum(orth, np.abs(np.linalg.det(R) - 1.0))
+
+
+# --------------------------------------------------------------------------------------------- readers
+
+
+def read_kitti_poses(path: str | os.PathLike) -> np.ndarray:
+    """Poses ``T_c0_ci`` of a KITTI pose file, shape (n, 4, 4)."""
+    path = Path(path)
+    mat, lines = _read_rows(path, None, 12, 12, "KITTI poses (12 numbers a line)")
+    T = np.zeros((mat.shape[0], 4, 4))
+    T[:, :3, :] = mat.reshape(-1, 3, 4)
+    T[:, 3, 3] = 1.0
+    err = rotation_errors(T[:, :3, :3])
+    bad = err > ROTATION_TOL
+    if bad.any():
+        k = int(np.argmax(bad))
+        raise InputError(
+            f"{path}:{lines[k]}: rotation is not orthonormal (error {err[k]:.3g} > {ROTATION_TOL:g})"
+        )
+    return T
+
+
+def read_tum(path: str | os.PathLike, *, keep_duplicates: bool = False) -> tuple[np.ndarray, np.ndarray]:
+    """Stamps (n,) in seconds and poses (n, 4, 4) of a TUM trajectory ``t tx ty tz qx qy qz qw``.
+
+    Stamps must increase; equal consecutive stamps are an error unless ``keep_duplicates`` (evo keeps
+    them, and some of its test files have them).
+    """
+    path = Path(path)
+    mat, lines = _read_rows(path, None, 8, 8, "a TUM trajectory (t tx ty tz qx qy qz qw)")
+    stamps_s = mat[:, 0].copy()
+    _check_stamps(path, stamps_s, lines, keep_duplicates)
+    quat_wxyz = np.roll(mat[:, 4:8], 1, axis=1)
+    return stamps_s, _T_from_position_quat_wxyz(path, mat[:, 1:4], quat_wxyz, lines)
+
+
+def read_euroc_csv(
+    path: str | os.PathLike, *, keep_duplicates: bool = False
+) -> tuple[np.ndarray, np.ndarray]:
+    """Stamps (n,) in seconds and poses (n, 4, 4) of an EuRoC ASL ground-truth CSV.
+
+    Columns ``t_ns, px, py, pz, qw, qx, qy, qz[, ...]``; the stamps are divided by 1e9 as evo does.
+    """
+    path = Path(path)
+    mat, lines = _read_rows(path, ",", 8, None, "an EuRoC ground-truth CSV (t_ns,px,py,pz,qw,qx,qy,qz)")
+    stamps_s = mat[:, 0] / 1e9
+    _check_stamps(path, stamps_s, lines, keep_duplicates)
+    return stamps_s, _T_from_position_quat_wxyz(path, mat[:, 1:4], mat[:, 4:8], lines)
+
+
+# --------------------------------------------------------------------------------------------- writers
+
+
+def _check_T(T: np.ndarray) -> np.ndarray:
+    T = np.asarray(T, dtype=float)
+    if T.ndim != 3 or T.shape[1:] != (4, 4):
+        raise ValueError(f"poses must have shape (n, 4, 4), got {T.shape}")
+    if not np.all(np.isfinite(T)):
+        raise ValueError("poses contain non-finite values")
+    return T
+
+
+def _fmt(values) -> str:
+    return " ".join(repr(float(v)) for v in values)
+
+
+def format_kitti_poses(T: np.ndarray) -> str:
+    """KITTI pose file text of poses (n, 4, 4): 12 numbers a line, exact round trip."""
+    T = _check_T(T)
+    return "".join(_fmt(row) + "\n" for row in T[:, :3, :].reshape(-1, 12).tolist())
+
+
+def format_tum_poses(stamps_s: np.ndarray, T: np.ndarray) -> str:
+    """TUM trajectory text ``t tx ty tz qx qy qz qw`` of stamps (n,) and poses (n, 4, 4)."""
+    from vo.geometry import quat_xyzw_from_R
+
+    T = _check_T(T)
+    stamps_s = np.asarray(stamps_s, dtype=float).reshape(-1)
+    if stamps_s.shape[0] != T.shape[0]:
+        raise ValueError(f"{stamps_s.shape[0]} stamps for {T.shape[0]} poses")
+    out = []
+    for t_s, T_i in zip(stamps_s.tolist(), T, strict=True):
+        q = quat_xyzw_from_R(T_i[:3, :3])
+        out.append(_fmt([t_s, *T_i[:3, 3], *q]) + "\n")
+    return "".join(out)
+
+
+def write_text_atomic(path: str | os.PathLike, text: str) -> None:
+    """Write ``text`` to ``path`` through a temporary file in the same folder and ``os.replace``."""
+    path = Path(path)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    try:
+        with os.fdopen(fd, "w", encoding="utf-8") as f:
+            f.write(text)
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+
+
+def write_kitti_poses(path: str | os.PathLike, T_c0_ci: np.ndarray) -> None:
+    """Write poses (n, 4, 4) as a KITTI pose file (atomically)."""
+    write_text_atomic(path, format_kitti_poses(T_c0_ci))
+
+
+def write_tum_poses(path: str | os.PathLike, stamps_s: np.ndarray, T: np.ndarray) -> None:
+    """Write stamps (n,) and poses (n, 4, 4) as a TUM trajectory file (atomically)."""
+    write_text_atomic(path, format_tum_poses(stamps_s, T))
