@@ -1,0 +1,111 @@
+"""Aligning an estimated trajectory to the reference: none, SE(3), Sim(3) (Umeyama) and origin.
+
+Semantics are evo's (``PosePath3D.align`` / ``align_origin``): the Umeyama fit maps the estimate's
+positions onto the reference's, on all poses or on the first ``n_frames``; with Sim(3) the estimate's
+translations are scaled first and then the rigid part is applied, so an aligned pose is
+``[R_a R_i, s R_a t_i + t_a]``. ``se3`` = ``evo_ape -a``, ``sim3`` = ``evo_ape -as``, ``origin`` =
+``evo_ape --align_origin`` (first poses made equal: ``T_ref[0] @ inv(T_est[0])`` applied on the left).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from vo.errors import InputError
+
+ALIGN_KINDS = ("none", "se3", "sim3", "origin")
+
+
+@dataclass(frozen=True)
+class Alignment:
+    """A similarity ``x -> scale * R @ x + t`` applied to the estimate (``kind`` says how it was found)."""
+
+    kind: str
+    R: np.ndarray
+    t: np.ndarray
+    scale: float = 1.0
+
+    @staticmethod
+    def identity() -> Alignment:
+        return Alignment("none", np.eye(3), np.zeros(3), 1.0)
+
+    def matrix(self) -> np.ndarray:
+        """The 4x4 Sim(3) matrix ``[[scale * R, t], [0, 1]]`` (evo's ``alignment_transformation_sim3``)."""
+        S = np.eye(4)
+        S[:3, :3] = self.scale * self.R
+        S[:3, 3] = self.t
+        return S
+
+    def apply(self, T: np.ndarray) -> np.ndarray:
+        """Aligned poses (n, 4, 4): rotations ``R @ R_i``, positions ``scale * R @ t_i + t``."""
+        T = np.asarray(T, dtype=float)
+        out = np.empty_like(T)
+        out[:, :3, :3] = np.einsum("ij,njk->nik", self.R, T[:, :3, :3])
+        out[:, :3, 3] = (self.scale * T[:, :3, 3]) @ self.R.T + self.t
+        out[:, 3, :] = T[:, 3, :]
+        return out
+
+    def as_dict(self) -> dict:
+        return {"type": self.kind, "scale": float(self.scale), "R": self.R.tolist(), "t": self.t.tolist()}
+
+
+def umeyama(
+    x_src: np.ndarray, y_dst: np.ndarray, with_scale: bool
+) -> tuple[np.ndarray, np.ndarray, float]:
+    """Least-squares ``(R, t, c)`` with ``y ~ c R x + t`` for points (n, 3) (Umeyama, PAMI 1991).
+
+    The same steps as ``evo.core.geometry.umeyama_alignment`` (eqs. 34-43), vectorised. Raises
+    ``InputError`` when the points are degenerate (all equal, or on one line).
+    """
+    x = np.asarray(x_src, dtype=float)
+    y = np.asarray(y_dst, dtype=float)
+    if x.shape != y.shape or x.ndim != 2 or x.shape[1] != 3:
+        raise ValueError(f"point sets must both be (n, 3), got {x.shape} and {y.shape}")
+    n = x.shape[0]
+    mean_x = x.mean(axis=0)
+    mean_y = y.mean(axis=0)
+    xc = x - mean_x
+    sigma_x = 1.0 / n * np.linalg.norm(xc) ** 2
+    cov_xy = (y - mean_y).T @ xc / n
+    u, d, v = np.linalg.svd(cov_xy)
+    if np.count_nonzero(d > np.finfo(d.dtype).eps) < 2:
+        raise InputError(
+            f"alignment impossible: the {n} estimated positions are degenerate (a point or a line)"
+        )
+    s = np.eye(3)
+    if np.linalg.det(u) * np.linalg.det(v) < 0.0:
+        s[2, 2] = -1.0
+    R = u @ s @ v
+    c = float(np.trace(np.diag(d) @ s) / sigma_x) if with_scale else 1.0
+    t = mean_y - c * (R @ mean_x)
+    return R, t, c
+
+
+def align(
+    T_ref: np.ndarray, T_est: np.ndarray, kind: str = "se3", n_frames: int | None = None
+) -> Alignment:
+    """The alignment of ``T_est`` onto ``T_ref`` (both (n, 4, 4), associated pose for pose).
+
+    ``kind``: ``none``, ``se3``, ``sim3`` or ``origin``; ``n_frames``: fit on the first N poses only
+    (``evo_ape --n_to_align``; ignored by ``none`` and ``origin``).
+    """
+    T_ref = np.asarray(T_ref, dtype=float)
+    T_est = np.asarray(T_est, dtype=float)
+    if kind not in ALIGN_KINDS:
+        raise InputError(f"--align {kind!r}: expected one of {', '.join(ALIGN_KINDS)}")
+    if T_ref.shape != T_est.shape:
+        raise ValueError(f"{T_ref.shape[0]} reference poses for {T_est.shape[0]} estimated poses")
+    if kind == "none":
+        return Alignment.identity()
+    if kind == "origin":
+        from vo.geometry import inv_T
+
+        T = T_ref[0] @ inv_T(T_est[0])
+        return Alignment("origin", T[:3, :3].copy(), T[:3, 3].copy(), 1.0)
+    n = T_est.shape[0] if n_frames is None else int(n_frames)
+    if n < 2 or n > T_est.shape[0]:
+        raise InputError(f"--align-frames {n}: expected 2..{T_est.shape[0]} (the associated poses)")
+    R, t, c = umeyama(T_est[:n, :3, 3], T_ref[:n, :3, 3], with_scale=(kind == "sim3"))
+    return Alignment(kind, R, t, c)

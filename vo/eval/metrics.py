@@ -1,0 +1,149 @@
+"""ATE, rotation ATE and RPE with evo's definitions (``evo/core/metrics.py``), vectorised.
+
+- ATE: ``|t_est_aligned_i - t_ref_i|`` (evo's APE, ``PoseRelation.translation_part``).
+- Rotation ATE: angle of ``R_est_i^T R_ref_i`` in degrees (APE, ``rotation_angle_deg``).
+- RPE: ``E = inv(inv(Q_i) Q_j) inv(P_i) P_j`` for pairs ``(i, j)`` chosen on the estimate, either
+  every ``delta`` frames (``i = 0, d, 2d, ...``; delta unit ``f``) or by travelled path length (each
+  next pose is the first whose path length from the last one reaches ``delta`` metres; delta unit
+  ``m``, evo's ``all_pairs=False``). Translation ``|t(E)|``, rotation angle of ``R(E)`` in degrees.
+
+Statistics are evo's: rmse, mean, median, std (population), min, max, plus the count ``n``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass
+
+import numpy as np
+
+from vo.errors import InputError
+
+
+@dataclass(frozen=True)
+class Stats:
+    """Summary of an error array, the keys of ``vo eval --json`` (CONTRACT.md)."""
+
+    rmse: float
+    mean: float
+    median: float
+    std: float
+    min: float
+    max: float
+    n: int
+
+    @staticmethod
+    def of(errors: np.ndarray) -> Stats:
+        e = np.asarray(errors, dtype=float)
+        if e.size == 0:
+            raise ValueError("no errors to summarise")
+        return Stats(
+            rmse=float(np.sqrt(np.mean(e**2))),
+            mean=float(np.mean(e)),
+            median=float(np.median(e)),
+            std=float(np.std(e)),
+            min=float(np.min(e)),
+            max=float(np.max(e)),
+            n=int(e.size),
+        )
+
+    def as_dict(self) -> dict:
+        return asdict(self)
+
+
+def _inv_rigid(T: np.ndarray) -> np.ndarray:
+    """``[R^T, -R^T t]`` of stacked transforms, evo's ``se3_inverse`` (transpose, not a general inverse)."""
+    from vo.geometry import inv_T
+
+    return inv_T(T)
+
+
+def rotation_angles_rad(R: np.ndarray) -> np.ndarray:
+    """Rotation angles (n,) of matrices (n, 3, 3), as evo's ``so3_log_angle`` (scipy's rotation vector)."""
+    from scipy.spatial.transform import Rotation
+
+    R = np.asarray(R, dtype=float).reshape(-1, 3, 3)
+    return np.linalg.norm(Rotation.from_matrix(R).as_rotvec(), axis=1)
+
+
+def ate_errors_m(T_ref: np.ndarray, T_est_aligned: np.ndarray) -> np.ndarray:
+    """Position errors (n,) in metres of an already aligned estimate."""
+    return np.linalg.norm(T_est_aligned[:, :3, 3] - T_ref[:, :3, 3], axis=1)
+
+
+def ate_rot_errors_deg(T_ref: np.ndarray, T_est_aligned: np.ndarray) -> np.ndarray:
+    """Rotation errors (n,) in degrees: the angle of ``R_est^T R_ref`` (evo APE ``rotation_angle_deg``)."""
+    R_err = np.einsum("nji,njk->nik", T_est_aligned[:, :3, :3], T_ref[:, :3, :3])
+    return np.rad2deg(rotation_angles_rad(R_err))
+
+
+def path_distances_m(T: np.ndarray) -> np.ndarray:
+    """Travelled distance (n,) from the first pose to each pose, along the positions."""
+    steps = np.linalg.norm(np.diff(np.asarray(T)[:, :3, 3], axis=0), axis=1)
+    return np.concatenate([[0.0], np.cumsum(steps)])
+
+
+def rpe_pairs(T: np.ndarray, delta: float, delta_unit: str = "f") -> tuple[np.ndarray, np.ndarray]:
+    """Index pairs ``(i, j)`` of consecutive RPE pairs, evo's ``id_pairs_from_delta(all_pairs=False)``.
+
+    ``delta_unit`` ``f``: frames (``delta`` a positive integer); ``m``: metres of travelled path.
+    """
+    n = T.shape[0]
+    if delta_unit == "f":
+        if delta <= 0 or float(delta) != int(delta):
+            raise InputError(f"RPE delta {delta}: must be a positive whole number of frames")
+        ids = np.arange(0, n, int(delta))
+    elif delta_unit == "m":
+        if not delta > 0:
+            raise InputError(f"RPE delta {delta} m: must be positive")
+        steps = np.linalg.norm(np.diff(T[:, :3, 3], axis=0), axis=1)
+        ids_list = [0]
+        # Each chunk restarts the sum at zero as evo does, so the comparison uses the same floats.
+        while True:
+            i = ids_list[-1]
+            run = np.cumsum(steps[i:])
+            k = int(np.searchsorted(run, delta, side="left"))
+            if k >= run.size:
+                break
+            ids_list.append(i + k + 1)
+        ids = np.asarray(ids_list)
+    else:
+        raise InputError(f"RPE delta unit {delta_unit!r}: expected 'f' (frames) or 'm' (metres)")
+    if ids.size < 2:
+        raise InputError(
+            f"RPE delta {delta} {delta_unit}: no pose pairs in {n} poses (try a smaller delta)"
+        )
+    return ids[:-1], ids[1:]
+
+
+def rpe_errors(
+    T_ref: np.ndarray, T_est: np.ndarray, delta: float = 1, delta_unit: str = "f"
+) -> tuple[np.ndarray, np.ndarray, tuple[np.ndarray, np.ndarray]]:
+    """RPE translation errors (m,) in metres, rotation errors (m,) in degrees and the pairs used."""
+    i, j = rpe_pairs(T_est, delta, delta_unit)
+    Q_rel = _inv_rigid(T_ref[i]) @ T_ref[j]
+    P_rel = _inv_rigid(T_est[i]) @ T_est[j]
+    E = _inv_rigid(Q_rel) @ P_rel
+    trans_m = np.linalg.norm(E[:, :3, 3], axis=1)
+    rot_deg = np.rad2deg(rotation_angles_rad(E[:, :3, :3]))
+    return trans_m, rot_deg, (i, j)
+
+
+def ate(
+    T_ref: np.ndarray, T_est: np.ndarray, align: str = "se3", align_frames: int | None = None
+) -> Stats:
+    """ATE statistics in metres of ``T_est`` against ``T_ref`` (same length, associated) after ``align``.
+
+    ``align``: ``none``, ``se3`` (``evo_ape -a``), ``sim3`` (``evo_ape -as``) or ``origin``.
+    """
+    from vo.eval.align import align as find_alignment
+
+    a = find_alignment(T_ref, T_est, align, align_frames)
+    return Stats.of(ate_errors_m(T_ref, a.apply(T_est)))
+
+
+def rpe(
+    T_ref: np.ndarray, T_est: np.ndarray, delta: float = 1, delta_unit: str = "f"
+) -> tuple[Stats, Stats]:
+    """RPE statistics (translation in metres, rotation in degrees) of an (aligned) estimate."""
+    trans_m, rot_deg, _ = rpe_errors(T_ref, T_est, delta, delta_unit)
+    return Stats.of(trans_m), Stats.of(rot_deg)
