@@ -7,14 +7,25 @@ trajectory builders (``synth.world``, ``synth.trajectory``) and the sensor side 
 Frames: world z up; body (vehicle or hand-held device) x forward, y left, z up; camera OpenCV
 (x right, y down, z forward); LIDAR KITTI Velodyne (x forward, y left, z up). ``T_body_cam0`` and
 ``T_body_lidar`` are the sensor mounts (``p_body = T_body_cam0 @ p_cam0``).
+
+``load_scene`` reads a YAML file, merges it onto the defaults below (``base: other.yaml`` first
+merges the file onto another scene), applies ``--set`` overrides, validates every key and returns
+a frozen ``Scene``. Every problem is an ``InputError`` "FILE: key.path: what is wrong". The format
+is documented key by key in ``scenes/README.md``.
 """
 
 from __future__ import annotations
 
+import copy
+import math
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Any
 
 import numpy as np
+
+from vo.errors import InputError
 
 
 @dataclass(frozen=True)
@@ -100,3 +111,582 @@ class Scene:
     def frame_times_s(self, frames: int | None = None) -> np.ndarray:
         n = self.frames if frames is None else frames
         return np.arange(n, dtype=float) / float(self.rate_hz)
+
+
+# --------------------------------------------------------------------------------------------------
+# Defaults. Every key a scene may hold appears here (the trajectory and world sections depend on
+# their ``type``); a key that is not here is an error.
+
+_MOUNT = {"xyz_m": [0.0, 0.0, 0.0], "rpy_deg": [0.0, 0.0, 0.0]}
+
+DEFAULTS: dict[str, Any] = {
+    "name": "scene",
+    "seed": 0,
+    "frames": "auto",
+    "rate_hz": 10.0,
+    "rig": {
+        "resolution_px": [1241, 376],
+        "fx_px": 718.856,
+        "fy_px": 718.856,
+        "cx_px": 607.19,
+        "cy_px": 185.22,
+        "baseline_m": 0.54,
+        "cam0_mount": {"xyz_m": [0.27, 0.0, 1.65], "rpy_deg": [0.0, 0.0, 0.0]},
+        "znear_m": 0.1,
+        "zfar_m": 250.0,
+    },
+    "lidar": {
+        "enabled": True,
+        "mount": {"xyz_m": [0.0, 0.0, 1.73], "rpy_deg": [0.0, 0.0, 0.0]},
+        "n_beams": 64,
+        "elevation_max_deg": 2.0,
+        "elevation_min_deg": -24.8,
+        "azimuth_steps": 2000,
+        "min_range_m": 0.9,
+        "max_range_m": 120.0,
+        "range_noise_std_m": 0.0,
+    },
+    "effects": {
+        "noise_std_dn": 0.0,
+        "exposure_change_start_s": 0.0,
+        "exposure_change_duration_s": 0.0,
+        "exposure_change_gain": 1.0,
+        "motion_blur_exposure_s": 0.0,
+        "motion_blur_subframes": 8,
+        "vignetting_strength": 0.0,
+    },
+}
+
+WORLD_DEFAULTS: dict[str, dict[str, Any]] = {
+    "urban": {
+        "type": "urban",
+        "road_width_m": 10.0,
+        "sidewalk_width_m": 3.0,
+        "curb_height_m": 0.12,
+        "building_setback_m": [0.5, 3.0],
+        "building_width_m": [8.0, 28.0],
+        "building_depth_m": [8.0, 16.0],
+        "building_height_m": [7.0, 24.0],
+        "building_gap_m": [0.0, 8.0],
+        "car_probability": 0.6,
+        "car_gap_m": [1.5, 12.0],
+        "pole_spacing_m": 30.0,
+        "ground_margin_m": 80.0,
+        "texture_contrast": 1.0,
+    },
+    "indoor": {
+        "type": "indoor",
+        "room_size_m": [9.0, 7.0, 3.0],
+        "n_tables": 2,
+        "n_shelves": 3,
+        "n_boxes": 10,
+        "n_posters": 12,
+        "furniture_clearance_m": 0.6,
+        "texture_contrast": 1.0,
+    },
+}
+
+TRAJECTORY_DEFAULTS: dict[str, dict[str, Any]] = {
+    "vehicle": {
+        "type": "vehicle",
+        "waypoints_m": [[0.0, 0.0], [100.0, 0.0]],
+        "corner_radius_m": 15.0,
+        "speed_profile": [{"from_m": 0.0, "speed_mps": 8.0}],
+        "stops": [],
+        "accel_mps2": 1.5,
+        "pitch_per_accel_deg": 0.0,
+    },
+    "handheld": {
+        "type": "handheld",
+        "duration_s": 30.0,
+        "center_m": [0.0, 0.0, 1.5],
+        "position_amplitude_m": [1.0, 1.0, 0.25],
+        "position_period_s": [14.0, 10.0, 7.0],
+        "rotation_amplitude_deg": [6.0, 10.0, 45.0],
+        "rotation_period_s": [7.0, 9.0, 16.0],
+        "yaw_offset_deg": 0.0,
+        "harmonics": 3,
+    },
+}
+
+SPEED_ITEM_DEFAULTS = {"from_m": 0.0, "speed_mps": 8.0}
+STOP_ITEM_DEFAULTS = {"at_m": 0.0, "duration_s": 2.0}
+
+
+# --------------------------------------------------------------------------------------------------
+# Reading and merging
+
+
+def _read_yaml(path: Path, key: str, source: str) -> dict[str, Any]:
+    import yaml
+
+    if not path.is_file():
+        where = f"{source}: {key}: " if key else ""
+        raise InputError(f"{where}file not found: {path}")
+    try:
+        doc = yaml.safe_load(path.read_text())
+    except yaml.YAMLError as e:
+        raise InputError(f"{path}: not valid YAML: {' '.join(str(e).split())}") from None
+    if doc is None:
+        doc = {}
+    if not isinstance(doc, dict):
+        raise InputError(f"{path}: expected a mapping of keys at the top level, got {type(doc).__name__}")
+    return doc
+
+
+def _load_with_bases(path: Path, chain: tuple[Path, ...] = ()) -> dict[str, Any]:
+    """The document of ``path`` merged onto its ``base:`` scene (recursively), without ``base``."""
+    resolved_path = path.resolve()
+    if resolved_path in chain:
+        raise InputError(f"{path}: base: circular reference")
+    doc = _read_yaml(path, "", str(path))
+    base = doc.pop("base", None)
+    if base is None:
+        return doc
+    if not isinstance(base, str) or not base:
+        raise InputError(f"{path}: base: expected a file name, got {base!r}")
+    base_path = (path.parent / base) if not Path(base).is_absolute() else Path(base)
+    if not base_path.is_file():
+        raise InputError(f"{path}: base: file not found: {base_path}")
+    return _merge_docs(_load_with_bases(base_path, (*chain, resolved_path)), doc)
+
+
+def _merge_docs(base: dict[str, Any], top: Mapping[str, Any]) -> dict[str, Any]:
+    """Recursive merge of two user documents (mappings merge, everything else replaces)."""
+    out = copy.deepcopy(base)
+    for key, value in top.items():
+        if isinstance(value, Mapping) and isinstance(out.get(key), dict):
+            out[key] = _merge_docs(out[key], value)
+        else:
+            out[key] = copy.deepcopy(value)
+    return out
+
+
+def _fill(defaults: Mapping[str, Any], doc: Any, source: str, path: str) -> dict[str, Any]:
+    """``defaults`` with the values of ``doc``; a key of ``doc`` that ``defaults`` lacks is an error.
+
+    List-valued keys whose items are mappings (speed_profile, stops) get per-item defaults.
+    """
+    if doc is None:
+        doc = {}
+    if not isinstance(doc, Mapping):
+        raise InputError(f"{source}: {path}: expected a mapping, got {type(doc).__name__}")
+    out = copy.deepcopy(dict(defaults))
+    for key, value in doc.items():
+        here = f"{path}.{key}" if path else str(key)
+        if key not in defaults:
+            known = ", ".join(sorted(str(k) for k in defaults))
+            raise InputError(f"{source}: {here}: unknown key (known here: {known})")
+        default = defaults[key]
+        if isinstance(default, dict) and default:
+            out[key] = _fill(default, value, source, here)
+        else:
+            out[key] = copy.deepcopy(value)
+    return out
+
+
+def _fill_items(items: Any, item_defaults: Mapping[str, Any], source: str, path: str) -> list[dict[str, Any]]:
+    if not isinstance(items, list):
+        raise InputError(f"{source}: {path}: expected a list, got {type(items).__name__}")
+    return [_fill(item_defaults, item, source, f"{path}[{i}]") for i, item in enumerate(items)]
+
+
+def _section_type(
+    doc: Mapping[str, Any], section: str, choices: Mapping[str, Any], default: str, source: str
+) -> str:
+    sec = doc.get(section)
+    if sec is None:
+        return default
+    if not isinstance(sec, Mapping):
+        raise InputError(f"{source}: {section}: expected a mapping, got {type(sec).__name__}")
+    kind = sec.get("type", default)
+    if kind not in choices:
+        raise InputError(f"{source}: {section}.type: {kind!r} is not one of {', '.join(sorted(choices))}")
+    return kind
+
+
+def _complete(doc: Mapping[str, Any], source: str, world_type: str, traj_type: str) -> dict[str, Any]:
+    defaults = copy.deepcopy(DEFAULTS)
+    defaults["world"] = copy.deepcopy(WORLD_DEFAULTS[world_type])
+    defaults["trajectory"] = copy.deepcopy(TRAJECTORY_DEFAULTS[traj_type])
+    full = _fill(defaults, doc, source, "")
+    if traj_type == "vehicle":
+        traj = full["trajectory"]
+        traj["speed_profile"] = _fill_items(
+            traj["speed_profile"], SPEED_ITEM_DEFAULTS, source, "trajectory.speed_profile"
+        )
+        traj["stops"] = _fill_items(traj["stops"], STOP_ITEM_DEFAULTS, source, "trajectory.stops")
+    return full
+
+
+# --------------------------------------------------------------------------------------------------
+# Typed checks. Each returns the value converted to a plain Python type (so ``resolved`` is clean YAML).
+
+
+class _Checker:
+    def __init__(self, source: str, doc: Mapping[str, Any]):
+        self.source = source
+        self.doc = doc
+
+    def fail(self, key: str, what: str) -> InputError:
+        return InputError(f"{self.source}: {key}: {what}")
+
+    def get(self, key: str) -> Any:
+        node: Any = self.doc
+        for part in key.replace("]", "").replace("[", ".").split("."):
+            node = node[int(part)] if isinstance(node, list) else node[part]
+        return node
+
+    def num(
+        self,
+        key: str,
+        *,
+        lo: float | None = None,
+        hi: float | None = None,
+        lo_open: bool = False,
+        value: Any = None,
+        integer: bool = False,
+    ) -> float | int:
+        v = self.get(key) if value is None else value
+        if isinstance(v, bool) or not isinstance(v, (int, float)):
+            raise self.fail(key, f"expected a number, got {v!r}")
+        if integer:
+            if isinstance(v, float) and not v.is_integer():
+                raise self.fail(key, f"expected an integer, got {v!r}")
+            v = int(v)
+        else:
+            v = float(v)
+        if not math.isfinite(v):
+            raise self.fail(key, f"must be finite, got {v!r}")
+        if lo is not None and (v <= lo if lo_open else v < lo):
+            raise self.fail(key, f"must be {'>' if lo_open else '>='} {lo:g}, got {v:g}")
+        if hi is not None and v > hi:
+            raise self.fail(key, f"must be <= {hi:g}, got {v:g}")
+        return v
+
+    def integer(self, key: str, **kw: Any) -> int:
+        return int(self.num(key, integer=True, **kw))
+
+    def boolean(self, key: str) -> bool:
+        v = self.get(key)
+        if not isinstance(v, bool):
+            raise self.fail(key, f"expected true or false, got {v!r}")
+        return v
+
+    def string(self, key: str) -> str:
+        v = self.get(key)
+        if not isinstance(v, str) or not v:
+            raise self.fail(key, f"expected a non-empty string, got {v!r}")
+        return v
+
+    def vec(self, key: str, n: int, *, value: Any = None, **kw: Any) -> list[float]:
+        v = self.get(key) if value is None else value
+        if not isinstance(v, (list, tuple)) or len(v) != n:
+            raise self.fail(key, f"expected a list of {n} numbers, got {v!r}")
+        return [float(self.num(f"{key}[{i}]", value=x, **kw)) for i, x in enumerate(v)]
+
+    def range_pair(self, key: str, *, lo: float = 0.0, lo_open: bool = False) -> list[float]:
+        a, b = self.vec(key, 2, lo=lo, lo_open=lo_open)
+        if b < a:
+            raise self.fail(key, f"expected [min, max] with min <= max, got {[a, b]}")
+        return [a, b]
+
+
+def mount_transform(xyz_m: Sequence[float], rpy_deg: Sequence[float]) -> np.ndarray:
+    """4x4 pose of a sensor in the body frame from a position and roll/pitch/yaw in degrees.
+
+    The rotation is ``Rz(yaw) @ Ry(pitch) @ Rx(roll)`` about the body axes (x forward, y left, z up),
+    so a positive pitch tips the sensor's forward axis down and a positive yaw turns it left.
+    """
+    from scipy.spatial.transform import Rotation
+
+    T = np.eye(4)
+    T[:3, :3] = Rotation.from_euler("ZYX", [rpy_deg[2], rpy_deg[1], rpy_deg[0]], degrees=True).as_matrix()
+    T[:3, 3] = np.asarray(xyz_m, dtype=float)
+    return T
+
+
+R_BODY_CAMFWD = np.array([[0.0, 0.0, 1.0], [-1.0, 0.0, 0.0], [0.0, -1.0, 0.0]])
+"""Rotation of a forward-looking OpenCV camera in the body frame: camera z = body x (forward),
+camera x = body -y (right), camera y = body -z (down)."""
+
+
+def camera_mount_transform(xyz_m: Sequence[float], rpy_deg: Sequence[float]) -> np.ndarray:
+    """``T_body_cam`` of an OpenCV camera that looks along body +x when ``rpy_deg`` is zero; the
+    roll/pitch/yaw (as in ``mount_transform``) turn it away from that forward view."""
+    T = mount_transform(xyz_m, rpy_deg)
+    T[:3, :3] = T[:3, :3] @ R_BODY_CAMFWD
+    return T
+
+
+def _check_mount(c: _Checker, key: str) -> dict[str, list[float]]:
+    return {"xyz_m": c.vec(f"{key}.xyz_m", 3), "rpy_deg": c.vec(f"{key}.rpy_deg", 3, lo=-360.0, hi=360.0)}
+
+
+def _check_rig(c: _Checker) -> dict[str, Any]:
+    res = c.get("rig.resolution_px")
+    if not isinstance(res, (list, tuple)) or len(res) != 2:
+        raise c.fail("rig.resolution_px", f"expected [width, height], got {res!r}")
+    w = c.integer("rig.resolution_px[0]", lo=16, hi=8192)
+    h = c.integer("rig.resolution_px[1]", lo=16, hi=8192)
+    out = {
+        "resolution_px": [w, h],
+        "fx_px": c.num("rig.fx_px", lo=0.0, lo_open=True),
+        "fy_px": c.num("rig.fy_px", lo=0.0, lo_open=True),
+        "cx_px": c.num("rig.cx_px", lo=0.0, hi=float(w)),
+        "cy_px": c.num("rig.cy_px", lo=0.0, hi=float(h)),
+        "baseline_m": c.num("rig.baseline_m", lo=0.0, lo_open=True, hi=10.0),
+        "cam0_mount": _check_mount(c, "rig.cam0_mount"),
+        "znear_m": c.num("rig.znear_m", lo=0.0, lo_open=True),
+        "zfar_m": c.num("rig.zfar_m", lo=0.0, lo_open=True),
+    }
+    if out["zfar_m"] <= out["znear_m"]:
+        raise c.fail(
+            "rig.zfar_m", f"must be greater than rig.znear_m ({out['znear_m']:g}), got {out['zfar_m']:g}"
+        )
+    return out
+
+
+def _check_lidar(c: _Checker) -> dict[str, Any]:
+    out = {
+        "enabled": c.boolean("lidar.enabled"),
+        "mount": _check_mount(c, "lidar.mount"),
+        "n_beams": c.integer("lidar.n_beams", lo=1, hi=512),
+        "elevation_max_deg": c.num("lidar.elevation_max_deg", lo=-90.0, hi=90.0),
+        "elevation_min_deg": c.num("lidar.elevation_min_deg", lo=-90.0, hi=90.0),
+        "azimuth_steps": c.integer("lidar.azimuth_steps", lo=1, hi=100000),
+        "min_range_m": c.num("lidar.min_range_m", lo=0.0),
+        "max_range_m": c.num("lidar.max_range_m", lo=0.0, lo_open=True),
+        "range_noise_std_m": c.num("lidar.range_noise_std_m", lo=0.0, hi=10.0),
+    }
+    if out["elevation_min_deg"] > out["elevation_max_deg"]:
+        raise c.fail("lidar.elevation_min_deg", "must be <= lidar.elevation_max_deg")
+    if out["max_range_m"] <= out["min_range_m"]:
+        raise c.fail("lidar.max_range_m", "must be greater than lidar.min_range_m")
+    return out
+
+
+def _check_effects(c: _Checker) -> dict[str, Any]:
+    return {
+        "noise_std_dn": c.num("effects.noise_std_dn", lo=0.0, hi=128.0),
+        "exposure_change_start_s": c.num("effects.exposure_change_start_s", lo=0.0),
+        "exposure_change_duration_s": c.num("effects.exposure_change_duration_s", lo=0.0),
+        "exposure_change_gain": c.num("effects.exposure_change_gain", lo=0.0, lo_open=True, hi=100.0),
+        "motion_blur_exposure_s": c.num("effects.motion_blur_exposure_s", lo=0.0, hi=1.0),
+        "motion_blur_subframes": c.integer("effects.motion_blur_subframes", lo=1, hi=256),
+        "vignetting_strength": c.num("effects.vignetting_strength", lo=0.0, hi=1.0),
+    }
+
+
+def _check_world(c: _Checker) -> dict[str, Any]:
+    kind = c.get("world.type")
+    if kind == "urban":
+        out: dict[str, Any] = {"type": "urban"}
+        for key in ("road_width_m", "sidewalk_width_m"):
+            out[key] = c.num(f"world.{key}", lo=0.5, hi=100.0)
+        out["curb_height_m"] = c.num("world.curb_height_m", lo=0.0, hi=1.0)
+        out["building_setback_m"] = c.range_pair("world.building_setback_m")
+        for key in ("building_width_m", "building_depth_m", "building_height_m"):
+            out[key] = c.range_pair(f"world.{key}", lo=0.5)
+        out["building_gap_m"] = c.range_pair("world.building_gap_m")
+        out["car_probability"] = c.num("world.car_probability", lo=0.0, hi=1.0)
+        out["car_gap_m"] = c.range_pair("world.car_gap_m")
+        out["pole_spacing_m"] = c.num("world.pole_spacing_m", lo=1.0)
+        out["ground_margin_m"] = c.num("world.ground_margin_m", lo=0.0)
+    else:
+        out = {"type": "indoor", "room_size_m": c.vec("world.room_size_m", 3, lo=1.0, hi=200.0)}
+        for key in ("n_tables", "n_shelves", "n_boxes", "n_posters"):
+            out[key] = c.integer(f"world.{key}", lo=0, hi=200)
+        out["furniture_clearance_m"] = c.num("world.furniture_clearance_m", lo=0.0)
+    out["texture_contrast"] = c.num("world.texture_contrast", lo=0.0, lo_open=True, hi=2.0)
+    return out
+
+
+def _check_trajectory(c: _Checker) -> dict[str, Any]:
+    kind = c.get("trajectory.type")
+    if kind == "handheld":
+        return {
+            "type": "handheld",
+            "duration_s": c.num("trajectory.duration_s", lo=0.0, lo_open=True),
+            "center_m": c.vec("trajectory.center_m", 3),
+            "position_amplitude_m": c.vec("trajectory.position_amplitude_m", 3, lo=0.0),
+            "position_period_s": c.vec("trajectory.position_period_s", 3, lo=0.1),
+            "rotation_amplitude_deg": c.vec("trajectory.rotation_amplitude_deg", 3, lo=0.0, hi=180.0),
+            "rotation_period_s": c.vec("trajectory.rotation_period_s", 3, lo=0.1),
+            "yaw_offset_deg": c.num("trajectory.yaw_offset_deg", lo=-360.0, hi=360.0),
+            "harmonics": c.integer("trajectory.harmonics", lo=1, hi=8),
+        }
+    wps = c.get("trajectory.waypoints_m")
+    if not isinstance(wps, list) or len(wps) < 2:
+        raise c.fail("trajectory.waypoints_m", f"expected a list of at least 2 [x, y] points, got {wps!r}")
+    waypoints = [c.vec(f"trajectory.waypoints_m[{i}]", 2, value=p) for i, p in enumerate(wps)]
+    for i in range(1, len(waypoints)):
+        if math.dist(waypoints[i], waypoints[i - 1]) < 1.0:
+            raise c.fail(f"trajectory.waypoints_m[{i}]", "closer than 1 m to the previous waypoint")
+    profile = c.get("trajectory.speed_profile")
+    if not profile:
+        raise c.fail("trajectory.speed_profile", "expected at least one {from_m, speed_mps} entry")
+    speeds = []
+    for i in range(len(profile)):
+        key = f"trajectory.speed_profile[{i}]"
+        item = {
+            "from_m": c.num(f"{key}.from_m", lo=0.0),
+            "speed_mps": c.num(f"{key}.speed_mps", lo=0.0, lo_open=True, hi=60.0),
+        }
+        if i == 0 and item["from_m"] != 0.0:
+            raise c.fail(f"{key}.from_m", "the first speed must start at 0 m")
+        if i > 0 and item["from_m"] <= speeds[-1]["from_m"]:
+            raise c.fail(f"{key}.from_m", "must be greater than the previous entry's from_m")
+        speeds.append(item)
+    stops = []
+    for i in range(len(c.get("trajectory.stops"))):
+        key = f"trajectory.stops[{i}]"
+        item = {
+            "at_m": c.num(f"{key}.at_m", lo=0.0, lo_open=True),
+            "duration_s": c.num(f"{key}.duration_s", lo=0.0, lo_open=True),
+        }
+        if stops and item["at_m"] <= stops[-1]["at_m"]:
+            raise c.fail(f"{key}.at_m", "must be greater than the previous stop's at_m")
+        stops.append(item)
+    return {
+        "type": "vehicle",
+        "waypoints_m": waypoints,
+        "corner_radius_m": c.num("trajectory.corner_radius_m", lo=0.0),
+        "speed_profile": speeds,
+        "stops": stops,
+        "accel_mps2": c.num("trajectory.accel_mps2", lo=0.05, hi=20.0),
+        "pitch_per_accel_deg": c.num("trajectory.pitch_per_accel_deg", lo=-5.0, hi=5.0),
+    }
+
+
+def _validate(doc: Mapping[str, Any], source: str) -> dict[str, Any]:
+    c = _Checker(source, doc)
+    out: dict[str, Any] = {
+        "name": c.string("name"),
+        "seed": c.integer("seed", lo=0, hi=2**32 - 1),
+        "frames": doc["frames"],
+        "rate_hz": c.num("rate_hz", lo=0.0, lo_open=True, hi=10000.0),
+    }
+    if out["frames"] != "auto":
+        out["frames"] = c.integer("frames", lo=1, hi=10**7)
+    out["rig"] = _check_rig(c)
+    out["lidar"] = _check_lidar(c)
+    out["effects"] = _check_effects(c)
+    out["world"] = _check_world(c)
+    out["trajectory"] = _check_trajectory(c)
+    return out
+
+
+# --------------------------------------------------------------------------------------------------
+
+
+def resolve_document(
+    doc: Mapping[str, Any],
+    source: str,
+    overrides: Sequence[str] = (),
+    *,
+    frames: int | None = None,
+    seed: int | None = None,
+) -> dict[str, Any]:
+    """Defaults filled in, ``overrides`` applied and every key checked: the resolved document
+    (``frames`` still possibly ``"auto"``)."""
+    from vo.overrides import apply_overrides
+
+    doc = dict(doc)
+    if "base" in doc:
+        raise InputError(f"{source}: base: only allowed in a scene file")
+    world_type = _section_type(doc, "world", WORLD_DEFAULTS, "urban", source)
+    traj_type = _section_type(doc, "trajectory", TRAJECTORY_DEFAULTS, "vehicle", source)
+    full = _complete(doc, source, world_type, traj_type)
+    if overrides:
+        full = apply_overrides(full, overrides, source=source)
+        # A --set may change a section's type, which changes the keys that section may hold.
+        w2 = _section_type(full, "world", WORLD_DEFAULTS, world_type, source)
+        t2 = _section_type(full, "trajectory", TRAJECTORY_DEFAULTS, traj_type, source)
+        if (w2, t2) != (world_type, traj_type):
+            full = apply_overrides(_complete(doc, source, w2, t2), overrides, source=source)
+        full = _complete(full, source, w2, t2)  # re-checks the shape of list items changed by --set
+    if frames is not None:
+        full["frames"] = frames
+    if seed is not None:
+        full["seed"] = seed
+    return _validate(full, source)
+
+
+def scene_from_resolved(resolved: dict[str, Any], source: str) -> Scene:
+    """Build the typed ``Scene`` from a resolved document (``frames`` already an integer)."""
+    rig_d = resolved["rig"]
+    mount = rig_d["cam0_mount"]
+    rig = CameraRig(
+        width_px=rig_d["resolution_px"][0],
+        height_px=rig_d["resolution_px"][1],
+        fx_px=rig_d["fx_px"],
+        fy_px=rig_d["fy_px"],
+        cx_px=rig_d["cx_px"],
+        cy_px=rig_d["cy_px"],
+        baseline_m=rig_d["baseline_m"],
+        T_body_cam0=camera_mount_transform(mount["xyz_m"], mount["rpy_deg"]),
+        znear_m=rig_d["znear_m"],
+        zfar_m=rig_d["zfar_m"],
+    )
+    lid = resolved["lidar"]
+    lidar = None
+    if lid["enabled"]:
+        lidar = LidarSpec(
+            T_body_lidar=mount_transform(lid["mount"]["xyz_m"], lid["mount"]["rpy_deg"]),
+            **{k: v for k, v in lid.items() if k not in ("enabled", "mount")},
+        )
+    return Scene(
+        source=source,
+        name=resolved["name"],
+        seed=resolved["seed"],
+        frames=resolved["frames"],
+        rate_hz=resolved["rate_hz"],
+        rig=rig,
+        lidar=lidar,
+        effects=EffectsSpec(**resolved["effects"]),
+        world=copy.deepcopy(resolved["world"]),
+        trajectory=copy.deepcopy(resolved["trajectory"]),
+        resolved=resolved,
+    )
+
+
+def load_scene(
+    path: str | Path, overrides: Sequence[str] = (), *, frames: int | None = None, seed: int | None = None
+) -> Scene:
+    """Read, complete, override and validate a scene file; return the frozen ``Scene``.
+
+    ``frames: auto`` (the default) becomes the number of frames the trajectory lasts. ``frames`` and
+    ``seed`` (the command line's ``--frames``/``--seed``) replace the file's values when given.
+    Raises ``InputError`` "FILE: key: what is wrong" on any problem.
+    """
+    source = str(path)
+    doc = _load_with_bases(Path(path))
+    resolved = resolve_document(doc, source, overrides, frames=frames, seed=seed)
+    return finish_resolution(resolved, source)
+
+
+def finish_resolution(resolved: dict[str, Any], source: str) -> Scene:
+    """Turn ``frames: auto`` into a count, check the frames fit the trajectory, build the Scene."""
+    from synth.trajectory import build_trajectory_from_spec
+
+    traj = build_trajectory_from_spec(resolved["trajectory"], resolved["seed"], source)
+    rate = resolved["rate_hz"]
+    n_fit = int(math.floor(traj.duration_s * rate + 1e-9)) + 1
+    if resolved["frames"] == "auto":
+        resolved["frames"] = n_fit
+    elif resolved["frames"] > n_fit:
+        raise InputError(
+            f"{source}: frames: {resolved['frames']} frames at {rate:g} Hz last "
+            f"{(resolved['frames'] - 1) / rate:.1f} s, longer than the trajectory ({traj.duration_s:.1f} s, "
+            f"{n_fit} frames)"
+        )
+    return scene_from_resolved(resolved, source)
+
+
+def dump_resolved(scene: Scene) -> str:
+    """The YAML text of ``scene.resolved`` (what ``scene.yaml`` holds); ``load_scene`` of it gives
+    the same scene."""
+    import yaml
+
+    return yaml.safe_dump(scene.resolved, sort_keys=False, default_flow_style=None, width=100)
