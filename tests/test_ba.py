@@ -1,0 +1,238 @@
+"""Bundle adjustment and motion-only refinement on synthetic windows with known answers."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from vo.backend.ba import (
+    BAResult,
+    StereoCamera,
+    bundle_adjust,
+    refine_pose,
+    so3_exp_batch,
+    stereo_residuals,
+)
+from vo.backend.ba_synth import make_window, perturb_pose, pose_errors
+from vo.errors import InputError
+from vo.geometry import inv_T, so3_exp
+
+
+def _run(w, **kw):
+    return bundle_adjust(
+        w.T_w_c_init, w.fixed, w.points_w_init, w.obs_kf, w.obs_pt, w.obs_uv, w.obs_u_right, w.cam, **kw
+    )
+
+
+def _well_observed(w, min_obs=3):
+    """Landmarks with at least ``min_obs`` observations and no outlier among them."""
+    counts = np.bincount(w.obs_pt, minlength=len(w.points_w_true))
+    bad = np.bincount(w.obs_pt, weights=w.outlier, minlength=len(w.points_w_true)) > 0
+    return (counts >= min_obs) & ~bad
+
+
+def test_noise_free_window_converges_to_ground_truth():
+    w = make_window(np.random.default_rng(0), n_kf=6, n_points=300, noise_px=0.0, outlier_frac=0.0)
+    t0, r0 = pose_errors(w.T_w_c_init, w.T_w_c_true)
+    assert t0.max() > 0.02 and r0.max() > 1e-3  # the start is really perturbed
+    res = _run(w, max_iters=10)
+    assert isinstance(res, BAResult)
+    t_err, r_err = pose_errors(res.T_w_c, w.T_w_c_true)
+    assert t_err.max() < 1e-4
+    assert r_err.max() < 1e-5
+    assert np.abs(res.points_w - w.points_w_true).max() < 1e-4
+    assert res.inlier.all()
+    assert res.cost_final < 1e-6 * res.cost_initial
+    assert 1 <= res.iterations <= 10
+
+
+def test_fixed_keyframes_do_not_move():
+    w = make_window(np.random.default_rng(1), n_kf=5, n_points=200, noise_px=0.5, n_fixed=2)
+    res = _run(w)
+    np.testing.assert_array_equal(res.T_w_c[w.fixed], w.T_w_c_init[w.fixed])
+    assert not np.allclose(res.T_w_c[~w.fixed], w.T_w_c_init[~w.fixed])
+
+
+def test_outliers_are_flagged_and_do_not_pull_the_solution():
+    w = make_window(np.random.default_rng(2), n_kf=6, n_points=400, noise_px=0.0, outlier_frac=0.05)
+    assert w.outlier.sum() > 20
+    res = _run(w, max_iters=12)
+    assert not res.inlier[w.outlier].any()
+    # Inliers that share a landmark with an outlier of a 2-observation track may be undecidable;
+    # all others must pass.
+    good = _well_observed(w)[w.obs_pt] & ~w.outlier
+    assert res.inlier[good].all()
+    t_err, r_err = pose_errors(res.T_w_c, w.T_w_c_true)
+    assert t_err.max() < 1e-4
+    assert r_err.max() < 1e-5
+
+
+def test_noisy_window_with_outliers_is_accurate():
+    w = make_window(np.random.default_rng(3), n_kf=7, n_points=500, noise_px=0.5, outlier_frac=0.05)
+    res = _run(w)
+    t_err, r_err = pose_errors(res.T_w_c, w.T_w_c_true)
+    t0, _ = pose_errors(w.T_w_c_init, w.T_w_c_true)
+    assert t_err.max() < 0.01 < t0.max()
+    assert np.rad2deg(r_err.max()) < 0.05
+    assert res.cost_final < 0.2 * res.cost_initial
+    assert (~res.inlier[w.outlier]).mean() > 0.95
+    assert res.inlier[~w.outlier].mean() > 0.95
+
+
+def test_mono_observations_only():
+    # Two fixed keyframes fix the gauge including scale, so a left-only window is well posed.
+    w = make_window(
+        np.random.default_rng(4), n_kf=6, n_points=300, noise_px=0.0, outlier_frac=0.0, mono_frac=1.0
+    )
+    assert np.isnan(w.obs_u_right).all()
+    res = _run(w, max_iters=20)
+    t_err, r_err = pose_errors(res.T_w_c, w.T_w_c_true)
+    assert t_err.max() < 1e-4
+    assert r_err.max() < 1e-5
+    assert res.inlier.all()
+
+
+def test_point_behind_camera_is_handled():
+    w = make_window(np.random.default_rng(5), n_kf=5, n_points=200, noise_px=0.0, outlier_frac=0.0)
+    pts = w.points_w_init.copy()
+    j = 7
+    # put landmark j 5 m behind the first keyframe that sees it
+    k = w.obs_kf[np.flatnonzero(w.obs_pt == j)[0]]
+    pts[j] = w.T_w_c_true[k, :3, 3] - 5.0 * w.T_w_c_true[k, :3, 2]
+    res = bundle_adjust(
+        w.T_w_c_init, w.fixed, pts, w.obs_kf, w.obs_pt, w.obs_uv, w.obs_u_right, w.cam, max_iters=10
+    )
+    assert np.all(np.isfinite(res.points_w)) and np.all(np.isfinite(res.T_w_c))
+    assert not res.inlier[(w.obs_pt == j) & (w.obs_kf == k)].any()
+    t_err, _ = pose_errors(res.T_w_c, w.T_w_c_true)
+    assert t_err.max() < 1e-4
+
+
+def test_refine_pose_recovers_a_perturbed_pose_exactly():
+    w = make_window(np.random.default_rng(6), n_kf=3, n_points=300, noise_px=0.0, outlier_frac=0.0)
+    sel = w.obs_kf == 1
+    T_true = w.T_w_c_true[1]
+    T0 = perturb_pose(T_true, np.random.default_rng(7), 0.1, np.deg2rad(2.0))
+    pts = w.points_w_true[w.obs_pt[sel]]
+    T, inl = refine_pose(T0, pts, w.obs_uv[sel], w.obs_u_right[sel], w.cam)
+    t_err, r_err = pose_errors(T[None], T_true[None])
+    assert t_err[0] < 1e-6 and r_err[0] < 1e-7
+    assert inl.all()
+    # mono only (u_right None)
+    T, inl = refine_pose(T0, pts, w.obs_uv[sel], None, w.cam)
+    t_err, r_err = pose_errors(T[None], T_true[None])
+    assert t_err[0] < 1e-6 and r_err[0] < 1e-7
+
+
+def test_refine_pose_flags_outliers():
+    rng = np.random.default_rng(8)
+    w = make_window(rng, n_kf=3, n_points=400, noise_px=0.5, outlier_frac=0.1)
+    sel = w.obs_kf == 2
+    T_true = w.T_w_c_true[2]
+    T0 = perturb_pose(T_true, rng, 0.05, np.deg2rad(0.5))
+    T, inl = refine_pose(T0, w.points_w_true[w.obs_pt[sel]], w.obs_uv[sel], w.obs_u_right[sel], w.cam)
+    t_err, r_err = pose_errors(T[None], T_true[None])
+    assert t_err[0] < 0.01 and np.rad2deg(r_err[0]) < 0.05
+    out = w.outlier[sel]
+    assert out.sum() > 10
+    assert not inl[out].any()
+    assert inl[~out].mean() > 0.95
+
+
+def _numeric_jacobians(R, t, p, meas, stereo, cam, eps=1e-6):
+    """Central differences of the residual w.r.t. the left pose increment and the point."""
+    n = len(p)
+    Jp = np.zeros((n, 3, 6))
+    Jl = np.zeros((n, 3, 3))
+    for a in range(6):
+        d = np.zeros((n, 6))
+        d[:, a] = eps
+        res = []
+        for sgn in (1.0, -1.0):
+            dR = so3_exp_batch(sgn * d[:, 3:])
+            r, _ = stereo_residuals(
+                dR @ R, np.einsum("nij,nj->ni", dR, t) + sgn * d[:, :3], p, meas, stereo, cam
+            )
+            res.append(r)
+        Jp[:, :, a] = (res[0] - res[1]) / (2 * eps)
+    for a in range(3):
+        dp = np.zeros((n, 3))
+        dp[:, a] = eps
+        rp, _ = stereo_residuals(R, t, p + dp, meas, stereo, cam)
+        rm, _ = stereo_residuals(R, t, p - dp, meas, stereo, cam)
+        Jl[:, :, a] = (rp - rm) / (2 * eps)
+    return Jp, Jl
+
+
+def test_analytic_jacobians_match_finite_differences():
+    rng = np.random.default_rng(9)
+    cam = StereoCamera(fx=700.0, fy=690.0, cx=600.0, cy=180.0, baseline_m=0.5)
+    n = 50
+    R = so3_exp_batch(rng.normal(0, 0.3, (n, 3)))
+    t = rng.normal(0, 1.0, (n, 3))
+    p_c = np.column_stack([rng.uniform(-5, 5, n), rng.uniform(-2, 2, n), rng.uniform(2, 30, n)])
+    p_w = np.einsum("nji,nj->ni", R, p_c - t)  # R^T (p_c - t)
+    meas = rng.uniform(0, 600, (n, 3))
+    stereo = rng.random(n) < 0.6
+    r, valid, J_pose, J_point = stereo_residuals(R, t, p_w, meas, stereo, cam, True)
+    assert valid.all()
+    np.testing.assert_allclose(r[~stereo, 2], 0.0)
+    Jp_num, Jl_num = _numeric_jacobians(R, t, p_w, meas, stereo, cam)
+    np.testing.assert_allclose(J_pose, Jp_num, rtol=1e-5, atol=1e-5)
+    np.testing.assert_allclose(J_point, Jl_num, rtol=1e-5, atol=1e-5)
+
+
+def test_projection_model_matches_the_rig():
+    cam = StereoCamera(fx=700.0, fy=700.0, cx=600.0, cy=180.0, baseline_m=0.5)
+    # a point 10 m ahead on the optical axis of the left camera
+    uvr = cam.project(np.array([[0.0, 0.0, 10.0]]))[0]
+    np.testing.assert_allclose(uvr, [600.0, 180.0, 600.0 - 700.0 * 0.5 / 10.0])
+    # the right camera, at +b along x, sees the point x = b straight ahead
+    assert cam.project(np.array([[0.5, 0.0, 10.0]]))[0, 2] == pytest.approx(600.0)
+
+
+def test_camera_frame_convention_T_w_c():
+    """A pose given as camera -> world: a landmark straight ahead of the camera projects to (cx, cy)."""
+    cam = StereoCamera(fx=700.0, fy=700.0, cx=600.0, cy=180.0, baseline_m=0.5)
+    T_w_c = np.eye(4)
+    T_w_c[:3, :3] = so3_exp([0.0, 0.5, 0.0])
+    T_w_c[:3, 3] = [3.0, -1.0, 2.0]
+    p_w = (T_w_c @ np.array([0.0, 0.0, 8.0, 1.0]))[:3]
+    T, inl = refine_pose(
+        T_w_c, p_w[None].repeat(1, 0), np.array([[600.0, 180.0]]), np.array([600.0 - 350.0 / 8.0]), cam
+    )
+    assert inl[0]
+    T_c_w = inv_T(T_w_c)
+    assert np.allclose(T_c_w[:3, :3] @ p_w + T_c_w[:3, 3], [0.0, 0.0, 8.0])
+
+
+@pytest.mark.parametrize(
+    "change, match",
+    [
+        ({"fixed": np.zeros(4, dtype=bool)}, "fixed"),
+        ({"obs_pt": np.full(10, 99)}, "obs_pt"),
+        ({"obs_uv": np.full((10, 2), np.nan)}, "obs_uv"),
+        ({"obs_kf": np.zeros(9, dtype=int)}, "obs_kf"),
+        ({"huber_px": -1.0}, "huber_px"),
+        ({"backend": "magic"}, "backend"),
+    ],
+)
+def test_bad_input_is_rejected(change, match):
+    args = dict(
+        T_w_c=np.tile(np.eye(4), (4, 1, 1)),
+        fixed=np.array([True, False, False, False]),
+        points_w=np.ones((5, 3)),
+        obs_kf=np.arange(10) % 4,
+        obs_pt=np.arange(10) % 5,
+        obs_uv=np.zeros((10, 2)),
+        obs_u_right=np.full(10, np.nan),
+        cam=StereoCamera(fx=700.0, fy=700.0, cx=600.0, cy=180.0, baseline_m=0.5),
+    )
+    args.update(change)
+    with pytest.raises(InputError, match=match):
+        bundle_adjust(**args)
+
+
+def test_camera_validation():
+    with pytest.raises(InputError, match="baseline_m"):
+        StereoCamera(fx=700.0, fy=700.0, cx=600.0, cy=180.0, baseline_m=0.0)

@@ -1,0 +1,712 @@
+"""Windowed stereo bundle adjustment and motion-only pose refinement.
+
+The error model (shared by every backend):
+
+* A landmark ``p_w`` seen from keyframe ``T_w_c`` is moved into the camera, ``p_c = T_c_w @ p_w``
+  (OpenCV axes: x right, y down, z forward), and projected into the left image and, for a stereo
+  observation, into the right image of the rectified pair, whose centre sits ``baseline_m`` along +x
+  of the left one::
+
+      u_l = fx * x / z + cx,   v_l = fy * y / z + cy,   u_r = fx * (x - b) / z + cx
+
+  A stereo observation has the residual ``(u_l, v_l, u_r) - measured`` (3 rows), a mono one
+  (``u_right`` NaN) only ``(u_l, v_l) - measured`` (2 rows).
+* Each observation's squared residual norm ``s = |r|^2`` (pixels^2) goes through a Huber kernel with
+  scale ``k = huber_px`` (Ceres ``HuberLoss``, g2o ``RobustKernelHuber``): ``rho(s) = s`` for
+  ``s <= k^2``, else ``2 k sqrt(s) - k^2``; the cost is ``0.5 * sum rho(s)``.
+* An observation whose point lies closer than ``MIN_DEPTH_M`` in front of the camera (or behind it)
+  has no defined projection: it contributes no gradient and a constant penalty
+  ``0.5 * rho(BEHIND_PENALTY_PX^2)``, so that a step which would move a point behind a camera that
+  sees it raises the cost and is rejected, and an observation that starts behind the camera neither
+  pulls nor blocks the solution. It is never an inlier.
+* After optimisation an observation is an inlier when it is in front of the camera and
+  ``s / sigma_px^2`` is below the 95 % quantile of chi-square with 3 (stereo) or 2 (mono) degrees of
+  freedom: 7.815 and 5.991, as ORB-SLAM does.
+
+Optimisation is in two rounds, as in ORB-SLAM's local BA: Levenberg-Marquardt on every observation
+with the Huber kernel; then the observations that fail the chi-square test are dropped and LM goes
+on with the rest (Huber still on), so that gross outliers do not keep their bounded but non-zero pull.
+
+The default backend (``"schur"``) is a Levenberg-Marquardt written here in numpy: analytic,
+vectorised Jacobians; the 3x3 landmark blocks of the normal equations are eliminated (Schur
+complement), leaving a dense 6k x 6k system in the free poses. ``docs/optimiser.md`` gives the
+measurements (``benchmarks/bench_ba.py``) that made it the default over ``scipy`` (sparse
+``least_squares``) and ``gtsam`` (``LevenbergMarquardtOptimizer`` on stereo factors), which stay
+selectable through ``backend=``.
+
+Pose increments are ``delta = (rho, phi)`` applied on the left of ``T_c_w``:
+``R_c_w <- Exp(phi) R_c_w``, ``t_c_w <- Exp(phi) t_c_w + rho``, so that
+``d p_c / d delta = [I, -[p_c]_x]``.
+"""
+
+from __future__ import annotations
+
+import logging
+from dataclasses import dataclass
+
+import numpy as np
+
+from vo.errors import InputError
+from vo.geometry import inv_T
+
+log = logging.getLogger(__name__)
+
+MIN_DEPTH_M = 1e-3
+"""Observations of points nearer than this in front of the camera (or behind it) are invalid."""
+
+BEHIND_PENALTY_PX = 100.0
+"""Residual norm (px) whose Huber cost an invalid (behind-camera) observation is charged."""
+
+CHI2_95_MONO = 5.991
+CHI2_95_STEREO = 7.815
+
+FUNCTION_TOLERANCE = 1e-6
+"""LM stops when an accepted step lowers the cost by less than this fraction (Ceres' default)."""
+
+INITIAL_DAMPING = 1e-4
+"""Initial LM damping, relative to the diagonal of J^T J: the initial guess is close (tracking)."""
+
+BACKENDS = ("schur", "scipy", "gtsam")
+
+
+@dataclass(frozen=True)
+class StereoCamera:
+    """Rectified stereo pair: pinhole intrinsics of the left camera (px) and the baseline (m).
+
+    The right camera is at ``+baseline_m`` along x of the left one (KITTI: ``P1[0, 3] = -fx * b``).
+    """
+
+    fx: float
+    fy: float
+    cx: float
+    cy: float
+    baseline_m: float
+
+    def __post_init__(self) -> None:
+        for name in ("fx", "fy", "cx", "cy", "baseline_m"):
+            if not np.isfinite(getattr(self, name)):
+                raise InputError(f"StereoCamera.{name} must be finite, got {getattr(self, name)!r}")
+        if self.fx <= 0 or self.fy <= 0:
+            raise InputError(f"StereoCamera focal lengths must be positive, got fx={self.fx}, fy={self.fy}")
+        if self.baseline_m <= 0:
+            raise InputError(f"StereoCamera.baseline_m must be positive, got {self.baseline_m}")
+
+    def project(self, points_c: np.ndarray) -> np.ndarray:
+        """(n, 3) points in the left camera frame -> (n, 3) columns ``u_l, v_l, u_r`` in pixels."""
+        p = np.asarray(points_c, dtype=float).reshape(-1, 3)
+        iz = 1.0 / p[:, 2]
+        u = self.fx * p[:, 0] * iz + self.cx
+        v = self.fy * p[:, 1] * iz + self.cy
+        return np.stack([u, v, u - self.fx * self.baseline_m * iz], axis=1)
+
+
+@dataclass(frozen=True)
+class BAResult:
+    """Outcome of :func:`bundle_adjust`.
+
+    T_w_c : (k, 4, 4) optimised keyframe poses (fixed ones returned unchanged).
+    points_w : (m, 3) optimised landmarks.
+    inlier : (o,) bool, per observation, chi-square test at the solution (see module docstring).
+    cost_initial, cost_final : the robust cost ``0.5 * sum rho(|r|^2)`` over all observations,
+        at the input and at the output.
+    iterations : Levenberg-Marquardt iterations done (accepted and rejected steps, both rounds).
+    """
+
+    T_w_c: np.ndarray
+    points_w: np.ndarray
+    inlier: np.ndarray
+    cost_initial: float
+    cost_final: float
+    iterations: int
+
+
+# ----------------------------------------------------------------------------------------------
+# Error model, shared by every backend
+# ----------------------------------------------------------------------------------------------
+
+
+def huber_rho(s: np.ndarray, k: float) -> np.ndarray:
+    """Huber kernel on a squared norm ``s``: ``s`` for ``s <= k^2``, else ``2 k sqrt(s) - k^2``."""
+    s = np.asarray(s, dtype=float)
+    return np.where(s <= k * k, s, 2.0 * k * np.sqrt(np.maximum(s, k * k)) - k * k)
+
+
+def huber_weight(s: np.ndarray, k: float) -> np.ndarray:
+    """IRLS weight ``rho'(s)``: 1 inside the kernel, ``k / sqrt(s)`` outside."""
+    s = np.asarray(s, dtype=float)
+    return np.where(s <= k * k, 1.0, k / np.sqrt(np.maximum(s, k * k)))
+
+
+def project_residuals(
+    p_c: np.ndarray, meas: np.ndarray, stereo: np.ndarray, cam: StereoCamera, jacobian: bool
+):
+    """Residuals of points ``p_c`` (o, 3) in their observing camera against ``meas`` (o, 3).
+
+    Returns ``r`` (o, 3) (third column 0 where not ``stereo``), ``valid`` (o,) bool (depth at least
+    MIN_DEPTH_M) and, with ``jacobian``, ``J_proj`` (o, 3, 3) = d r / d p_c, or None. Rows of invalid
+    observations are zero.
+    """
+    z = p_c[:, 2]
+    valid = z >= MIN_DEPTH_M
+    iz = 1.0 / np.where(valid, z, 1.0)
+    x_iz = p_c[:, 0] * iz
+    y_iz = p_c[:, 1] * iz
+    fx, fy = cam.fx, cam.fy
+    fb_iz = fx * cam.baseline_m * iz
+    r = np.empty_like(p_c)
+    r[:, 0] = fx * x_iz + cam.cx - meas[:, 0]
+    r[:, 1] = fy * y_iz + cam.cy - meas[:, 1]
+    r[:, 2] = np.where(stereo, r[:, 0] + meas[:, 0] - fb_iz - meas[:, 2], 0.0)
+    r[~valid] = 0.0
+    if not jacobian:
+        return r, valid, None
+    J = np.zeros((len(z), 3, 3))
+    fx_iz = fx * iz
+    J[:, 0, 0] = fx_iz
+    J[:, 0, 2] = -fx_iz * x_iz
+    J[:, 1, 1] = fy * iz
+    J[:, 1, 2] = -fy * iz * y_iz
+    st = stereo & valid
+    J[:, 2, 0] = np.where(st, fx_iz, 0.0)
+    J[:, 2, 2] = np.where(st, -fx_iz * x_iz + fb_iz * iz, 0.0)
+    J[~valid] = 0.0
+    return r, valid, J
+
+
+def pose_jacobian(p_c: np.ndarray, J_proj: np.ndarray) -> np.ndarray:
+    """(o, 3, 6) Jacobian w.r.t. the left increment ``(rho, phi)`` of ``T_c_w``: ``J_proj [I, -[p_c]_x]``."""
+    J_pose = np.empty((len(p_c), J_proj.shape[1], 6))
+    J_pose[:, :, :3] = J_proj
+    # a^T (-[p]_x) = (p x a)^T for each row a of J_proj
+    J_pose[:, :, 3:] = np.cross(p_c[:, None, :], J_proj)
+    return J_pose
+
+
+def stereo_residuals(
+    R_c_w: np.ndarray,
+    t_c_w: np.ndarray,
+    points_w: np.ndarray,
+    meas: np.ndarray,
+    stereo: np.ndarray,
+    cam: StereoCamera,
+    jacobians: bool = False,
+):
+    """Residuals of observations, one row each, and optionally their analytic Jacobians.
+
+    R_c_w : (o, 3, 3), t_c_w : (o, 3): the pose of the observing camera, per observation.
+    points_w : (o, 3) the observed landmark, per observation.
+    meas : (o, 3) measured ``u_l, v_l, u_r`` (``u_r`` ignored where ``stereo`` is False).
+    stereo : (o,) bool.
+
+    Returns ``r`` (o, 3) (third column 0 for mono), ``valid`` (o,) bool (depth >= MIN_DEPTH_M) and,
+    with ``jacobians``, ``J_pose`` (o, 3, 6) w.r.t. the left increment ``(rho, phi)`` of ``T_c_w`` and
+    ``J_point`` (o, 3, 3) w.r.t. ``p_w``. Rows of invalid observations are zero.
+    """
+    p_c = np.einsum("oij,oj->oi", R_c_w, points_w) + t_c_w
+    r, valid, J_proj = project_residuals(p_c, meas, stereo, cam, jacobians)
+    if not jacobians:
+        return r, valid
+    return r, valid, pose_jacobian(p_c, J_proj), J_proj @ R_c_w
+
+
+def _observation_cost(r: np.ndarray, valid: np.ndarray, k: float, use: np.ndarray | None = None) -> float:
+    s = np.einsum("oi,oi->o", r, r)
+    rho = np.where(valid, huber_rho(s, k), huber_rho(BEHIND_PENALTY_PX**2, k))
+    if use is not None:
+        rho = rho[use]
+    return 0.5 * float(rho.sum())
+
+
+def chi2_inliers(r: np.ndarray, valid: np.ndarray, stereo: np.ndarray, sigma_px: float) -> np.ndarray:
+    """Chi-square (95 %) test of residual rows ``r`` (o, 3) with noise ``sigma_px`` per coordinate."""
+    s = np.einsum("oi,oi->o", r, r) / (sigma_px * sigma_px)
+    return valid & (s <= np.where(stereo, CHI2_95_STEREO, CHI2_95_MONO))
+
+
+def so3_exp_batch(phi: np.ndarray) -> np.ndarray:
+    """Rotation matrices (n, 3, 3) of rotation vectors (n, 3), Rodrigues' formula."""
+    phi = np.asarray(phi, dtype=float).reshape(-1, 3)
+    theta2 = np.einsum("ni,ni->n", phi, phi)
+    theta = np.sqrt(theta2)
+    small = theta < 1e-6
+    ts = np.where(small, 1.0, theta)
+    a = np.where(small, 1.0 - theta2 / 6.0, np.sin(ts) / ts)
+    b = np.where(small, 0.5 - theta2 / 24.0, (1.0 - np.cos(ts)) / (ts * ts))
+    K = np.zeros((len(phi), 3, 3))
+    K[:, 0, 1], K[:, 0, 2], K[:, 1, 2] = -phi[:, 2], phi[:, 1], -phi[:, 0]
+    K[:, 1, 0], K[:, 2, 0], K[:, 2, 1] = phi[:, 2], -phi[:, 1], phi[:, 0]
+    return np.eye(3) + a[:, None, None] * K + b[:, None, None] * (K @ K)
+
+
+def _apply_pose_increment(R: np.ndarray, t: np.ndarray, delta: np.ndarray):
+    """``T_c_w <- Exp(delta) T_c_w`` with the decoupled increment ``(rho, phi)``; stacks (n, ...)."""
+    dR = so3_exp_batch(delta[:, 3:])
+    return dR @ R, np.einsum("nij,nj->ni", dR, t) + delta[:, :3]
+
+
+def _inv_sym3(A: np.ndarray) -> np.ndarray:
+    """Inverses of a stack (n, 3, 3) of symmetric positive-definite matrices (cofactor formula)."""
+    a, b, c = A[:, 0, 0], A[:, 0, 1], A[:, 0, 2]
+    d, e, f = A[:, 1, 1], A[:, 1, 2], A[:, 2, 2]
+    c00 = d * f - e * e
+    c01 = c * e - b * f
+    c02 = b * e - c * d
+    c11 = a * f - c * c
+    c12 = b * c - a * e
+    c22 = a * d - b * b
+    det = a * c00 + b * c01 + c * c02
+    inv_det = 1.0 / det
+    out = np.empty_like(A)
+    out[:, 0, 0] = c00 * inv_det
+    out[:, 0, 1] = out[:, 1, 0] = c01 * inv_det
+    out[:, 0, 2] = out[:, 2, 0] = c02 * inv_det
+    out[:, 1, 1] = c11 * inv_det
+    out[:, 1, 2] = out[:, 2, 1] = c12 * inv_det
+    out[:, 2, 2] = c22 * inv_det
+    return out
+
+
+# ----------------------------------------------------------------------------------------------
+# Input checks
+# ----------------------------------------------------------------------------------------------
+
+
+def _as_array(name: str, a, shape_tail: tuple, dtype=float, finite: bool = True) -> np.ndarray:
+    try:
+        arr = np.asarray(a, dtype=dtype)
+    except (TypeError, ValueError) as e:
+        raise InputError(f"bundle adjustment: {name} is not a numeric array ({e})") from None
+    if arr.ndim != 1 + len(shape_tail) or tuple(arr.shape[1:]) != shape_tail:
+        want = "(n" + "".join(f", {d}" for d in shape_tail) + ")"
+        raise InputError(f"bundle adjustment: {name} must have shape {want}, got {arr.shape}")
+    if finite and not np.all(np.isfinite(arr)):
+        raise InputError(f"bundle adjustment: {name} holds non-finite values")
+    return arr
+
+
+def _check_index(name: str, a, n_obs: int, upper: int, what: str) -> np.ndarray:
+    arr = np.asarray(a)
+    if arr.shape != (n_obs,) or (arr.size and not np.issubdtype(arr.dtype, np.integer)):
+        raise InputError(
+            f"bundle adjustment: {name} must be ({n_obs},) integers, got {arr.shape} {arr.dtype}"
+        )
+    arr = arr.astype(np.intp)
+    if arr.size and (arr.min() < 0 or arr.max() >= upper):
+        raise InputError(f"bundle adjustment: {name} holds indices outside 0..{upper - 1} ({what})")
+    return arr
+
+
+def _check_positive(name: str, value: float) -> float:
+    value = float(value)
+    if not (np.isfinite(value) and value > 0):
+        raise InputError(f"bundle adjustment: {name} must be a positive number, got {value!r}")
+    return value
+
+
+# ----------------------------------------------------------------------------------------------
+# Schur-complement Levenberg-Marquardt (default backend)
+# ----------------------------------------------------------------------------------------------
+
+
+class _WindowProblem:
+    """The fixed structure of one BA problem, observations sorted by keyframe.
+
+    Per-keyframe work (transforming points, Hessian blocks of the poses) runs on contiguous slices
+    as small matrix products; per-landmark sums are sparse (m x o) products; the pose-landmark
+    blocks W live in a dense (6 n_free) x (3 m) matrix, which with <= 10 free poses is small.
+    """
+
+    def __init__(self, n_kf, fixed, n_pt, obs_kf, obs_pt, meas, stereo, cam, huber_px):
+        import scipy.sparse as sp
+
+        order = np.argsort(obs_kf, kind="stable")
+        self.cam = cam
+        self.k = huber_px
+        self.obs_kf = obs_kf[order]
+        self.obs_pt = obs_pt[order]
+        self.meas = meas[order]
+        self.stereo = stereo[order]
+        self.order = order
+        self.n_kf = n_kf
+        self.n_pt = n_pt
+        n_obs = len(order)
+        bounds = np.searchsorted(self.obs_kf, np.arange(n_kf + 1))
+        self.slices = [slice(int(bounds[i]), int(bounds[i + 1])) for i in range(n_kf)]
+        self.free = np.flatnonzero(~fixed)
+        self.n_free = len(self.free)
+        free_of_kf = np.full(n_kf, -1, dtype=np.intp)
+        free_of_kf[self.free] = np.arange(self.n_free)
+        obs_free = free_of_kf[self.obs_kf]
+        self.of = np.flatnonzero(obs_free >= 0)  # observations from free keyframes
+        self.of_pose = obs_free[self.of]
+        self.of_pt = self.obs_pt[self.of]
+        self.S_pt = sp.csr_matrix((np.ones(n_obs), (self.obs_pt, np.arange(n_obs))), shape=(n_pt, n_obs))
+        pair = self.of_pose * n_pt + self.of_pt
+        self.duplicate_pairs = len(np.unique(pair)) != len(pair)
+
+    def transform(self, R_cw, t_cw, pts):
+        pts_o = pts[self.obs_pt]
+        p_c = np.empty_like(pts_o)
+        for k, sl in enumerate(self.slices):
+            if sl.stop > sl.start:
+                p_c[sl] = pts_o[sl] @ R_cw[k].T + t_cw[k]
+        return p_c
+
+    def cost(self, R_cw, t_cw, pts, use):
+        r, valid, _ = project_residuals(
+            self.transform(R_cw, t_cw, pts), self.meas, self.stereo, self.cam, False
+        )
+        return _observation_cost(r, valid, self.k, use)
+
+    def _scatter_W(self, blocks):
+        """Dense (6 n_free, 3 m) matrix of per-observation (6, 3) blocks at (pose, landmark)."""
+        W = np.zeros((self.n_free, 6, self.n_pt, 3))
+        if self.duplicate_pairs:
+            np.add.at(W, (self.of_pose, slice(None), self.of_pt, slice(None)), blocks)
+        else:
+            W[self.of_pose, :, self.of_pt, :] = blocks
+        return W.reshape(6 * self.n_free, 3 * self.n_pt)
+
+
+def _lm_window(prob: _WindowProblem, R_cw, t_cw, pts, use, max_iters, lam):
+    """Levenberg-Marquardt on the observations ``use`` (in the problem's order).
+
+    Returns the new state, the iterations done and the final damping.
+    """
+    nf, m = prob.n_free, prob.n_pt
+    of = prob.of
+    iters = 0
+    nu = 2.0
+    cost = prob.cost(R_cw, t_cw, pts, use)
+    while iters < max_iters:
+        p_c = prob.transform(R_cw, t_cw, pts)
+        r, valid, J_proj = project_residuals(p_c, prob.meas, prob.stereo, prob.cam, True)
+        w = huber_weight(np.einsum("oi,oi->o", r, r), prob.k) * (use & valid)
+        sw = np.sqrt(w)
+        Jw = J_proj * sw[:, None, None]
+        rw = r * sw[:, None]
+        # landmark Jacobian J_proj R_c_w, per keyframe slice
+        Jl = np.empty_like(Jw)
+        for k, sl in enumerate(prob.slices):
+            if sl.stop > sl.start:
+                Jl[sl] = Jw[sl] @ R_cw[k]
+        JlT = Jl.transpose(0, 2, 1)
+        Hll = (prob.S_pt @ (JlT @ Jl).reshape(-1, 9)).reshape(m, 3, 3)
+        gl = prob.S_pt @ (JlT @ rw[:, :, None])[:, :, 0]
+        Jp = pose_jacobian(p_c, Jw)
+        Hpp = np.zeros((nf, 6, 6))
+        gp = np.zeros((nf, 6))
+        for i, k in enumerate(prob.free):
+            sl = prob.slices[k]
+            Jk = Jp[sl].reshape(-1, 6)
+            Hpp[i] = Jk.T @ Jk
+            gp[i] = Jk.T @ rw[sl].reshape(-1)
+        B = Jp[of].transpose(0, 2, 1) @ Jl[of]  # (o_free, 6, 3) pose-landmark blocks
+        if max(np.abs(gl).max(initial=0.0), np.abs(gp).max(initial=0.0)) < 1e-12:
+            break
+        Wm = prob._scatter_W(B) if nf else None
+        dpp = np.clip(np.einsum("nii->ni", Hpp), 1e-6, 1e32)
+        dll = np.clip(np.einsum("mii->mi", Hll), 1e-6, 1e32)
+        while iters < max_iters:
+            iters += 1
+            Hll_d = Hll.copy()
+            Hll_d[:, [0, 1, 2], [0, 1, 2]] += lam * dll
+            Hll_inv = _inv_sym3(Hll_d)
+            if nf:
+                # Schur complement on the free poses: S = Hpp - W Hll^-1 W^T, b = gp - W Hll^-1 gl.
+                Ym = prob._scatter_W(B @ Hll_inv[prob.of_pt])
+                S = -(Ym @ Wm.T)
+                Hd = Hpp.copy()
+                Hd[:, np.arange(6), np.arange(6)] += lam * dpp
+                for i in range(nf):
+                    S[6 * i : 6 * i + 6, 6 * i : 6 * i + 6] += Hd[i]
+                b = gp.reshape(-1) - Ym @ gl.reshape(-1)
+                try:
+                    dp = -np.linalg.solve(S, b)
+                except np.linalg.LinAlgError:
+                    dp = -np.linalg.lstsq(S, b, rcond=None)[0]
+                # back-substitution: dl_j = -Hll_j^-1 (gl_j + sum_k W_kj^T dp_k)
+                Wt_dp = (Wm.T @ dp).reshape(m, 3)
+                dp = dp.reshape(nf, 6)
+            else:
+                dp = np.zeros((0, 6))
+                Wt_dp = 0.0
+            dl = -(Hll_inv @ (gl + Wt_dp)[:, :, None])[:, :, 0]
+            if not (np.all(np.isfinite(dp)) and np.all(np.isfinite(dl))):
+                lam *= nu
+                nu *= 2.0
+                continue
+            R_new, t_new = R_cw.copy(), t_cw.copy()
+            if nf:
+                R_new[prob.free], t_new[prob.free] = _apply_pose_increment(
+                    R_cw[prob.free], t_cw[prob.free], dp
+                )
+            pts_new = pts + dl
+            cost_new = prob.cost(R_new, t_new, pts_new, use)
+            # decrease predicted by the damped quadratic model: 0.5 (-g.d + lam d^T D d)
+            pred = 0.5 * (
+                -(gp * dp).sum() - (gl * dl).sum() + lam * ((dpp * dp * dp).sum() + (dll * dl * dl).sum())
+            )
+            gain = (cost - cost_new) / pred if pred > 0 else -1.0
+            if gain > 0:
+                rel = (cost - cost_new) / max(cost, 1e-300)
+                R_cw, t_cw, pts, cost = R_new, t_new, pts_new, cost_new
+                lam *= max(1.0 / 3.0, 1.0 - (2.0 * gain - 1.0) ** 3)
+                nu = 2.0
+                if rel < FUNCTION_TOLERANCE:
+                    return R_cw, t_cw, pts, iters, lam
+                break
+            lam *= nu
+            nu *= 2.0
+            if lam > 1e16:
+                return R_cw, t_cw, pts, iters, lam
+    return R_cw, t_cw, pts, iters, lam
+
+
+def _split_iters(max_iters: int) -> tuple[int, int]:
+    """Iteration budget of the two rounds (all observations; outliers removed)."""
+    first = max(1, (2 * max_iters + 2) // 3)
+    return first, max_iters - first
+
+
+def _bundle_adjust_schur(
+    R_cw, t_cw, pts, fixed, obs_kf, obs_pt, meas, stereo, cam, huber_px, sigma_px, max_iters
+):
+    prob = _WindowProblem(len(R_cw), fixed, len(pts), obs_kf, obs_pt, meas, stereo, cam, huber_px)
+    r, valid, _ = project_residuals(prob.transform(R_cw, t_cw, pts), prob.meas, prob.stereo, cam, False)
+    use = valid
+    it1, _ = _split_iters(max_iters)
+    R_cw, t_cw, pts, n1, lam = _lm_window(prob, R_cw, t_cw, pts, use, it1, INITIAL_DAMPING)
+    r, valid, _ = project_residuals(prob.transform(R_cw, t_cw, pts), prob.meas, prob.stereo, cam, False)
+    inl = chi2_inliers(r, valid, prob.stereo, sigma_px)
+    n2 = 0
+    if max_iters - n1 > 0 and np.any(use & ~inl):
+        R_cw, t_cw, pts, n2, _ = _lm_window(prob, R_cw, t_cw, pts, inl, max_iters - n1, lam)
+    return R_cw, t_cw, pts, n1 + n2
+
+
+# ----------------------------------------------------------------------------------------------
+# Public API
+# ----------------------------------------------------------------------------------------------
+
+
+def bundle_adjust(
+    T_w_c: np.ndarray,
+    fixed: np.ndarray,
+    points_w: np.ndarray,
+    obs_kf: np.ndarray,
+    obs_pt: np.ndarray,
+    obs_uv: np.ndarray,
+    obs_u_right: np.ndarray,
+    cam: StereoCamera,
+    huber_px: float = 1.0,
+    max_iters: int = 10,
+    *,
+    sigma_px: float = 1.0,
+    backend: str = "schur",
+) -> BAResult:
+    """Jointly refine keyframe poses and landmarks by minimising the robust stereo reprojection error.
+
+    Parameters
+    ----------
+    T_w_c : (k, 4, 4) keyframe poses, camera -> world.
+    fixed : (k,) bool, keyframes held constant (at least one: it fixes the gauge).
+    points_w : (m, 3) landmarks in the world frame.
+    obs_kf, obs_pt : (o,) int, keyframe and landmark index of each observation.
+    obs_uv : (o, 2) measured left-image pixel.
+    obs_u_right : (o,) measured right-image u, NaN for a mono (left-only) observation.
+    cam : the rectified stereo pair.
+    huber_px : Huber kernel scale on the observation's residual norm, pixels.
+    max_iters : Levenberg-Marquardt iteration budget over both rounds.
+    sigma_px : per-coordinate noise used by the chi-square inlier test.
+    backend : "schur" (default), "scipy" or "gtsam"; see docs/optimiser.md.
+
+    Landmarks without observations are returned unchanged. Raises InputError on malformed input.
+    """
+    T_w_c = np.asarray(T_w_c, dtype=float)
+    if T_w_c.ndim != 3 or T_w_c.shape[1:] != (4, 4) or not np.all(np.isfinite(T_w_c)):
+        raise InputError(f"bundle adjustment: T_w_c must be finite (k, 4, 4), got shape {T_w_c.shape}")
+    n_kf = len(T_w_c)
+    fixed = np.asarray(fixed)
+    if fixed.shape != (n_kf,) or fixed.dtype != bool:
+        raise InputError(f"bundle adjustment: fixed must be ({n_kf},) bool, got {fixed.shape} {fixed.dtype}")
+    if not fixed.any():
+        raise InputError("bundle adjustment: at least one keyframe must be fixed (gauge)")
+    points_w = _as_array("points_w", points_w, (3,))
+    obs_uv = _as_array("obs_uv", obs_uv, (2,))
+    n_obs = len(obs_uv)
+    obs_u_right = np.asarray(obs_u_right, dtype=float)
+    if obs_u_right.shape != (n_obs,) or np.any(np.isinf(obs_u_right)):
+        raise InputError(
+            f"bundle adjustment: obs_u_right must be ({n_obs},) finite or NaN, got {obs_u_right.shape}"
+        )
+    obs_kf = _check_index("obs_kf", obs_kf, n_obs, n_kf, "keyframes")
+    obs_pt = _check_index("obs_pt", obs_pt, n_obs, len(points_w), "landmarks")
+    huber_px = _check_positive("huber_px", huber_px)
+    sigma_px = _check_positive("sigma_px", sigma_px)
+    if int(max_iters) < 0:
+        raise InputError(f"bundle adjustment: max_iters must be >= 0, got {max_iters}")
+    max_iters = int(max_iters)
+    if backend not in BACKENDS:
+        raise InputError(
+            f"bundle adjustment: unknown backend {backend!r}; choose one of {', '.join(BACKENDS)}"
+        )
+
+    stereo = np.isfinite(obs_u_right)
+    meas = np.column_stack([obs_uv, np.where(stereo, obs_u_right, 0.0)])
+    T_c_w = inv_T(T_w_c)
+    R_cw, t_cw = T_c_w[:, :3, :3].copy(), T_c_w[:, :3, 3].copy()
+    pts = points_w.copy()
+
+    def total_cost(R, t, p):
+        r, valid = stereo_residuals(R[obs_kf], t[obs_kf], p[obs_pt], meas, stereo, cam)
+        return _observation_cost(r, valid, huber_px), r, valid
+
+    cost0, _, _ = total_cost(R_cw, t_cw, pts)
+    if n_obs == 0 or max_iters == 0:
+        iters = 0
+    elif backend == "schur":
+        R_cw, t_cw, pts, iters = _bundle_adjust_schur(
+            R_cw, t_cw, pts, fixed, obs_kf, obs_pt, meas, stereo, cam, huber_px, sigma_px, max_iters
+        )
+    elif backend == "scipy":
+        from vo.backend.ba_scipy import bundle_adjust_scipy
+
+        R_cw, t_cw, pts, iters = bundle_adjust_scipy(
+            R_cw, t_cw, pts, fixed, obs_kf, obs_pt, meas, stereo, cam, huber_px, max_iters
+        )
+    else:
+        from vo.backend.ba_gtsam import bundle_adjust_gtsam
+
+        R_cw, t_cw, pts, iters = bundle_adjust_gtsam(
+            R_cw, t_cw, pts, fixed, obs_kf, obs_pt, meas, stereo, cam, huber_px, max_iters
+        )
+    cost1, r, valid = total_cost(R_cw, t_cw, pts)
+    T_c_w = np.tile(np.eye(4), (n_kf, 1, 1))
+    T_c_w[:, :3, :3], T_c_w[:, :3, 3] = R_cw, t_cw
+    T_out = inv_T(T_c_w)
+    T_out[fixed] = T_w_c[fixed]  # bit-exact
+    log.debug(
+        "BA %s: %d kf, %d pts, %d obs, cost %.4g -> %.4g in %d it",
+        backend,
+        n_kf,
+        len(pts),
+        n_obs,
+        cost0,
+        cost1,
+        iters,
+    )
+    return BAResult(
+        T_w_c=T_out,
+        points_w=pts,
+        inlier=chi2_inliers(r, valid, stereo, sigma_px),
+        cost_initial=cost0,
+        cost_final=cost1,
+        iterations=int(iters),
+    )
+
+
+def refine_pose(
+    T_w_c: np.ndarray,
+    points_w: np.ndarray,
+    uv: np.ndarray,
+    u_right: np.ndarray | None,
+    cam: StereoCamera,
+    huber_px: float = 1.0,
+    max_iters: int = 10,
+    *,
+    sigma_px: float = 1.0,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Motion-only refinement of one camera pose against fixed landmarks (same error model as BA).
+
+    T_w_c : (4, 4) initial pose, camera -> world. points_w : (n, 3). uv : (n, 2) left pixels.
+    u_right : (n,) right-image u (NaN for mono rows) or None (all mono).
+    Returns the refined ``T_w_c`` (4, 4) and ``inlier`` (n,) bool (chi-square test at the solution).
+    Two rounds: Huber LM on all points, then on the chi-square inliers of the first round.
+    """
+    T_w_c = np.asarray(T_w_c, dtype=float)
+    if T_w_c.shape != (4, 4) or not np.all(np.isfinite(T_w_c)):
+        raise InputError(f"pose refinement: T_w_c must be a finite (4, 4) matrix, got shape {T_w_c.shape}")
+    points_w = _as_array("points_w", points_w, (3,))
+    uv = _as_array("uv", uv, (2,))
+    n = len(uv)
+    if len(points_w) != n:
+        raise InputError(f"pose refinement: points_w has {len(points_w)} rows but uv has {n}")
+    if u_right is None:
+        u_right = np.full(n, np.nan)
+    u_right = np.asarray(u_right, dtype=float)
+    if u_right.shape != (n,) or np.any(np.isinf(u_right)):
+        raise InputError(f"pose refinement: u_right must be ({n},) finite or NaN, got {u_right.shape}")
+    huber_px = _check_positive("huber_px", huber_px)
+    sigma_px = _check_positive("sigma_px", sigma_px)
+    stereo = np.isfinite(u_right)
+    meas = np.column_stack([uv, np.where(stereo, u_right, 0.0)])
+    T_c_w = inv_T(T_w_c[None])[0]
+    R, t = T_c_w[:3, :3].copy(), T_c_w[:3, 3].copy()
+    it1, _ = _split_iters(int(max_iters))
+    r, valid = _pose_residuals(R, t, points_w, meas, stereo, cam)
+    use = valid
+    R, t, n1, lam = _lm_pose(
+        R, t, points_w, meas, stereo, cam, huber_px, use, min(it1, int(max_iters)), INITIAL_DAMPING
+    )
+    r, valid = _pose_residuals(R, t, points_w, meas, stereo, cam)
+    inl = chi2_inliers(r, valid, stereo, sigma_px)
+    budget = int(max_iters) - n1
+    if budget > 0 and np.any(use & ~inl) and inl.sum() >= 3:
+        R, t, _, _ = _lm_pose(R, t, points_w, meas, stereo, cam, huber_px, inl, budget, lam)
+        r, valid = _pose_residuals(R, t, points_w, meas, stereo, cam)
+        inl = chi2_inliers(r, valid, stereo, sigma_px)
+    T_c_w = np.eye(4)
+    T_c_w[:3, :3], T_c_w[:3, 3] = R, t
+    return inv_T(T_c_w[None])[0], inl
+
+
+def _pose_residuals(R, t, pts, meas, stereo, cam, jac=False):
+    n = len(pts)
+    return stereo_residuals(
+        np.broadcast_to(R, (n, 3, 3)), np.broadcast_to(t, (n, 3)), pts, meas, stereo, cam, jac
+    )
+
+
+def _lm_pose(R, t, pts, meas, stereo, cam, k, use, max_iters, lam):
+    iters = 0
+    nu = 2.0
+    r, valid = _pose_residuals(R, t, pts, meas, stereo, cam)
+    cost = _observation_cost(r, valid, k, use)
+    while iters < max_iters:
+        r, valid, Jp, _ = _pose_residuals(R, t, pts, meas, stereo, cam, True)
+        w = huber_weight(np.einsum("oi,oi->o", r, r), k) * (use & valid)
+        H = np.einsum("o,oji,ojk->ik", w, Jp, Jp)
+        g = np.einsum("o,oji,oj->i", w, Jp, r)
+        if np.abs(g).max() < 1e-10:
+            break
+        D = np.clip(np.diag(H), 1e-6, 1e32)
+        while iters < max_iters:
+            iters += 1
+            try:
+                d = -np.linalg.solve(H + np.diag(lam * D), g)
+            except np.linalg.LinAlgError:
+                d = np.full(6, np.nan)
+            if not np.all(np.isfinite(d)):
+                lam *= nu
+                nu *= 2.0
+                continue
+            R_new, t_new = _apply_pose_increment(R[None], t[None], d[None])
+            R_new, t_new = R_new[0], t_new[0]
+            r_new, valid_new = _pose_residuals(R_new, t_new, pts, meas, stereo, cam)
+            cost_new = _observation_cost(r_new, valid_new, k, use)
+            pred = 0.5 * (-(g @ d) + lam * (D * d * d).sum())
+            gain = (cost - cost_new) / pred if pred > 0 else -1.0
+            if gain > 0:
+                rel = (cost - cost_new) / max(cost, 1e-300)
+                R, t, cost = R_new, t_new, cost_new
+                lam *= max(1.0 / 3.0, 1.0 - (2.0 * gain - 1.0) ** 3)
+                nu = 2.0
+                if rel < FUNCTION_TOLERANCE:
+                    return R, t, iters, lam
+                break
+            lam *= nu
+            nu *= 2.0
+            if lam > 1e16:
+                return R, t, iters, lam
+    return R, t, iters, lam
