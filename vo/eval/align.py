@@ -51,9 +51,7 @@ class Alignment:
         return {"type": self.kind, "scale": float(self.scale), "R": self.R.tolist(), "t": self.t.tolist()}
 
 
-def umeyama(
-    x_src: np.ndarray, y_dst: np.ndarray, with_scale: bool
-) -> tuple[np.ndarray, np.ndarray, float]:
+def umeyama(x_src: np.ndarray, y_dst: np.ndarray, with_scale: bool) -> tuple[np.ndarray, np.ndarray, float]:
     """Least-squares ``(R, t, c)`` with ``y ~ c R x + t`` for points (n, 3) (Umeyama, PAMI 1991).
 
     The same steps as ``evo.core.geometry.umeyama_alignment`` (eqs. 34-43), vectorised. Raises
@@ -83,9 +81,7 @@ def umeyama(
     return R, t, c
 
 
-def align(
-    T_ref: np.ndarray, T_est: np.ndarray, kind: str = "se3", n_frames: int | None = None
-) -> Alignment:
+def align(T_ref: np.ndarray, T_est: np.ndarray, kind: str = "se3", n_frames: int | None = None) -> Alignment:
     """The alignment of ``T_est`` onto ``T_ref`` (both (n, 4, 4), associated pose for pose).
 
     ``kind``: ``none``, ``se3``, ``sim3`` or ``origin``; ``n_frames``: fit on the first N poses only

@@ -91,7 +91,7 @@ def _check_stamps(path: Path, stamps_s: np.ndarray, lines: np.ndarray, keep_dupl
         k = int(np.argmax(bad)) + 1
         if d[k - 1] == 0:
             what = "duplicate"
-            hint = "; keep_duplicates (vo eval --keep-duplicate-stamps) keeps them as evo does"
+            hint = "; vo eval --keep-duplicate-stamps (keep_duplicates=True) keeps them as evo does"
         else:
             what, hint = "unsorted", ""
         raise InputError(

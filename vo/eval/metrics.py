@@ -109,9 +109,7 @@ def rpe_pairs(T: np.ndarray, delta: float, delta_unit: str = "f") -> tuple[np.nd
     else:
         raise InputError(f"RPE delta unit {delta_unit!r}: expected 'f' (frames) or 'm' (metres)")
     if ids.size < 2:
-        raise InputError(
-            f"RPE delta {delta} {delta_unit}: no pose pairs in {n} poses (try a smaller delta)"
-        )
+        raise InputError(f"RPE delta {delta} {delta_unit}: no pose pairs in {n} poses (try a smaller delta)")
     return ids[:-1], ids[1:]
 
 
@@ -128,9 +126,7 @@ def rpe_errors(
     return trans_m, rot_deg, (i, j)
 
 
-def ate(
-    T_ref: np.ndarray, T_est: np.ndarray, align: str = "se3", align_frames: int | None = None
-) -> Stats:
+def ate(T_ref: np.ndarray, T_est: np.ndarray, align: str = "se3", align_frames: int | None = None) -> Stats:
     """ATE statistics in metres of ``T_est`` against ``T_ref`` (same length, associated) after ``align``.
 
     ``align``: ``none``, ``se3`` (``evo_ape -a``), ``sim3`` (``evo_ape -as``) or ``origin``.
@@ -141,9 +137,7 @@ def ate(
     return Stats.of(ate_errors_m(T_ref, a.apply(T_est)))
 
 
-def rpe(
-    T_ref: np.ndarray, T_est: np.ndarray, delta: float = 1, delta_unit: str = "f"
-) -> tuple[Stats, Stats]:
+def rpe(T_ref: np.ndarray, T_est: np.ndarray, delta: float = 1, delta_unit: str = "f") -> tuple[Stats, Stats]:
     """RPE statistics (translation in metres, rotation in degrees) of an (aligned) estimate."""
     trans_m, rot_deg, _ = rpe_errors(T_ref, T_est, delta, delta_unit)
     return Stats.of(trans_m), Stats.of(rot_deg)

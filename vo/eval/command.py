@@ -1,0 +1,212 @@
+"""``vo eval``: parse, load, evaluate, print a table, write ``--json`` / ``--plot``; or ``--runs``.
+
+Exit codes (CONTRACT.md): 0 ok, 2 bad input (one line naming the file and line), 1 when a
+``--max-*`` threshold is exceeded.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+import math
+import sys
+from pathlib import Path
+
+from vo.eval.associate import T_MAX_DIFF_S
+
+log = logging.getLogger(__name__)
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--gt", required=True, metavar="GT", help="ground-truth pose file")
+    p.add_argument("--est", metavar="EST", help="estimated pose file")
+    p.add_argument(
+        "--format",
+        choices=("kitti", "tum", "euroc"),
+        help="kitti: 12 numbers a line, no stamps; tum: 't tx ty tz qx qy qz qw'; euroc: GT is an "
+        "EuRoC CSV and EST a TUM file (as evo_ape euroc). Default: from the GT file",
+    )
+    p.add_argument(
+        "--align",
+        choices=("none", "se3", "sim3"),
+        default="se3",
+        help="se3 = evo_ape -a, sim3 = evo_ape -as (scale corrected), none (default: se3)",
+    )
+    p.add_argument(
+        "--align-origin",
+        action="store_true",
+        help="make the first poses equal instead (evo_ape --align_origin; needs --align none)",
+    )
+    p.add_argument(
+        "--align-frames", type=int, metavar="N", help="fit the alignment on the first N poses only"
+    )
+    p.add_argument(
+        "--t-max-diff",
+        type=float,
+        default=T_MAX_DIFF_S,
+        metavar="S",
+        help=f"largest stamp difference for association, seconds (default {T_MAX_DIFF_S}, as evo)",
+    )
+    p.add_argument(
+        "--t-offset", type=float, default=0.0, metavar="S", help="seconds added to the estimate's stamps"
+    )
+    p.add_argument(
+        "--keep-duplicate-stamps",
+        action="store_true",
+        help="accept equal consecutive stamps (evo does; some public files have them) instead of failing",
+    )
+    p.add_argument("--rpe-delta", type=float, default=1, metavar="D", help="RPE pair spacing (default 1)")
+    p.add_argument(
+        "--rpe-unit", choices=("f", "m"), default="f", help="RPE delta unit: f frames, m metres of path"
+    )
+    p.add_argument("--json", metavar="FILE", help="write every metric as JSON (CONTRACT.md keys)")
+    p.add_argument("--plot", metavar="FILE.png", help="top view, error along the path, segment drift")
+    p.add_argument(
+        "--max-ate-rmse-m", type=float, metavar="X", help="exit 1 when the ATE RMSE exceeds X metres"
+    )
+    p.add_argument(
+        "--max-t-err-pct",
+        type=float,
+        metavar="X",
+        help="exit 1 when the KITTI (or, on short paths, the rel mean) t_err exceeds X percent",
+    )
+    p.add_argument(
+        "--runs",
+        nargs="+",
+        metavar="DIR",
+        help="multi-run table instead of --est: each DIR is one method whose runs are its "
+        "subfolders holding SS.txt (vo run --out); mean and stddev over runs",
+    )
+    p.add_argument("--sequence", default="00", metavar="SS", help="sequence of the --runs folders (00)")
+    p.add_argument("--quiet", action="store_true", help="no table on stdout, warnings only")
+    p.add_argument("-v", "--verbose", action="store_true", help="debug logging")
+
+
+def _fmt(x) -> str:
+    if x is None or (isinstance(x, float) and not math.isfinite(x)):
+        return "-"
+    return f"{x:.6g}"
+
+
+def format_table(d: dict) -> str:
+    """The short human summary of an evaluation dictionary (``Evaluation.as_dict()``)."""
+    a = d["align"]
+    lines = [
+        f"poses {d['n_poses']}  path {d['length_m']:.3f} m  align {a['type']} (scale {a['scale']:.6g})",
+        f"{'metric':<22}" + "".join(f"{k:>12}" for k in ("rmse", "mean", "median", "std", "min", "max")),
+    ]
+    rpe = d["rpe"]
+    delta = f"{rpe['delta_frames']} f" if "delta_frames" in rpe else f"{rpe['delta_m']:g} m"
+    keys = ("rmse", "mean", "median", "std", "min", "max")
+    for name, s in (
+        ("ATE (m)", d["ate"]),
+        ("ATE rot (deg)", d["ate_rot_deg"]),
+        (f"RPE trans (m) d={delta}", rpe["trans"]),
+        (f"RPE rot (deg) d={delta}", rpe["rot_deg"]),
+    ):
+        lines.append(f"{name:<22}" + "".join(f"{_fmt(s[key]):>12}" for key in keys))
+    k = d["kitti"]
+    lines.append(
+        f"KITTI 100..800 m: t_err {_fmt(k['t_err_pct'])} %  r_err {_fmt(k['r_err_deg_per_100m'])} deg/100m"
+        f"  ({k['segments']} segments)"
+    )
+    r = d["rel"]
+    lines.append(
+        "rel 10..50 %: t_err "
+        + " ".join(_fmt(v) for v in r["t_err_pct"])
+        + f" %  (mean {_fmt(r['mean']['t_err_pct'])} %,"
+        + f" r_err mean {_fmt(r['mean']['r_err_deg_per_m'])} deg/m)"
+    )
+    return "\n".join(lines)
+
+
+def _json_text(d: dict) -> str:
+    def clean(x):
+        if isinstance(x, dict):
+            return {k: clean(v) for k, v in x.items()}
+        if isinstance(x, (list, tuple)):
+            return [clean(v) for v in x]
+        if isinstance(x, float) and not math.isfinite(x):
+            return None
+        return x
+
+    return json.dumps(clean(d), indent=2, allow_nan=False) + "\n"
+
+
+def _check_thresholds(d: dict, args) -> None:
+    from vo.errors import CheckFailed
+
+    failed = []
+    if args.max_ate_rmse_m is not None and d["ate"]["rmse"] > args.max_ate_rmse_m:
+        failed.append(f"ATE RMSE {d['ate']['rmse']:.6g} m > {args.max_ate_rmse_m:g} m")
+    if args.max_t_err_pct is not None:
+        t = d["kitti"]["t_err_pct"]
+        which = "KITTI t_err"
+        if t is None:
+            t, which = d["rel"]["mean"]["t_err_pct"], "rel mean t_err"
+        if t is None or t > args.max_t_err_pct:
+            failed.append(f"{which} {_fmt(t)} % > {args.max_t_err_pct:g} %")
+    if failed:
+        raise CheckFailed("; ".join(failed))
+
+
+def run(args: argparse.Namespace) -> int:
+    from vo.cliutil import setup_logging
+    from vo.errors import InputError
+    from vo.eval.evaluate import evaluate, load_pair
+    from vo.eval.io import write_text_atomic
+
+    setup_logging(quiet=args.quiet, verbose=args.verbose)
+    for opt in ("json", "plot"):
+        out = getattr(args, opt)
+        if out is not None and not Path(out).resolve().parent.is_dir():
+            raise InputError(f"--{opt} {out}: the folder {Path(out).parent} does not exist")
+    if args.runs:
+        from vo.eval.runs import format_runs_table, summarise_runs
+
+        if args.est:
+            raise InputError("--runs and --est: give one of them")
+        rows = summarise_runs(
+            args.runs, args.gt, sequence=args.sequence, fmt=args.format, align_kind=args.align
+        )
+        table = format_runs_table(rows)
+        if not args.quiet:
+            print(table)
+        if args.json:
+            write_text_atomic(args.json, _json_text({"runs": [r.as_dict() for r in rows]}))
+        return 0
+    if not args.est:
+        raise InputError("--est: required (or --runs DIR...)")
+    if args.align_origin and args.align != "none":
+        raise InputError(f"--align-origin with --align {args.align}: origin alignment needs --align none")
+    pair = load_pair(
+        args.gt,
+        args.est,
+        args.format,
+        t_max_diff_s=args.t_max_diff,
+        t_offset_s=args.t_offset,
+        keep_duplicate_stamps=args.keep_duplicate_stamps,
+    )
+    result = evaluate(
+        pair.T_ref,
+        pair.T_est,
+        "origin" if args.align_origin else args.align,
+        align_frames=args.align_frames,
+        rpe_delta=args.rpe_delta,
+        rpe_delta_unit=args.rpe_unit,
+    )
+    d = result.as_dict()
+    d["format"] = pair.fmt
+    d["n_gt_read"], d["n_est_read"] = pair.n_ref_read, pair.n_est_read
+    if not args.quiet:
+        print(format_table(d))
+        sys.stdout.flush()
+    if args.json:
+        write_text_atomic(args.json, _json_text(d))
+    if args.plot:
+        from vo.eval.plots import plot_evaluation
+
+        plot_evaluation(result, args.plot, title=f"{args.est} vs {args.gt}")
+    _check_thresholds(d, args)
+    return 0

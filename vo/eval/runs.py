@@ -1,0 +1,155 @@
+"""Multi-run summaries: mean and standard deviation over repeated runs, as the literature's tables.
+
+``vo eval --runs DIR... --gt GT``: each DIR is one method (named by the folder); its runs are the
+subfolders (sorted) that hold ``SS.txt`` (a ``vo run --out`` folder); DIR itself counts as a single
+run when it holds ``SS.txt``. Each run is evaluated against GT (the same alignment as ``vo eval``);
+the runtime of a run comes from ``SS_stats.json`` when it has one (see ``runtime_s_from_stats``).
+The table has the columns Method, RMS ATE (m), RMS ATE stddev, Runtime (s), Runtime stddev; the
+stddev is the sample standard deviation (ddof=1), 0 for a single run.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import os
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from vo.errors import InputError
+
+log = logging.getLogger(__name__)
+
+_SECONDS_KEYS = ("runtime_s", "wall_s", "total_s", "elapsed_s", "seconds")
+_MS_KEYS = ("runtime_ms", "wall_ms", "total_ms", "elapsed_ms")
+
+
+def runtime_s_from_stats(stats: dict) -> float | None:
+    """The run's wall time in seconds from a ``*_stats.json`` document, or None.
+
+    Looks at the top level, then under ``totals``, for ``runtime_s``/``wall_s``/``total_s``/
+    ``elapsed_s``/``seconds`` or the same in milliseconds (``*_ms``); else sums per-frame
+    ``ms``/``milliseconds`` stage times when ``totals`` holds a dict of stage milliseconds.
+    """
+    for scope in (stats, stats.get("totals") if isinstance(stats.get("totals"), dict) else {}):
+        for k in _SECONDS_KEYS:
+            if isinstance(scope.get(k), (int, float)):
+                return float(scope[k])
+        for k in _MS_KEYS:
+            if isinstance(scope.get(k), (int, float)):
+                return float(scope[k]) / 1000.0
+    totals = stats.get("totals")
+    if isinstance(totals, dict):
+        for k in ("ms", "milliseconds", "ms_per_stage", "milliseconds_per_stage"):
+            stages = totals.get(k)
+            if isinstance(stages, dict) and stages:
+                vals = [v for v in stages.values() if isinstance(v, (int, float))]
+                if vals:
+                    return float(sum(vals)) / 1000.0
+    return None
+
+
+@dataclass(frozen=True)
+class MethodSummary:
+    """One row of the multi-run table."""
+
+    method: str
+    runs: tuple[str, ...]
+    ate_rmse_m: tuple[float, ...]
+    runtime_s: tuple[float, ...]
+
+    @staticmethod
+    def _mean_std(x: tuple[float, ...]) -> tuple[float | None, float | None]:
+        if not x:
+            return None, None
+        a = np.asarray(x, dtype=float)
+        return float(a.mean()), float(a.std(ddof=1)) if a.size > 1 else 0.0
+
+    @property
+    def ate(self) -> tuple[float | None, float | None]:
+        return self._mean_std(self.ate_rmse_m)
+
+    @property
+    def runtime(self) -> tuple[float | None, float | None]:
+        return self._mean_std(self.runtime_s)
+
+    def as_dict(self) -> dict:
+        (am, asd), (rm, rsd) = self.ate, self.runtime
+        return {
+            "method": self.method,
+            "runs": list(self.runs),
+            "ate_rmse_m": list(self.ate_rmse_m),
+            "runtime_s": list(self.runtime_s),
+            "ate_rmse_mean_m": am,
+            "ate_rmse_std_m": asd,
+            "runtime_mean_s": rm,
+            "runtime_std_s": rsd,
+        }
+
+
+def find_runs(method_dir: str | os.PathLike, sequence: str = "00") -> list[Path]:
+    """Run folders of a method folder: itself when it holds ``SS.txt``, else its subfolders that do."""
+    d = Path(method_dir)
+    if not d.is_dir():
+        raise InputError(f"{d}: not a folder (--runs takes method folders)")
+    if (d / f"{sequence}.txt").is_file():
+        return [d]
+    runs = sorted(p for p in d.iterdir() if p.is_dir() and (p / f"{sequence}.txt").is_file())
+    if not runs:
+        raise InputError(f"{d}: no run folders holding {sequence}.txt")
+    return runs
+
+
+def summarise_runs(
+    method_dirs: list[str],
+    gt_path: str | os.PathLike,
+    *,
+    sequence: str = "00",
+    fmt: str | None = None,
+    align_kind: str = "se3",
+) -> list[MethodSummary]:
+    """Evaluate every run of every method against ``gt_path``; one ``MethodSummary`` per method."""
+    from vo.eval.evaluate import evaluate, load_pair
+
+    rows = []
+    for md in method_dirs:
+        names, ates, times = [], [], []
+        for run in find_runs(md, sequence):
+            est = run / f"{sequence}.txt"
+            pair = load_pair(gt_path, est, fmt or "kitti")
+            ates.append(evaluate(pair.T_ref, pair.T_est, align_kind).ate.rmse)
+            names.append(run.name)
+            stats_path = run / f"{sequence}_stats.json"
+            if stats_path.is_file():
+                try:
+                    stats = json.loads(stats_path.read_text())
+                except json.JSONDecodeError as e:
+                    raise InputError(f"{stats_path}:{e.lineno}: not JSON: {e.msg}") from None
+                rt = runtime_s_from_stats(stats) if isinstance(stats, dict) else None
+                if rt is None:
+                    log.warning("%s: no runtime found", stats_path)
+                else:
+                    times.append(rt)
+        if times and len(times) != len(ates):
+            log.warning("%s: runtime known for %d of %d runs", md, len(times), len(ates))
+        rows.append(MethodSummary(Path(md).name, tuple(names), tuple(ates), tuple(times)))
+    return rows
+
+
+def format_runs_table(rows: list[MethodSummary]) -> str:
+    """The literature's layout: Method | RMS ATE (m) | RMS ATE stddev | Runtime (s) | Runtime stddev."""
+
+    def f(x):
+        return "-" if x is None else f"{x:.4f}"
+
+    header = ("Method", "Runs", "RMS ATE (m)", "RMS ATE stddev", "Runtime (s)", "Runtime stddev")
+    body = []
+    for r in rows:
+        (am, asd), (rm, rsd) = r.ate, r.runtime
+        body.append((r.method, str(len(r.runs)), f(am), f(asd), f(rm), f(rsd)))
+    widths = [max([len(h)] + [len(b[i]) for b in body]) for i, h in enumerate(header)]
+    line = lambda cells: "| " + " | ".join(c.ljust(w) for c, w in zip(cells, widths, strict=True)) + " |"  # noqa: E731
+    sep = "|" + "|".join("-" * (w + 2) for w in widths) + "|"
+    return "\n".join([line(header), sep, *(line(b) for b in body)])
