@@ -1,0 +1,60 @@
+"""The rectified stereo camera model shared by the front end, PnP and bundle adjustment.
+
+``StereoCamera`` is defined by the optimiser module (``vo.backend.ba``); this module re-exports it and
+adds the projection helpers the front end needs (vectorised, no per-point Python).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+try:
+    from vo.backend.ba import StereoCamera
+except ImportError:  # the optimiser module has not landed yet: same fields, same meaning
+    from dataclasses import dataclass
+
+    @dataclass(frozen=True)
+    class StereoCamera:  # type: ignore[no-redef]
+        fx: float
+        fy: float
+        cx: float
+        cy: float
+        baseline_m: float
+
+
+def stereo_camera(fx: float, fy: float, cx: float, cy: float, baseline_m: float) -> StereoCamera:
+    return StereoCamera(fx=float(fx), fy=float(fy), cx=float(cx), cy=float(cy), baseline_m=float(baseline_m))
+
+
+def camera_matrix(cam: StereoCamera) -> np.ndarray:
+    """3x3 intrinsic matrix K of the left (and right) camera."""
+    return np.array([[cam.fx, 0.0, cam.cx], [0.0, cam.fy, cam.cy], [0.0, 0.0, 1.0]])
+
+
+def project(cam: StereoCamera, points_c: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Project (n, 3) camera-frame points: left pixels (n, 2) and right-image u (n,).
+
+    Points with z <= 0 get NaN.
+    """
+    p = np.asarray(points_c, dtype=float)
+    z = p[:, 2]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        inv_z = np.where(z > 0, 1.0 / z, np.nan)
+    u = cam.fx * p[:, 0] * inv_z + cam.cx
+    v = cam.fy * p[:, 1] * inv_z + cam.cy
+    u_right = u - cam.fx * cam.baseline_m * inv_z
+    return np.stack([u, v], axis=1), u_right
+
+
+def triangulate_rectified(cam: StereoCamera, uv_left: np.ndarray, u_right: np.ndarray) -> np.ndarray:
+    """Camera-frame points (n, 3) from left pixels (n, 2) and right-image u (n,) of a rectified pair.
+
+    ``z = fx * b / (u_left - u_right)``; a non-positive disparity gives NaN.
+    """
+    uv = np.asarray(uv_left, dtype=float)
+    d = uv[:, 0] - np.asarray(u_right, dtype=float)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        z = np.where(d > 0, cam.fx * cam.baseline_m / d, np.nan)
+    x = (uv[:, 0] - cam.cx) * z / cam.fx
+    y = (uv[:, 1] - cam.cy) * z / cam.fy
+    return np.stack([x, y, z], axis=1)

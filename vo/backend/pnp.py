@@ -1,0 +1,119 @@
+"""Pose of a frame from 2D-3D matches: PnP with RANSAC, then motion-only refinement.
+
+RANSAC (``cv2.solvePnPRansac`` with a minimal P3P/AP3P/SQPnP/EPnP solver) rejects gross outliers;
+the refinement (``vo.backend.ba.refine_pose``) minimises the robust stereo reprojection error of the
+RANSAC inliers, using the right-image u of every point that has one, which is what pins the scale
+of a stereo rig frame by frame.
+"""
+
+from __future__ import annotations
+
+import logging
+from dataclasses import dataclass
+
+import numpy as np
+
+from vo.backend.camera import StereoCamera, camera_matrix, project
+from vo.config import BackendConfig
+from vo.geometry import inv_T, make_T, so3_exp, transform_points
+
+log = logging.getLogger(__name__)
+
+_PNP_FLAGS = {
+    "p3p": "SOLVEPNP_P3P",
+    "ap3p": "SOLVEPNP_AP3P",
+    "sqpnp": "SOLVEPNP_SQPNP",
+    "epnp": "SOLVEPNP_EPNP",
+}
+
+
+@dataclass(frozen=True)
+class PoseEstimate:
+    """The outcome of ``estimate_pose``.
+
+    T_w_c : (4, 4) camera -> world (NaN-free; the prior pose when ``ok`` is False).
+    inlier : (n,) bool per input match. n_inliers : inlier count. ok : enough inliers were found.
+    """
+
+    T_w_c: np.ndarray
+    inlier: np.ndarray
+    n_inliers: int
+    ok: bool
+
+
+def reprojection_errors_px(
+    T_w_c: np.ndarray, points_w: np.ndarray, uv: np.ndarray, u_right: np.ndarray | None, cam: StereoCamera
+) -> np.ndarray:
+    """Per-point reprojection error norm (n,), px; the right-image u term is added where finite."""
+    uv_hat, ur_hat = project(cam, transform_points(inv_T(T_w_c), points_w))
+    e2 = np.sum((uv_hat - uv) ** 2, axis=1)
+    if u_right is not None:
+        er = ur_hat - u_right
+        e2 = e2 + np.where(np.isfinite(er), er * er, 0.0)
+    e = np.sqrt(e2)
+    return np.where(np.isfinite(e), e, np.inf)
+
+
+def estimate_pose(
+    points_w: np.ndarray,
+    uv: np.ndarray,
+    u_right: np.ndarray | None,
+    cam: StereoCamera,
+    cfg: BackendConfig,
+    T_w_c_prior: np.ndarray,
+) -> PoseEstimate:
+    """Pose of a camera that sees landmarks ``points_w`` (n, 3) at left pixels ``uv`` (n, 2).
+
+    ``u_right`` (n,) right-image u or NaN, or None. ``T_w_c_prior`` is returned when PnP fails.
+    Call ``cv2.setRNGSeed`` beforehand for reproducible RANSAC.
+    """
+    import cv2
+
+    from vo.backend.ba import refine_pose
+
+    points_w = np.asarray(points_w, dtype=np.float64).reshape(-1, 3)
+    uv = np.asarray(uv, dtype=np.float64).reshape(-1, 2)
+    n = points_w.shape[0]
+    fail = PoseEstimate(np.asarray(T_w_c_prior, dtype=float).copy(), np.zeros(n, bool), 0, False)
+    if n < max(cfg.min_inliers, 6):
+        return fail
+    K = camera_matrix(cam)
+    # RANSAC in the prior camera's frame keeps coordinates small and well conditioned.
+    T_c_w_prior = inv_T(T_w_c_prior)
+    pts_prior = transform_points(T_c_w_prior, points_w)
+    try:
+        ok, rvec, tvec, inl = cv2.solvePnPRansac(
+            pts_prior,
+            uv,
+            K,
+            None,
+            iterationsCount=cfg.pnp_ransac_iters,
+            reprojectionError=cfg.pnp_ransac_reproj_px,
+            confidence=cfg.pnp_confidence,
+            flags=getattr(cv2, _PNP_FLAGS[cfg.pnp_method]),
+        )
+    except cv2.error as e:  # degenerate configurations make some minimal solvers throw
+        log.debug("solvePnPRansac failed: %s", e)
+        return fail
+    if not ok or inl is None or len(inl) < cfg.min_inliers:
+        return fail
+    T_c_prior = make_T(so3_exp(rvec.reshape(3)), tvec.reshape(3))  # maps prior-camera -> camera
+    T_w_c = T_w_c_prior @ inv_T(T_c_prior)
+    ransac_inl = np.zeros(n, bool)
+    ransac_inl[inl.reshape(-1)] = True
+    ur = None if u_right is None else np.asarray(u_right, dtype=float).reshape(-1)
+    T_w_c, _ = refine_pose(
+        T_w_c,
+        points_w[ransac_inl],
+        uv[ransac_inl],
+        None if ur is None else ur[ransac_inl],
+        cam,
+        huber_px=cfg.refine_huber_px,
+        max_iters=cfg.refine_max_iters,
+    )
+    err = reprojection_errors_px(T_w_c, points_w, uv, ur, cam)
+    inlier = err <= cfg.pnp_ransac_reproj_px * (np.sqrt(1.5) if ur is not None else 1.0)
+    n_inl = int(inlier.sum())
+    if n_inl < cfg.min_inliers or not np.all(np.isfinite(T_w_c)):
+        return fail
+    return PoseEstimate(T_w_c, inlier, n_inl, True)

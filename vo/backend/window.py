@@ -1,0 +1,181 @@
+"""Landmarks, keyframes and the sliding window of keyframes optimised by local bundle adjustment.
+
+A landmark is created when a new track is matched in the right image of a keyframe; its id is the
+track's id for the whole life of the track. Each keyframe stores the observations of the landmarks
+it sees (left pixel, right-image u or NaN). The window keeps the last ``window_keyframes`` keyframes;
+its oldest keyframe is held fixed (gauge), the others and every landmark they see are refined. After
+each optimisation the observations that fail the optimiser's chi-square test are removed, and
+landmarks are culled when they end up with fewer than ``cull_min_observations`` observations in the
+window, lie behind a camera that sees them, or beyond ``max_depth_m``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import logging
+from collections import deque
+from dataclasses import dataclass
+
+import numpy as np
+
+from vo.backend.camera import StereoCamera
+from vo.geometry import inv_T
+
+log = logging.getLogger(__name__)
+
+
+class LandmarkMap:
+    """Landmark positions in the world frame, indexed by integer id (ids are never reused)."""
+
+    def __init__(self, capacity: int = 4096):
+        self.points_w = np.full((capacity, 3), np.nan)
+        self.alive = np.zeros(capacity, dtype=bool)
+        self.next_id = 0
+
+    def add(self, points_w: np.ndarray) -> np.ndarray:
+        """Store new landmarks (n, 3); returns their ids (n,)."""
+        points_w = np.asarray(points_w, dtype=float).reshape(-1, 3)
+        n = points_w.shape[0]
+        need = self.next_id + n
+        if need > self.points_w.shape[0]:
+            cap = max(need, 2 * self.points_w.shape[0])
+            self.points_w = np.vstack([self.points_w, np.full((cap - self.points_w.shape[0], 3), np.nan)])
+            self.alive = np.concatenate([self.alive, np.zeros(cap - self.alive.shape[0], bool)])
+        ids = np.arange(self.next_id, need, dtype=np.int64)
+        self.points_w[ids] = points_w
+        self.alive[ids] = True
+        self.next_id = need
+        return ids
+
+    def kill(self, ids: np.ndarray) -> None:
+        self.alive[np.asarray(ids, dtype=np.int64)] = False
+
+    def clear(self) -> None:
+        self.alive[:] = False
+
+
+@dataclass(frozen=True)
+class Keyframe:
+    """A keyframe: its frame index, pose and the landmarks it observes.
+
+    ids : (n,) int landmark ids. uv : (n, 2) left pixels. u_right : (n,) right-image u, NaN if mono.
+    """
+
+    frame_index: int
+    T_w_c: np.ndarray
+    ids: np.ndarray
+    uv: np.ndarray
+    u_right: np.ndarray
+
+
+@dataclass(frozen=True)
+class WindowStats:
+    keyframes: int
+    landmarks: int
+    observations: int
+    outliers: int
+    culled: int
+    cost_initial: float
+    cost_final: float
+
+
+class SlidingWindow:
+    """The last ``size`` keyframes; ``final_poses`` keeps every keyframe's latest pose."""
+
+    def __init__(self, size: int):
+        self.size = size
+        self.keyframes: deque[Keyframe] = deque()
+        self.final_poses: dict[int, np.ndarray] = {}
+
+    def add(self, kf: Keyframe) -> None:
+        self.keyframes.append(kf)
+        self.final_poses[kf.frame_index] = kf.T_w_c.copy()
+        while len(self.keyframes) > self.size:
+            self.keyframes.popleft()
+
+    def clear(self) -> None:
+        """Forget the window (after a tracking loss); finished keyframe poses are kept."""
+        self.keyframes.clear()
+
+    @property
+    def latest(self) -> Keyframe | None:
+        return self.keyframes[-1] if self.keyframes else None
+
+    def observed_ids(self) -> np.ndarray:
+        if not self.keyframes:
+            return np.empty(0, np.int64)
+        return np.unique(np.concatenate([kf.ids for kf in self.keyframes]))
+
+    def optimise(
+        self,
+        landmarks: LandmarkMap,
+        cam: StereoCamera,
+        *,
+        huber_px: float,
+        max_iters: int,
+        min_observations: int,
+        max_depth_m: float,
+    ) -> WindowStats | None:
+        """Bundle-adjust the window in place; returns statistics, or None with fewer than 2 keyframes."""
+        from vo.backend.ba import bundle_adjust
+
+        kfs = list(self.keyframes)
+        if len(kfs) < 2:
+            return None
+        # Only live landmarks take part.
+        kf_ids = [kf.ids[landmarks.alive[kf.ids]] for kf in kfs]
+        sel = [landmarks.alive[kf.ids] for kf in kfs]
+        all_ids = np.concatenate(kf_ids)
+        uniq, obs_pt = np.unique(all_ids, return_inverse=True)
+        if uniq.size == 0:
+            return None
+        obs_kf = np.concatenate([np.full(len(ids), k, np.int64) for k, ids in enumerate(kf_ids)])
+        obs_uv = np.concatenate([kf.uv[s] for kf, s in zip(kfs, sel, strict=True)])
+        obs_ur = np.concatenate([kf.u_right[s] for kf, s in zip(kfs, sel, strict=True)])
+        T = np.stack([kf.T_w_c for kf in kfs])
+        fixed = np.zeros(len(kfs), bool)
+        fixed[0] = True
+        res = bundle_adjust(
+            T,
+            fixed,
+            landmarks.points_w[uniq],
+            obs_kf,
+            obs_pt,
+            obs_uv,
+            obs_ur,
+            cam,
+            huber_px=huber_px,
+            max_iters=max_iters,
+        )
+        landmarks.points_w[uniq] = res.points_w
+        # Culling: behind or too far in a camera that sees the landmark, or too few inlier observations.
+        T_c_w = inv_T(res.T_w_c)
+        p_c = np.einsum("oij,oj->oi", T_c_w[obs_kf, :3, :3], res.points_w[obs_pt]) + T_c_w[obs_kf, :3, 3]
+        bad_geom = (p_c[:, 2] <= 0) | (p_c[:, 2] > max_depth_m)
+        inlier = res.inlier & ~bad_geom
+        n_inl = np.bincount(obs_pt, weights=inlier, minlength=uniq.size)
+        bad_lm = (n_inl < min_observations) | (np.bincount(obs_pt, weights=bad_geom, minlength=uniq.size) > 0)
+        landmarks.kill(uniq[bad_lm])
+        keep_obs = inlier & ~bad_lm[obs_pt]
+        new_kfs = []
+        start = 0
+        for k, (kf, s) in enumerate(zip(kfs, sel, strict=True)):
+            n_k = int(s.sum())
+            keep = keep_obs[start : start + n_k]
+            start += n_k
+            idx = np.flatnonzero(s)[keep]
+            new = dataclasses.replace(
+                kf, T_w_c=res.T_w_c[k].copy(), ids=kf.ids[idx], uv=kf.uv[idx], u_right=kf.u_right[idx]
+            )
+            new_kfs.append(new)
+            self.final_poses[kf.frame_index] = new.T_w_c.copy()
+        self.keyframes = deque(new_kfs)
+        return WindowStats(
+            keyframes=len(kfs),
+            landmarks=int(uniq.size),
+            observations=int(obs_kf.size),
+            outliers=int((~keep_obs).sum()),
+            culled=int(bad_lm.sum()),
+            cost_initial=float(res.cost_initial),
+            cost_final=float(res.cost_final),
+        )

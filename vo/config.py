@@ -1,0 +1,236 @@
+"""The VO configuration: one typed, frozen, validated value per component.
+
+Built from the defaults, then an optional YAML file (``--config FILE``), then ``--set`` dotted keys
+(``--set frontend.grid_cell_px=40``). Unknown keys and ill-typed values are ``InputError`` (exit 2).
+Every parameter and the reason for its default is documented in docs/vo_config.md.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import os
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from vo.errors import InputError
+from vo.overrides import apply_overrides
+
+PNP_METHODS = ("p3p", "ap3p", "sqpnp", "epnp")
+LOST_POSE_POLICIES = ("constant_velocity", "last")
+
+
+@dataclass(frozen=True)
+class FrontendConfig:
+    """Corner selection and Lucas-Kanade tracking (``--mode stereo``)."""
+
+    grid_cell_px: int = 30
+    corners_per_cell: int = 1
+    fast_threshold: int = 20
+    fast_min_threshold: int = 7
+    min_track_distance_px: float = 10.0
+    border_px: int = 10
+    pyramid_levels: int = 4
+    lk_window_px: int = 21
+    lk_max_iters: int = 20
+    lk_eps_px: float = 0.01
+    fb_max_px: float = 0.2
+
+
+@dataclass(frozen=True)
+class StereoConfig:
+    """Left -> right matching of a rectified pair and triangulation."""
+
+    epipolar_max_dy_px: float = 1.0
+    min_disparity_px: float = 1.0
+    min_depth_m: float = 1.0
+    max_depth_m: float = 60.0
+    max_stereo_depth_m: float = 20.0
+
+
+@dataclass(frozen=True)
+class DescriptorConfig:
+    """ORB features matched by descriptor (``--mode descriptor``)."""
+
+    orb_features: int = 1500
+    orb_levels: int = 8
+    orb_scale_factor: float = 1.2
+    ratio: float = 0.8
+    max_hamming: int = 64
+    search_radius_px: float = 40.0
+
+
+@dataclass(frozen=True)
+class BackendConfig:
+    """PnP, keyframes, sliding-window bundle adjustment and landmark culling."""
+
+    pnp_method: str = "ap3p"
+    pnp_ransac_reproj_px: float = 2.0
+    pnp_ransac_iters: int = 100
+    pnp_confidence: float = 0.999
+    min_inliers: int = 12
+    refine_huber_px: float = 1.0
+    refine_max_iters: int = 10
+    stereo_every_frame: bool = True
+    keyframe_min_tracked_fraction: float = 0.7
+    keyframe_min_tracks: int = 80
+    keyframe_max_interval_frames: int = 5
+    window_keyframes: int = 7
+    ba_enabled: bool = True
+    ba_huber_px: float = 1.0
+    ba_max_iters: int = 10
+    cull_min_observations: int = 1
+    lost_pose: str = "constant_velocity"
+
+
+@dataclass(frozen=True)
+class VOConfig:
+    """The whole estimator's configuration."""
+
+    frontend: FrontendConfig = field(default_factory=FrontendConfig)
+    stereo: StereoConfig = field(default_factory=StereoConfig)
+    descriptor: DescriptorConfig = field(default_factory=DescriptorConfig)
+    backend: BackendConfig = field(default_factory=BackendConfig)
+    seed: int = 0
+
+    def to_dict(self) -> dict[str, Any]:
+        """Plain nested dict (YAML/JSON serialisable) of every resolved value."""
+        return dataclasses.asdict(self)
+
+    def __post_init__(self) -> None:
+        _validate(self)
+
+
+SECTIONS = {
+    "frontend": FrontendConfig,
+    "stereo": StereoConfig,
+    "descriptor": DescriptorConfig,
+    "backend": BackendConfig,
+}
+
+
+def _coerce(source: str, key: str, value: Any, default: Any) -> Any:
+    """Check ``value`` against the type of the default; ints are accepted for floats."""
+    if isinstance(default, bool):
+        if not isinstance(value, bool):
+            raise InputError(f"{source}: key {key}: expected true or false, got {value!r}")
+        return value
+    if isinstance(default, int):
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise InputError(f"{source}: key {key}: expected an integer, got {value!r}")
+        return value
+    if isinstance(default, float):
+        if isinstance(value, bool) or not isinstance(value, int | float):
+            raise InputError(f"{source}: key {key}: expected a number, got {value!r}")
+        return float(value)
+    if isinstance(default, str):
+        if not isinstance(value, str):
+            raise InputError(f"{source}: key {key}: expected a string, got {value!r}")
+        return value
+    raise AssertionError(f"unsupported config type for {key}")  # pragma: no cover
+
+
+def _merge(source: str, base: dict[str, Any], update: Mapping[str, Any], prefix: str = "") -> None:
+    for key, value in update.items():
+        dotted = f"{prefix}{key}"
+        if key not in base:
+            raise InputError(f"{source}: unknown key {dotted!r}")
+        if isinstance(base[key], dict):
+            if not isinstance(value, Mapping):
+                raise InputError(f"{source}: key {dotted}: expected a mapping")
+            _merge(source, base[key], value, prefix=f"{dotted}.")
+        else:
+            base[key] = value
+
+
+def config_from_dict(data: Mapping[str, Any], *, source: str = "config") -> VOConfig:
+    """Build and validate a ``VOConfig`` from a (partial) nested dict; unknown keys are errors."""
+    defaults = VOConfig().to_dict()
+    merged = VOConfig().to_dict()
+    _merge(source, merged, data)
+    kwargs: dict[str, Any] = {}
+    for name, cls in SECTIONS.items():
+        section = {
+            k: _coerce(source, f"{name}.{k}", v, defaults[name][k]) for k, v in merged[name].items()
+        }
+        kwargs[name] = cls(**section)
+    kwargs["seed"] = _coerce(source, "seed", merged["seed"], defaults["seed"])
+    try:
+        return VOConfig(**kwargs)
+    except InputError as e:
+        raise InputError(f"{source}: {e}") from None
+
+
+def load_config(path: str | os.PathLike | None = None, assignments: Sequence[str] = ()) -> VOConfig:
+    """Defaults, then the YAML file at ``path`` (if any), then ``--set`` assignments."""
+    import yaml
+
+    data: dict[str, Any] = {}
+    source = "VO configuration"
+    if path is not None:
+        p = Path(path)
+        source = str(p)
+        try:
+            loaded = yaml.safe_load(p.read_text())
+        except OSError as e:
+            raise InputError(f"{p}: cannot read configuration: {e.strerror}") from None
+        except yaml.YAMLError as e:
+            raise InputError(f"{p}: not valid YAML: {str(e).splitlines()[0]}") from None
+        if loaded is None:
+            loaded = {}
+        if not isinstance(loaded, Mapping):
+            raise InputError(f"{p}: expected a mapping at the top level")
+        data = dict(loaded)
+    base = VOConfig().to_dict()
+    _merge(source, base, data)
+    resolved = apply_overrides(base, list(assignments), source="VO configuration")
+    return config_from_dict(resolved, source=source if not assignments else "VO configuration")
+
+
+def _validate(cfg: VOConfig) -> None:
+    f, s, d, b = cfg.frontend, cfg.stereo, cfg.descriptor, cfg.backend
+
+    def need(ok: bool, key: str, what: str) -> None:
+        if not ok:
+            raise InputError(f"key {key}: {what}")
+
+    need(f.grid_cell_px >= 4, "frontend.grid_cell_px", "must be >= 4")
+    need(f.corners_per_cell >= 1, "frontend.corners_per_cell", "must be >= 1")
+    need(1 <= f.fast_min_threshold <= f.fast_threshold <= 255, "frontend.fast_min_threshold",
+         "need 1 <= fast_min_threshold <= fast_threshold <= 255")
+    need(f.min_track_distance_px >= 0, "frontend.min_track_distance_px", "must be >= 0")
+    need(f.border_px >= 0, "frontend.border_px", "must be >= 0")
+    need(1 <= f.pyramid_levels <= 8, "frontend.pyramid_levels", "must be in 1..8")
+    need(f.lk_window_px >= 5 and f.lk_window_px % 2 == 1, "frontend.lk_window_px", "must be odd and >= 5")
+    need(f.lk_max_iters >= 1, "frontend.lk_max_iters", "must be >= 1")
+    need(f.lk_eps_px > 0, "frontend.lk_eps_px", "must be > 0")
+    need(f.fb_max_px > 0, "frontend.fb_max_px", "must be > 0")
+    need(s.epipolar_max_dy_px > 0, "stereo.epipolar_max_dy_px", "must be > 0")
+    need(s.min_disparity_px > 0, "stereo.min_disparity_px", "must be > 0")
+    need(0 < s.min_depth_m < s.max_depth_m, "stereo.max_depth_m", "need 0 < min_depth_m < max_depth_m")
+    need(s.min_depth_m < s.max_stereo_depth_m, "stereo.max_stereo_depth_m", "must be > min_depth_m")
+    need(d.orb_features >= 10, "descriptor.orb_features", "must be >= 10")
+    need(d.orb_levels >= 1, "descriptor.orb_levels", "must be >= 1")
+    need(d.orb_scale_factor > 1.0, "descriptor.orb_scale_factor", "must be > 1")
+    need(0 < d.ratio <= 1.0, "descriptor.ratio", "must be in (0, 1]")
+    need(0 < d.max_hamming <= 256, "descriptor.max_hamming", "must be in 1..256")
+    need(d.search_radius_px > 0, "descriptor.search_radius_px", "must be > 0")
+    need(b.pnp_method in PNP_METHODS, "backend.pnp_method", f"must be one of {', '.join(PNP_METHODS)}")
+    need(b.pnp_ransac_reproj_px > 0, "backend.pnp_ransac_reproj_px", "must be > 0")
+    need(b.pnp_ransac_iters >= 1, "backend.pnp_ransac_iters", "must be >= 1")
+    need(0 < b.pnp_confidence < 1, "backend.pnp_confidence", "must be in (0, 1)")
+    need(b.min_inliers >= 6, "backend.min_inliers", "must be >= 6")
+    need(b.refine_huber_px > 0, "backend.refine_huber_px", "must be > 0")
+    need(b.refine_max_iters >= 0, "backend.refine_max_iters", "must be >= 0")
+    need(0 < b.keyframe_min_tracked_fraction <= 1, "backend.keyframe_min_tracked_fraction",
+         "must be in (0, 1]")
+    need(b.keyframe_min_tracks >= b.min_inliers, "backend.keyframe_min_tracks", "must be >= min_inliers")
+    need(b.keyframe_max_interval_frames >= 1, "backend.keyframe_max_interval_frames", "must be >= 1")
+    need(b.window_keyframes >= 2, "backend.window_keyframes", "must be >= 2")
+    need(b.ba_huber_px > 0, "backend.ba_huber_px", "must be > 0")
+    need(b.ba_max_iters >= 1, "backend.ba_max_iters", "must be >= 1")
+    need(b.cull_min_observations >= 1, "backend.cull_min_observations", "must be >= 1")
+    need(b.lost_pose in LOST_POSE_POLICIES, "backend.lost_pose",
+         f"must be one of {', '.join(LOST_POSE_POLICIES)}")
+    need(cfg.seed >= 0, "seed", "must be >= 0")

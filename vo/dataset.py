@@ -1,0 +1,135 @@
+"""A reader for one sequence in the KITTI odometry layout (CONTRACT.md), real KITTI included.
+
+Opening a sequence checks what is cheap to check (calibration, timestamps, that every image file
+exists, that left and right images of the first pair have the same size, that the pair is rectified);
+images are read lazily, one pair at a time. A frame whose image turns out to be unreadable during the
+run raises ``InputError`` from ``load`` so that the caller can flag that frame lost and go on.
+The estimator never reads ground truth; this reader does not even look at ``poses/``.
+"""
+
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from vo.errors import InputError
+from vo.kitti_format import (
+    Calib,
+    check_sequence_name,
+    frame_name,
+    read_calib,
+    read_gray,
+    read_times,
+    sequence_dir,
+)
+
+RECTIFIED_TOL = 1e-6
+"""Relative tolerance for "P1 equals P0 except P1[0, 3]" (calib.txt prints 12-13 digits)."""
+
+
+@dataclass(frozen=True)
+class StereoFrame:
+    """One rectified stereo pair: 8-bit gray images of the same size, its index and timestamp."""
+
+    index: int
+    t_s: float
+    left: np.ndarray
+    right: np.ndarray
+
+
+def _image_size(path: Path) -> tuple[int, int]:
+    """(width, height) of a PNG from its header, without decoding it; other formats are decoded."""
+    with open(path, "rb") as fh:
+        head = fh.read(24)
+    if head[:8] == b"\x89PNG\r\n\x1a\n" and head[12:16] == b"IHDR":
+        return int.from_bytes(head[16:20], "big"), int.from_bytes(head[20:24], "big")
+    img = read_gray(path)
+    return img.shape[1], img.shape[0]
+
+
+def check_rectified(calib: Calib, path: Path) -> None:
+    """P1 must equal P0 except P1[0, 3] (= -fx * baseline), with a positive baseline."""
+    P0, P1 = calib.P0, calib.P1
+    mask = np.ones((3, 4), dtype=bool)
+    mask[0, 3] = False
+    scale = max(1.0, float(np.abs(P0).max()))
+    diff = np.abs(P0 - P1)[mask].max()
+    if diff > RECTIFIED_TOL * scale:
+        raise InputError(
+            f"{path}: P1 is not the rectified partner of P0 (they differ by {diff:.3g} outside P1[0,3]);"
+            " VO needs a rectified stereo pair"
+        )
+    if np.abs(P0[:, 3]).max() > RECTIFIED_TOL * scale:
+        raise InputError(f"{path}: P0 must have a zero fourth column in a rectified rig")
+    if not calib.baseline_m > 0:
+        raise InputError(f"{path}: key P1: baseline {calib.baseline_m:.6g} m must be > 0 (P1[0,3] = -fx*b)")
+    if not (P0[0, 0] > 0 and P0[1, 1] > 0 and P0[2, 2] == 1.0):
+        raise InputError(f"{path}: key P0: expected fx > 0, fy > 0 and P0[2,2] = 1")
+
+
+class StereoSequence:
+    """One sequence ``ROOT/sequences/SS`` of the KITTI layout, images loaded lazily."""
+
+    def __init__(self, root: str | os.PathLike, sequence: str = "00"):
+        check_sequence_name(sequence)
+        self.root = Path(root)
+        self.sequence = sequence
+        self.dir = sequence_dir(root, sequence)
+        if not self.dir.is_dir():
+            raise InputError(f"{self.dir}: sequence folder not found")
+        self.calib = read_calib(self.dir / "calib.txt")
+        check_rectified(self.calib, self.dir / "calib.txt")
+        self.times_s = read_times(self.dir / "times.txt")
+        n = len(self.times_s)
+        if n == 0:
+            raise InputError(f"{self.dir / 'times.txt'}: no timestamps")
+        self.left_paths = [self.dir / "image_0" / f"{frame_name(i)}.png" for i in range(n)]
+        self.right_paths = [self.dir / "image_1" / f"{frame_name(i)}.png" for i in range(n)]
+        for paths in (self.left_paths, self.right_paths):
+            missing = [p for p in paths if not p.is_file()]
+            if missing:
+                raise InputError(
+                    f"{missing[0]}: image missing ({len(missing)} of {n} frames listed in times.txt)"
+                )
+        self.image_size = _image_size(self.left_paths[0])
+        right_size = _image_size(self.right_paths[0])
+        if right_size != self.image_size:
+            raise InputError(
+                f"{self.right_paths[0]}: size {right_size[0]}x{right_size[1]} differs from the left image"
+                f" {self.image_size[0]}x{self.image_size[1]}"
+            )
+
+    def __len__(self) -> int:
+        return len(self.times_s)
+
+    @property
+    def K(self) -> np.ndarray:
+        return self.calib.K
+
+    @property
+    def camera(self):
+        """The rectified stereo camera (``vo.backend.ba.StereoCamera``)."""
+        from vo.backend.camera import stereo_camera
+
+        P0 = self.calib.P0
+        return stereo_camera(P0[0, 0], P0[1, 1], P0[0, 2], P0[1, 2], self.calib.baseline_m)
+
+    def load(self, index: int) -> StereoFrame:
+        """Read stereo pair ``index``; ``InputError`` naming the file when it is corrupt or mis-sized."""
+        left = read_gray(self.left_paths[index])
+        right = read_gray(self.right_paths[index])
+        w, h = self.image_size
+        for path, img in ((self.left_paths[index], left), (self.right_paths[index], right)):
+            if img.shape != (h, w):
+                raise InputError(
+                    f"{path}: size {img.shape[1]}x{img.shape[0]} differs from the sequence's {w}x{h}"
+                )
+        return StereoFrame(index=index, t_s=float(self.times_s[index]), left=left, right=right)
+
+
+def open_sequence(root: str | os.PathLike, sequence: str = "00") -> StereoSequence:
+    """Open ``ROOT/sequences/SS`` for VO; ``InputError`` (exit 2) on a bad layout or calibration."""
+    return StereoSequence(root, sequence)

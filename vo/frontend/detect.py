@@ -1,0 +1,101 @@
+"""FAST corners selected per grid cell, as Basalt's optical-flow front end does.
+
+The image is divided into square cells of ``grid_cell_px``; cells that already hold a tracked point
+are skipped; each empty cell receives its ``corners_per_cell`` strongest FAST corners, and cells still
+empty after the detection at ``fast_threshold`` are filled from a second detection at
+``fast_min_threshold`` (the threshold lowered in empty cells). Corners closer than
+``min_track_distance_px`` to an existing track or than ``border_px`` to the image edge are rejected.
+Everything is vectorised: one or two FAST calls per image, no per-corner Python.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from vo.config import FrontendConfig
+
+
+def _fast(image: np.ndarray, threshold: int) -> tuple[np.ndarray, np.ndarray]:
+    """FAST-9 corners with non-maximum suppression: positions (n, 2) float32 and responses (n,)."""
+    import cv2
+
+    det = cv2.FastFeatureDetector_create(threshold=int(threshold), nonmaxSuppression=True)
+    kps = det.detect(image)
+    if not kps:
+        return np.empty((0, 2), np.float32), np.empty(0, np.float32)
+    pts = cv2.KeyPoint_convert(kps).reshape(-1, 2).astype(np.float32)
+    resp = np.fromiter((k.response for k in kps), dtype=np.float32, count=len(kps))
+    return pts, resp
+
+
+def _cell_index(uv: np.ndarray, cell_px: int, n_cols: int) -> np.ndarray:
+    cols = np.floor(uv[:, 0] / cell_px).astype(np.int64)
+    rows = np.floor(uv[:, 1] / cell_px).astype(np.int64)
+    return rows * n_cols + cols
+
+
+def _best_per_cell(cells: np.ndarray, resp: np.ndarray, per_cell: int) -> np.ndarray:
+    """Indices of the ``per_cell`` strongest candidates of each cell."""
+    if cells.size == 0:
+        return np.empty(0, np.int64)
+    order = np.lexsort((-resp, cells))
+    c = cells[order]
+    start = np.r_[0, np.flatnonzero(np.diff(c)) + 1]
+    rank = np.arange(c.size) - np.repeat(start, np.diff(np.r_[start, c.size]))
+    return order[rank < per_cell]
+
+
+def detect_grid(
+    image: np.ndarray, existing_uv: np.ndarray | None, cfg: FrontendConfig
+) -> np.ndarray:
+    """New corners (n, 2) float32 in empty grid cells of ``image`` (8-bit gray).
+
+    ``existing_uv`` (m, 2): positions of points already tracked in this image; their cells are
+    skipped and new corners keep ``cfg.min_track_distance_px`` away from them.
+    """
+    h, w = image.shape[:2]
+    cell = cfg.grid_cell_px
+    n_cols = (w + cell - 1) // cell
+    n_cells = n_cols * ((h + cell - 1) // cell)
+    occupied = np.zeros(n_cells, dtype=np.int64)
+    existing = np.empty((0, 2)) if existing_uv is None else np.asarray(existing_uv, float).reshape(-1, 2)
+    if existing.size:
+        inside = (existing[:, 0] >= 0) & (existing[:, 0] < w) & (existing[:, 1] >= 0) & (existing[:, 1] < h)
+        np.add.at(occupied, _cell_index(existing[inside], cell, n_cols), 1)
+
+    selected: list[np.ndarray] = []
+    thresholds = [cfg.fast_threshold]
+    if cfg.fast_min_threshold < cfg.fast_threshold:
+        thresholds.append(cfg.fast_min_threshold)
+    for threshold in thresholds:
+        free = occupied < cfg.corners_per_cell
+        if not free.any():
+            break
+        pts, resp = _fast(image, threshold)
+        b = cfg.border_px
+        keep = (pts[:, 0] >= b) & (pts[:, 0] < w - b) & (pts[:, 1] >= b) & (pts[:, 1] < h - b)
+        pts, resp = pts[keep], resp[keep]
+        cells = _cell_index(pts, cell, n_cols)
+        keep = free[cells]
+        pts, resp, cells = pts[keep], resp[keep], cells[keep]
+        if existing.size and cfg.min_track_distance_px > 0 and pts.size:
+            from scipy.spatial import cKDTree
+
+            d, _ = cKDTree(existing).query(pts, k=1, distance_upper_bound=cfg.min_track_distance_px)
+            keep = ~np.isfinite(d)
+            pts, resp, cells = pts[keep], resp[keep], cells[keep]
+        # A cell partly filled by tracks receives only the remaining quota.
+        best = _best_per_cell(cells, resp, cfg.corners_per_cell)
+        if best.size:
+            c = cells[best]
+            order = np.lexsort((-resp[best], c))
+            best, c = best[order], c[order]
+            start = np.r_[0, np.flatnonzero(np.diff(c)) + 1]
+            rank = np.arange(c.size) - np.repeat(start, np.diff(np.r_[start, c.size]))
+            room = cfg.corners_per_cell - occupied[c]
+            best, c = best[rank < room], c[rank < room]
+            np.add.at(occupied, c, 1)
+            selected.append(pts[best])
+    if not selected:
+        return np.empty((0, 2), np.float32)
+    return np.concatenate(selected).astype(np.float32)

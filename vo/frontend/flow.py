@@ -1,0 +1,66 @@
+"""The optical-flow front end (``--mode stereo``): FAST per grid cell, pyramidal LK, stereo LK.
+
+Each image's pyramid is built once (``prepare``) and reused for the temporal tracking (previous left
+-> current left), the stereo matching (current left -> current right) and, at the next frame, as the
+source of the temporal tracking.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+
+from vo.backend.camera import StereoCamera
+from vo.config import VOConfig
+from vo.dataset import StereoFrame
+from vo.frontend import Tracks
+from vo.frontend.detect import detect_grid
+from vo.frontend.stereo import match_stereo_lk
+from vo.frontend.track import Pyramid, build_pyramid, track_points
+
+
+@dataclass
+class FlowView:
+    """A frame prepared for flow tracking; the right pyramid is built on first use."""
+
+    frame: StereoFrame
+    left: Pyramid
+    _right: Pyramid | None = field(default=None, repr=False)
+
+    def right(self, cfg) -> Pyramid:
+        if self._right is None:
+            self._right = build_pyramid(self.frame.right, cfg)
+        return self._right
+
+
+class FlowFrontend:
+    with_desc = False
+
+    def __init__(self, cfg: VOConfig, cam: StereoCamera):
+        self.cfg = cfg
+        self.cam = cam
+
+    def prepare(self, frame: StereoFrame) -> FlowView:
+        return FlowView(frame, build_pyramid(frame.left, self.cfg.frontend))
+
+    def track(self, prev: FlowView, cur: FlowView, tracks: Tracks, guess_uv: np.ndarray | None) -> Tracks:
+        uv, ok = track_points(prev.left, cur.left, tracks.uv, self.cfg.frontend, guess_uv)
+        out = tracks.subset(ok)
+        return replace(out, uv=uv[ok], u_right=np.full(int(ok.sum()), np.nan))
+
+    def stereo(self, cur: FlowView, tracks: Tracks, disparity_guess_px: np.ndarray | None) -> Tracks:
+        u_right = match_stereo_lk(
+            cur.left, cur.right(self.cfg.frontend), tracks.uv, self.cam, self.cfg.frontend, self.cfg.stereo,
+            disparity_guess_px,
+        )
+        return replace(tracks, u_right=u_right)
+
+    def detect(self, cur: FlowView, tracks: Tracks) -> Tracks:
+        """New corners in empty cells that have a valid stereo match (ids -1)."""
+        uv = detect_grid(cur.frame.left, tracks.uv, self.cfg.frontend)
+        u_right = match_stereo_lk(
+            cur.left, cur.right(self.cfg.frontend), uv, self.cam, self.cfg.frontend, self.cfg.stereo
+        )
+        ok = np.isfinite(u_right)
+        return Tracks(np.full(int(ok.sum()), -1, np.int64), uv[ok], u_right[ok])

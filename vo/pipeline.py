@@ -1,0 +1,391 @@
+"""The estimator: front end -> PnP -> keyframes -> windowed bundle adjustment, one frame at a time.
+
+``run_sequence(dataset, config, mode)`` runs a whole sequence and returns a ``VOResult`` (one pose
+per input frame, per-frame statistics); ``write_outputs`` writes OUT/SS.txt, OUT/SS_tum.txt and
+OUT/SS_stats.json atomically.
+
+Per frame (``Estimator.process``):
+1. load the pair and prepare it (pyramids, or ORB features);
+2. predict the pose with a constant-velocity model and project the tracked landmarks into the
+   prediction (the initial guess of the temporal LK);
+3. track the previous good frame's points into this frame (forward-backward checked), match them
+   in the right image;
+4. PnP RANSAC against their landmarks + motion-only refinement with the stereo observations;
+5. keyframe when the tracked fraction drops below ``keyframe_min_tracked_fraction`` of the last
+   keyframe's, when fewer than ``keyframe_min_tracks`` remain, or every
+   ``keyframe_max_interval_frames``: new corners in empty cells, stereo-matched and triangulated into
+   landmarks, then a local bundle adjustment over the window, which culls bad observations/landmarks.
+
+Loss of tracking: a frame whose image cannot be read, or whose pose cannot be estimated (too few PnP
+inliers: black frame, textureless view), is flagged ``lost``; its pose is the constant-velocity
+prediction from the last good frame (``backend.lost_pose: constant_velocity``) or the last good pose
+(``last``). The tracking state of the last good frame is kept, so the next frame is tracked from it
+(with the prediction over the gap as the LK guess); when that fails too, tracking re-initialises from
+the current stereo pair (new keyframe and map anchored at the predicted pose), so that the trajectory
+continues from the last good pose. Every frame gets a pose.
+
+Every frame's pose is stored relative to its reference keyframe and composed with that keyframe's
+final (bundle-adjusted) pose when the trajectory is assembled.
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from vo.backend.camera import StereoCamera, project
+from vo.backend.pnp import estimate_pose
+from vo.backend.window import Keyframe, LandmarkMap, SlidingWindow
+from vo.config import VOConfig
+from vo.errors import InputError
+from vo.frontend import Tracks
+from vo.geometry import inv_T, transform_points
+
+log = logging.getLogger(__name__)
+
+MODES = ("stereo", "descriptor", "mono_lidar")
+STAGES = ("load", "prepare", "track", "stereo", "pnp", "detect", "ba", "total")
+
+
+@dataclass(frozen=True)
+class FrameStats:
+    """What happened at one frame. ``ms`` maps each stage of ``STAGES`` to milliseconds."""
+
+    index: int
+    t_s: float
+    tracked: int
+    new: int
+    inliers: int
+    lost: bool
+    keyframe: bool
+    reason: str | None
+    ms: dict[str, float]
+
+    def to_dict(self) -> dict[str, Any]:
+        return {
+            "index": self.index,
+            "t_s": self.t_s,
+            "tracked": self.tracked,
+            "new": self.new,
+            "inliers": self.inliers,
+            "lost": self.lost,
+            "keyframe": self.keyframe,
+            "reason": self.reason,
+            "ms": {k: round(v, 3) for k, v in self.ms.items()},
+        }
+
+
+@dataclass(frozen=True)
+class VOResult:
+    """A whole run: ``T_c0_ci`` (n, 4, 4) one pose per input frame, stamps and per-frame statistics."""
+
+    T_c0_ci: np.ndarray
+    times_s: np.ndarray
+    frames: tuple[FrameStats, ...]
+    mode: str
+    config: VOConfig
+
+    @property
+    def lost(self) -> np.ndarray:
+        return np.array([f.lost for f in self.frames], dtype=bool)
+
+    def stats_dict(self) -> dict[str, Any]:
+        ms = {s: np.array([f.ms.get(s, 0.0) for f in self.frames]) for s in STAGES}
+        total_s = float(ms["total"].sum()) / 1e3
+        return {
+            "mode": self.mode,
+            "frames": [f.to_dict() for f in self.frames],
+            "totals": {
+                "frames": len(self.frames),
+                "lost_frames": int(self.lost.sum()),
+                "lost_indices": [f.index for f in self.frames if f.lost],
+                "keyframes": int(sum(f.keyframe for f in self.frames)),
+                "tracked_mean": float(np.mean([f.tracked for f in self.frames])) if self.frames else 0.0,
+                "inliers_mean": float(np.mean([f.inliers for f in self.frames])) if self.frames else 0.0,
+                "new_total": int(sum(f.new for f in self.frames)),
+                "ms_total": {s: round(float(v.sum()), 3) for s, v in ms.items()},
+                "ms_median": {s: round(float(np.median(v)), 3) if v.size else 0.0 for s, v in ms.items()},
+                "seconds": round(total_s, 4),
+                "frames_per_s": round(len(self.frames) / total_s, 2) if total_s > 0 else None,
+            },
+            "config": self.config.to_dict(),
+        }
+
+
+def make_frontend(mode: str, config: VOConfig, cam: StereoCamera):
+    if mode == "stereo":
+        from vo.frontend.flow import FlowFrontend
+
+        return FlowFrontend(config, cam)
+    if mode == "descriptor":
+        from vo.frontend.descriptor import DescriptorFrontend
+
+        return DescriptorFrontend(config, cam)
+    if mode == "mono_lidar":
+        raise InputError("mode mono_lidar is not implemented yet")
+    raise InputError(f"--mode {mode!r}: expected one of {', '.join(MODES)}")
+
+
+def _rigid(T: np.ndarray) -> np.ndarray:
+    """``T`` with its rotation block projected onto SO(3) (SVD), so that round-off from repeated
+    composition and from the optimiser cannot accumulate into a scale (which ``inv_T`` would hide)."""
+    U, _, Vt = np.linalg.svd(T[:3, :3])
+    R = U @ Vt
+    if np.linalg.det(R) < 0:
+        R = U @ np.diag([1.0, 1.0, -1.0]) @ Vt
+    out = np.array(T, dtype=float, copy=True)
+    out[:3, :3] = R
+    out[3] = (0.0, 0.0, 0.0, 1.0)
+    return out
+
+
+@dataclass
+class _Timer:
+    ms: dict[str, float] = field(default_factory=dict)
+    _t: float = field(default_factory=time.perf_counter)
+    _start: float = field(default_factory=time.perf_counter)
+
+    def lap(self, stage: str) -> None:
+        """Charge the time since the last lap to ``stage``; "total" is everything, loading included."""
+        now = time.perf_counter()
+        if stage == "total":
+            self.ms["total"] = self.ms.get("load", 0.0) + (now - self._start) * 1e3
+        else:
+            self.ms[stage] = self.ms.get(stage, 0.0) + (now - self._t) * 1e3
+        self._t = now
+
+
+class Estimator:
+    """The per-frame state machine of the VO. Feed frames in order with ``process``."""
+
+    def __init__(self, config: VOConfig, cam: StereoCamera, mode: str = "stereo"):
+        import cv2
+
+        self.cfg = config
+        self.cam = cam
+        self.mode = mode
+        self.frontend = make_frontend(mode, config, cam)
+        cv2.setRNGSeed(int(config.seed))  # solvePnPRansac's sampling
+        self.landmarks = LandmarkMap()
+        self.window = SlidingWindow(config.backend.window_keyframes)
+        self.prev_view = None
+        self.tracks: Tracks | None = None
+        self.T_w_last = np.eye(4)
+        self.V = np.eye(4)  # motion of the last good step: inv(T_w_prev) @ T_w_last
+        self.last_good = -1
+        self.kf_index = -1  # frame index of the reference keyframe
+        self.kf_tracks = 0  # tracks at the reference keyframe
+        self.ref: list[int] = []  # per frame: reference keyframe index, or -1 (absolute pose)
+        self.T_ref_f: list[np.ndarray] = []
+        self.stats: list[FrameStats] = []
+
+    # -- helpers -----------------------------------------------------------------------------
+    def _predict(self, index: int) -> np.ndarray:
+        gap = max(1, index - self.last_good) if self.last_good >= 0 else 0
+        return self.T_w_last @ np.linalg.matrix_power(self.V, gap)
+
+    def _record(self, index: int, T_w_c: np.ndarray, stats: FrameStats) -> None:
+        if self.kf_index >= 0:
+            self.ref.append(self.kf_index)
+            self.T_ref_f.append(inv_T(self.window.final_poses[self.kf_index]) @ T_w_c)
+        else:
+            self.ref.append(-1)
+            self.T_ref_f.append(T_w_c.copy())
+        self.stats.append(stats)
+
+    def _lost(self, index: int, t_s: float, T_pred: np.ndarray, reason: str, timer: _Timer, tracked=0, inl=0):
+        T = T_pred if self.cfg.backend.lost_pose == "constant_velocity" else self.T_w_last
+        timer.lap("total")
+        log.info("frame %d lost: %s", index, reason)
+        self._record(index, T, FrameStats(index, t_s, tracked, 0, inl, True, False, reason, timer.ms))
+
+    def _make_keyframe(self, index: int, view, T_w_c: np.ndarray, tracks: Tracks, timer: _Timer):
+        """Add landmarks for new corners, push the keyframe, bundle-adjust the window."""
+        b = self.cfg.backend
+        if len(tracks) and not b.stereo_every_frame:
+            tracks = self._trusted(self.frontend.stereo(view, tracks, self._disparity_guess(T_w_c, tracks)))
+            timer.lap("stereo")
+        new = self.frontend.detect(view, tracks)
+        if len(new):
+            from vo.frontend.stereo import triangulate
+
+            pts_w = transform_points(T_w_c, triangulate(self.cam, new.uv, new.u_right))
+            ids = self.landmarks.add(pts_w)
+            new = self._trusted(Tracks(ids, new.uv, new.u_right, new.desc))
+        timer.lap("detect")
+        allt = tracks.concat(new)
+        self.window.add(Keyframe(index, T_w_c.copy(), allt.ids.copy(), allt.uv.astype(float), allt.u_right))
+        self.kf_index = index
+        if b.ba_enabled:
+            self.window.optimise(
+                self.landmarks, self.cam, huber_px=b.ba_huber_px, max_iters=b.ba_max_iters,
+                min_observations=b.cull_min_observations, max_depth_m=self.cfg.stereo.max_depth_m,
+            )
+            T_w_c = _rigid(self.window.latest.T_w_c)
+            allt = allt.subset(np.isin(allt.ids, self.window.latest.ids))
+        timer.lap("ba")
+        self.kf_tracks = len(allt)
+        return T_w_c, allt, len(new)
+
+    def _trusted(self, tracks: Tracks) -> Tracks:
+        """Tracks whose right-image u is dropped (NaN: mono observation) beyond ``max_stereo_depth_m``."""
+        d_min = self.cam.fx * self.cam.baseline_m / self.cfg.stereo.max_stereo_depth_m
+        with np.errstate(invalid="ignore"):
+            far = ~(tracks.uv[:, 0] - tracks.u_right >= d_min)
+        if not far.any():
+            return tracks
+        return Tracks(tracks.ids, tracks.uv, np.where(far, np.nan, tracks.u_right), tracks.desc)
+
+    def _disparity_guess(self, T_w_c: np.ndarray, tracks: Tracks) -> np.ndarray:
+        p_c = transform_points(inv_T(T_w_c), self.landmarks.points_w[tracks.ids])
+        with np.errstate(divide="ignore", invalid="ignore"):
+            return np.where(p_c[:, 2] > 0, self.cam.fx * self.cam.baseline_m / p_c[:, 2], np.nan)
+
+    def _accept(self, index: int, view, T_w_c: np.ndarray, tracks: Tracks) -> None:
+        T_w_c = _rigid(T_w_c)
+        if self.last_good >= 0 and index - self.last_good == 1:
+            self.V = _rigid(inv_T(self.T_w_last) @ T_w_c)
+        self.T_w_last = T_w_c
+        self.last_good = index
+        self.prev_view = view
+        self.tracks = tracks
+
+    # -- the step -----------------------------------------------------------------------------
+    def process(
+        self,
+        index: int,
+        frame,
+        load_error: str | None = None,
+        load_ms: float = 0.0,
+        t_s: float = float("nan"),
+    ) -> FrameStats:
+        """Process frame ``index`` (a ``StereoFrame``, or None with ``load_error`` when unreadable)."""
+        timer = _Timer()
+        timer.ms["load"] = load_ms
+        b = self.cfg.backend
+        T_pred = self._predict(index)
+        t_s = float(frame.t_s) if frame is not None else float(t_s)
+        if frame is None:
+            self._lost(index, t_s, T_pred, load_error or "unreadable image", timer)
+            return self.stats[-1]
+        view = self.frontend.prepare(frame)
+        timer.lap("prepare")
+
+        n_tracked = 0
+        est = None
+        if self.tracks is not None and len(self.tracks) >= b.min_inliers:
+            pts_w = self.landmarks.points_w[self.tracks.ids]
+            uv_guess, ur_guess = project(self.cam, transform_points(inv_T(T_pred), pts_w))
+            cur = self.frontend.track(self.prev_view, view, self.tracks, uv_guess)
+            n_tracked = len(cur)
+            timer.lap("track")
+            if n_tracked >= b.min_inliers:
+                if b.stereo_every_frame:
+                    cur = self._trusted(self.frontend.stereo(view, cur, self._disparity_guess(T_pred, cur)))
+                    timer.lap("stereo")
+                est = estimate_pose(
+                    self.landmarks.points_w[cur.ids], cur.uv, cur.u_right, self.cam, b, T_pred
+                )
+                timer.lap("pnp")
+
+        if est is not None and est.ok:
+            cur = cur.subset(est.inlier)
+            T_w_c = _rigid(est.T_w_c)
+            is_kf = (
+                len(cur) < b.keyframe_min_tracked_fraction * self.kf_tracks
+                or len(cur) < b.keyframe_min_tracks
+                or index - self.kf_index >= b.keyframe_max_interval_frames
+            )
+            n_new = 0
+            if is_kf:
+                T_w_c, cur, n_new = self._make_keyframe(index, view, T_w_c, cur, timer)
+            self._accept(index, view, T_w_c, cur)
+            timer.lap("total")
+            stats = FrameStats(index, t_s, n_tracked, n_new, est.n_inliers, False, is_kf, None, timer.ms)
+            self._record(index, T_w_c, stats)
+            return stats
+
+        # No pose from tracking: (re)initialise from this stereo pair.
+        first = self.last_good < 0 and not self.stats
+        reason = "first frame" if first else ("too few tracks" if est is None else "too few PnP inliers")
+        T_init = T_pred if b.lost_pose == "constant_velocity" or first else self.T_w_last
+        new = self.frontend.detect(view, Tracks.empty(self.frontend.with_desc))
+        timer.lap("detect")
+        if len(new) < b.keyframe_min_tracks:
+            self._lost(index, t_s, T_pred, f"{reason}; only {len(new)} stereo points to re-initialise", timer,
+                       n_tracked, 0 if est is None else est.n_inliers)
+            return self.stats[-1]
+        # Re-initialise: forget the window and the map, anchor a new keyframe at the prediction.
+        self.landmarks.clear()
+        self.window.clear()
+        from vo.frontend.stereo import triangulate
+
+        pts_w = transform_points(T_init, triangulate(self.cam, new.uv, new.u_right))
+        new = self._trusted(Tracks(self.landmarks.add(pts_w), new.uv, new.u_right, new.desc))
+        self.window.add(Keyframe(index, T_init.copy(), new.ids.copy(), new.uv.astype(float), new.u_right))
+        self.kf_index = index
+        self.kf_tracks = len(new)
+        self.V = self.V if not first else np.eye(4)
+        self._accept(index, view, T_init, new)
+        timer.lap("total")
+        lost = not first
+        if lost:
+            log.info("frame %d: %s; tracking re-initialised", index, reason)
+        why = None if first else reason
+        stats = FrameStats(index, t_s, n_tracked, len(new), 0, lost, True, why, timer.ms)
+        self._record(index, T_init, stats)
+        return stats
+
+    def trajectory(self) -> np.ndarray:
+        """T_c0_ci (n, 4, 4) of every processed frame, with the final keyframe poses."""
+        T = np.empty((len(self.ref), 4, 4))
+        for i, (r, T_rf) in enumerate(zip(self.ref, self.T_ref_f, strict=True)):
+            T[i] = T_rf if r < 0 else self.window.final_poses[r] @ T_rf
+        T_c0_w = inv_T(T[0]) if len(T) else np.eye(4)
+        return T_c0_w @ T
+
+
+def run_sequence(dataset, config: VOConfig, mode: str = "stereo", *, quiet: bool = True) -> VOResult:
+    """Run VO over every frame of ``dataset`` (a ``vo.dataset.StereoSequence``)."""
+    from vo.cliutil import progress
+
+    est = Estimator(config, dataset.camera, mode)
+    n = len(dataset)
+    for i in progress(range(n), total=n, desc=f"vo {mode}", quiet=quiet):
+        t0 = time.perf_counter()
+        try:
+            frame, err = dataset.load(i), None
+        except InputError as e:
+            frame, err = None, str(e)
+            log.warning("frame %d: %s (flagged lost)", i, e)
+        est.process(i, frame, err, (time.perf_counter() - t0) * 1e3, float(dataset.times_s[i]))
+    stats = tuple(est.stats)
+    times = np.asarray(dataset.times_s, dtype=float)
+    return VOResult(est.trajectory(), times, stats, mode, config)
+
+
+def write_outputs(result: VOResult, out_dir: str | Path, sequence: str) -> dict[str, Path]:
+    """Write OUT/SS.txt (KITTI), OUT/SS_tum.txt (TUM) and OUT/SS_stats.json, each atomically."""
+    import json
+
+    from vo.eval.io import write_kitti_poses, write_text_atomic, write_tum_poses
+
+    out = Path(out_dir)
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as e:
+        raise InputError(f"{out}: cannot create output folder: {e.strerror}") from None
+    paths = {
+        "kitti": out / f"{sequence}.txt",
+        "tum": out / f"{sequence}_tum.txt",
+        "stats": out / f"{sequence}_stats.json",
+    }
+    write_kitti_poses(paths["kitti"], result.T_c0_ci)
+    write_tum_poses(paths["tum"], result.times_s, result.T_c0_ci)
+    write_text_atomic(paths["stats"], json.dumps(result.stats_dict(), indent=1) + "\n")
+    return paths
