@@ -1,0 +1,343 @@
+"""``synth check``: a geometric self-check of any sequence in the KITTI layout.
+
+Three checks, each reporting its figures:
+
+(a) ``motion``: the ground-truth relative pose, the depth of frame i and the intrinsics warp frame i+1
+    onto frame i with a small photometric error; the best of 12 slightly perturbed poses (each DoF
+    moved by about 2 px of image motion, both signs) must do clearly worse: ratio perturbed / true.
+    Without depth_0 (real KITTI) the depth comes from stereo matching (OpenCV SGBM) of the pair.
+(b) ``stereo``: P1 explains the right image: warping it onto the left with depth_0 and the baseline
+    from calib.txt; the baseline scale that fits best must be 1 (a wrong baseline shows as its ratio).
+(c) ``lidar``: scans moved into camera 0 with ``Tr`` and projected with P0 land on depth_0: median
+    absolute depth difference (mm) and the fraction within 10 cm, away from depth edges.
+
+A check is skipped, with the reason, when the sequence lacks what it needs. Any failed check makes
+:func:`run_check` raise :class:`vo.errors.CheckFailed` with the figures (exit code 1).
+"""
+
+from __future__ import annotations
+
+import logging
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from vo.errors import CheckFailed, InputError
+from vo.geometry import inv_T, make_T, so3_exp
+from vo.kitti_format import (
+    Calib,
+    frame_name,
+    read_calib,
+    read_depth,
+    read_gray,
+    read_times,
+    read_velodyne,
+    sequence_dir,
+)
+
+log = logging.getLogger(__name__)
+
+MOTION_MIN_RATIO = 1.5
+"""(a): the best perturbed pose must have at least this times the photometric error of the GT pose."""
+STEREO_MAX_SCALE_ERR = 0.01
+"""(b): the best-fitting baseline scale must be within 1 % of the calibrated baseline."""
+LIDAR_MAX_MEDIAN_MM = 30.0
+LIDAR_MIN_FRACTION_10CM = 0.85
+PERTURB_PX = 2.0
+"""Size of the pose perturbations in (a), in pixels of image motion."""
+GRADIENT_MIN_DN = 4.0
+"""Pixels whose image gradient is below this (gray levels per pixel) carry no photometric information."""
+
+
+@dataclass
+class CheckResult:
+    name: str
+    status: str  # "pass", "FAIL" or "skipped"
+    figures: dict = field(default_factory=dict)
+    note: str = ""
+
+    @property
+    def failed(self) -> bool:
+        return self.status == "FAIL"
+
+
+@dataclass
+class Sequence:
+    """What a sequence folder holds (only what the checks need)."""
+
+    root: Path
+    name: str
+    dir: Path
+    calib: Calib
+    frames: int
+    poses: np.ndarray | None
+    has_depth: bool
+    has_velodyne: bool
+
+    def image(self, cam: int, i: int) -> np.ndarray:
+        return read_gray(self.dir / f"image_{cam}" / f"{frame_name(i)}.png")
+
+    def depth(self, i: int) -> np.ndarray:
+        return read_depth(self.dir / "depth_0" / f"{frame_name(i)}.png")
+
+    def scan(self, i: int) -> np.ndarray:
+        return read_velodyne(self.dir / "velodyne" / f"{frame_name(i)}.bin")
+
+
+def open_sequence(root: str | Path, sequence: str = "00") -> Sequence:
+    from vo.eval.io import read_kitti_poses
+
+    root = Path(root)
+    seq_dir = sequence_dir(root, sequence)
+    if not seq_dir.is_dir():
+        raise InputError(f"{seq_dir}: no such sequence folder")
+    calib = read_calib(seq_dir / "calib.txt")
+    left = sorted((seq_dir / "image_0").glob("*.png"))
+    if not left:
+        raise InputError(f"{seq_dir / 'image_0'}: no images")
+    frames = len(left)
+    for k, p in enumerate(left):
+        if p.stem != frame_name(k):
+            raise InputError(f"{p}: expected frame {frame_name(k)}.png (frames must be numbered from 000000)")
+    times_path = seq_dir / "times.txt"
+    if times_path.exists():
+        n_t = read_times(times_path).shape[0]
+        if n_t != frames:
+            raise InputError(f"{times_path}: {n_t} timestamps for {frames} frames")
+    pose_path = root / "poses" / f"{sequence}.txt"
+    poses = read_kitti_poses(pose_path) if pose_path.exists() else None
+    has_depth = all((seq_dir / "depth_0" / f"{frame_name(i)}.png").exists() for i in range(frames))
+    has_velo = all((seq_dir / "velodyne" / f"{frame_name(i)}.bin").exists() for i in range(frames))
+    return Sequence(root, sequence, seq_dir, calib, frames, poses, has_depth, has_velo)
+
+
+def _bilinear(img: np.ndarray, u: np.ndarray, v: np.ndarray) -> np.ndarray:
+    from scipy.ndimage import map_coordinates
+
+    return map_coordinates(img.astype(np.float32), [v, u], order=1, mode="nearest")
+
+
+def _informative_pixels(img: np.ndarray, depth: np.ndarray, step: int) -> tuple[np.ndarray, np.ndarray]:
+    """Pixel coordinates (u, v) with valid depth and a strong enough image gradient, on a grid."""
+    import cv2
+
+    gx = cv2.Sobel(img, cv2.CV_32F, 1, 0, ksize=3) / 8.0
+    gy = cv2.Sobel(img, cv2.CV_32F, 0, 1, ksize=3) / 8.0
+    mask = (np.hypot(gx, gy) >= GRADIENT_MIN_DN) & (depth > 0)
+    mask[:2], mask[-2:], mask[:, :2], mask[:, -2:] = False, False, False, False
+    sub = np.zeros_like(mask)
+    sub[::step, ::step] = True
+    v, u = np.nonzero(mask & sub)
+    return u.astype(np.float64), v.astype(np.float64)
+
+
+def photometric_error(
+    I_ref: np.ndarray, I_tgt: np.ndarray, K: np.ndarray, T_tgt_ref: np.ndarray, u: np.ndarray, v: np.ndarray,
+    z: np.ndarray,
+) -> float:
+    """Mean absolute gray-level difference between ``I_ref`` at (u, v) and ``I_tgt`` where those pixels
+    land (depth ``z`` in the reference camera, motion ``T_tgt_ref``); the worst 10 % (occlusions) are
+    left out. NaN when too few pixels land inside the target image."""
+    X = np.stack([(u - K[0, 2]) / K[0, 0] * z, (v - K[1, 2]) / K[1, 1] * z, z], axis=1)
+    Xt = X @ T_tgt_ref[:3, :3].T + T_tgt_ref[:3, 3]
+    ok = Xt[:, 2] > 1e-3
+    ut = K[0, 0] * Xt[:, 0] / np.where(ok, Xt[:, 2], 1) + K[0, 2]
+    vt = K[1, 1] * Xt[:, 1] / np.where(ok, Xt[:, 2], 1) + K[1, 2]
+    h, w = I_tgt.shape
+    ok &= (ut >= 0) & (ut <= w - 1) & (vt >= 0) & (vt <= h - 1)
+    if ok.sum() < 50:
+        return float("nan")
+    ref = I_ref[v[ok].astype(int), u[ok].astype(int)].astype(np.float32)
+    err = np.abs(_bilinear(I_tgt, ut[ok], vt[ok]) - ref)
+    err.sort()
+    return float(err[: max(1, int(0.9 * err.size))].mean())
+
+
+def _perturbations(K: np.ndarray, median_depth_m: float) -> list[np.ndarray]:
+    """12 small motions: each rotation axis by PERTURB_PX / f radians, each translation axis by
+    PERTURB_PX * median depth / f metres, both signs."""
+    f = float(K[0, 0])
+    d_rot = PERTURB_PX / f
+    d_t = PERTURB_PX * median_depth_m / f
+    out = []
+    for axis in range(3):
+        for sign in (-1.0, 1.0):
+            w = np.zeros(3)
+            w[axis] = sign * d_rot
+            out.append(make_T(so3_exp(w), np.zeros(3)))
+            t = np.zeros(3)
+            t[axis] = sign * d_t * (3.0 if axis == 2 else 1.0)  # forward motion moves pixels less
+            out.append(make_T(np.eye(3), t))
+    return out
+
+
+def stereo_depth(left: np.ndarray, right: np.ndarray, calib: Calib) -> np.ndarray:
+    """Depth (metres, 0 = unknown) from OpenCV semi-global matching, for sequences without depth_0."""
+    import cv2
+
+    matcher = cv2.StereoSGBM_create(minDisparity=0, numDisparities=128, blockSize=5, P1=8 * 25, P2=32 * 25,
+                                    uniquenessRatio=10, speckleWindowSize=100, speckleRange=2,
+                                    mode=cv2.STEREO_SGBM_MODE_SGBM)
+    disp = matcher.compute(left, right).astype(np.float32) / 16.0
+    depth = np.zeros_like(disp)
+    good = disp > 1.0
+    depth[good] = calib.P1[0, 0] * calib.baseline_m / disp[good]
+    return depth
+
+
+def _pairs(frames: int, max_pairs: int) -> list[int]:
+    if frames < 2:
+        return []
+    return sorted(set(np.linspace(0, frames - 2, min(max_pairs, frames - 1)).round().astype(int).tolist()))
+
+
+def check_motion(seq: Sequence, max_pairs: int = 8) -> CheckResult:
+    if seq.poses is None:
+        return CheckResult("motion", "skipped", note=f"no {seq.root / 'poses' / (seq.name + '.txt')}")
+    if seq.frames < 2:
+        return CheckResult("motion", "skipped", note="fewer than 2 frames")
+    if seq.poses.shape[0] != seq.frames:
+        return CheckResult("motion", "FAIL", {"poses": seq.poses.shape[0], "frames": seq.frames},
+                           note="the pose file does not have one pose per frame")
+    first_err = float(np.abs(seq.poses[0] - np.eye(4)).max())
+    if first_err > 1e-6:
+        return CheckResult("motion", "FAIL", {"first_pose_err": first_err},
+                           note="the first pose is not the identity")
+    K = seq.calib.K
+    ratios, e_true_all, e_pert_all = [], [], []
+    for i in _pairs(seq.frames, max_pairs):
+        I0, I1 = seq.image(0, i), seq.image(0, i + 1)
+        depth = seq.depth(i) if seq.has_depth else stereo_depth(I0, seq.image(1, i), seq.calib)
+        u, v = _informative_pixels(I0, depth, step=2)
+        if u.size < 200:
+            continue
+        z = depth[v.astype(int), u.astype(int)].astype(np.float64)
+        T_next_ref = inv_T(seq.poses[i + 1]) @ seq.poses[i]
+        e_true = photometric_error(I0, I1, K, T_next_ref, u, v, z)
+        perturbations = _perturbations(K, float(np.median(z)))
+        e_pert = [photometric_error(I0, I1, K, D @ T_next_ref, u, v, z) for D in perturbations]
+        e_pert = [e for e in e_pert if np.isfinite(e)]
+        if not np.isfinite(e_true) or not e_pert:
+            continue
+        e_true_all.append(e_true)
+        e_pert_all.append(min(e_pert))
+        ratios.append(min(e_pert) / max(e_true, 0.05))
+    if not ratios:
+        return CheckResult("motion", "skipped", note="no frame pair with enough textured, known-depth pixels")
+    ratio = float(np.median(ratios))
+    figures = {"pairs": len(ratios), "err_true_dn": float(np.median(e_true_all)),
+               "err_perturbed_dn": float(np.median(e_pert_all)), "ratio": ratio,
+               "ratio_min": float(min(ratios))}
+    note = "" if seq.has_depth else "depth from stereo matching (no depth_0)"
+    return CheckResult("motion", "pass" if ratio >= MOTION_MIN_RATIO else "FAIL", figures, note)
+
+
+def check_stereo(seq: Sequence, max_frames: int = 4) -> CheckResult:
+    if not seq.has_depth:
+        return CheckResult("stereo", "skipped", note="no depth_0 (stereo-matched depth would be circular)")
+    P1 = seq.calib.P1
+    K = seq.calib.K
+    scales = np.linspace(0.85, 1.15, 61)
+    curves = []
+    for i in _pairs(seq.frames + 1, max_frames):
+        L, R, depth = seq.image(0, i), seq.image(1, i), seq.depth(i)
+        u, v = _informative_pixels(L, depth, step=1)
+        if u.size < 200:
+            continue
+        z = depth[v.astype(int), u.astype(int)].astype(np.float64)
+        ref = L[v.astype(int), u.astype(int)].astype(np.float32)
+        # P1 maps a camera-0 point (x, y, z) to u_r = u + (P1[0,3] - P0[0,3]) / z; scale the baseline term
+        du = (P1[0, 3] - seq.calib.P0[0, 3]) / z
+        w = R.shape[1]
+        errs = []
+        for s in scales:
+            ur = u + s * du + (P1[0, 2] - K[0, 2])
+            ok = (ur >= 0) & (ur <= w - 1)
+            e = np.abs(_bilinear(R, ur[ok], v[ok]) - ref[ok]) if ok.sum() > 50 else np.array([np.nan])
+            e.sort()
+            errs.append(float(e[: max(1, int(0.9 * e.size))].mean()))
+        curves.append(errs)
+    if not curves:
+        return CheckResult("stereo", "skipped", note="no frame with enough textured pixels of known depth")
+    curve = np.nanmean(np.array(curves), axis=0)
+    k = int(np.nanargmin(curve))
+    best = float(scales[k])
+    if 0 < k < len(scales) - 1:  # parabola through the minimum and its neighbours
+        a, b, c = curve[k - 1], curve[k], curve[k + 1]
+        denom = a - 2 * b + c
+        if denom > 0:
+            best += 0.5 * (a - c) / denom * (scales[1] - scales[0])
+    i1 = int(np.argmin(np.abs(scales - 1.0)))
+    i_lo, i_hi = int(np.argmin(np.abs(scales - 0.95))), int(np.argmin(np.abs(scales - 1.05)))
+    figures = {"frames": len(curves), "err_true_dn": float(curve[i1]), "best_baseline_scale": best,
+               "ratio_5pct": float(min(curve[i_lo], curve[i_hi]) / max(curve[i1], 0.05))}
+    ok = abs(best - 1.0) <= STEREO_MAX_SCALE_ERR
+    return CheckResult("stereo", "pass" if ok else "FAIL", figures)
+
+
+def check_lidar(seq: Sequence, max_frames: int = 6) -> CheckResult:
+    if not seq.has_velodyne:
+        return CheckResult("lidar", "skipped", note="no velodyne scans")
+    if not seq.has_depth:
+        return CheckResult("lidar", "skipped", note="no depth_0 to compare the scans with")
+    if seq.calib.T_c0_lidar is None:
+        return CheckResult("lidar", "skipped", note="calib.txt has no Tr")
+    from scipy.ndimage import maximum_filter, minimum_filter
+
+    K = seq.calib.K
+    diffs = []
+    for i in _pairs(seq.frames + 1, max_frames):
+        depth = seq.depth(i)
+        h, w = depth.shape
+        pts = seq.scan(i)[:, :3].astype(np.float64)
+        X = pts @ seq.calib.T_c0_lidar[:3, :3].T + seq.calib.T_c0_lidar[:3, 3]
+        X = X[X[:, 2] > 0.5]
+        u = K[0, 0] * X[:, 0] / X[:, 2] + K[0, 2]
+        v = K[1, 1] * X[:, 1] / X[:, 2] + K[1, 2]
+        inside = (u >= 1) & (u <= w - 2) & (v >= 1) & (v <= h - 2)
+        u, v, z = u[inside], v[inside], X[inside, 2]
+        dmax, dmin = maximum_filter(depth, 3), minimum_filter(depth, 3)
+        ui, vi = np.rint(u).astype(int), np.rint(v).astype(int)
+        smooth = (dmin[vi, ui] > 0) & (dmax[vi, ui] - dmin[vi, ui] < 0.05 * dmax[vi, ui] + 0.02)
+        d = _bilinear(depth, u[smooth], v[smooth])
+        diffs.append(z[smooth] - d)
+    diff = np.concatenate(diffs) if diffs else np.zeros(0)
+    if diff.size < 100:
+        return CheckResult("lidar", "skipped", note=f"only {diff.size} scan points land on known depth")
+    med_mm = float(np.median(np.abs(diff)) * 1000)
+    frac = float(np.mean(np.abs(diff) < 0.10))
+    figures = {"points": int(diff.size), "median_abs_mm": med_mm, "within_10cm": frac,
+               "median_signed_mm": float(np.median(diff) * 1000)}
+    ok = med_mm <= LIDAR_MAX_MEDIAN_MM and frac >= LIDAR_MIN_FRACTION_10CM
+    return CheckResult("lidar", "pass" if ok else "FAIL", figures)
+
+
+def check_sequence(root: str | Path, sequence: str = "00") -> list[CheckResult]:
+    seq = open_sequence(root, sequence)
+    return [check_motion(seq), check_stereo(seq), check_lidar(seq)]
+
+
+def format_results(results: list[CheckResult]) -> str:
+    lines = [f"{'check':<8} {'result':<8} figures"]
+    for r in results:
+        figs = ", ".join(f"{k}={v:.4g}" if isinstance(v, float) else f"{k}={v}" for k, v in r.figures.items())
+        text = "; ".join(x for x in (figs, r.note) if x)
+        lines.append(f"{r.name:<8} {r.status:<8} {text}")
+    return "\n".join(lines)
+
+
+def run_check(root: str | Path, sequence: str = "00") -> list[CheckResult]:
+    """Run every check, print nothing; raise CheckFailed (with the figures) when one fails."""
+    results = check_sequence(root, sequence)
+    failed = [r for r in results if r.failed]
+    if failed:
+        raise CheckFailed(
+            f"{sequence_dir(root, sequence)}: "
+            + "; ".join(
+                f"{r.name}: " + ", ".join(f"{k}={v:.4g}" if isinstance(v, float) else f"{k}={v}"
+                                          for k, v in r.figures.items()) + (f" ({r.note})" if r.note else "")
+                for r in failed
+            )
+        )
+    return results

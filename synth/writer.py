@@ -1,0 +1,409 @@
+"""Render a scene into the KITTI odometry layout (CONTRACT.md): atomic frames, resume, workers.
+
+Per frame: left/right 8-bit gray PNGs, the left planar depth (uint16 PNG, metres * 256) and, when the
+scene has a LIDAR, a Velodyne .bin scan. Per sequence: calib.txt, times.txt and scene.yaml first (so
+that a resumed run can check it continues the same scene), poses/SS.txt, poses/SS_tum.txt and
+manifest.json (SHA-256 of every file) last, when every frame is there.
+
+Each file is written to a temporary name in its folder and renamed into place (``os.replace``); a
+frame's ``image_0`` PNG is renamed last, so a frame is complete exactly when its ``image_0`` exists
+(``--resume`` relies on it). Every frame is a pure function of (scene, seed, frame index, version), so
+frames rendered alone, by any worker, in any order, give the same bytes.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import logging
+import os
+import shutil
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import yaml
+
+from synth.effects import (
+    STREAM_LIDAR,
+    STREAM_NOISE_LEFT,
+    STREAM_NOISE_RIGHT,
+    any_image_effect,
+    finish_image,
+    frame_rng,
+    subframe_times_s,
+    vignetting_map,
+)
+from synth.rig import build_calib, camera_poses, ground_truth_poses, lidar_pose
+from synth.scene import Scene
+from vo import __version__
+from vo.errors import InputError
+from vo.kitti_format import encode_depth, format_calib, format_times, frame_name, sequence_dir
+
+log = logging.getLogger(__name__)
+
+PNG_COMPRESSION = 1
+"""zlib level of the PNGs (1: fast; deterministic for a given OpenCV build like every level)."""
+
+FRAME_DIRS = ("image_0", "image_1", "depth_0", "velodyne")
+MANIFEST = "manifest.json"
+
+
+@dataclass
+class FrameData:
+    """One rendered frame before encoding."""
+
+    index: int
+    left: np.ndarray
+    right: np.ndarray
+    depth_m: np.ndarray
+    scan_xyzr: np.ndarray | None
+
+
+@dataclass
+class Timing:
+    """Seconds spent per stage (for the benchmark): bare pyrender calls vs everything else."""
+
+    render_s: float = 0.0
+    lidar_s: float = 0.0
+    effects_s: float = 0.0
+    encode_write_s: float = 0.0
+    frames: int = 0
+    extra: dict = field(default_factory=dict)
+
+
+def build_world_and_trajectory(scene: Scene, *, validate: bool = True):
+    """The scene's world and trajectory (deterministic from the scene), checked geometrically."""
+    from synth.trajectory import build_trajectory
+    from synth.world import build_world
+
+    world = build_world(scene)
+    trajectory = build_trajectory(scene)
+    if validate:
+        try:
+            from synth.scene_check import validate_scene_geometry
+        except ImportError:  # the scene checker is not there yet
+            log.warning("synth.scene_check missing: the scene's geometry is not validated")
+        else:
+            validate_scene_geometry(scene, world, trajectory)
+    return world, trajectory
+
+
+class FrameRenderer:
+    """Everything needed to render any frame of a scene: one persistent renderer, one LIDAR scanner."""
+
+    def __init__(self, scene: Scene, world, trajectory):
+        from synth.render import Renderer
+
+        self.scene = scene
+        self.trajectory = trajectory
+        self.renderer = Renderer(world.render_meshes, scene.rig)
+        self.scanner = None
+        if scene.lidar is not None:
+            from synth.lidar import LidarScanner
+
+            self.scanner = LidarScanner(world.collision_mesh, world.face_reflectance, scene.lidar)
+        self.vignette = vignetting_map(scene.effects, scene.rig)
+        self.timing = Timing()
+
+    def close(self) -> None:
+        self.renderer.close()
+
+    def _render(self, T_world_cam: np.ndarray):
+        t0 = time.perf_counter()
+        out = self.renderer.render(T_world_cam)
+        self.timing.render_s += time.perf_counter() - t0
+        return out
+
+    def render_frame(self, index: int) -> FrameData:
+        scene = self.scene
+        t_s = index / float(scene.rate_hz)
+        T_world_body = self.trajectory.pose_at(t_s)
+        T_world_cam0, T_world_cam1 = camera_poses(scene.rig, T_world_body)
+        times_s = subframe_times_s(scene.effects, t_s)
+        if times_s.size == 1:
+            left, depth = self._render(T_world_cam0)
+            right, _ = self._render(T_world_cam1)
+            lefts, rights = [left], [right]
+        else:
+            T_sub_cam0, T_sub_cam1 = camera_poses(scene.rig, self.trajectory.poses_at(times_s))
+            lefts, rights, depth = [], [], None
+            for k in range(times_s.size):
+                g, d = self._render(T_sub_cam0[k])
+                lefts.append(g)
+                if times_s[k] == t_s:
+                    depth = d
+                rights.append(self._render(T_sub_cam1[k])[0])
+            if depth is None:  # an even number of sub-frames: depth at the frame time itself
+                depth = self._render(T_world_cam0)[1]
+        t0 = time.perf_counter()
+        if any_image_effect(scene.effects):
+            left = finish_image(lefts, scene.effects, t_s, frame_rng(scene.seed, index, STREAM_NOISE_LEFT),
+                                self.vignette)
+            right = finish_image(rights, scene.effects, t_s, frame_rng(scene.seed, index, STREAM_NOISE_RIGHT),
+                                 self.vignette)
+        else:
+            left, right = lefts[0], rights[0]
+        t1 = time.perf_counter()
+        scan = None
+        if self.scanner is not None:
+            scan = self.scanner.scan(lidar_pose(scene.lidar, T_world_body),
+                                     frame_rng(scene.seed, index, STREAM_LIDAR))
+        t2 = time.perf_counter()
+        self.timing.effects_s += t1 - t0
+        self.timing.lidar_s += t2 - t1
+        self.timing.frames += 1
+        return FrameData(index, left, right, depth, scan)
+
+
+def encode_png(img: np.ndarray) -> bytes:
+    import cv2
+
+    ok, buf = cv2.imencode(".png", img, [cv2.IMWRITE_PNG_COMPRESSION, PNG_COMPRESSION])
+    if not ok:  # pragma: no cover - only on an OpenCV failure
+        raise RuntimeError("PNG encoding failed")
+    return buf.tobytes()
+
+
+def encode_frame(frame: FrameData) -> dict[str, bytes]:
+    """``{"image_0/NNNNNN.png": bytes, ...}`` for one frame; image_0 comes last (written last)."""
+    name = frame_name(frame.index)
+    files = {
+        f"image_1/{name}.png": encode_png(frame.right),
+        f"depth_0/{name}.png": encode_png(encode_depth(frame.depth_m)),
+    }
+    if frame.scan_xyzr is not None:
+        from synth.lidar import scan_bytes
+
+        files[f"velodyne/{name}.bin"] = scan_bytes(frame.scan_xyzr)
+    files[f"image_0/{name}.png"] = encode_png(frame.left)
+    return files
+
+
+def write_bytes_atomic(path: Path, data: bytes) -> None:
+    """Write through ``.NAME.tmp`` in the same folder, then rename: readers never see a partial file."""
+    tmp = path.with_name(f".{path.name}.tmp")
+    with open(tmp, "wb") as f:
+        f.write(data)
+    os.replace(tmp, path)
+
+
+def write_frame(seq_dir: Path, files: dict[str, bytes]) -> None:
+    for rel, data in files.items():  # dict order: image_0 last
+        write_bytes_atomic(seq_dir / rel, data)
+
+
+def complete_frames(seq_dir: Path, frames: int, with_lidar: bool) -> set[int]:
+    """Indices of frames whose files are all present (image_0 is written last)."""
+    done = set()
+    dirs = ["image_0", "image_1", "depth_0"] + (["velodyne"] if with_lidar else [])
+    for i in range(frames):
+        name = frame_name(i)
+        if all((seq_dir / d / f"{name}{'.bin' if d == 'velodyne' else '.png'}").is_file() for d in dirs):
+            done.add(i)
+    return done
+
+
+def scene_yaml_text(scene: Scene) -> str:
+    return yaml.safe_dump(scene.resolved, sort_keys=False, default_flow_style=None, width=100)
+
+
+def sha256_file(path: Path) -> str:
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        for block in iter(lambda: f.read(1 << 20), b""):
+            h.update(block)
+    return h.hexdigest()
+
+
+def _read_manifest(root: Path) -> dict:
+    path = root / MANIFEST
+    if not path.exists():
+        return {}
+    try:
+        data = json.loads(path.read_text())
+    except (OSError, ValueError) as e:
+        raise InputError(f"{path}: cannot read manifest: {e}") from None
+    if not isinstance(data, dict):
+        raise InputError(f"{path}: manifest is not a JSON object")
+    return data
+
+
+def _sequence_files(root: Path, seq_dir: Path, sequence: str) -> list[Path]:
+    files = sorted(p for p in seq_dir.rglob("*") if p.is_file() and not p.name.startswith("."))
+    files += [root / "poses" / f"{sequence}.txt", root / "poses" / f"{sequence}_tum.txt"]
+    return files
+
+
+def write_manifest(root: Path, scene: Scene, sequence: str, seq_dir: Path) -> dict:
+    """Merge this sequence's entry (seed, frames, SHA-256 of each of its files) into manifest.json."""
+    from vo.eval.io import write_text_atomic
+
+    manifest = _read_manifest(root)
+    entry = {
+        "scene": scene.name,
+        "seed": int(scene.seed),
+        "frames": int(scene.frames),
+        "rate_hz": float(scene.rate_hz),
+        "files": {
+            p.relative_to(root).as_posix(): sha256_file(p) for p in _sequence_files(root, seq_dir, sequence)
+        },
+    }
+    sequences = dict(manifest.get("sequences", {}))
+    sequences[sequence] = entry
+    manifest = {"generator": "synthvo", "version": __version__, "sequences": dict(sorted(sequences.items()))}
+    write_text_atomic(root / MANIFEST, json.dumps(manifest, indent=1, sort_keys=False) + "\n")
+    return manifest
+
+
+def _prepare_directory(root: Path, seq_dir: Path, sequence: str, scene: Scene, *, resume: bool,
+                       force: bool) -> None:
+    poses = [root / "poses" / f"{sequence}.txt", root / "poses" / f"{sequence}_tum.txt"]
+    exists = (seq_dir.exists() and any(seq_dir.iterdir())) or any(p.exists() for p in poses)
+    if exists and resume:
+        yaml_path = seq_dir / "scene.yaml"
+        if not yaml_path.is_file():
+            raise InputError(f"{seq_dir}: cannot resume: no scene.yaml (not a sequence rendered by synth)")
+        if yaml_path.read_text() != scene_yaml_text(scene):
+            raise InputError(f"{yaml_path}: cannot resume: the scene (or seed, frames, --set) differs")
+        for p in poses:  # written again at the end
+            p.unlink(missing_ok=True)
+        for d in FRAME_DIRS:  # left-over temporary files of the interrupted run
+            for tmp in (seq_dir / d).glob(".*.tmp") if (seq_dir / d).is_dir() else ():
+                tmp.unlink()
+        return
+    if exists and not force:
+        raise InputError(f"{seq_dir}: sequence exists; use --force to overwrite or --resume to continue")
+    if exists:
+        log.info("--force: removing %s", seq_dir)
+        if seq_dir.exists():
+            shutil.rmtree(seq_dir)
+        for p in poses:
+            p.unlink(missing_ok=True)
+
+
+def render_sequence(
+    scene: Scene,
+    root: str | os.PathLike,
+    sequence: str = "00",
+    *,
+    workers: int = 1,
+    resume: bool = False,
+    force: bool = False,
+    quiet: bool = False,
+    world=None,
+    trajectory=None,
+    max_new_frames: int | None = None,
+    on_frame: Callable[[int], None] | None = None,
+) -> Timing:
+    """Render ``scene`` into ``root/sequences/SEQUENCE`` (KITTI layout) and return stage timings.
+
+    ``world``/``trajectory`` default to the scene's own (built and geometrically validated here).
+    ``max_new_frames`` stops after that many newly rendered frames without writing poses or the
+    manifest, exactly as an interrupted run would (for tests); ``--resume`` then finishes it.
+    """
+    from vo.cliutil import progress
+    from vo.eval.io import write_kitti_poses, write_text_atomic, write_tum_poses
+
+    root = Path(root)
+    if workers < 1:
+        raise InputError(f"--workers {workers}: must be at least 1")
+    if world is None or trajectory is None:
+        built_world, built_trajectory = build_world_and_trajectory(scene)
+        world = built_world if world is None else world
+        trajectory = built_trajectory if trajectory is None else trajectory
+    seq_dir = sequence_dir(root, sequence)
+    _prepare_directory(root, seq_dir, sequence, scene, resume=resume, force=force)
+    for d in FRAME_DIRS[:3] + (("velodyne",) if scene.lidar is not None else ()):
+        (seq_dir / d).mkdir(parents=True, exist_ok=True)
+    (root / "poses").mkdir(parents=True, exist_ok=True)
+
+    times_s = scene.frame_times_s()
+    write_text_atomic(seq_dir / "calib.txt", format_calib(build_calib(scene.rig, scene.lidar)))
+    write_text_atomic(seq_dir / "times.txt", format_times(times_s))
+    write_text_atomic(seq_dir / "scene.yaml", scene_yaml_text(scene))
+
+    done = complete_frames(seq_dir, scene.frames, scene.lidar is not None) if resume else set()
+    pending = [i for i in range(scene.frames) if i not in done]
+    if done:
+        log.info("resuming: %d of %d frames already complete", len(done), scene.frames)
+    interrupted = max_new_frames is not None and max_new_frames < len(pending)
+    if max_new_frames is not None:
+        pending = pending[:max_new_frames]
+
+    timing = Timing()
+    bar = progress(None, total=len(pending), desc=f"render {sequence}", quiet=quiet)
+    try:
+        if workers == 1 or len(pending) <= 1:
+            timing = _render_frames_here(scene, world, trajectory, seq_dir, pending, bar, on_frame)
+        else:
+            _render_frames_in_workers(scene, world, trajectory, seq_dir, pending, workers, bar, on_frame)
+    finally:
+        bar.close()
+    if interrupted:
+        return timing
+
+    T_world_cam0, _ = camera_poses(scene.rig, trajectory.poses_at(times_s))
+    T_c0_ci = ground_truth_poses(T_world_cam0)
+    write_kitti_poses(root / "poses" / f"{sequence}.txt", T_c0_ci)
+    write_tum_poses(root / "poses" / f"{sequence}_tum.txt", times_s, T_c0_ci)
+    write_manifest(root, scene, sequence, seq_dir)
+    log.info("wrote %d frames to %s", scene.frames, seq_dir)
+    return timing
+
+
+def _render_frames_here(scene, world, trajectory, seq_dir, frames, bar, on_frame) -> Timing:
+    if not frames:
+        return Timing()
+    fr = FrameRenderer(scene, world, trajectory)
+    try:
+        for i in frames:
+            data = fr.render_frame(i)
+            t0 = time.perf_counter()
+            write_frame(seq_dir, encode_frame(data))
+            fr.timing.encode_write_s += time.perf_counter() - t0
+            bar.update(1)
+            if on_frame is not None:
+                on_frame(i)
+    finally:
+        fr.close()
+    return fr.timing
+
+
+# --- worker processes (spawn): one renderer per process, created once -------------------------------
+
+_WORKER: dict = {}
+
+
+def _worker_init(scene, world, trajectory, seq_dir) -> None:
+    _WORKER["fr"] = FrameRenderer(scene, world, trajectory)
+    _WORKER["seq_dir"] = Path(seq_dir)
+
+
+def _worker_run(frames: list[int]) -> list[int]:
+    fr: FrameRenderer = _WORKER["fr"]
+    for i in frames:
+        write_frame(_WORKER["seq_dir"], encode_frame(fr.render_frame(i)))
+    return frames
+
+
+def frame_chunks(frames: list[int], workers: int) -> list[list[int]]:
+    """Contiguous ranges of ``frames``, about four per worker (load balancing, frequent progress)."""
+    size = max(1, -(-len(frames) // (4 * workers)))
+    return [frames[k : k + size] for k in range(0, len(frames), size)]
+
+
+def _render_frames_in_workers(scene, world, trajectory, seq_dir, frames, workers, bar, on_frame) -> None:
+    import multiprocessing as mp
+
+    ctx = mp.get_context("spawn")
+    chunks = frame_chunks(frames, workers)
+    with ctx.Pool(min(workers, len(chunks)), initializer=_worker_init,
+                  initargs=(scene, world, trajectory, str(seq_dir))) as pool:
+        for done in pool.imap_unordered(_worker_run, chunks):
+            bar.update(len(done))
+            if on_frame is not None:
+                for i in done:
+                    on_frame(i)
