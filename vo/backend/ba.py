@@ -66,7 +66,7 @@ FUNCTION_TOLERANCE = 1e-6
 INITIAL_DAMPING = 1e-4
 """Initial LM damping, relative to the diagonal of J^T J: the initial guess is close (tracking)."""
 
-BACKENDS = ("schur", "scipy", "gtsam")
+BACKENDS = ("schur", "scipy", "gtsam", "pyceres")
 
 
 @dataclass(frozen=True)
@@ -485,6 +485,32 @@ def _bundle_adjust_schur(
     return R_cw, t_cw, pts, n1 + n2
 
 
+def _bundle_adjust_external(
+    backend, R_cw, t_cw, pts, fixed, obs_kf, obs_pt, meas, stereo, cam, huber_px, sigma_px, max_iters
+):
+    """The same two rounds as the default backend, each solved by another library."""
+    if backend == "scipy":
+        from vo.backend.ba_scipy import solve_scipy as solve
+    elif backend == "gtsam":
+        from vo.backend.ba_gtsam import solve_gtsam as solve
+    else:
+        from vo.backend.ba_pyceres import solve_pyceres as solve
+
+    def residuals(R, t, p):
+        return stereo_residuals(R[obs_kf], t[obs_kf], p[obs_pt], meas, stereo, cam)
+
+    _, valid = residuals(R_cw, t_cw, pts)
+    it1, _ = _split_iters(max_iters)
+    args = (fixed, obs_kf, obs_pt, meas, stereo, cam, huber_px)
+    R_cw, t_cw, pts, n1 = solve(R_cw, t_cw, pts, *args, valid, it1)
+    r, valid = residuals(R_cw, t_cw, pts)
+    inl = chi2_inliers(r, valid, stereo, sigma_px)
+    n2 = 0
+    if max_iters - n1 > 0 and inl.any() and not inl.all():
+        R_cw, t_cw, pts, n2 = solve(R_cw, t_cw, pts, *args, inl, max_iters - n1)
+    return R_cw, t_cw, pts, n1 + n2
+
+
 # ----------------------------------------------------------------------------------------------
 # Public API
 # ----------------------------------------------------------------------------------------------
@@ -519,7 +545,7 @@ def bundle_adjust(
     huber_px : Huber kernel scale on the observation's residual norm, pixels.
     max_iters : Levenberg-Marquardt iteration budget over both rounds.
     sigma_px : per-coordinate noise used by the chi-square inlier test.
-    backend : "schur" (default), "scipy" or "gtsam"; see docs/optimiser.md.
+    backend : "schur" (default), "scipy", "gtsam" or "pyceres"; see docs/optimiser.md.
 
     Landmarks without observations are returned unchanged. Raises InputError on malformed input.
     """
@@ -569,17 +595,9 @@ def bundle_adjust(
         R_cw, t_cw, pts, iters = _bundle_adjust_schur(
             R_cw, t_cw, pts, fixed, obs_kf, obs_pt, meas, stereo, cam, huber_px, sigma_px, max_iters
         )
-    elif backend == "scipy":
-        from vo.backend.ba_scipy import bundle_adjust_scipy
-
-        R_cw, t_cw, pts, iters = bundle_adjust_scipy(
-            R_cw, t_cw, pts, fixed, obs_kf, obs_pt, meas, stereo, cam, huber_px, max_iters
-        )
     else:
-        from vo.backend.ba_gtsam import bundle_adjust_gtsam
-
-        R_cw, t_cw, pts, iters = bundle_adjust_gtsam(
-            R_cw, t_cw, pts, fixed, obs_kf, obs_pt, meas, stereo, cam, huber_px, max_iters
+        R_cw, t_cw, pts, iters = _bundle_adjust_external(
+            backend, R_cw, t_cw, pts, fixed, obs_kf, obs_pt, meas, stereo, cam, huber_px, sigma_px, max_iters
         )
     cost1, r, valid = total_cost(R_cw, t_cw, pts)
     T_c_w = np.tile(np.eye(4), (n_kf, 1, 1))

@@ -1,0 +1,146 @@
+"""BA backend on ``scipy.optimize.least_squares`` (method 'trf', sparse Jacobian, Huber loss).
+
+Kept selectable (``bundle_adjust(..., backend="scipy")``) as a reference implementation and for the
+measurements in docs/optimiser.md. Same residuals and analytic Jacobians as the default backend; a
+pose is parametrised by the rotation vector and translation of ``T_c_w``. Difference in the loss:
+scipy applies Huber to each residual component (u_l, v_l, u_r separately), not to the observation's
+residual norm.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from vo.backend.ba import pose_jacobian, project_residuals, so3_exp_batch
+
+
+def _so3_left_jacobian(w: np.ndarray) -> np.ndarray:
+    """Left Jacobians (n, 3, 3) of SO(3) at rotation vectors ``w`` (n, 3)."""
+    theta2 = np.einsum("ni,ni->n", w, w)
+    theta = np.sqrt(theta2)
+    small = theta < 1e-5
+    ts = np.where(small, 1.0, theta)
+    a = np.where(small, 0.5 - theta2 / 24.0, (1.0 - np.cos(ts)) / (ts * ts))
+    b = np.where(small, 1.0 / 6.0 - theta2 / 120.0, (ts - np.sin(ts)) / (ts**3))
+    K = np.zeros((len(w), 3, 3))
+    K[:, 0, 1], K[:, 0, 2], K[:, 1, 2] = -w[:, 2], w[:, 1], -w[:, 0]
+    K[:, 1, 0], K[:, 2, 0], K[:, 2, 1] = w[:, 2], -w[:, 1], w[:, 0]
+    return np.eye(3) + a[:, None, None] * K + b[:, None, None] * (K @ K)
+
+
+def _huber_irls(z: np.ndarray) -> np.ndarray:
+    """Huber on squared residuals ``z`` with ``rho'' = 0`` (plain IRLS, as Ceres/g2o/the default backend).
+
+    scipy's built-in 'huber' keeps the second-order (Triggs) term, which zeroes the Jacobian rows
+    of every residual in the linear zone: with a 1 px scale and a 5 cm start, nearly all rows, so TRF
+    rejected step after step (measured: no progress in 100 evaluations on a noise-free window).
+    """
+    out = np.empty((3, len(z)))
+    inside = z <= 1.0
+    sq = np.sqrt(np.maximum(z, 1.0))
+    out[0] = np.where(inside, z, 2.0 * sq - 1.0)
+    out[1] = np.where(inside, 1.0, 1.0 / sq)
+    out[2] = 0.0
+    return out
+
+
+def solve_scipy(R_cw, t_cw, pts, fixed, obs_kf, obs_pt, meas, stereo, cam, huber_px, use, max_iters):
+    """One round of robust least squares on observations ``use``; returns (R_cw, t_cw, pts, nfev)."""
+    import scipy.sparse as sp
+    from scipy.optimize import least_squares
+    from scipy.spatial.transform import Rotation
+
+    n_kf, m = len(R_cw), len(pts)
+    free = np.flatnonzero(~fixed)
+    nf = len(free)
+    free_of_kf = np.full(n_kf, -1, dtype=np.intp)
+    free_of_kf[free] = np.arange(nf)
+    sel = np.flatnonzero(use)
+    kf, pt, mz, st = obs_kf[sel], obs_pt[sel], meas[sel], stereo[sel]
+    fo = free_of_kf[kf]
+    n = len(sel)
+    # residual rows: u_l, v_l of every observation, then u_r of the stereo ones
+    st_idx = np.flatnonzero(st)
+    row_obs = np.concatenate([np.arange(n), np.arange(n), st_idx])
+    row_comp = np.concatenate([np.zeros(n, int), np.ones(n, int), np.full(len(st_idx), 2)])
+    n_rows = len(row_obs)
+    # Jacobian structure: each row has 6 pose columns (free keyframes only) and 3 point columns.
+    on_free = fo[row_obs] >= 0
+    pose_cols = 6 * fo[row_obs][:, None] + np.arange(6)
+    pt_cols = 6 * nf + 3 * pt[row_obs][:, None] + np.arange(3)
+    rows_p = np.repeat(np.flatnonzero(on_free), 6)
+    cols_p = pose_cols[on_free].reshape(-1)
+    rows_l = np.repeat(np.arange(n_rows), 3)
+    cols_l = pt_cols.reshape(-1)
+    rows = np.concatenate([rows_p, rows_l])
+    cols = np.concatenate([cols_p, cols_l])
+    shape = (n_rows, 6 * nf + 3 * m)
+
+    R_all = R_cw.copy()
+    t_all = t_cw.copy()
+    x0 = np.concatenate(
+        [
+            np.column_stack([Rotation.from_matrix(R_cw[free]).as_rotvec(), t_cw[free]]).reshape(-1),
+            pts.reshape(-1),
+        ]
+        if nf
+        else [pts.reshape(-1)]
+    )
+
+    # The variables are offsets from the initial guess: TRF's initial trust radius is |x0| in scaled
+    # units (1 when x0 = 0), and with absolute coordinates (tens of metres) it would start far too
+    # large and waste its first ~15 evaluations on rejected steps.
+    def unpack(dx):
+        x = x0 + dx
+        R = R_all.copy()
+        t = t_all.copy()
+        if nf:
+            pose = x[: 6 * nf].reshape(nf, 6)
+            R[free] = so3_exp_batch(pose[:, :3])
+            t[free] = pose[:, 3:]
+        return R, t, x[6 * nf :].reshape(m, 3)
+
+    def model(dx, jac):
+        x = x0 + dx
+        R, t, P = unpack(dx)
+        p_rot = np.einsum("oij,oj->oi", R[kf], P[pt])
+        p_c = p_rot + t[kf]
+        r, _, J = project_residuals(p_c, mz, st, cam, jac)
+        return R, x, r, J, p_rot
+
+    def fun(x):
+        _, _, r, _, _ = model(x, False)
+        return r[row_obs, row_comp]
+
+    def jac(x):
+        R, x, _, J, p_rot = model(x, True)
+        Jl = (J @ R[kf])[row_obs, row_comp]  # (rows, 3)
+        vals = [Jl.reshape(-1)]
+        if nf:
+            # d p_c / d w = -[R p_w]_x J_l(w); d p_c / d t = I
+            Jrot = pose_jacobian(p_rot, J)[:, :, 3:]  # J_proj (-[R p_w]_x)
+            Jleft = _so3_left_jacobian(x[: 6 * nf].reshape(nf, 6)[:, :3])
+            fk = np.maximum(fo, 0)
+            Jw = Jrot @ Jleft[fk]
+            Jpose = np.concatenate([Jw, J], axis=2)[row_obs, row_comp]  # (rows, 6): w then t
+            vals.insert(0, Jpose[on_free].reshape(-1))
+        return sp.csr_matrix((np.concatenate(vals), (rows, cols)), shape=shape)
+
+    res = least_squares(
+        fun,
+        np.zeros_like(x0),
+        jac=jac,  # analytic and sparse, so no jac_sparsity (that only serves finite differences)
+        method="trf",
+        loss=_huber_irls,
+        f_scale=huber_px,
+        max_nfev=max(1, max_iters),
+        # x_scale "jac" shrinks the first trust region to ~1e-3 m here (column norms ~1e3 px/m), so
+        # most of a 10-evaluation budget is spent growing it; metres and radians are the right scale.
+        x_scale=1.0,
+        tr_solver="lsmr",
+        ftol=1e-6,
+        xtol=1e-10,
+        gtol=1e-10,
+    )
+    R, t, P = unpack(res.x)
+    return R, t, P, int(res.nfev)
