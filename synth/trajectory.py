@@ -5,7 +5,7 @@ t = 0 and after the end (motion blur renders poses around each frame time). Body
 y left, z up; world z up.
 
 Vehicle: the waypoints are the corners of a polyline; the path is a cubic B-spline whose control
-points lie evenly along that polyline (about ``corner_radius_m`` apart), so straight streets stay
+points lie evenly along that polyline (about 2.8 ``corner_radius_m`` apart), so straight streets stay
 exactly straight and corners are rounded with continuous curvature (C2). The path is parametrised by
 arc length, and the distance travelled ``s(t)`` follows the speed profile: constant speeds joined by
 smootherstep ramps (6x^5 - 15x^4 + 10x^3 of time), so velocity, acceleration and jerk are continuous,
@@ -101,7 +101,9 @@ class StreetPath:
 
         wp = np.asarray(waypoints_m, dtype=float)
         self.waypoints_m = wp
-        spacing = max(float(corner_radius_m), 0.5)
+        # With control points d apart, a cubic B-spline turns a 90 degree corner with a smallest
+        # radius of curvature of d / (2 sqrt 2): space them so that radius is corner_radius_m.
+        spacing = max(2.0 * math.sqrt(2.0) * float(corner_radius_m), 0.5)
         ctrl = [wp[0]]
         for a, b in zip(wp[:-1], wp[1:], strict=True):
             n = max(1, int(math.ceil(np.linalg.norm(b - a) / spacing)))

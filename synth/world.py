@@ -1,10 +1,38 @@
-"""Procedural, seeded world geometry and textures (filled in by the world builder)."""
+"""Procedural, seeded world geometry and textures.
+
+``build_world(scene)`` dispatches on ``scene.world["type"]``:
+
+- ``urban``: a street built along the vehicle's path: a textured road ribbon (asphalt, centre dashes,
+  parking strips), raised sidewalks with curbs, building blocks on both sides with brick or panel
+  facades (heights, widths, setbacks and gaps drawn per building; side streets where the gaps are),
+  parked-car-sized boxes along both edges, poles with signs and lamp arms, and a ground plane.
+- ``indoor``: a furnished room: walls with wainscot, door and posters (one texture around the whole
+  room, so nothing repeats), wooden floor, suspended ceiling, tables, shelves and cardboard boxes,
+  kept ``furniture_clearance_m`` away from the hand-held camera path.
+
+Geometry is merged per material into at most 8 meshes (one pyrender draw call each); the collision
+mesh holds the same triangles, in the same order, for ray casting, with one reflectance per face.
+Every surface faces the free space (box faces outward, room walls inward), so a point whose nearest
+surfaces are seen from behind is inside geometry (``synth.scene_check`` relies on this). World frame
+z up; the ground/road surface is z = 0. Deterministic for a seed: geometry and textures come from
+separate ``numpy.random.Generator`` streams derived from ``scene.seed``.
+"""
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+import logging
+import math
+from dataclasses import dataclass, field
 
 import numpy as np
+
+from synth import textures as tex
+from vo.errors import InputError
+
+log = logging.getLogger(__name__)
+
+_SEED_STREAM_GEOMETRY = 1
+_SEED_STREAM_TEXTURES = 3
 
 
 @dataclass(frozen=True)
@@ -14,9 +42,604 @@ class World:
     ``render_meshes``: a FEW textured trimesh meshes (TextureVisuals with UVs into a texture atlas),
     each one pyrender draw call. ``collision_mesh``: the same triangles merged into one mesh, for ray
     casting (LIDAR) and scene validation. ``face_reflectance``: (F,) float32 in [0, 1], one per face of
-    ``collision_mesh``.
+    ``collision_mesh``. ``mesh_names``: one material name per render mesh.
     """
 
     render_meshes: list
     collision_mesh: object
     face_reflectance: np.ndarray
+    mesh_names: tuple[str, ...] = field(default_factory=tuple)
+
+
+# --------------------------------------------------------------------------------------------------
+# Mesh assembly
+
+
+class _Part:
+    """Triangles of one material: vertices (n, 3), uv (n, 2), faces (m, 3)."""
+
+    def __init__(self, name: str, reflectance: float, image: np.ndarray):
+        self.name, self.reflectance, self.image = name, reflectance, image
+        self.v: list[np.ndarray] = []
+        self.uv: list[np.ndarray] = []
+        self.f: list[np.ndarray] = []
+        self.n = 0
+
+    def quads(self, corners: np.ndarray, uvs: np.ndarray) -> None:
+        """Add quads (k, 4, 3) with (k, 4, 2) UVs, corners counter-clockwise seen from the front."""
+        corners = np.asarray(corners, float).reshape(-1, 4, 3)
+        uvs = np.asarray(uvs, float).reshape(-1, 4, 2)
+        k = len(corners)
+        base = self.n + 4 * np.arange(k)[:, None]
+        f = np.concatenate([base + np.array([0, 1, 2]), base + np.array([0, 2, 3])], axis=1).reshape(-1, 3)
+        self.v.append(corners.reshape(-1, 3))
+        self.uv.append(uvs.reshape(-1, 2))
+        self.f.append(f)
+        self.n += 4 * k
+
+    def wall(self, p0_xy, p1_xy, z0: float, z1: float, uv_rect) -> None:
+        """A vertical quad from ``p0`` to ``p1`` (left to right as seen from its front), z0..z1."""
+        (x0, y0), (x1, y1) = p0_xy, p1_xy
+        c = np.array([[x0, y0, z0], [x1, y1, z0], [x1, y1, z1], [x0, y0, z1]])
+        u0, v0, u1, v1 = uv_rect
+        self.quads(c, np.array([[u0, v0], [u1, v0], [u1, v1], [u0, v1]]))
+
+    def flat(self, corners_xy, z: float, uvs, up: bool = True) -> None:
+        """A horizontal quad (corners counter-clockwise seen from above) facing up or down."""
+        c = np.column_stack([np.asarray(corners_xy, float), np.full(4, z)])
+        uvs = np.asarray(uvs, float)
+        if not up:
+            c, uvs = c[::-1], uvs[::-1]
+        self.quads(c, uvs)
+
+    def mesh(self):
+        import trimesh
+
+        v = np.concatenate(self.v) if self.v else np.zeros((0, 3))
+        uv = np.concatenate(self.uv) if self.uv else np.zeros((0, 2))
+        f = np.concatenate(self.f) if self.f else np.zeros((0, 3), int)
+        visual = trimesh.visual.TextureVisuals(uv=uv, image=tex.to_image(self.image))
+        m = trimesh.Trimesh(vertices=v, faces=f, visual=visual, process=False)
+        m.metadata["name"] = self.name
+        return m
+
+
+def _box(
+    part: _Part,
+    center_xy,
+    yaw: float,
+    length: float,
+    width: float,
+    z0: float,
+    z1: float,
+    face_uv,
+    top_uv=None,
+) -> None:
+    """A box without a bottom, axes ``a`` (yaw direction, length) and ``b`` (left, width).
+
+    ``face_uv(i, width_m, u_start_m) -> (u0, v0, u1, v1)`` gives the UV rectangle of side i
+    (0: +a end, 1: +b side, 2: -a end, 3: -b side; ``u_start_m`` runs around the box), ``top_uv``
+    the (4, 2) UVs of the top face (corners -a-b, +a-b, +a+b, -a+b)."""
+    a = np.array([math.cos(yaw), math.sin(yaw)])
+    b = np.array([-a[1], a[0]])
+    c = np.asarray(center_xy, float)
+    hl, hw = 0.5 * length, 0.5 * width
+    corner = lambda sa, sb: c + sa * hl * a + sb * hw * b  # noqa: E731
+    sides = [
+        ((1, -1), (1, 1), width),
+        ((1, 1), (-1, 1), length),
+        ((-1, 1), (-1, -1), width),
+        ((-1, -1), (1, -1), length),
+    ]
+    u = 0.0
+    for i, (s0, s1, w) in enumerate(sides):
+        part.wall(corner(*s0), corner(*s1), z0, z1, face_uv(i, w, u))
+        u += w
+    if top_uv is not None:
+        part.flat([corner(-1, -1), corner(1, -1), corner(1, 1), corner(-1, 1)], z1, top_uv)
+
+
+def _finish(parts: list[_Part]) -> World:
+    import trimesh
+
+    parts = [p for p in parts if p.n > 0]
+    meshes = [p.mesh() for p in parts]
+    verts, faces, refl, off = [], [], [], 0
+    for p, m in zip(parts, meshes, strict=True):
+        verts.append(m.vertices)
+        faces.append(m.faces + off)
+        refl.append(np.full(len(m.faces), p.reflectance, np.float32))
+        off += len(m.vertices)
+    collision = trimesh.Trimesh(vertices=np.concatenate(verts), faces=np.concatenate(faces), process=False)
+    return World(
+        render_meshes=meshes,
+        collision_mesh=collision,
+        face_reflectance=np.concatenate(refl),
+        mesh_names=tuple(p.name for p in parts),
+    )
+
+
+class _Occupancy:
+    """A 2D raster of occupied ground, to keep footprints from overlapping each other."""
+
+    def __init__(self, lo_xy, hi_xy, cell_m: float):
+        self.lo = np.asarray(lo_xy, float)
+        self.cell = cell_m
+        shape = np.ceil((np.asarray(hi_xy) - self.lo) / cell_m).astype(int) + 1
+        self.grid = np.zeros((shape[1], shape[0]), np.uint8)
+
+    def _poly(self, corners_xy) -> np.ndarray:
+        return np.round((np.asarray(corners_xy) - self.lo) / self.cell).astype(np.int32)
+
+    def free(self, corners_xy) -> bool:
+        import cv2
+
+        mask = np.zeros_like(self.grid)
+        cv2.fillConvexPoly(mask, self._poly(corners_xy), 1)
+        return not np.any(mask & self.grid)
+
+    def add(self, corners_xy) -> None:
+        import cv2
+
+        cv2.fillConvexPoly(self.grid, self._poly(corners_xy), 1)
+
+
+def _footprint(center_xy, yaw: float, length: float, width: float) -> np.ndarray:
+    a = np.array([math.cos(yaw), math.sin(yaw)])
+    b = np.array([-a[1], a[0]])
+    c = np.asarray(center_xy, float)
+    return np.array(
+        [c + sa * 0.5 * length * a + sb * 0.5 * width * b for sa, sb in ((-1, -1), (1, -1), (1, 1), (-1, 1))]
+    )
+
+
+def _outline_points(corners_xy: np.ndarray, step_m: float = 0.5) -> np.ndarray:
+    pts = []
+    for i in range(len(corners_xy)):
+        p, q = corners_xy[i], corners_xy[(i + 1) % len(corners_xy)]
+        n = max(1, int(math.ceil(np.linalg.norm(q - p) / step_m)))
+        pts.append(p + (q - p) * (np.arange(n)[:, None] / n))
+    return np.concatenate(pts)
+
+
+# --------------------------------------------------------------------------------------------------
+# Urban street
+
+
+def _texture_rngs(seed: int, n: int) -> list[np.random.Generator]:
+    return [np.random.default_rng([int(seed), _SEED_STREAM_TEXTURES, k]) for k in range(n)]
+
+
+def build_urban(scene, trajectory) -> World:
+    """A street along the vehicle path (see the module docstring)."""
+    from scipy.spatial import cKDTree
+
+    from synth.trajectory import VehicleTrajectory
+
+    w = scene.world
+    src = scene.source
+    if not isinstance(trajectory, VehicleTrajectory):
+        raise InputError(f"{src}: world.type: 'urban' needs trajectory.type 'vehicle'")
+    rng = np.random.default_rng([int(scene.seed), _SEED_STREAM_GEOMETRY])
+    contrast = w["texture_contrast"]
+    r = _texture_rngs(scene.seed, 8)
+    W, S, curb = w["road_width_m"], w["sidewalk_width_m"], w["curb_height_m"]
+    road_img, (road_u_m, _) = tex.road(r[0], W, contrast)
+    side_img, (side_m, _) = tex.sidewalk(r[1], contrast)
+    ground_img, (ground_m, _) = tex.ground(r[2], contrast)
+    fac_a, (fac_u_m, fac_v_m) = tex.facade(r[3], "brick", contrast)
+    fac_b, _ = tex.facade(r[4], "panel", contrast)
+    parts = {
+        "road": _Part("road", 0.15, road_img),
+        "sidewalk": _Part("sidewalk", 0.35, side_img),
+        "ground": _Part("ground", 0.25, ground_img),
+        "facade_brick": _Part("facade_brick", 0.45, fac_a),
+        "facade_panel": _Part("facade_panel", 0.55, fac_b),
+        "cars": _Part("cars", 0.7, tex.car_atlas(r[5], contrast)),
+        "props": _Part("props", 0.6, tex.props_atlas(r[6], contrast)),
+    }
+    path = trajectory.path
+    ext = 60.0
+    L = path.length_m
+    s = np.linspace(-ext, L + ext, int(math.ceil((L + 2 * ext) / 1.0)) + 1)
+    p, d = path.points_and_tangents(s)
+    n = np.column_stack([-d[:, 1], d[:, 0]])
+    heading = np.unwrap(np.arctan2(d[:, 1], d[:, 0]))
+    curvature = np.abs(np.gradient(heading, s))
+    reach = 0.5 * W + S + 0.5
+    if curvature.max() * reach >= 0.9:
+        raise InputError(
+            f"{src}: trajectory.corner_radius_m: the tightest turn has a radius of "
+            f"{1.0 / curvature.max():.1f} m, too tight for road and sidewalks reaching {reach:.1f} m "
+            "from the path; raise trajectory.corner_radius_m or narrow the road"
+        )
+    tree = cKDTree(p)
+
+    def ribbon(part: _Part, q0: float, q1: float, z: float, uv_fn) -> None:
+        a0, a1 = p + n * q0, p + n * q1
+        c = np.stack([a0[:-1], a0[1:], a1[1:], a1[:-1]], axis=1)
+        c = np.concatenate([c, np.full(c.shape[:2] + (1,), z)], axis=2)
+        sq = np.stack([s[:-1], s[1:], s[1:], s[:-1]], axis=1)
+        qq = np.array([q0, q0, q1, q1])[None, :].repeat(len(sq), 0)
+        part.quads(c, uv_fn(sq, qq))
+
+    def strip(part: _Part, q: float, z0: float, z1: float, facing_left: bool, uv_scale: float) -> None:
+        a = p + n * q
+        i0, i1 = (slice(1, None), slice(None, -1)) if facing_left else (slice(None, -1), slice(1, None))
+        bl, br = a[i0], a[i1]
+        c = np.stack(
+            [
+                np.column_stack([bl, np.full(len(bl), z0)]),
+                np.column_stack([br, np.full(len(br), z0)]),
+                np.column_stack([br, np.full(len(br), z1)]),
+                np.column_stack([bl, np.full(len(bl), z1)]),
+            ],
+            axis=1,
+        )
+        su, sv = s[i0], s[i1]
+        uv = np.stack(
+            [
+                np.column_stack([su, np.full(len(su), z0)]),
+                np.column_stack([sv, np.full(len(sv), z0)]),
+                np.column_stack([sv, np.full(len(sv), z1)]),
+                np.column_stack([su, np.full(len(su), z1)]),
+            ],
+            axis=1,
+        )
+        part.quads(c, uv / uv_scale)
+
+    ribbon(
+        parts["road"],
+        -0.5 * W,
+        0.5 * W,
+        0.0,
+        lambda sq, qq: np.stack([sq / road_u_m, (qq + 0.5 * W) / W], axis=2),
+    )
+    ground_z = -0.05
+    for side in (-1.0, 1.0):
+        q_in, q_out = side * 0.5 * W, side * (0.5 * W + S)
+        lo, hi = sorted((q_in, q_out))
+        ribbon(parts["sidewalk"], lo, hi, curb, lambda sq, qq: np.stack([sq, qq], axis=2) / side_m)
+        strip(parts["sidewalk"], q_in, 0.0, curb, facing_left=side < 0, uv_scale=side_m)
+        strip(parts["sidewalk"], q_out, ground_z, curb, facing_left=side > 0, uv_scale=side_m)
+    lo_xy = p.min(axis=0) - w["ground_margin_m"] - 40.0
+    hi_xy = p.max(axis=0) + w["ground_margin_m"] + 40.0
+    parts["ground"].flat(
+        [lo_xy, [hi_xy[0], lo_xy[1]], hi_xy, [lo_xy[0], hi_xy[1]]],
+        ground_z,
+        np.array([lo_xy, [hi_xy[0], lo_xy[1]], hi_xy, [lo_xy[0], hi_xy[1]]]) / ground_m,
+    )
+    occ = _Occupancy(lo_xy, hi_xy, 0.5)
+
+    def frame_at(s_m: float):
+        pp, dd = path.points_and_tangents(np.array([s_m]))
+        return pp[0], dd[0], np.array([-dd[0, 1], dd[0, 0]]), math.atan2(dd[0, 1], dd[0, 0])
+
+    def clear_of_path(corners: np.ndarray, margin: float) -> bool:
+        dist, _ = tree.query(_outline_points(corners, 0.5))
+        return bool(dist.min() >= margin)
+
+    # Buildings
+    n_buildings = 0
+    for side in (-1.0, 1.0):
+        cur = -ext + rng.uniform(0.0, 10.0)
+        while True:
+            width = rng.uniform(*w["building_width_m"])
+            if cur + width > L + ext:
+                break
+            depth = rng.uniform(*w["building_depth_m"])
+            height = rng.uniform(*w["building_height_m"])
+            setback = rng.uniform(*w["building_setback_m"])
+            pm, _, nm, yaw = frame_at(cur + 0.5 * width)
+            center = pm + nm * side * (0.5 * W + S + setback + 0.5 * depth)
+            fp = _footprint(center, yaw, width, depth)
+            if clear_of_path(fp, 0.5 * W + S + 0.2) and occ.free(fp):
+                occ.add(fp)
+                part = parts["facade_brick" if rng.uniform() < 0.5 else "facade_panel"]
+                u_off, v_off = rng.uniform(0, 1), rng.uniform(0, 1)
+                _box(
+                    part,
+                    center,
+                    yaw,
+                    width,
+                    depth,
+                    0.0,
+                    height,
+                    lambda i, wm, um, uo=u_off, vo=v_off, h=height: (
+                        uo + um / fac_u_m,
+                        vo,
+                        uo + (um + wm) / fac_u_m,
+                        vo + h / fac_v_m,
+                    ),
+                )
+                corners = _footprint(center, yaw, width, depth)
+                parts["props"].flat(
+                    corners, height, np.array([[0.52, 0.02], [0.98, 0.02], [0.98, 0.98], [0.52, 0.98]])
+                )
+                n_buildings += 1
+            cur += width + rng.uniform(*w["building_gap_m"])
+
+    # Parked cars
+    band = 1.0 / tex.CAR_VARIANTS
+    n_cars = 0
+    for side in (-1.0, 1.0):
+        cur = -ext + rng.uniform(0.0, 8.0)
+        while cur < L + ext - 5.0:
+            length = rng.uniform(3.9, 4.7)
+            if rng.uniform() < w["car_probability"]:
+                cw, ch = rng.uniform(1.72, 1.86), rng.uniform(1.38, 1.58)
+                pm, _, nm, yaw = frame_at(cur + 0.5 * length)
+                center = pm + nm * side * (0.5 * W - 0.15 - 0.5 * cw)
+                fp = _footprint(center, yaw, length, cw)
+                if clear_of_path(fp, 1.6) and occ.free(fp):
+                    occ.add(fp)
+                    k = int(rng.integers(0, tex.CAR_VARIANTS))
+                    v0, v1 = 1.0 - (k + 1) * band + 0.002, 1.0 - k * band - 0.002
+                    regions = {0: (0.5, 0.75), 1: (0.0, 0.5), 2: (0.5, 0.75), 3: (0.0, 0.5)}
+                    yaw_car = yaw if rng.uniform() < 0.8 else yaw + math.pi
+                    _box(
+                        parts["cars"],
+                        center,
+                        yaw_car,
+                        length,
+                        cw,
+                        0.0,
+                        ch,
+                        lambda i, wm, um, v0=v0, v1=v1, rg=regions: (rg[i][0], v0, rg[i][1], v1),
+                        top_uv=np.array([[0.76, v0], [0.99, v0], [0.99, v1], [0.76, v1]]),
+                    )
+                    n_cars += 1
+            cur += length + rng.uniform(*w["car_gap_m"])
+
+    # Poles with signs or lamp arms
+    pole_uv = lambda i, wm, um: (0.01 + 0.06 * i, 0.0, 0.05 + 0.06 * i, 1.0)  # noqa: E731
+    cur = -ext + rng.uniform(0, w["pole_spacing_m"])
+    n_poles = 0
+    while cur < L + ext:
+        side = 1.0 if rng.uniform() < 0.5 else -1.0
+        pm, _, nm, yaw = frame_at(cur)
+        center = pm + nm * side * (0.5 * W + 0.45)
+        height = rng.uniform(3.5, 7.0)
+        fp = _footprint(center, yaw, 0.16, 0.16)
+        if clear_of_path(fp, 0.5 * W + 0.2) and occ.free(fp):
+            occ.add(fp)
+            _box(
+                parts["props"],
+                center,
+                yaw,
+                0.14,
+                0.14,
+                curb,
+                curb + height,
+                pole_uv,
+                top_uv=np.array([[0.01, 0.0], [0.2, 0.0], [0.2, 0.05], [0.01, 0.05]]),
+            )
+            if rng.uniform() < 0.5:  # a sign facing the traffic
+                z = curb + rng.uniform(2.1, min(2.9, height - 0.4))
+                _box(
+                    parts["props"],
+                    center - 0.1 * np.array([math.cos(yaw), math.sin(yaw)]),
+                    yaw,
+                    0.04,
+                    0.65,
+                    z,
+                    z + 0.65,
+                    lambda i, wm, um: (0.26, 0.01, 0.49, 0.99) if i % 2 == 0 else (0.01, 0.0, 0.05, 0.1),
+                    top_uv=np.array([[0.01, 0.0], [0.05, 0.0], [0.05, 0.05], [0.01, 0.05]]),
+                )
+            else:  # a lamp arm over the road
+                arm_c = center - nm * side * 0.8
+                _box(
+                    parts["props"],
+                    arm_c,
+                    yaw + math.pi / 2,
+                    1.6,
+                    0.1,
+                    curb + height - 0.12,
+                    curb + height,
+                    pole_uv,
+                    top_uv=np.array([[0.01, 0.0], [0.2, 0.0], [0.2, 0.05], [0.01, 0.05]]),
+                )
+            n_poles += 1
+        cur += w["pole_spacing_m"] * rng.uniform(0.7, 1.3)
+    log.info(
+        "urban world: %.0f m of street, %d buildings, %d cars, %d poles", L, n_buildings, n_cars, n_poles
+    )
+    return _finish(list(parts.values()))
+
+
+# --------------------------------------------------------------------------------------------------
+# Indoor room
+
+
+def build_indoor(scene, trajectory) -> World:
+    """A furnished room around the hand-held path (see the module docstring)."""
+    w = scene.world
+    rng = np.random.default_rng([int(scene.seed), _SEED_STREAM_GEOMETRY])
+    contrast = w["texture_contrast"]
+    r = _texture_rngs(scene.seed, 6)
+    X, Y, Z = w["room_size_m"]
+    perimeter = 2 * (X + Y)
+    wall_img, _ = tex.room_walls(r[0], perimeter, Z, w["n_posters"], contrast)
+    floor_img, (floor_m, _) = tex.wood_floor(r[1], contrast)
+    ceil_img, (ceil_m, _) = tex.ceiling(r[2], contrast)
+    wood_img, (wood_m, _) = tex.furniture_wood(r[3], contrast)
+    card_img, (card_m, _) = tex.cardboard(r[4], contrast)
+    parts = {
+        "walls": _Part("walls", 0.6, wall_img),
+        "floor": _Part("floor", 0.35, floor_img),
+        "ceiling": _Part("ceiling", 0.7, ceil_img),
+        "furniture": _Part("furniture", 0.45, wood_img),
+        "boxes": _Part("boxes", 0.5, card_img),
+    }
+    hx, hy = 0.5 * X, 0.5 * Y
+    # Walls seen from inside, left to right: u runs once around the room.
+    corners = [(-hx, -hy), (hx, -hy), (hx, hy), (-hx, hy)]
+    u = 0.0
+    for i in range(4):
+        p0, p1 = np.array(corners[i]), np.array(corners[(i + 1) % 4])
+        length = float(np.linalg.norm(p1 - p0))
+        parts["walls"].wall(p0, p1, 0.0, Z, (u / perimeter, 0.0, (u + length) / perimeter, 1.0))
+        u += length
+    quad = np.array(corners, float)
+    parts["floor"].flat(quad, 0.0, quad / floor_m + rng.uniform(0, 1, 2))
+    parts["ceiling"].flat(quad, Z, quad / ceil_m + rng.uniform(0, 1, 2), up=False)
+
+    times = np.linspace(-1.0, trajectory.duration_s + 1.0, int(trajectory.duration_s * 20) + 41)
+    path_xy = trajectory.positions_at(times)[:, :2]
+    clearance = w["furniture_clearance_m"]
+    occ = _Occupancy((-hx - 1, -hy - 1), (hx + 1, hy + 1), 0.05)
+
+    def place(length: float, width: float, against_wall: bool, tries: int = 60):
+        for _ in range(tries):
+            if against_wall:
+                k = int(rng.integers(0, 4))
+                yaw = [0.0, math.pi / 2, math.pi, -math.pi / 2][k]  # the item's +b axis faces into the room
+                t = rng.uniform(-0.5, 0.5)
+                if k in (0, 2):
+                    if length > X - 0.4:
+                        continue
+                    c = np.array(
+                        [
+                            t * (X - length - 0.2),
+                            (-hy if k == 0 else hy) + (0.5 * width + 0.02) * (1 if k == 0 else -1),
+                        ]
+                    )
+                else:
+                    if length > Y - 0.4:
+                        continue
+                    c = np.array(
+                        [
+                            (hx if k == 1 else -hx) - (0.5 * width + 0.02) * (1 if k == 1 else -1),
+                            t * (Y - length - 0.2),
+                        ]
+                    )
+            else:
+                yaw = rng.uniform(-math.pi, math.pi)
+                c = rng.uniform([-hx + 0.8, -hy + 0.8], [hx - 0.8, hy - 0.8])
+            fp = _footprint(c, yaw, length, width)
+            if np.abs(fp).max(axis=0)[0] > hx - 0.01 or np.abs(fp).max(axis=0)[1] > hy - 0.01:
+                continue
+            d = np.min(np.linalg.norm(path_xy[:, None, :] - _outline_points(fp, 0.2)[None], axis=2))
+            if d >= clearance and occ.free(fp):
+                occ.add(fp)
+                return c, yaw
+        return None
+
+    def wood_box(c, yaw, length, width, z0, z1):
+        off = rng.uniform(0, 1, 2)
+        top = _footprint(c, yaw, length, width)
+        _box(
+            parts["furniture"],
+            c,
+            yaw,
+            length,
+            width,
+            z0,
+            z1,
+            lambda i, wm, um: (
+                off[0] + um / wood_m,
+                off[1] + z0 / wood_m,
+                off[0] + (um + wm) / wood_m,
+                off[1] + z1 / wood_m,
+            ),
+            top_uv=top / wood_m + off,
+        )
+
+    def card_box(c, yaw, size, z0):
+        off = rng.uniform(0, 1, 2)
+        length, width, height = size
+        top = _footprint(c, yaw, length, width)
+        _box(
+            parts["boxes"],
+            c,
+            yaw,
+            length,
+            width,
+            z0,
+            z0 + height,
+            lambda i, wm, um: (
+                off[0] + um / card_m,
+                off[1],
+                off[0] + (um + wm) / card_m,
+                off[1] + height / card_m,
+            ),
+            top_uv=top / card_m + off,
+        )
+
+    for _ in range(w["n_shelves"]):
+        length, depth, height = rng.uniform(0.8, 1.6), 0.38, rng.uniform(1.5, min(2.1, Z - 0.3))
+        spot = place(length, depth, against_wall=True)
+        if spot is None:
+            continue
+        c, yaw = spot
+        a = np.array([math.cos(yaw), math.sin(yaw)])
+        b = np.array([-a[1], a[0]])
+        for sgn in (-1, 1):  # side panels
+            wood_box(c + sgn * (0.5 * length - 0.015) * a, yaw, 0.03, depth, 0.0, height)
+        wood_box(c - b * (0.5 * depth - 0.01), yaw, length - 0.06, 0.02, 0.0, height)  # back panel
+        n_boards = int(rng.integers(3, 6))
+        for k in range(n_boards + 1):
+            z = 0.05 + k * (height - 0.08) / n_boards
+            wood_box(c + 0.01 * b, yaw, length - 0.06, depth - 0.02, z, z + 0.025)
+            if k < n_boards:
+                x = -0.5 * length + 0.06
+                while x < 0.5 * length - 0.25:  # small boxes on the board
+                    bl = rng.uniform(0.12, 0.3)
+                    if rng.uniform() < 0.6 and x + bl < 0.5 * length - 0.04:
+                        bh = min(rng.uniform(0.1, 0.3), (height - 0.08) / n_boards - 0.06)
+                        card_box(c + (x + 0.5 * bl) * a + 0.02 * b, yaw, (bl, depth - 0.1, bh), z + 0.025)
+                    x += bl + rng.uniform(0.02, 0.15)
+    for _ in range(w["n_tables"]):
+        length, width, height = rng.uniform(1.2, 1.8), rng.uniform(0.7, 0.9), rng.uniform(0.72, 0.76)
+        spot = place(length, width, against_wall=False)
+        if spot is None:
+            continue
+        c, yaw = spot
+        a = np.array([math.cos(yaw), math.sin(yaw)])
+        b = np.array([-a[1], a[0]])
+        wood_box(c, yaw, length, width, height - 0.04, height)
+        for sa in (-1, 1):
+            for sb in (-1, 1):
+                wood_box(
+                    c + sa * (0.5 * length - 0.06) * a + sb * (0.5 * width - 0.06) * b,
+                    yaw,
+                    0.05,
+                    0.05,
+                    0.0,
+                    height - 0.04,
+                )
+        if rng.uniform() < 0.8:
+            size = (rng.uniform(0.25, 0.5), rng.uniform(0.2, 0.4), rng.uniform(0.15, 0.35))
+            card_box(c + rng.uniform(-0.2, 0.2) * a, yaw + rng.uniform(-0.5, 0.5), size, height)
+    for _ in range(w["n_boxes"]):
+        size = (rng.uniform(0.3, 0.7), rng.uniform(0.3, 0.6), rng.uniform(0.25, 0.6))
+        spot = place(size[0], size[1], against_wall=rng.uniform() < 0.5)
+        if spot is None:
+            continue
+        c, yaw = spot
+        card_box(c, yaw, size, 0.0)
+        if rng.uniform() < 0.4:  # a smaller box stacked on top
+            top = (size[0] * 0.7, size[1] * 0.7, rng.uniform(0.2, 0.4))
+            card_box(c, yaw + rng.uniform(-0.3, 0.3), top, size[2])
+    return _finish(list(parts.values()))
+
+
+# --------------------------------------------------------------------------------------------------
+
+
+def build_world(scene, trajectory=None) -> World:
+    """The seeded world of ``scene`` (deterministic: same scene and seed give identical arrays).
+
+    ``trajectory`` (from ``synth.trajectory.build_trajectory(scene)``) is built when not given: the
+    street follows the vehicle path and furniture keeps clear of the hand-held path."""
+    from synth.trajectory import build_trajectory
+
+    if trajectory is None:
+        trajectory = build_trajectory(scene)
+    kind = scene.world["type"]
+    if kind == "urban":
+        return build_urban(scene, trajectory)
+    if kind == "indoor":
+        return build_indoor(scene, trajectory)
+    raise InputError(f"{scene.source}: world.type: unknown type {kind!r}")
