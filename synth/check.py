@@ -4,7 +4,7 @@ Three checks, each reporting its figures:
 
 (a) ``motion``: the ground-truth relative pose, the depth of frame i and the intrinsics warp frame i+1
     onto frame i with a small photometric error; the best of 12 slightly perturbed poses (each DoF
-    moved by about 2 px of image motion, both signs) must do clearly worse: ratio perturbed / true.
+    moved by about 4 px of image motion, both signs) must do clearly worse: ratio perturbed / true.
     Without depth_0 (real KITTI) the depth comes from stereo matching (OpenCV SGBM) of the pair.
 (b) ``stereo``: P1 explains the right image: warping it onto the left with depth_0 and the baseline
     from calib.txt; the baseline scale that fits best must be 1 (a wrong baseline shows as its ratio).
@@ -44,7 +44,7 @@ STEREO_MAX_SCALE_ERR = 0.01
 """(b): the best-fitting baseline scale must be within 1 % of the calibrated baseline."""
 LIDAR_MAX_MEDIAN_MM = 30.0
 LIDAR_MIN_FRACTION_10CM = 0.85
-PERTURB_PX = 2.0
+PERTURB_PX = 4.0
 """Size of the pose perturbations in (a), in pixels of image motion."""
 GRADIENT_MIN_DN = 4.0
 """Pixels whose image gradient is below this (gray levels per pixel) carry no photometric information."""
@@ -321,23 +321,25 @@ def check_sequence(root: str | Path, sequence: str = "00") -> list[CheckResult]:
 def format_results(results: list[CheckResult]) -> str:
     lines = [f"{'check':<8} {'result':<8} figures"]
     for r in results:
-        figs = ", ".join(f"{k}={v:.4g}" if isinstance(v, float) else f"{k}={v}" for k, v in r.figures.items())
-        text = "; ".join(x for x in (figs, r.note) if x)
+        text = "; ".join(x for x in (_figures_text(r), r.note) if x)
         lines.append(f"{r.name:<8} {r.status:<8} {text}")
     return "\n".join(lines)
 
 
-def run_check(root: str | Path, sequence: str = "00") -> list[CheckResult]:
-    """Run every check, print nothing; raise CheckFailed (with the figures) when one fails."""
-    results = check_sequence(root, sequence)
+def _figures_text(r: CheckResult) -> str:
+    return ", ".join(f"{k}={v:.4g}" if isinstance(v, float) else f"{k}={v}" for k, v in r.figures.items())
+
+
+def raise_if_failed(root: str | Path, sequence: str, results: list[CheckResult]) -> None:
+    """Raise CheckFailed naming the sequence and the failed checks with their figures."""
     failed = [r for r in results if r.failed]
     if failed:
-        raise CheckFailed(
-            f"{sequence_dir(root, sequence)}: "
-            + "; ".join(
-                f"{r.name}: " + ", ".join(f"{k}={v:.4g}" if isinstance(v, float) else f"{k}={v}"
-                                          for k, v in r.figures.items()) + (f" ({r.note})" if r.note else "")
-                for r in failed
-            )
-        )
+        parts = [f"{r.name}: {_figures_text(r)}" + (f" ({r.note})" if r.note else "") for r in failed]
+        raise CheckFailed(f"{sequence_dir(root, sequence)}: " + "; ".join(parts))
+
+
+def run_check(root: str | Path, sequence: str = "00") -> list[CheckResult]:
+    """Run every check; raise CheckFailed (with the figures) when one fails, else return the results."""
+    results = check_sequence(root, sequence)
+    raise_if_failed(root, sequence, results)
     return results

@@ -1,0 +1,104 @@
+"""The ``synth`` command line: parse, load, call. The work lives in synth.writer and synth.check.
+
+    synth render SCENE.yaml --out ROOT [--sequence SS] [--frames N] [--seed S] [--set KEY=VALUE ...]
+                 [--workers N] [--resume] [--force] [--quiet]
+    synth check ROOT [--sequence SS]
+
+Exit codes: 0 success, 1 a check failed, 2 bad input (one line naming the file, key or frame).
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+
+from vo import __version__
+from vo.cliutil import run_main, setup_logging
+
+
+def _positive_int(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected an integer, got {text!r}") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"must be at least 1, got {value}")
+    return value
+
+
+def _int(text: str) -> int:
+    try:
+        return int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected an integer, got {text!r}") from None
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="synth", description="Render synthetic stereo/depth/LIDAR sequences with exact ground truth."
+    )
+    parser.add_argument("--version", action="version", version=f"synth {__version__}")
+    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+
+    r = sub.add_parser("render", help="render a scene into the KITTI layout",
+                       description="Render a scene file into ROOT/sequences/SS (KITTI odometry layout).")
+    r.add_argument("scene", metavar="SCENE.yaml", help="scene description (see scenes/README.md)")
+    r.add_argument("--out", required=True, metavar="ROOT", help="dataset root to write into")
+    r.add_argument("--sequence", default="00", metavar="SS", help="two-digit sequence name (default 00)")
+    r.add_argument("--frames", type=_positive_int, metavar="N", help="number of frames (overrides the scene)")
+    r.add_argument("--seed", type=_int, metavar="S", help="random seed (overrides the scene)")
+    r.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", dest="overrides",
+                   help="override a scene key, e.g. --set rig.resolution_px=[320,96] (repeatable)")
+    r.add_argument("--workers", type=_positive_int, default=1, metavar="N",
+                   help="render frame ranges in N processes (same bytes as 1)")
+    r.add_argument("--resume", action="store_true", help="continue an interrupted render of the same scene")
+    r.add_argument("--force", action="store_true", help="overwrite an existing sequence")
+    r.add_argument("--quiet", action="store_true", help="no progress bar, warnings only")
+    r.set_defaults(_run=run_render)
+
+    c = sub.add_parser("check", help="geometric self-check of a dataset",
+                       description="Check that poses, depth, calibration and scans explain the images "
+                                   "(exit 1 when they do not).")
+    c.add_argument("root", metavar="ROOT", help="dataset root (holds sequences/ and poses/)")
+    c.add_argument("--sequence", default="00", metavar="SS", help="two-digit sequence name (default 00)")
+    c.add_argument("--quiet", action="store_true", help="print nothing when every check passes")
+    c.set_defaults(_run=run_check)
+    return parser
+
+
+def run_render(args) -> int:
+    from synth.scene import load_scene
+    from synth.writer import render_sequence
+    from vo.errors import InputError
+    from vo.kitti_format import check_sequence_name
+
+    check_sequence_name(args.sequence)
+    if args.resume and args.force:
+        raise InputError("--resume and --force exclude each other")
+    scene = load_scene(args.scene, args.overrides, frames=args.frames, seed=args.seed)
+    render_sequence(scene, args.out, args.sequence, workers=args.workers, resume=args.resume,
+                    force=args.force, quiet=args.quiet)
+    return 0
+
+
+def run_check(args) -> int:
+    from synth.check import check_sequence, format_results, raise_if_failed
+    from vo.kitti_format import check_sequence_name
+
+    check_sequence_name(args.sequence)
+    results = check_sequence(args.root, args.sequence)
+    if not args.quiet or any(r.failed for r in results):
+        print(format_results(results))
+    raise_if_failed(args.root, args.sequence, results)
+    return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    argv = sys.argv[1:] if argv is None else list(argv)
+    args = build_parser().parse_args(argv)
+    setup_logging(quiet=getattr(args, "quiet", False))
+    return run_main("synth", lambda: args._run(args))
+
+
+if __name__ == "__main__":
+    sys.exit(main())
