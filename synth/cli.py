@@ -10,6 +10,7 @@ Exit codes: 0 success, 1 a check failed, 2 bad input (one line naming the file, 
 from __future__ import annotations
 
 import argparse
+import logging
 import sys
 
 from vo import __version__
@@ -33,8 +34,15 @@ def _int(text: str) -> int:
         raise argparse.ArgumentTypeError(f"expected an integer, got {text!r}") from None
 
 
+class _Parser(argparse.ArgumentParser):
+    """argparse with one-line errors (exit 2), like every other bad input."""
+
+    def error(self, message: str):
+        self.exit(2, f"{self.prog}: error: {message}\n")
+
+
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
+    parser = _Parser(
         prog="synth", description="Render synthetic stereo/depth/LIDAR sequences with exact ground truth."
     )
     parser.add_argument("--version", action="version", version=f"synth {__version__}")
@@ -97,6 +105,7 @@ def main(argv: list[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else list(argv)
     args = build_parser().parse_args(argv)
     setup_logging(quiet=getattr(args, "quiet", False))
+    logging.getLogger("OpenGL").setLevel(logging.WARNING)  # PyOpenGL's INFO about its accelerate module
     return run_main("synth", lambda: args._run(args))
 
 
