@@ -5,6 +5,9 @@ Three checks, each reporting its figures:
 (a) ``motion``: the ground-truth relative pose, the depth of frame i and the intrinsics warp frame i+1
     onto frame i with a small photometric error; the best of 12 slightly perturbed poses (each DoF
     moved by about 4 px of image motion, both signs) must do clearly worse: ratio perturbed / true.
+    Sampling the error at +-1 px along each DoF locates the photometric minimum (a parabola per DoF);
+    for sequences this generator wrote it must lie within 0.25 px of the ground truth (this catches a
+    pose file shifted by one frame wherever the motion is not uniform).
     Without depth_0 (real KITTI) the depth comes from stereo matching (OpenCV SGBM) of the pair.
 (b) ``stereo``: P1 explains the right image: warping it onto the left with depth_0 and the baseline
     from calib.txt; the baseline scale that fits best must be 1 (a wrong baseline shows as its ratio).
@@ -45,7 +48,13 @@ STEREO_MAX_SCALE_ERR = 0.01
 LIDAR_MAX_MEDIAN_MM = 30.0
 LIDAR_MIN_FRACTION_10CM = 0.85
 PERTURB_PX = 4.0
-"""Size of the pose perturbations in (a), in pixels of image motion."""
+"""Size of the pose perturbations of the ratio test in (a), in pixels of image motion."""
+OPTIMUM_STEP_PX = 1.0
+"""Step of the optimality probe in (a): the photometric error is sampled at +-1 px along each DoF."""
+OPTIMUM_MAX_OFFSET_PX = 0.25
+"""(a), for sequences this generator wrote (manifest.json): the photometric minimum along every DoF
+must lie within 0.25 px of the ground-truth pose. Foreign data (real KITTI, whose GT is good to a few
+centimetres, i.e. pixels) gets the ratio test only and the offset as a figure."""
 GRADIENT_MIN_DN = 4.0
 """Pixels whose image gradient is below this (gray levels per pixel) carry no photometric information."""
 
@@ -74,6 +83,8 @@ class Sequence:
     poses: np.ndarray | None
     has_depth: bool
     has_velodyne: bool
+    synthetic: bool = False
+    """Written by this generator (manifest.json says so): its ground truth claims to be exact."""
 
     def image(self, cam: int, i: int) -> np.ndarray:
         return read_gray(self.dir / f"image_{cam}" / f"{frame_name(i)}.png")
@@ -109,7 +120,19 @@ def open_sequence(root: str | Path, sequence: str = "00") -> Sequence:
     poses = read_kitti_poses(pose_path) if pose_path.exists() else None
     has_depth = all((seq_dir / "depth_0" / f"{frame_name(i)}.png").exists() for i in range(frames))
     has_velo = all((seq_dir / "velodyne" / f"{frame_name(i)}.bin").exists() for i in range(frames))
-    return Sequence(root, sequence, seq_dir, calib, frames, poses, has_depth, has_velo)
+    return Sequence(root, sequence, seq_dir, calib, frames, poses, has_depth, has_velo,
+                    synthetic=_written_by_synth(root, sequence))
+
+
+def _written_by_synth(root: Path, sequence: str) -> bool:
+    import json
+
+    try:
+        manifest = json.loads((root / "manifest.json").read_text())
+    except (OSError, ValueError):
+        return False
+    return isinstance(manifest, dict) and manifest.get("generator") == "synthvo" and sequence in manifest.get(
+        "sequences", {})
 
 
 def _bilinear(img: np.ndarray, u: np.ndarray, v: np.ndarray) -> np.ndarray:
@@ -154,22 +177,30 @@ def photometric_error(
     return float(err[: max(1, int(0.9 * err.size))].mean())
 
 
-def _perturbations(K: np.ndarray, median_depth_m: float) -> list[np.ndarray]:
-    """12 small motions: each rotation axis by PERTURB_PX / f radians, each translation axis by
-    PERTURB_PX * median depth / f metres, both signs."""
+def _perturbations(K: np.ndarray, median_depth_m: float, size_px: float) -> dict[tuple[int, int], np.ndarray]:
+    """Small motions ``{(dof, sign): T}``: rotation about each axis by ``size_px / f`` radians (dof 0-2)
+    and translation along each axis by ``size_px * median depth / f`` metres (dof 3-5; three times
+    that along z, since forward motion moves pixels less), both signs."""
     f = float(K[0, 0])
-    d_rot = PERTURB_PX / f
-    d_t = PERTURB_PX * median_depth_m / f
-    out = []
+    out = {}
     for axis in range(3):
-        for sign in (-1.0, 1.0):
+        for sign in (-1, 1):
             w = np.zeros(3)
-            w[axis] = sign * d_rot
-            out.append(make_T(so3_exp(w), np.zeros(3)))
+            w[axis] = sign * size_px / f
+            out[(axis, sign)] = make_T(so3_exp(w), np.zeros(3))
             t = np.zeros(3)
-            t[axis] = sign * d_t * (3.0 if axis == 2 else 1.0)  # forward motion moves pixels less
-            out.append(make_T(np.eye(3), t))
+            t[axis] = sign * size_px * median_depth_m / f * (3.0 if axis == 2 else 1.0)
+            out[(3 + axis, sign)] = make_T(np.eye(3), t)
     return out
+
+
+def _minimum_offset(e_minus: float, e0: float, e_plus: float) -> float:
+    """Where the parabola through (-1, e_minus), (0, e0), (1, e_plus) has its minimum (in steps);
+    ``inf`` when it has none (the GT pose is not near a minimum along that direction)."""
+    curvature = e_minus - 2.0 * e0 + e_plus
+    if not np.isfinite(curvature) or curvature <= 0:
+        return float("inf")
+    return float(0.5 * (e_minus - e_plus) / curvature)
 
 
 def stereo_depth(left: np.ndarray, right: np.ndarray, calib: Calib) -> np.ndarray:
@@ -205,7 +236,7 @@ def check_motion(seq: Sequence, max_pairs: int = 8) -> CheckResult:
         return CheckResult("motion", "FAIL", {"first_pose_err": first_err},
                            note="the first pose is not the identity")
     K = seq.calib.K
-    ratios, e_true_all, e_pert_all = [], [], []
+    ratios, e_true_all, e_pert_all, offsets = [], [], [], []
     for i in _pairs(seq.frames, max_pairs):
         I0, I1 = seq.image(0, i), seq.image(0, i + 1)
         depth = seq.depth(i) if seq.has_depth else stereo_depth(I0, seq.image(1, i), seq.calib)
@@ -215,22 +246,33 @@ def check_motion(seq: Sequence, max_pairs: int = 8) -> CheckResult:
         z = depth[v.astype(int), u.astype(int)].astype(np.float64)
         T_next_ref = inv_T(seq.poses[i + 1]) @ seq.poses[i]
         e_true = photometric_error(I0, I1, K, T_next_ref, u, v, z)
-        perturbations = _perturbations(K, float(np.median(z)))
-        e_pert = [photometric_error(I0, I1, K, D @ T_next_ref, u, v, z) for D in perturbations]
+        med_z = float(np.median(z))
+        e_pert = [photometric_error(I0, I1, K, D @ T_next_ref, u, v, z)
+                  for D in _perturbations(K, med_z, PERTURB_PX).values()]
         e_pert = [e for e in e_pert if np.isfinite(e)]
         if not np.isfinite(e_true) or not e_pert:
             continue
+        probe = {key: photometric_error(I0, I1, K, D @ T_next_ref, u, v, z)
+                 for key, D in _perturbations(K, med_z, OPTIMUM_STEP_PX).items()}
+        offsets.append(max(abs(_minimum_offset(probe[(d, -1)], e_true, probe[(d, 1)])) for d in range(6))
+                       * OPTIMUM_STEP_PX)
         e_true_all.append(e_true)
         e_pert_all.append(min(e_pert))
         ratios.append(min(e_pert) / max(e_true, 0.05))
     if not ratios:
         return CheckResult("motion", "skipped", note="no frame pair with enough textured, known-depth pixels")
     ratio = float(np.median(ratios))
+    offset_px = float(np.median(offsets))
     figures = {"pairs": len(ratios), "err_true_dn": float(np.median(e_true_all)),
                "err_perturbed_dn": float(np.median(e_pert_all)), "ratio": ratio,
-               "ratio_min": float(min(ratios))}
-    note = "" if seq.has_depth else "depth from stereo matching (no depth_0)"
-    return CheckResult("motion", "pass" if ratio >= MOTION_MIN_RATIO else "FAIL", figures, note)
+               "ratio_min": float(min(ratios)), "optimum_offset_px": offset_px}
+    ok = ratio >= MOTION_MIN_RATIO
+    notes = [] if seq.has_depth else ["depth from stereo matching (no depth_0)"]
+    if seq.synthetic:
+        ok = ok and offset_px <= OPTIMUM_MAX_OFFSET_PX
+    else:
+        notes.append("not written by synth: optimum offset reported, not checked")
+    return CheckResult("motion", "pass" if ok else "FAIL", figures, "; ".join(notes))
 
 
 def check_stereo(seq: Sequence, max_frames: int = 4) -> CheckResult:

@@ -81,20 +81,23 @@ def box_world(seed: int = 0, *, length_m: float = 60.0) -> World:
 
 
 class AcceleratingTrajectory:
-    """Body pose: forward along world x with speed ``v0 + a t``, weaving sideways, yawing, pitching.
-
-    Smooth (analytic), defined for any t (also before 0 and after the end).
+    """Body pose: forward along world x with speed ``v0 + a t + wobble sin(w t)``, weaving sideways,
+    yawing, pitching. Smooth (analytic), defined for any t (also before 0 and after the end).
     """
 
-    def __init__(self, v0_mps: float = 3.0, accel_mps2: float = 1.5):
+    def __init__(self, v0_mps: float = 3.0, accel_mps2: float = 1.5, wobble_mps: float = 0.0,
+                 wobble_rad_s: float = 4.0):
         self.v0_mps = v0_mps
         self.accel_mps2 = accel_mps2
+        self.wobble_mps = wobble_mps
+        self.wobble_rad_s = wobble_rad_s
 
     def poses_at(self, times_s) -> np.ndarray:
         t = np.asarray(times_s, dtype=float).reshape(-1)
         out = np.zeros((t.size, 4, 4))
         for k, tk in enumerate(t):
             x = self.v0_mps * tk + 0.5 * self.accel_mps2 * tk * tk
+            x += self.wobble_mps / self.wobble_rad_s * (1.0 - np.cos(self.wobble_rad_s * tk))
             y = 0.4 * np.sin(0.9 * tk)
             yaw = 0.08 * np.sin(1.3 * tk + 0.3)
             pitch = 0.02 * np.sin(2.1 * tk)

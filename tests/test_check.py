@@ -1,0 +1,119 @@
+"""``synth check`` passes on rendered sequences and fails on each deliberately broken variant."""
+
+from __future__ import annotations
+
+import os
+import shutil
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from synth.check import check_sequence, format_results, run_check
+from synth.testing import AcceleratingTrajectory, box_world, tiny_scene
+from synth.writer import render_sequence
+from vo.errors import CheckFailed
+from vo.eval.io import read_kitti_poses, write_kitti_poses
+from vo.geometry import inv_T, make_T, so3_exp
+from vo.kitti_format import format_calib, read_calib
+
+
+@pytest.fixture(scope="module")
+def good(tmp_path_factory) -> Path:
+    root = tmp_path_factory.mktemp("check") / "good"
+    scene = tiny_scene(frames=8, width_px=320, height_px=96, n_beams=32, azimuth_steps=1000,
+                       range_noise_std_m=0.02)
+    # speed varies (stop-and-go-like), so consecutive relative motions differ
+    traj = AcceleratingTrajectory(v0_mps=5.0, wobble_mps=3.0)
+    render_sequence(scene, root, world=box_world(4), trajectory=traj, quiet=True)
+    return root
+
+
+def _variant(good: Path, tmp_path: Path) -> Path:
+    root = tmp_path / "broken"
+    shutil.copytree(good, root)
+    return root
+
+
+def _status(results) -> dict[str, str]:
+    return {r.name: r.status for r in results}
+
+
+def test_passes_on_a_rendered_sequence(good):
+    results = run_check(good)
+    assert _status(results) == {"motion": "pass", "stereo": "pass", "lidar": "pass"}, format_results(results)
+    figs = {r.name: r.figures for r in results}
+    assert figs["motion"]["ratio"] > 3.0 and figs["motion"]["optimum_offset_px"] < 0.1
+    assert abs(figs["stereo"]["best_baseline_scale"] - 1.0) < 0.003
+    assert figs["lidar"]["median_abs_mm"] < 20 and figs["lidar"]["within_10cm"] > 0.97
+
+
+def test_fails_on_poses_shifted_by_one_frame(good, tmp_path):
+    root = _variant(good, tmp_path)
+    T = read_kitti_poses(root / "poses" / "00.txt")
+    n = len(T)
+    # frame k gets frame k+1's pose (re-based so the first is still the identity); the last one is
+    # extrapolated with the last true motion: a plausible, smooth, one-frame-off trajectory
+    shifted = [inv_T(T[1]) @ T[k + 1] for k in range(n - 1)]
+    shifted.append(shifted[-1] @ inv_T(T[n - 2]) @ T[n - 1])
+    write_kitti_poses(root / "poses" / "00.txt", np.array(shifted))
+    with pytest.raises(CheckFailed, match="motion"):
+        run_check(root)
+    assert _status(check_sequence(root))["motion"] == "FAIL"
+
+
+def test_fails_on_a_wrong_baseline(good, tmp_path):
+    root = _variant(good, tmp_path)
+    path = root / "sequences" / "00" / "calib.txt"
+    calib = read_calib(path)
+    P1 = calib.P1.copy()
+    P1[0, 3] = -P1[0, 0] * 0.50  # rendered with 0.54 m
+    path.write_text(format_calib(replace(calib, P1=P1, P3=P1)))
+    results = check_sequence(root)
+    assert _status(results)["stereo"] == "FAIL", format_results(results)
+    best = {r.name: r.figures for r in results}["stereo"]["best_baseline_scale"]
+    assert abs(best - 0.54 / 0.50) < 0.01  # the check measures the error itself
+    with pytest.raises(CheckFailed, match="stereo"):
+        run_check(root)
+
+
+def test_fails_on_a_lidar_frame_off_by_two_degrees_of_yaw(good, tmp_path):
+    root = _variant(good, tmp_path)
+    path = root / "sequences" / "00" / "calib.txt"
+    calib = read_calib(path)
+    Tr = calib.T_c0_lidar @ make_T(so3_exp([0.0, 0.0, np.deg2rad(2.0)]), np.zeros(3))
+    path.write_text(format_calib(replace(calib, T_c0_lidar=Tr)))
+    results = check_sequence(root)
+    assert _status(results) == {"motion": "pass", "stereo": "pass", "lidar": "FAIL"}, format_results(results)
+    with pytest.raises(CheckFailed, match="lidar"):
+        run_check(root)
+
+
+def test_fails_when_poses_and_frames_disagree(good, tmp_path):
+    root = _variant(good, tmp_path)
+    T = read_kitti_poses(root / "poses" / "00.txt")
+    write_kitti_poses(root / "poses" / "00.txt", T[:-1])
+    assert _status(check_sequence(root))["motion"] == "FAIL"
+
+
+def test_skips_what_a_sequence_lacks(good, tmp_path):
+    root = _variant(good, tmp_path)
+    shutil.rmtree(root / "sequences" / "00" / "velodyne")
+    shutil.rmtree(root / "sequences" / "00" / "depth_0")
+    results = check_sequence(root)
+    status = _status(results)
+    assert status["stereo"] == "skipped" and status["lidar"] == "skipped"
+    assert status["motion"] == "pass"  # with depth from stereo matching
+    assert "stereo matching" in {r.name: r.note for r in results}["motion"]
+
+
+def test_real_kitti_snippet():
+    data = os.environ.get("SYNTHVO_REFDATA")
+    if not data or not (Path(data) / "kitti-snippet").is_dir():
+        pytest.skip("SYNTHVO_REFDATA is not set or has no kitti-snippet/ (real KITTI reference data)")
+    results = run_check(Path(data) / "kitti-snippet")
+    status = _status(results)
+    assert status == {"motion": "pass", "stereo": "skipped", "lidar": "skipped"}, format_results(results)
+    motion = {r.name: r.figures for r in results}["motion"]
+    assert motion["ratio"] > 1.5 and motion["pairs"] >= 6
