@@ -112,3 +112,19 @@ def test_duplicates_kept_on_request(tmp_path):
 def test_missing_file(tmp_path):
     with pytest.raises(InputError, match="nope.txt: no such file"):
         io.read_kitti_poses(tmp_path / "nope.txt")
+
+
+def test_inline_comments_and_line_numbers_after_comments(tmp_path):
+    path = tmp_path / "c.txt"
+    path.write_text("# header\n\n0.0 0 0 0 0 0 0 1  # start\n1.0 0 0 0 0 0 0 1\n1.0 0 0 0 0 0 0 1\n")
+    with pytest.raises(InputError, match=r"c.txt:5: duplicate timestamp 1.0 \(line 4"):
+        io.read_tum(path)
+    stamps_s, _ = io.read_tum(path, keep_duplicates=True)
+    assert stamps_s.tolist() == [0.0, 1.0, 1.0]
+
+
+def test_euroc_short_row_names_its_line(tmp_path):
+    path = tmp_path / "gt.csv"
+    path.write_text("#t,px,py,pz,qw,qx,qy,qz\n1,0,0,0,1,0,0,0,5\n2,0,0,0,1,0,0\n")
+    with pytest.raises(InputError, match=r"gt.csv:3: expected at least 8 numbers"):
+        io.read_euroc_csv(path)

@@ -203,3 +203,26 @@ def test_association_matches_evo_on_random_stamps():
             a1, a2 = matching_time_indices(s1, s2, max_diff, offset)
             b1, b2 = sync.matching_time_indices(s1, s2, max_diff, offset)
             assert a1.tolist() == b1 and a2.tolist() == b2
+
+
+def test_rotation_angles_match_scipy_rotvec_norm():
+    # The definition evo uses: |Rotation.from_matrix(R).as_rotvec()|, also for slightly
+    # non-orthonormal matrices (as read from files) and near 0 and pi.
+    from vo.eval.metrics import rotation_angles_rad
+
+    rng = np.random.default_rng(9)
+    R = Rotation.random(500, random_state=3).as_matrix()
+    small = Rotation.from_rotvec(rng.normal(scale=1e-6, size=(500, 3))).as_matrix()
+    near_pi = Rotation.from_rotvec(
+        np.array([0.0, 0.0, np.pi]) + rng.normal(scale=1e-3, size=(500, 3))
+    ).as_matrix()
+    for X in (
+        R,
+        R + rng.normal(scale=1e-6, size=R.shape),
+        small,
+        small + rng.normal(scale=1e-8, size=R.shape),
+        near_pi,
+    ):
+        expected = np.linalg.norm(Rotation.from_matrix(X).as_rotvec(), axis=1)
+        np.testing.assert_allclose(rotation_angles_rad(X), expected, rtol=1e-12, atol=1e-15)
+    assert rotation_angles_rad(np.eye(3))[0] == 0.0

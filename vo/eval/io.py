@@ -7,7 +7,7 @@ Formats (the same as evo's ``tools/file_interface.py`` reads them):
 - EuRoC ASL ground truth: ``t_ns, px, py, pz, qw, qx, qy, qz, ...`` (comma separated, w first,
   nanosecond stamps; further columns such as velocities and biases are ignored).
 
-Lines starting with ``#`` and blank lines are skipped. Readers raise ``InputError`` with
+``#`` starts a comment and blank lines are skipped. Readers raise ``InputError`` with
 ``FILE:LINE: what`` on a malformed line, a non-finite number, a rotation that is not orthonormal
 within ``ROTATION_TOL`` (KITTI) or a quaternion whose norm is off by more than ``QUAT_NORM_TOL``
 (TUM, EuRoC), and on unsorted or duplicate stamps. Rotations are kept as read (not
@@ -38,8 +38,57 @@ QUAT_NORM_TOL = 1e-3
 # --------------------------------------------------------------------------------------------- parsing
 
 
+class _LineNumbers:
+    """1-based line numbers of the data rows of a file, found only when an error message needs one."""
+
+    def __init__(self, path: Path, lines: np.ndarray | None = None):
+        self._path = path
+        self._lines = lines
+
+    def __getitem__(self, k: int) -> int:
+        if self._lines is None:
+            text = self._path.read_text(encoding="utf-8-sig")
+            self._lines = np.array(
+                [i for i, line in enumerate(text.splitlines(), start=1) if line.split("#", 1)[0].strip()]
+            )
+        return int(self._lines[k])
+
+
 def _read_rows(path: Path, delim: str | None, min_cols: int, max_cols: int | None, what: str):
-    """Numbers of every data line of ``path``: (matrix (n, cols) float, 1-based line numbers (n,))."""
+    """Numbers of every data line of ``path``: (matrix (n, cols) float, line numbers of the rows).
+
+    ``#`` starts a comment; blank lines are skipped. numpy's C parser reads well-formed files; any
+    problem sends the file through the line-by-line parser, which names the offending line.
+    """
+    import warnings
+
+    mat = None
+    try:
+        usecols = None if max_cols is not None else range(min_cols)
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", UserWarning)  # "input contained no data": reported below
+            mat = np.loadtxt(
+                path,
+                dtype=float,
+                comments="#",
+                delimiter=delim,
+                ndmin=2,
+                encoding="utf-8-sig",
+                usecols=usecols,
+            )
+    except (ValueError, OSError):
+        mat = None
+    if mat is None or mat.shape[0] == 0 or (max_cols is not None and mat.shape[1] != max_cols):
+        mat, lines = _read_rows_by_line(path, delim, min_cols, max_cols, what)
+    else:
+        lines = _LineNumbers(path)
+    bad = ~np.isfinite(mat).all(axis=1)
+    if bad.any():
+        raise InputError(f"{path}:{lines[int(np.argmax(bad))]}: non-finite value (NaN or inf)")
+    return mat, lines
+
+
+def _read_rows_by_line(path: Path, delim: str | None, min_cols: int, max_cols: int | None, what: str):
     try:
         text = path.read_text(encoding="utf-8-sig")
     except FileNotFoundError:
@@ -53,19 +102,18 @@ def _read_rows(path: Path, delim: str | None, min_cols: int, max_cols: int | Non
     rows: list[list[str]] = []
     line_nos: list[int] = []
     for i, line in enumerate(text.splitlines(), start=1):
-        s = line.strip()
-        if not s or s.startswith("#"):
+        s = line.split("#", 1)[0].strip()
+        if not s:
             continue
         fields = [f.strip() for f in s.split(delim)] if delim else s.split()
         n = len(fields)
         if n < min_cols or (max_cols is not None and n > max_cols):
             want = f"{min_cols}" if max_cols == min_cols else f"at least {min_cols}"
             raise InputError(f"{path}:{i}: expected {want} numbers for {what}, got {n}")
-        rows.append(fields[:max_cols] if max_cols else fields[:min_cols])
+        rows.append(fields[:min_cols])
         line_nos.append(i)
     if not rows:
         raise InputError(f"{path}: no poses (empty {what} file)")
-    lines = np.asarray(line_nos)
     try:
         mat = np.array(rows, dtype=float)
     except ValueError:
@@ -76,13 +124,10 @@ def _read_rows(path: Path, delim: str | None, min_cols: int, max_cols: int | Non
                 except ValueError:
                     raise InputError(f"{path}:{i}: not a number: {f!r}") from None
         raise  # pragma: no cover - np.array failed although every field parses
-    bad = ~np.isfinite(mat).all(axis=1)
-    if bad.any():
-        raise InputError(f"{path}:{lines[np.argmax(bad)]}: non-finite value (NaN or inf)")
-    return mat, lines
+    return mat, _LineNumbers(path, np.asarray(line_nos))
 
 
-def _check_stamps(path: Path, stamps_s: np.ndarray, lines: np.ndarray, keep_duplicates: bool) -> None:
+def _check_stamps(path: Path, stamps_s: np.ndarray, lines: _LineNumbers, keep_duplicates: bool) -> None:
     if stamps_s.size < 2:
         return
     d = np.diff(stamps_s)
@@ -100,7 +145,7 @@ def _check_stamps(path: Path, stamps_s: np.ndarray, lines: np.ndarray, keep_dupl
         )
 
 
-def _T_from_position_quat_wxyz(path: Path, xyz: np.ndarray, quat_wxyz: np.ndarray, lines: np.ndarray):
+def _T_from_position_quat_wxyz(path: Path, xyz: np.ndarray, quat_wxyz: np.ndarray, lines: _LineNumbers):
     norms = np.linalg.norm(quat_wxyz, axis=1)
     bad = np.abs(norms - 1.0) > QUAT_NORM_TOL
     if bad.any():

@@ -58,11 +58,37 @@ def _inv_rigid(T: np.ndarray) -> np.ndarray:
 
 
 def rotation_angles_rad(R: np.ndarray) -> np.ndarray:
-    """Rotation angles (n,) of matrices (n, 3, 3), as evo's ``so3_log_angle`` (scipy's rotation vector)."""
-    from scipy.spatial.transform import Rotation
+    """Rotation angles (n,) of matrices (n, 3, 3), as evo's ``so3_log_angle`` computes them.
 
-    R = np.asarray(R, dtype=float).reshape(-1, 3, 3)
-    return np.linalg.norm(Rotation.from_matrix(R).as_rotvec(), axis=1)
+    evo takes the norm of ``scipy.spatial.transform.Rotation.from_matrix(R).as_rotvec()``; this is
+    the same algorithm in plain numpy (agreeing to 1e-15, tested), without scipy's import cost:
+    a matrix that is not orthogonal within 1e-12 is first replaced by its nearest rotation (``U V^T``
+    of its SVD), then the quaternion comes from Shepperd's method (the largest of the diagonal and
+    the trace picks the stable formula) and the angle is ``2 atan2(|q_xyz|, |q_w|)``.
+    """
+    R = np.array(R, dtype=float).reshape(-1, 3, 3)
+    gram = R @ np.swapaxes(R, 1, 2)
+    ortho = np.all(np.isclose(gram, np.eye(3), rtol=1e-5, atol=1e-12), axis=(1, 2))
+    if not ortho.all():
+        U, _, Vt = np.linalg.svd(R[~ortho])
+        R[~ortho] = U @ Vt
+    tr = R[:, 0, 0] + R[:, 1, 1] + R[:, 2, 2]
+    choice = np.argmax(np.stack([R[:, 0, 0], R[:, 1, 1], R[:, 2, 2], tr], axis=1), axis=1)
+    q = np.empty((R.shape[0], 4))  # x, y, z, w
+    m = choice == 3
+    q[m, 0] = R[m, 2, 1] - R[m, 1, 2]
+    q[m, 1] = R[m, 0, 2] - R[m, 2, 0]
+    q[m, 2] = R[m, 1, 0] - R[m, 0, 1]
+    q[m, 3] = 1.0 + tr[m]
+    for i in range(3):
+        m = choice == i
+        j, k = (i + 1) % 3, (i + 2) % 3
+        q[m, i] = 1.0 - tr[m] + 2.0 * R[m, i, i]
+        q[m, j] = R[m, j, i] + R[m, i, j]
+        q[m, k] = R[m, k, i] + R[m, i, k]
+        q[m, 3] = R[m, k, j] - R[m, j, k]
+    q /= np.linalg.norm(q, axis=1)[:, None]
+    return 2.0 * np.arctan2(np.linalg.norm(q[:, :3], axis=1), np.abs(q[:, 3]))
 
 
 def ate_errors_m(T_ref: np.ndarray, T_est_aligned: np.ndarray) -> np.ndarray:
