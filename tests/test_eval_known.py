@@ -226,3 +226,16 @@ def test_rotation_angles_match_scipy_rotvec_norm():
         expected = np.linalg.norm(Rotation.from_matrix(X).as_rotvec(), axis=1)
         np.testing.assert_allclose(rotation_angles_rad(X), expected, rtol=1e-12, atol=1e-15)
     assert rotation_angles_rad(np.eye(3))[0] == 0.0
+
+
+def test_rpe_pairs_in_metres_match_evo_filter():
+    filters = pytest.importorskip("evo.core.filters", reason="evo is not installed")
+    rng = np.random.default_rng(12)
+    n = 400
+    T = np.tile(np.eye(4), (n, 1, 1))
+    T[:, :3, 3] = np.cumsum(rng.normal(scale=0.3, size=(n, 3)) * rng.uniform(0, 1, size=(n, 1)), axis=0)
+    T[50:60, :3, 3] = T[50, :3, 3]  # standing still for a while
+    for delta_m in (0.2, 1.0, 3.7, 25.0):
+        i, j = rpe_pairs(T, delta_m, "m")
+        theirs = filters.filter_pairs_by_path(list(T), delta_m, 0.1 * delta_m, all_pairs=False)
+        assert list(zip(i.tolist(), j.tolist(), strict=True)) == theirs

@@ -102,12 +102,6 @@ def ate_rot_errors_deg(T_ref: np.ndarray, T_est_aligned: np.ndarray) -> np.ndarr
     return np.rad2deg(rotation_angles_rad(R_err))
 
 
-def path_distances_m(T: np.ndarray) -> np.ndarray:
-    """Travelled distance (n,) from the first pose to each pose, along the positions."""
-    steps = np.linalg.norm(np.diff(np.asarray(T)[:, :3, 3], axis=0), axis=1)
-    return np.concatenate([[0.0], np.cumsum(steps)])
-
-
 def rpe_pairs(T: np.ndarray, delta: float, delta_unit: str = "f") -> tuple[np.ndarray, np.ndarray]:
     """Index pairs ``(i, j)`` of consecutive RPE pairs, evo's ``id_pairs_from_delta(all_pairs=False)``.
 
@@ -122,12 +116,20 @@ def rpe_pairs(T: np.ndarray, delta: float, delta_unit: str = "f") -> tuple[np.nd
         if not delta > 0:
             raise InputError(f"RPE delta {delta} m: must be positive")
         steps = np.linalg.norm(np.diff(T[:, :3, 3], axis=0), axis=1)
+        total = np.concatenate([[0.0], np.cumsum(steps)])
         ids_list = [0]
-        # Each chunk restarts the sum at zero as evo does, so the comparison uses the same floats.
+        # evo restarts the sum at zero after each chosen pose; summing each chunk from zero here
+        # compares the same floats. The global cumulative sum only guesses the chunk's size.
         while True:
             i = ids_list[-1]
-            run = np.cumsum(steps[i:])
-            k = int(np.searchsorted(run, delta, side="left"))
+            guess = int(np.searchsorted(total, total[i] + delta, side="left")) - i
+            width = max(2 * guess, 16)
+            while True:
+                run = np.cumsum(steps[i : i + width])
+                k = int(np.searchsorted(run, delta, side="left"))
+                if k < run.size or i + width >= steps.size:
+                    break
+                width *= 2
             if k >= run.size:
                 break
             ids_list.append(i + k + 1)
