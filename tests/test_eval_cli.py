@@ -163,7 +163,9 @@ def test_runs_table_mean_and_stddev(tmp_path, capsys):
             run.mkdir(parents=True)
             est = noisy(gt, rng, sigma)
             write_kitti_poses(run / "00.txt", est)
-            (run / "00_stats.json").write_text(json.dumps({"totals": {"runtime_s": 1.5 + k}}))
+            (run / "00_stats.json").write_text(
+                json.dumps({"mode": "stereo", "totals": {"frames": 120, "seconds": 1.5 + k}})
+            )
             from vo.eval.metrics import ate
 
             rmses.append(ate(gt, est, "se3").rmse)
@@ -211,3 +213,12 @@ def test_console_entry_point_exit_code(tmp_path):
     )
     assert proc.returncode == 2
     assert "gt.txt:1: expected 12 numbers" in proc.stderr and "Traceback" not in proc.stderr
+
+
+def test_runtime_from_stats_variants():
+    from vo.eval.runs import runtime_s_from_stats
+
+    assert runtime_s_from_stats({"totals": {"seconds": 2.5, "ms_total": {"total": 9999.0}}}) == 2.5
+    assert runtime_s_from_stats({"totals": {"ms_total": {"detect": 100.0, "total": 1500.0}}}) == 1.5
+    assert runtime_s_from_stats({"wall_ms": 250}) == 0.25
+    assert runtime_s_from_stats({"totals": {"frames": 3}}) is None

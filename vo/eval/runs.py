@@ -27,27 +27,23 @@ _MS_KEYS = ("runtime_ms", "wall_ms", "total_ms", "elapsed_ms")
 
 
 def runtime_s_from_stats(stats: dict) -> float | None:
-    """The run's wall time in seconds from a ``*_stats.json`` document, or None.
+    """The run's wall time in seconds from a ``SS_stats.json`` document, or None.
 
-    Looks at the top level, then under ``totals``, for ``runtime_s``/``wall_s``/``total_s``/
-    ``elapsed_s``/``seconds`` or the same in milliseconds (``*_ms``); else sums per-frame
-    ``ms``/``milliseconds`` stage times when ``totals`` holds a dict of stage milliseconds.
+    ``vo run`` writes it as ``totals.seconds`` (with ``totals.ms_total.total`` in milliseconds);
+    ``runtime_s``, ``wall_s``, ``total_s``, ``elapsed_s`` (or the same in ``*_ms``) at the top level
+    or under ``totals`` are accepted too, for runs written by other tools.
     """
-    for scope in (stats, stats.get("totals") if isinstance(stats.get("totals"), dict) else {}):
+    totals = stats.get("totals") if isinstance(stats.get("totals"), dict) else {}
+    for scope in (stats, totals):
         for k in _SECONDS_KEYS:
-            if isinstance(scope.get(k), (int, float)):
+            if isinstance(scope.get(k), (int, float)) and not isinstance(scope.get(k), bool):
                 return float(scope[k])
         for k in _MS_KEYS:
-            if isinstance(scope.get(k), (int, float)):
+            if isinstance(scope.get(k), (int, float)) and not isinstance(scope.get(k), bool):
                 return float(scope[k]) / 1000.0
-    totals = stats.get("totals")
-    if isinstance(totals, dict):
-        for k in ("ms", "milliseconds", "ms_per_stage", "milliseconds_per_stage"):
-            stages = totals.get(k)
-            if isinstance(stages, dict) and stages:
-                vals = [v for v in stages.values() if isinstance(v, (int, float))]
-                if vals:
-                    return float(sum(vals)) / 1000.0
+    ms_total = totals.get("ms_total")
+    if isinstance(ms_total, dict) and isinstance(ms_total.get("total"), (int, float)):
+        return float(ms_total["total"]) / 1000.0
     return None
 
 
