@@ -167,3 +167,26 @@ def test_cli_json_matches_evo(case, tmp_path, trajectories):
     assert d["n_poses"] == ref["n"]
     assert_stats_equal(d["ate"], ref["ate_sim3"], f"{name} cli ate sim3")
     assert_stats_equal(d["ate_rot_deg"], ref["rot_sim3"], f"{name} cli rot sim3")
+
+
+@pytest.mark.parametrize("max_diff_s, offset_s", [(0.02, 0.005), (0.005, -0.003)])
+def test_association_options_match_evo(trajectories, max_diff_s, offset_s):
+    from evo import main_ape
+    from evo.core import metrics, sync
+    from evo.tools import file_interface as fi
+
+    gt_path, est_path = trajectories / "fr2_desk_groundtruth.txt", trajectories / "fr2_desk_ORB.txt"
+    ref, est = sync.associate_trajectories(
+        fi.read_tum_trajectory_file(gt_path),
+        fi.read_tum_trajectory_file(est_path),
+        max_diff=max_diff_s,
+        offset_2=offset_s,
+    )
+    theirs = main_ape.ape(ref, est, metrics.PoseRelation.translation_part, align=True).stats
+    pair = load_pair(
+        gt_path, est_path, "tum", t_max_diff_s=max_diff_s, t_offset_s=offset_s, keep_duplicate_stamps=True
+    )
+    assert pair.T_ref.shape[0] == ref.num_poses
+    assert_stats_equal(
+        evaluate(pair.T_ref, pair.T_est, "se3").ate, theirs, f"fr2_desk {max_diff_s} {offset_s}"
+    )
