@@ -1,6 +1,6 @@
 # KITTI-like urban drive: 1241x376 stereo at 10 Hz, 0.54 m baseline, HDL-64E-like LIDAR.
-# About 640 m of street with a left turn and two right turns, speed changes and a 3 s stop at a
-# junction. Every key is documented in scenes/README.md.
+# About 610 m of street with a left turn and two right turns, speed changes (6 to 12 m/s) and a
+# 3 s stop at a junction. Every key is documented in scenes/README.md.
 name: kitti_urban
 seed: 2012
 frames: auto            # the whole path
@@ -42,12 +42,16 @@ trajectory:
   type: vehicle
   waypoints_m: [[0, 0], [200, 0], [200, 150], [380, 150], [380, 40]]
   corner_radius_m: 15.0
-  speed_profile:
+  speed_profile:         # slow (6 m/s) through the corners at s ~ 200, 350 and 530 m
     - {from_m: 0, speed_mps: 8.0}
-    - {from_m: 120, speed_mps: 11.0}
-    - {from_m: 420, speed_mps: 6.0}
-    - {from_m: 500, speed_mps: 9.0}
-  stops:
-    - {at_m: 290, duration_s: 3.0}
+    - {from_m: 60, speed_mps: 12.0}
+    - {from_m: 140, speed_mps: 6.0}
+    - {from_m: 250, speed_mps: 10.0}
+    - {from_m: 300, speed_mps: 6.0}
+    - {from_m: 400, speed_mps: 11.0}
+    - {from_m: 470, speed_mps: 6.0}
+    - {from_m: 570, speed_mps: 9.0}
+  stops:                 # a junction: 3 s standing still
+    - {at_m: 340, duration_s: 3.0}
   accel_mps2: 1.5
   pitch_per_accel_deg: 0.3

@@ -135,6 +135,8 @@ class StreetPath:
         seg = (speed * wg[None, :]).sum(axis=1) * half
         s_grid = np.concatenate([[0.0], np.cumsum(seg)])
         self.length_m = float(s_grid[-1])
+        self._u_grid, self._s_grid = u_grid, s_grid
+        self._gauss = (xg, wg)
         self._u_of_s = CubicSpline(s_grid, u_grid)
         self._d1 = self._spline.derivative(1)
         p0, p1 = self._spline(0.0), self._spline(u_max)
@@ -143,11 +145,27 @@ class StreetPath:
         self._t_start = t0 / np.linalg.norm(t0)
         self._t_end = t1 / np.linalg.norm(t1)
 
+    def _u_at(self, s: np.ndarray) -> np.ndarray:
+        """Spline parameter at arc length ``s``: the interpolated inverse refined by Newton steps on
+        the quadrature arc length, so the parametrisation is exact to rounding and stays C2 (an
+        interpolated inverse alone bends the second derivative at the ends)."""
+        u = np.clip(self._u_of_s(s), self._u_grid[0], self._u_grid[-1])
+        xg, wg = self._gauss
+        for _ in range(2):
+            k = np.clip(np.searchsorted(self._u_grid, u, side="right") - 1, 0, len(self._u_grid) - 2)
+            a = self._u_grid[k]
+            half = 0.5 * (u - a)
+            uq = (a + half)[:, None] + half[:, None] * xg[None, :]
+            speed = np.linalg.norm(self._d1(uq.ravel()), axis=1).reshape(uq.shape)
+            s_est = self._s_grid[k] + (speed * wg[None, :]).sum(axis=1) * half
+            u = u - (s_est - s) / np.linalg.norm(self._d1(u), axis=1)
+        return u
+
     def points_and_tangents(self, s_m: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(n, 2) positions and (n, 2) unit tangents at arc lengths ``s_m`` (straight beyond the ends)."""
         s = np.asarray(s_m, dtype=float)
         inside = np.clip(s, 0.0, self.length_m)
-        u = self._u_of_s(inside)
+        u = self._u_at(inside)
         p = np.asarray(self._spline(u))
         d = np.asarray(self._d1(u))
         d = d / np.linalg.norm(d, axis=1, keepdims=True)

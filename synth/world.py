@@ -115,11 +115,13 @@ def _box(
     face_uv,
     top_uv=None,
 ) -> None:
-    """A box without a bottom, axes ``a`` (yaw direction, length) and ``b`` (left, width).
+    """A closed box (all faces outward), axes ``a`` (yaw direction, length) and ``b`` (left, width).
 
     ``face_uv(i, width_m, u_start_m) -> (u0, v0, u1, v1)`` gives the UV rectangle of side i
     (0: +a end, 1: +b side, 2: -a end, 3: -b side; ``u_start_m`` runs around the box), ``top_uv``
-    the (4, 2) UVs of the top face (corners -a-b, +a-b, +a+b, -a+b)."""
+    the (4, 2) UVs of the top face (corners -a-b, +a-b, +a+b, -a+b; side 0's rectangle when None).
+    The bottom repeats the top's UVs; it keeps the box closed, so the inside test of
+    ``synth.scene_check`` holds from every direction."""
     a = np.array([math.cos(yaw), math.sin(yaw)])
     b = np.array([-a[1], a[0]])
     c = np.asarray(center_xy, float)
@@ -135,8 +137,12 @@ def _box(
     for i, (s0, s1, w) in enumerate(sides):
         part.wall(corner(*s0), corner(*s1), z0, z1, face_uv(i, w, u))
         u += w
-    if top_uv is not None:
-        part.flat([corner(-1, -1), corner(1, -1), corner(1, 1), corner(-1, 1)], z1, top_uv)
+    if top_uv is None:
+        u0, v0, u1, v1 = face_uv(0, width, 0.0)
+        top_uv = np.array([[u0, v0], [u1, v0], [u1, v1], [u0, v1]])
+    footprint = [corner(-1, -1), corner(1, -1), corner(1, 1), corner(-1, 1)]
+    part.flat(footprint, z1, top_uv)
+    part.flat(footprint, z0, top_uv, up=False)
 
 
 def _finish(parts: list[_Part]) -> World:
@@ -473,11 +479,12 @@ def build_indoor(scene, trajectory) -> World:
         "boxes": _Part("boxes", 0.5, card_img),
     }
     hx, hy = 0.5 * X, 0.5 * Y
-    # Walls seen from inside, left to right: u runs once around the room.
+    # Walls seen from inside, left to right (clockwise from above): u runs once around the room.
     corners = [(-hx, -hy), (hx, -hy), (hx, hy), (-hx, hy)]
+    inward = corners[::-1]
     u = 0.0
     for i in range(4):
-        p0, p1 = np.array(corners[i]), np.array(corners[(i + 1) % 4])
+        p0, p1 = np.array(inward[i]), np.array(inward[(i + 1) % 4])
         length = float(np.linalg.norm(p1 - p0))
         parts["walls"].wall(p0, p1, 0.0, Z, (u / perimeter, 0.0, (u + length) / perimeter, 1.0))
         u += length
