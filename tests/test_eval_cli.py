@@ -102,7 +102,7 @@ def test_threshold_failure_is_exit_1(kitti_pair, capsys):
 
 def test_bad_option_combinations_are_exit_2(kitti_pair, tmp_path, capsys):
     gt, est = kitti_pair
-    assert run_eval("--gt", gt, "--est", est, "--align-origin") == 2
+    assert run_eval("--gt", gt, "--est", est, "--align", "sim3", "--align-origin") == 2
     assert "--align-origin" in capsys.readouterr().err
     assert run_eval("--gt", gt, "--est", est, "--json", tmp_path / "nope" / "m.json") == 2
     assert "does not exist" in capsys.readouterr().err

@@ -30,13 +30,13 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--align",
         choices=("none", "se3", "sim3"),
-        default="se3",
-        help="se3 = evo_ape -a, sim3 = evo_ape -as (scale corrected), none (default: se3)",
+        help="se3 = evo_ape -a, sim3 = evo_ape -as (scale corrected), none (default: se3, or none with "
+        "--align-origin)",
     )
     p.add_argument(
         "--align-origin",
         action="store_true",
-        help="make the first poses equal instead (evo_ape --align_origin; needs --align none)",
+        help="make the first poses equal instead (evo_ape --align_origin; not with --align se3/sim3)",
     )
     p.add_argument(
         "--align-frames", type=int, metavar="N", help="fit the alignment on the first N poses only"
@@ -162,13 +162,16 @@ def run(args: argparse.Namespace) -> int:
         out = getattr(args, opt)
         if out is not None and not Path(out).resolve().parent.is_dir():
             raise InputError(f"--{opt} {out}: the folder {Path(out).parent} does not exist")
+    if args.align_origin and args.align not in (None, "none"):
+        raise InputError(f"--align-origin with --align {args.align}: use one of them (as in evo)")
+    align_kind = "origin" if args.align_origin else (args.align or "se3")
     if args.runs:
         from vo.eval.runs import format_runs_table, summarise_runs
 
         if args.est:
             raise InputError("--runs and --est: give one of them")
         rows = summarise_runs(
-            args.runs, args.gt, sequence=args.sequence, fmt=args.format, align_kind=args.align
+            args.runs, args.gt, sequence=args.sequence, fmt=args.format, align_kind=align_kind
         )
         table = format_runs_table(rows)
         if not args.quiet:
@@ -178,8 +181,6 @@ def run(args: argparse.Namespace) -> int:
         return 0
     if not args.est:
         raise InputError("--est: required (or --runs DIR...)")
-    if args.align_origin and args.align != "none":
-        raise InputError(f"--align-origin with --align {args.align}: origin alignment needs --align none")
     pair = load_pair(
         args.gt,
         args.est,
@@ -191,7 +192,7 @@ def run(args: argparse.Namespace) -> int:
     result = evaluate(
         pair.T_ref,
         pair.T_est,
-        "origin" if args.align_origin else args.align,
+        align_kind,
         align_frames=args.align_frames,
         rpe_delta=args.rpe_delta,
         rpe_delta_unit=args.rpe_unit,
