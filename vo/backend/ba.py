@@ -60,8 +60,12 @@ BEHIND_PENALTY_PX = 100.0
 CHI2_95_MONO = 5.991
 CHI2_95_STEREO = 7.815
 
-FUNCTION_TOLERANCE = 1e-6
-"""LM stops when an accepted step lowers the cost by less than this fraction (Ceres' default)."""
+FUNCTION_TOLERANCE = 1e-2
+"""An LM round stops when an accepted step lowers the cost by less than this fraction.
+
+Far looser than Ceres' offline default (1e-6): in the VO the window is solved again at the next
+keyframe from this solution, and on the benchmark windows 1e-2 instead of 1e-3 saved 1.7 iterations
+(of 8) and moved the poses by less than 0.01 mm (docs/optimiser.md)."""
 
 INITIAL_DAMPING = 1e-4
 """Initial LM damping, relative to the diagonal of J^T J: the initial guess is close (tracking)."""
@@ -368,42 +372,113 @@ class _WindowProblem:
         return W.reshape(6 * self.n_free, 3 * self.n_pt)
 
 
+def _weighted_pose_rows(px, py, pz, a, d, c0, c1, c2, s, w, r):
+    """Rows ``sqrt(w) J [I, -[p_c]_x]`` (n, 3, 6) of the pose Jacobian and ``sqrt(w) r`` (n, 3).
+
+    ``J`` has the rows (a, 0, c0), (0, d, c1), s * (a, 0, c2); the rotation columns are the cross
+    products ``p_c x row``, written out.
+    """
+    sw = np.sqrt(w)
+    Jp = np.zeros((len(w), 3, 6))
+    a_w, c0_w = sw * a, sw * c0
+    Jp[:, 0, 0], Jp[:, 0, 2] = a_w, c0_w
+    Jp[:, 0, 3], Jp[:, 0, 4], Jp[:, 0, 5] = py * c0_w, pz * a_w - px * c0_w, -py * a_w
+    d_w, c1_w = sw * d, sw * c1
+    Jp[:, 1, 1], Jp[:, 1, 2] = d_w, c1_w
+    Jp[:, 1, 3], Jp[:, 1, 4], Jp[:, 1, 5] = py * c1_w - pz * d_w, -px * c1_w, px * d_w
+    a2_w, c2_w = a_w * s, sw * c2
+    Jp[:, 2, 0], Jp[:, 2, 2] = a2_w, c2_w
+    Jp[:, 2, 3], Jp[:, 2, 4], Jp[:, 2, 5] = py * c2_w, pz * a2_w - px * c2_w, -py * a2_w
+    return Jp, r * sw[:, None]
+
+
+def _jacobian_terms(p_c, valid, stereo, cam):
+    """Scalars of the projection Jacobian rows, per observation (see _weighted_pose_rows)."""
+    s = stereo.astype(float)
+    px, py, pz = p_c[:, 0], p_c[:, 1], np.where(valid, p_c[:, 2], 1.0)
+    iz = 1.0 / pz
+    a = cam.fx * iz
+    d = cam.fy * iz
+    c0 = -a * px * iz
+    c1 = -d * py * iz
+    c2 = -a * (px - cam.baseline_m) * iz * s  # 0 for mono rows
+    return px, py, pz, a, d, c0, c1, c2, s
+
+
+def _linearize(prob: _WindowProblem, R_cw, t_cw, pts, use):
+    """Normal-equation blocks of the IRLS-weighted problem at the current state.
+
+    Returns ``Hpp`` (n_free, 6, 6), ``gp`` (n_free, 6), ``Hll`` (m, 3, 3), ``gl`` (m, 3) and the
+    pose-landmark blocks ``B`` (o_free, 6, 3) of the observations from free keyframes.
+
+    Written out from the structure of the projection Jacobian ``J`` (rows (a, 0, c0), (0, d, c1),
+    (a, 0, c2)) rather than as generic batched products, which numpy runs slowly for 3x3 blocks:
+    with ``M = w J^T J`` and ``g_c = w J^T r`` in camera coordinates, ``Hll_o = R^T M R`` (one 9x9
+    GEMM per keyframe, ``vec(R^T M R) = vec(M) kron(R, R)``), ``gl_o = R^T g_c``,
+    ``B_o = G^T M R`` with ``G = [I, -[p_c]_x]``, and ``Hpp`` from the rows ``sqrt(w) J G``.
+    """
+    cam = prob.cam
+    p_c = prob.transform(R_cw, t_cw, pts)
+    r, valid, _ = project_residuals(p_c, prob.meas, prob.stereo, cam, False)
+    w = huber_weight(np.einsum("oi,oi->o", r, r), prob.k) * (use & valid)
+    px, py, pz, a, d, c0, c1, c2, s = _jacobian_terms(p_c, valid, prob.stereo, cam)
+    n = len(w)
+    M = np.zeros((n, 3, 3))
+    M[:, 0, 0] = w * a * a * (1.0 + s)
+    M[:, 0, 2] = M[:, 2, 0] = w * a * (c0 + c2)
+    M[:, 1, 1] = w * d * d
+    M[:, 1, 2] = M[:, 2, 1] = w * d * c1
+    M[:, 2, 2] = w * (c0 * c0 + c1 * c1 + c2 * c2)
+    gc = np.empty((n, 3))
+    gc[:, 0] = w * a * (r[:, 0] + r[:, 2])
+    gc[:, 1] = w * d * r[:, 1]
+    gc[:, 2] = w * (c0 * r[:, 0] + c1 * r[:, 1] + c2 * r[:, 2])
+    Jp, rw = _weighted_pose_rows(px, py, pz, a, d, c0, c1, c2, s, w, r)
+    Hl_o = np.empty((n, 9))
+    gl_o = np.empty((n, 3))
+    MR = np.empty((n, 3, 3))
+    Mf = M.reshape(n, 9)
+    for k, sl in enumerate(prob.slices):
+        if sl.stop > sl.start:
+            R = R_cw[k]
+            Hl_o[sl] = Mf[sl] @ np.kron(R, R)
+            gl_o[sl] = gc[sl] @ R
+            MR[sl] = (M[sl].reshape(-1, 3) @ R).reshape(-1, 3, 3)
+    Hll = (prob.S_pt @ Hl_o).reshape(-1, 3, 3)
+    gl = prob.S_pt @ gl_o
+    nf = prob.n_free
+    Hpp = np.empty((nf, 6, 6))
+    gp = np.empty((nf, 6))
+    for i, k in enumerate(prob.free):
+        sl = prob.slices[k]
+        Jk = Jp[sl].reshape(-1, 6)
+        Hpp[i] = Jk.T @ Jk
+        gp[i] = Jk.T @ rw[sl].reshape(-1)
+    of = prob.of
+    X = MR[of]
+    qx, qy, qz = px[of, None], py[of, None], pz[of, None]
+    B = np.empty((len(of), 6, 3))
+    B[:, :3] = X
+    # [p]_x X, column by column
+    B[:, 3] = qy * X[:, 2] - qz * X[:, 1]
+    B[:, 4] = qz * X[:, 0] - qx * X[:, 2]
+    B[:, 5] = qx * X[:, 1] - qy * X[:, 0]
+    return Hpp, gp, Hll, gl, B
+
+
 def _lm_window(prob: _WindowProblem, R_cw, t_cw, pts, use, max_iters, lam):
     """Levenberg-Marquardt on the observations ``use`` (in the problem's order).
 
-    Returns the new state, the iterations done and the final damping.
+    Returns the new state, the iterations done, the final damping and whether it converged.
     """
     nf, m = prob.n_free, prob.n_pt
-    of = prob.of
     iters = 0
     nu = 2.0
     cost = prob.cost(R_cw, t_cw, pts, use)
     while iters < max_iters:
-        p_c = prob.transform(R_cw, t_cw, pts)
-        r, valid, J_proj = project_residuals(p_c, prob.meas, prob.stereo, prob.cam, True)
-        w = huber_weight(np.einsum("oi,oi->o", r, r), prob.k) * (use & valid)
-        sw = np.sqrt(w)
-        Jw = J_proj * sw[:, None, None]
-        rw = r * sw[:, None]
-        # landmark Jacobian J_proj R_c_w, per keyframe slice
-        Jl = np.empty_like(Jw)
-        for k, sl in enumerate(prob.slices):
-            if sl.stop > sl.start:
-                Jl[sl] = Jw[sl] @ R_cw[k]
-        JlT = Jl.transpose(0, 2, 1)
-        Hll = (prob.S_pt @ (JlT @ Jl).reshape(-1, 9)).reshape(m, 3, 3)
-        gl = prob.S_pt @ (JlT @ rw[:, :, None])[:, :, 0]
-        Jp = pose_jacobian(p_c, Jw)
-        Hpp = np.zeros((nf, 6, 6))
-        gp = np.zeros((nf, 6))
-        for i, k in enumerate(prob.free):
-            sl = prob.slices[k]
-            Jk = Jp[sl].reshape(-1, 6)
-            Hpp[i] = Jk.T @ Jk
-            gp[i] = Jk.T @ rw[sl].reshape(-1)
-        B = Jp[of].transpose(0, 2, 1) @ Jl[of]  # (o_free, 6, 3) pose-landmark blocks
+        Hpp, gp, Hll, gl, B = _linearize(prob, R_cw, t_cw, pts, use)
         if max(np.abs(gl).max(initial=0.0), np.abs(gp).max(initial=0.0)) < 1e-12:
-            break
+            return R_cw, t_cw, pts, iters, lam, True
         Wm = prob._scatter_W(B) if nf else None
         dpp = np.clip(np.einsum("nii->ni", Hpp), 1e-6, 1e32)
         dll = np.clip(np.einsum("mii->mi", Hll), 1e-6, 1e32)
@@ -454,18 +529,24 @@ def _lm_window(prob: _WindowProblem, R_cw, t_cw, pts, use, max_iters, lam):
                 lam *= max(1.0 / 3.0, 1.0 - (2.0 * gain - 1.0) ** 3)
                 nu = 2.0
                 if rel < FUNCTION_TOLERANCE:
-                    return R_cw, t_cw, pts, iters, lam
+                    return R_cw, t_cw, pts, iters, lam, True
                 break
             lam *= nu
             nu *= 2.0
             if lam > 1e16:
-                return R_cw, t_cw, pts, iters, lam
-    return R_cw, t_cw, pts, iters, lam
+                return R_cw, t_cw, pts, iters, lam, True
+    return R_cw, t_cw, pts, iters, lam, False
 
 
 def _split_iters(max_iters: int) -> tuple[int, int]:
-    """Iteration budget of the two rounds (all observations; outliers removed)."""
-    first = max(1, (2 * max_iters + 2) // 3)
+    """Iteration budget of the two rounds (all observations; chi-square inliers only): half each.
+
+    Measured (benchmarks/bench_ba.py, 7 keyframes, 1000 landmarks): a first round of a third of the
+    budget classifies too early (0.3 % more good observations dropped, cost +6 %), two thirds spends
+    the iterations where Huber IRLS converges slowly (outliers in its linear zone); pose errors
+    were within 0.1 mm of each other.
+    """
+    first = max_iters if max_iters <= 2 else max_iters // 2
     return first, max_iters - first
 
 
@@ -476,12 +557,12 @@ def _bundle_adjust_schur(
     r, valid, _ = project_residuals(prob.transform(R_cw, t_cw, pts), prob.meas, prob.stereo, cam, False)
     use = valid
     it1, _ = _split_iters(max_iters)
-    R_cw, t_cw, pts, n1, lam = _lm_window(prob, R_cw, t_cw, pts, use, it1, INITIAL_DAMPING)
+    R_cw, t_cw, pts, n1, lam, converged = _lm_window(prob, R_cw, t_cw, pts, use, it1, INITIAL_DAMPING)
     r, valid, _ = project_residuals(prob.transform(R_cw, t_cw, pts), prob.meas, prob.stereo, cam, False)
     inl = chi2_inliers(r, valid, prob.stereo, sigma_px)
     n2 = 0
-    if max_iters - n1 > 0 and np.any(use & ~inl):
-        R_cw, t_cw, pts, n2, _ = _lm_window(prob, R_cw, t_cw, pts, inl, max_iters - n1, lam)
+    if max_iters - n1 > 0 and (np.any(use & ~inl) or not converged):
+        R_cw, t_cw, pts, n2, _, _ = _lm_window(prob, R_cw, t_cw, pts, inl, max_iters - n1, lam)
     return R_cw, t_cw, pts, n1 + n2
 
 
@@ -506,7 +587,7 @@ def _bundle_adjust_external(
     r, valid = residuals(R_cw, t_cw, pts)
     inl = chi2_inliers(r, valid, stereo, sigma_px)
     n2 = 0
-    if max_iters - n1 > 0 and inl.any() and not inl.all():
+    if max_iters - n1 > 0 and inl.any():
         R_cw, t_cw, pts, n2 = solve(R_cw, t_cw, pts, *args, inl, max_iters - n1)
     return R_cw, t_cw, pts, n1 + n2
 
@@ -661,43 +742,43 @@ def refine_pose(
     meas = np.column_stack([uv, np.where(stereo, u_right, 0.0)])
     T_c_w = inv_T(T_w_c[None])[0]
     R, t = T_c_w[:3, :3].copy(), T_c_w[:3, 3].copy()
-    it1, _ = _split_iters(int(max_iters))
-    r, valid = _pose_residuals(R, t, points_w, meas, stereo, cam)
-    use = valid
-    R, t, n1, lam = _lm_pose(
-        R, t, points_w, meas, stereo, cam, huber_px, use, min(it1, int(max_iters)), INITIAL_DAMPING
+    max_iters = int(max_iters)
+    it1, _ = _split_iters(max_iters)
+    _, use, _ = _pose_residuals(R, t, points_w, meas, stereo, cam)
+    R, t, n1, lam, converged = _lm_pose(
+        R, t, points_w, meas, stereo, cam, huber_px, use, it1, INITIAL_DAMPING
     )
-    r, valid = _pose_residuals(R, t, points_w, meas, stereo, cam)
+    r, valid, _ = _pose_residuals(R, t, points_w, meas, stereo, cam)
     inl = chi2_inliers(r, valid, stereo, sigma_px)
-    budget = int(max_iters) - n1
-    if budget > 0 and np.any(use & ~inl) and inl.sum() >= 3:
-        R, t, _, _ = _lm_pose(R, t, points_w, meas, stereo, cam, huber_px, inl, budget, lam)
-        r, valid = _pose_residuals(R, t, points_w, meas, stereo, cam)
+    if max_iters - n1 > 0 and (np.any(use & ~inl) or not converged) and inl.sum() >= 3:
+        R, t, _, _, _ = _lm_pose(R, t, points_w, meas, stereo, cam, huber_px, inl, max_iters - n1, lam)
+        r, valid, _ = _pose_residuals(R, t, points_w, meas, stereo, cam)
         inl = chi2_inliers(r, valid, stereo, sigma_px)
     T_c_w = np.eye(4)
     T_c_w[:3, :3], T_c_w[:3, 3] = R, t
     return inv_T(T_c_w[None])[0], inl
 
 
-def _pose_residuals(R, t, pts, meas, stereo, cam, jac=False):
-    n = len(pts)
-    return stereo_residuals(
-        np.broadcast_to(R, (n, 3, 3)), np.broadcast_to(t, (n, 3)), pts, meas, stereo, cam, jac
-    )
+def _pose_residuals(R, t, pts, meas, stereo, cam):
+    p_c = pts @ R.T + t
+    r, valid, _ = project_residuals(p_c, meas, stereo, cam, False)
+    return r, valid, p_c
 
 
 def _lm_pose(R, t, pts, meas, stereo, cam, k, use, max_iters, lam):
+    """LM on one pose (6 parameters); returns R, t, iterations, damping, converged."""
     iters = 0
     nu = 2.0
-    r, valid = _pose_residuals(R, t, pts, meas, stereo, cam)
+    r, valid, p_c = _pose_residuals(R, t, pts, meas, stereo, cam)
     cost = _observation_cost(r, valid, k, use)
     while iters < max_iters:
-        r, valid, Jp, _ = _pose_residuals(R, t, pts, meas, stereo, cam, True)
         w = huber_weight(np.einsum("oi,oi->o", r, r), k) * (use & valid)
-        H = np.einsum("o,oji,ojk->ik", w, Jp, Jp)
-        g = np.einsum("o,oji,oj->i", w, Jp, r)
-        if np.abs(g).max() < 1e-10:
-            break
+        Jp, rw = _weighted_pose_rows(*_jacobian_terms(p_c, valid, stereo, cam), w, r)
+        Jf = Jp.reshape(-1, 6)
+        H = Jf.T @ Jf
+        g = Jf.T @ rw.reshape(-1)
+        if np.abs(g).max() < 1e-12:
+            return R, t, iters, lam, True
         D = np.clip(np.diag(H), 1e-6, 1e32)
         while iters < max_iters:
             iters += 1
@@ -711,20 +792,20 @@ def _lm_pose(R, t, pts, meas, stereo, cam, k, use, max_iters, lam):
                 continue
             R_new, t_new = _apply_pose_increment(R[None], t[None], d[None])
             R_new, t_new = R_new[0], t_new[0]
-            r_new, valid_new = _pose_residuals(R_new, t_new, pts, meas, stereo, cam)
+            r_new, valid_new, p_c_new = _pose_residuals(R_new, t_new, pts, meas, stereo, cam)
             cost_new = _observation_cost(r_new, valid_new, k, use)
             pred = 0.5 * (-(g @ d) + lam * (D * d * d).sum())
             gain = (cost - cost_new) / pred if pred > 0 else -1.0
             if gain > 0:
                 rel = (cost - cost_new) / max(cost, 1e-300)
-                R, t, cost = R_new, t_new, cost_new
+                R, t, cost, r, valid, p_c = R_new, t_new, cost_new, r_new, valid_new, p_c_new
                 lam *= max(1.0 / 3.0, 1.0 - (2.0 * gain - 1.0) ** 3)
                 nu = 2.0
                 if rel < FUNCTION_TOLERANCE:
-                    return R, t, iters, lam
+                    return R, t, iters, lam, True
                 break
             lam *= nu
             nu *= 2.0
             if lam > 1e16:
-                return R, t, iters, lam
-    return R, t, iters, lam
+                return R, t, iters, lam, True
+    return R, t, iters, lam, False

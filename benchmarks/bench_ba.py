@@ -1,0 +1,153 @@
+"""Bundle-adjustment backends and motion-only refinement on synthetic windows of the VO's sizes.
+
+    .venv/bin/python benchmarks/bench_ba.py [--repeats 5] [--seeds 3] [--backends schur,scipy,gtsam,pyceres]
+                                            [--json FILE]
+
+Windows (vo.backend.ba_synth.make_window): KITTI-like rig (fx 718.9 px, baseline 0.537 m, 1241x376),
+keyframes 1 m apart, landmarks at 3..40 m seen by runs of 2..6 keyframes, 0.5 px noise, 5 % gross
+outliers (8..40 px), 10 % mono observations, 2 fixed keyframes, start perturbed by 5 cm / 0.5 deg
+per axis (poses) and 10 cm per axis (landmarks); max_iters 10 for every backend.
+Reported per backend and window size: median wall time over repeats (then median over seeds), ratio
+to the fastest, max pose error after the solve (translation mm, rotation deg; mean over seeds), the
+robust cost at the solution (the same cost function for every backend) and outlier recall.
+refine_pose: one keyframe's observations of 200/400/800 landmarks, start perturbed 5 cm / 0.5 deg.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+
+import numpy as np
+
+from vo.backend.ba import bundle_adjust, refine_pose
+from vo.backend.ba_synth import make_window, perturb_pose, pose_errors
+
+WINDOWS = [(5, 300), (7, 1000), (10, 1500)]
+REFINE_POINTS = [200, 400, 800]
+
+
+def _time(fn, repeats: int) -> tuple[float, object]:
+    times, out = [], None
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        out = fn()
+        times.append(time.perf_counter() - t0)
+    return float(np.median(times)), out
+
+
+def bench_windows(backends, repeats, seeds, max_iters=10):
+    rows = []
+    for n_kf, n_pts in WINDOWS:
+        per_backend = {b: {"t": [], "te": [], "re": [], "cost": [], "recall": [], "it": []} for b in backends}
+        n_obs = []
+        for seed in range(seeds):
+            w = make_window(np.random.default_rng(100 + seed), n_kf=n_kf, n_points=n_pts)
+            n_obs.append(len(w.obs_kf))
+            for b in backends:
+                reps = 1 if b == "pyceres" else repeats
+
+                def run(b=b, w=w):
+                    return bundle_adjust(
+                        w.T_w_c_init, w.fixed, w.points_w_init, w.obs_kf, w.obs_pt, w.obs_uv,
+                        w.obs_u_right, w.cam, max_iters=max_iters, backend=b,
+                    )  # fmt: skip
+
+                run()  # warm-up: imports, caches
+                t, res = _time(run, reps)
+                te, re = pose_errors(res.T_w_c, w.T_w_c_true)
+                d = per_backend[b]
+                d["t"].append(t)
+                d["te"].append(te.max())
+                d["re"].append(re.max())
+                d["cost"].append(res.cost_final)
+                d["recall"].append(float((~res.inlier[w.outlier]).mean()))
+                d["it"].append(res.iterations)
+        fastest = min(np.median(per_backend[b]["t"]) for b in backends)
+        for b in backends:
+            d = per_backend[b]
+            rows.append(
+                {
+                    "n_kf": n_kf,
+                    "n_points": n_pts,
+                    "n_obs": int(np.mean(n_obs)),
+                    "backend": b,
+                    "time_ms": 1e3 * float(np.median(d["t"])),
+                    "ratio": float(np.median(d["t"]) / fastest),
+                    "pose_err_max_mm": 1e3 * float(np.mean(d["te"])),
+                    "rot_err_max_deg": float(np.rad2deg(np.mean(d["re"]))),
+                    "cost_final": float(np.mean(d["cost"])),
+                    "outlier_recall": float(np.mean(d["recall"])),
+                    "iterations": float(np.mean(d["it"])),
+                }
+            )
+    return rows
+
+
+def bench_refine(repeats, seeds):
+    rows = []
+    for n in REFINE_POINTS:
+        ts, te_all, re_all = [], [], []
+        for seed in range(seeds):
+            rng = np.random.default_rng(200 + seed)
+            w = make_window(rng, n_kf=2, n_points=n, max_obs_per_point=2, n_fixed=1)
+            sel = w.obs_kf == 1
+            T_true = w.T_w_c_true[1]
+            T0 = perturb_pose(T_true, rng, 0.05, np.deg2rad(0.5))
+            pts, uv, ur = w.points_w_true[w.obs_pt[sel]], w.obs_uv[sel], w.obs_u_right[sel]
+
+            def run(T0=T0, pts=pts, uv=uv, ur=ur, cam=w.cam):
+                return refine_pose(T0, pts, uv, ur, cam)
+
+            run()
+            t, (T, _) = _time(run, repeats * 10)
+            te, re = pose_errors(T[None], T_true[None])
+            ts.append(t)
+            te_all.append(te[0])
+            re_all.append(re[0])
+        rows.append(
+            {
+                "n_points": int(sel.sum()),
+                "time_ms": 1e3 * float(np.median(ts)),
+                "pose_err_mm": 1e3 * float(np.mean(te_all)),
+                "rot_err_deg": float(np.rad2deg(np.mean(re_all))),
+            }
+        )
+    return rows
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--repeats", type=int, default=5)
+    ap.add_argument("--seeds", type=int, default=3)
+    ap.add_argument("--backends", default="schur,scipy,gtsam,pyceres")
+    ap.add_argument("--max-iters", type=int, default=10)
+    ap.add_argument("--json", help="write the rows to this file")
+    args = ap.parse_args()
+    backends = [b.strip() for b in args.backends.split(",") if b.strip()]
+    win = bench_windows(backends, args.repeats, args.seeds, args.max_iters)
+    print("bundle_adjust (median wall time; errors = max over the window's poses, mean over seeds)")
+    print(
+        f"{'kf':>3} {'pts':>5} {'obs':>5} {'backend':>8} {'ms':>9} {'ratio':>6} {'t_err mm':>9} "
+        f"{'r_err deg':>9} {'cost':>9} {'recall':>6} {'iters':>5}"
+    )
+    for r in win:
+        print(
+            f"{r['n_kf']:>3} {r['n_points']:>5} {r['n_obs']:>5} {r['backend']:>8} {r['time_ms']:>9.1f} "
+            f"{r['ratio']:>6.1f} {r['pose_err_max_mm']:>9.3f} {r['rot_err_max_deg']:>9.4f} "
+            f"{r['cost_final']:>9.1f} {r['outlier_recall']:>6.3f} {r['iterations']:>5.1f}"
+        )
+    ref = bench_refine(args.repeats, args.seeds)
+    print("\nrefine_pose (median wall time)")
+    print(f"{'pts':>5} {'ms':>7} {'t_err mm':>9} {'r_err deg':>9}")
+    for r in ref:
+        print(f"{r['n_points']:>5} {r['time_ms']:>7.3f} {r['pose_err_mm']:>9.3f} {r['rot_err_deg']:>9.4f}")
+    if args.json:
+        with open(args.json, "w") as f:
+            json.dump({"bundle_adjust": win, "refine_pose": ref}, f, indent=1)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
