@@ -236,3 +236,33 @@ def test_bad_input_is_rejected(change, match):
 def test_camera_validation():
     with pytest.raises(InputError, match="baseline_m"):
         StereoCamera(fx=700.0, fy=700.0, cx=600.0, cy=180.0, baseline_m=0.0)
+
+
+def test_unobserved_landmark_and_keyframe_stay_put():
+    w = make_window(np.random.default_rng(10), n_kf=5, n_points=150, noise_px=0.0, outlier_frac=0.0)
+    # an extra landmark no one observes, and an extra free keyframe without observations
+    pts = np.vstack([w.points_w_init, [[1.0, 2.0, 3.0]]])
+    T = np.concatenate([w.T_w_c_init, w.T_w_c_init[-1:]])
+    fixed = np.append(w.fixed, False)
+    res = bundle_adjust(T, fixed, pts, w.obs_kf, w.obs_pt, w.obs_uv, w.obs_u_right, w.cam, max_iters=10)
+    np.testing.assert_array_equal(res.points_w[-1], [1.0, 2.0, 3.0])
+    np.testing.assert_allclose(res.T_w_c[-1], T[-1], atol=1e-12)
+    t_err, _ = pose_errors(res.T_w_c[:-1], w.T_w_c_true)
+    assert t_err.max() < 1e-4
+
+
+@pytest.mark.parametrize("backend", ["scipy", "gtsam", "pyceres"])
+def test_other_backends_reach_the_same_solution(backend):
+    pytest.importorskip({"scipy": "scipy", "gtsam": "gtsam", "pyceres": "pyceres"}[backend])
+    w = make_window(np.random.default_rng(12), n_kf=4, n_points=60, noise_px=0.5, outlier_frac=0.05)
+    ref = _run(w, max_iters=20)
+    res = _run(w, max_iters=20, backend=backend)
+    t_ref, _ = pose_errors(ref.T_w_c, w.T_w_c_true)
+    t_err, _ = pose_errors(res.T_w_c, w.T_w_c_true)
+    t0, _ = pose_errors(w.T_w_c_init, w.T_w_c_true)
+    assert t_err.max() < 0.2 * t0.max()
+    # same optimum (scipy's Huber acts per residual component, so only close)
+    tol_m = 5e-3 if backend == "scipy" else 2e-4
+    np.testing.assert_allclose(res.T_w_c[:, :3, 3], ref.T_w_c[:, :3, 3], atol=tol_m)
+    assert abs(res.cost_final - ref.cost_final) < 0.05 * ref.cost_final
+    np.testing.assert_array_equal(res.T_w_c[w.fixed], w.T_w_c_init[w.fixed])

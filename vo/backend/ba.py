@@ -446,6 +446,10 @@ def _linearize(prob: _WindowProblem, R_cw, t_cw, pts, use):
             MR[sl] = (M[sl].reshape(-1, 3) @ R).reshape(-1, 3, 3)
     Hll = (prob.S_pt @ Hl_o).reshape(-1, 3, 3)
     gl = prob.S_pt @ gl_o
+    # A landmark without an active observation (none, all outliers or behind the camera) has a zero
+    # block and zero gradient: make the block the identity so that its step is exactly 0 rather
+    # than 0 * (1 / tiny determinant).
+    Hll[np.einsum("mii->m", Hll) <= 0.0] = np.eye(3)
     nf = prob.n_free
     Hpp = np.empty((nf, 6, 6))
     gp = np.empty((nf, 6))
@@ -454,6 +458,8 @@ def _linearize(prob: _WindowProblem, R_cw, t_cw, pts, use):
         Jk = Jp[sl].reshape(-1, 6)
         Hpp[i] = Jk.T @ Jk
         gp[i] = Jk.T @ rw[sl].reshape(-1)
+        if not np.trace(Hpp[i]) > 0.0:
+            Hpp[i] = np.eye(6)  # a free keyframe without active observations stays where it is
     of = prob.of
     X = MR[of]
     qx, qy, qz = px[of, None], py[of, None], pz[of, None]
