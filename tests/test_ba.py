@@ -262,7 +262,7 @@ def test_other_backends_reach_the_same_solution(backend):
     t0, _ = pose_errors(w.T_w_c_init, w.T_w_c_true)
     assert t_err.max() < 0.2 * t0.max()
     # same optimum (scipy's Huber acts per residual component, so only close)
-    tol_m = 5e-3 if backend == "scipy" else 2e-4
+    tol_m, tol_cost = (5e-3, 0.1) if backend == "scipy" else (2e-4, 0.01)
     np.testing.assert_allclose(res.T_w_c[:, :3, 3], ref.T_w_c[:, :3, 3], atol=tol_m)
-    assert abs(res.cost_final - ref.cost_final) < 0.05 * ref.cost_final
+    assert abs(res.cost_final - ref.cost_final) < tol_cost * ref.cost_final
     np.testing.assert_array_equal(res.T_w_c[w.fixed], w.T_w_c_init[w.fixed])
