@@ -32,8 +32,8 @@ class FrontendConfig:
     min_track_distance_px: float = 10.0
     border_px: int = 10
     pyramid_levels: int = 4
-    lk_window_px: int = 21
-    lk_max_iters: int = 20
+    lk_window_px: int = 11
+    lk_max_iters: int = 10
     lk_eps_px: float = 0.01
     fb_max_px: float = 0.2
 
@@ -46,7 +46,7 @@ class StereoConfig:
     min_disparity_px: float = 1.0
     min_depth_m: float = 1.0
     max_depth_m: float = 60.0
-    max_stereo_depth_m: float = 20.0
+    max_stereo_depth_m: float = 12.0
 
 
 @dataclass(frozen=True)
@@ -73,7 +73,7 @@ class BackendConfig:
     refine_huber_px: float = 1.0
     refine_max_iters: int = 10
     stereo_every_frame: bool = True
-    keyframe_min_tracked_fraction: float = 0.7
+    keyframe_min_tracked_fraction: float = 0.5
     keyframe_min_tracks: int = 80
     keyframe_max_interval_frames: int = 5
     window_keyframes: int = 7

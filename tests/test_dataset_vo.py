@@ -1,0 +1,129 @@
+"""The KITTI-layout reader and ``vo run`` on bad input: every case exits 2 with a message naming the
+file or key; the VO configuration (YAML + --set) is typed and validated."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from vo.cli import main
+from vo.config import VOConfig, config_from_dict, load_config
+from vo.dataset import open_sequence
+from vo.errors import InputError
+from vo.kitti_format import Calib, format_calib, format_times
+
+FX, CX, CY, B = 400.0, 80.0, 60.0, 0.5
+
+
+def P(tx: float = 0.0) -> np.ndarray:
+    return np.array([[FX, 0, CX, tx], [0, FX, CY, 0], [0, 0, 1, 0]], dtype=float)
+
+
+def make_sequence(root, n=3, size=(160, 120), right_size=None, calib=None, seed=0):
+    import cv2
+
+    rng = np.random.default_rng(seed)
+    seq = root / "sequences" / "00"
+    (seq / "image_0").mkdir(parents=True)
+    (seq / "image_1").mkdir()
+    for i in range(n):
+        w, h = size
+        cv2.imwrite(str(seq / "image_0" / f"{i:06d}.png"), rng.integers(0, 255, (h, w), dtype=np.uint8))
+        w, h = right_size or size
+        cv2.imwrite(str(seq / "image_1" / f"{i:06d}.png"), rng.integers(0, 255, (h, w), dtype=np.uint8))
+    (seq / "times.txt").write_text(format_times(np.arange(n) * 0.1))
+    (seq / "calib.txt").write_text(calib if calib is not None else format_calib(Calib(P(), P(-FX * B))))
+    return root
+
+
+def test_open_good_sequence(tmp_path):
+    ds = open_sequence(make_sequence(tmp_path), "00")
+    assert len(ds) == 3 and ds.image_size == (160, 120)
+    cam = ds.camera
+    assert (cam.fx, cam.cx, cam.cy) == (FX, CX, CY) and cam.baseline_m == pytest.approx(B)
+    f = ds.load(2)
+    assert f.left.shape == (120, 160) and f.left.dtype == np.uint8 and f.t_s == pytest.approx(0.2)
+
+
+@pytest.mark.parametrize(
+    "case, needle",
+    [
+        ("missing_image", "000001.png"),
+        ("size_mismatch", "differs from the left image"),
+        ("no_P1", "missing key P1"),
+        ("not_rectified", "not the rectified partner"),
+        ("negative_baseline", "baseline"),
+        ("no_sequence", "sequence folder not found"),
+    ],
+)
+def test_bad_sequences_raise_input_error_and_exit_2(tmp_path, capsys, case, needle):
+    root = tmp_path / "data"
+    if case == "missing_image":
+        make_sequence(root)
+        (root / "sequences/00/image_1/000001.png").unlink()
+    elif case == "size_mismatch":
+        make_sequence(root, right_size=(150, 120))
+    elif case == "no_P1":
+        make_sequence(root, calib="P0: " + " ".join(map(str, P().ravel())) + "\n")
+    elif case == "not_rectified":
+        P1 = P(-FX * B)
+        P1[1, 2] += 3.0  # right principal point moved: not a rectified pair
+        make_sequence(root, calib=format_calib(Calib(P(), P1)))
+    elif case == "negative_baseline":
+        make_sequence(root, calib=format_calib(Calib(P(), P(+FX * B))))
+    elif case == "no_sequence":
+        root.mkdir()
+    with pytest.raises(InputError, match=needle):
+        open_sequence(root, "00")
+    rc = main(["run", str(root), "--mode", "stereo", "--out", str(tmp_path / "out"), "--quiet"])
+    assert rc == 2
+    err = capsys.readouterr().err
+    assert needle in err and len(err.strip().splitlines()) == 1
+
+
+def test_bad_arguments_exit_2(tmp_path, capsys):
+    root = make_sequence(tmp_path / "data")
+    out = str(tmp_path / "out")
+    assert main(["run", str(root), "--mode", "mono_lidar", "--out", out]) == 2
+    assert "mode mono_lidar is not implemented yet" in capsys.readouterr().err
+    assert main(["run", str(root), "--mode", "stereo", "--set", "frontend.grid_cel_px=3", "--out", out]) == 2
+    assert "frontend.grid_cel_px" in capsys.readouterr().err
+    bad = ["--set", "frontend.grid_cell_px=abc"]
+    assert main(["run", str(root), "--mode", "stereo", *bad, "--out", out]) == 2
+    assert "expected an integer" in capsys.readouterr().err
+    assert main(["run", str(root), "--sequence", "7", "--mode", "stereo", "--out", out]) == 2
+    cfg = tmp_path / "bad.yaml"
+    cfg.write_text("backend:\n  pnp_method: dlt\n")
+    assert main(["run", str(root), "--mode", "stereo", "--config", str(cfg), "--out", out]) == 2
+    assert "backend.pnp_method" in capsys.readouterr().err
+    assert not (tmp_path / "out").exists()
+
+
+def test_corrupt_image_during_run_is_a_lost_frame_not_an_error(tmp_path):
+    root = make_sequence(tmp_path / "data", n=4)
+    (root / "sequences/00/image_0/000002.png").write_bytes(b"\x89PNG\r\n\x1a\n garbage")
+    ds = open_sequence(root, "00")  # open-time checks only read headers of the first pair
+    with pytest.raises(InputError, match="000002.png"):
+        ds.load(2)
+
+
+def test_config_defaults_yaml_and_overrides(tmp_path):
+    default = VOConfig()
+    assert default.frontend.grid_cell_px == 30 and default.frontend.pyramid_levels == 4
+    assert default.frontend.fb_max_px == 0.2
+    path = tmp_path / "c.yaml"
+    path.write_text("frontend:\n  grid_cell_px: 40\nstereo:\n  max_depth_m: 50\n")
+    cfg = load_config(path, ["backend.window_keyframes=5", "frontend.fb_max_px=0.5"])
+    assert cfg.frontend.grid_cell_px == 40 and cfg.stereo.max_depth_m == 50.0
+    assert isinstance(cfg.stereo.max_depth_m, float)
+    assert cfg.backend.window_keyframes == 5 and cfg.frontend.fb_max_px == 0.5
+    assert config_from_dict(cfg.to_dict()) == cfg  # serialisable round trip
+    with pytest.raises(InputError, match="unknown key 'frontend.nope'"):
+        config_from_dict({"frontend": {"nope": 1}})
+    with pytest.raises(InputError, match="stereo.max_depth_m"):
+        config_from_dict({"stereo": {"min_depth_m": 5.0, "max_depth_m": 2.0}})
+    with pytest.raises(InputError, match="expected true or false"):
+        load_config(None, ["backend.ba_enabled=1"])
+    path.write_text("frontend: [1, 2\n")
+    with pytest.raises(InputError, match="not valid YAML"):
+        load_config(path)

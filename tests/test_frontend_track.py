@@ -1,0 +1,180 @@
+"""Front end on images with known answers: sub-pixel LK shifts, forward-backward rejection,
+grid FAST selection, rectified stereo matching and triangulation."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from vo.backend.camera import project, stereo_camera, triangulate_rectified
+from vo.config import FrontendConfig, StereoConfig
+from vo.frontend.detect import detect_grid
+from vo.frontend.stereo import match_stereo_lk
+from vo.frontend.track import build_pyramid, track_points
+
+H, W = 240, 320
+
+
+def texture(rng: np.random.Generator, h: int = H, w: int = W, blur_px: float = 1.5) -> np.ndarray:
+    """A band-limited random texture (float, periodic), so that sub-pixel shifts are exact in Fourier.
+
+    Structure at several scales (blur ``blur_px``, 4x and 12x that), like natural images, so that the
+    coarse pyramid levels have something to track.
+    """
+    ky = np.fft.fftfreq(h)[:, None]
+    kx = np.fft.fftfreq(w)[None, :]
+    out = np.zeros((h, w))
+    for scale, weight in ((1.0, 1.0), (4.0, 3.0), (12.0, 6.0)):
+        spectrum = np.fft.fft2(rng.standard_normal((h, w)))
+        spectrum *= np.exp(-2 * (np.pi * blur_px * scale) ** 2 * (kx**2 + ky**2))
+        part = np.real(np.fft.ifft2(spectrum))
+        out += weight * part / part.std()
+    return out
+
+
+def shifted(img: np.ndarray, dx: float, dy: float) -> np.ndarray:
+    """``img`` moved by (+dx, +dy) pixels (content at x appears at x + dx), exactly, periodic."""
+    h, w = img.shape
+    ky = np.fft.fftfreq(h)[:, None]
+    kx = np.fft.fftfreq(w)[None, :]
+    return np.real(np.fft.ifft2(np.fft.fft2(img) * np.exp(-2j * np.pi * (kx * dx + ky * dy))))
+
+
+def to_u8(*imgs: np.ndarray) -> list[np.ndarray]:
+    lo = min(float(i.min()) for i in imgs)
+    hi = max(float(i.max()) for i in imgs)
+    return [np.clip((i - lo) / (hi - lo) * 235 + 10, 0, 255).round().astype(np.uint8) for i in imgs]
+
+
+def grid_points(step: int = 24, margin: int = 40) -> np.ndarray:
+    u, v = np.meshgrid(np.arange(margin, W - margin, step), np.arange(margin, H - margin, step))
+    return np.stack([u.ravel(), v.ravel()], axis=1).astype(np.float32)
+
+
+@pytest.mark.parametrize("dx,dy", [(0.3, -0.2), (2.7, 1.4), (-11.25, 6.5), (23.6, -17.1)])
+def test_lk_recovers_known_shift_to_subpixel_accuracy(dx, dy):
+    rng = np.random.default_rng(4)
+    base = texture(rng)
+    a, b = to_u8(base, shifted(base, dx, dy))
+    cfg = FrontendConfig()
+    uv = grid_points()
+    out, ok = track_points(build_pyramid(a, cfg), build_pyramid(b, cfg), uv, cfg)
+    assert ok.mean() > 0.95
+    err = out[ok] - (uv[ok] + np.array([dx, dy], np.float32))
+    assert np.median(np.linalg.norm(err, axis=1)) < 0.03
+    assert np.abs(err).max() < 0.15
+
+
+def test_lk_initial_guess_reaches_large_motion():
+    """A 60 px shift is beyond 4 pyramid levels with an 11 px window; a prediction brings it in."""
+    rng = np.random.default_rng(5)
+    base = texture(rng)
+    a, b = to_u8(base, shifted(base, 60.0, 0.0))
+    cfg = FrontendConfig()
+    uv = grid_points()
+    _, ok_plain = track_points(build_pyramid(a, cfg), build_pyramid(b, cfg), uv, cfg)
+    guess = uv + np.array([58.0, 1.0], np.float32)
+    out, ok = track_points(build_pyramid(a, cfg), build_pyramid(b, cfg), uv, cfg, guess)
+    keep = ok & (out[:, 0] < W - 1)
+    assert keep.mean() > 0.6
+    assert np.median(np.abs(out[keep, 0] - uv[keep, 0] - 60.0)) < 0.05
+    assert ok_plain.mean() < keep.mean()
+
+
+def test_forward_backward_check_rejects_unrelated_image():
+    rng = np.random.default_rng(6)
+    a, b = to_u8(texture(rng), texture(rng))
+    cfg = FrontendConfig()
+    uv = grid_points()
+    _, ok = track_points(build_pyramid(a, cfg), build_pyramid(b, cfg), uv, cfg)
+    assert ok.mean() < 0.1
+
+
+def test_track_points_empty_input():
+    cfg = FrontendConfig()
+    img = np.zeros((H, W), np.uint8)
+    out, ok = track_points(build_pyramid(img, cfg), build_pyramid(img, cfg), np.empty((0, 2)), cfg)
+    assert out.shape == (0, 2) and ok.shape == (0,)
+
+
+def fine_texture(rng: np.random.Generator) -> np.ndarray:
+    import cv2
+
+    return cv2.GaussianBlur(rng.standard_normal((H, W)), (0, 0), 1.0)
+
+
+def test_grid_detection_respects_cells_border_and_existing_tracks():
+    rng = np.random.default_rng(7)
+    (img,) = to_u8(fine_texture(rng))
+    cfg = FrontendConfig(grid_cell_px=30, corners_per_cell=1, border_px=12, min_track_distance_px=10.0)
+    existing = np.array([[45.0, 45.0], [200.0, 100.0]])
+    uv = detect_grid(img, existing, cfg)
+    assert len(uv) > 40
+    cells = (uv[:, 1] // 30).astype(int) * 100 + (uv[:, 0] // 30).astype(int)
+    assert len(np.unique(cells)) == len(cells)  # at most one corner per cell
+    assert cells.tolist().count(1 * 100 + 1) == 0  # the cell of (45, 45) already holds a track
+    assert np.all((uv >= 12) & (uv < np.array([W - 12, H - 12])))
+    d = np.linalg.norm(uv[:, None, :] - existing[None, :, :], axis=2)
+    assert d.min() >= 10.0
+    # Two corners per cell when asked.
+    uv2 = detect_grid(img, None, FrontendConfig(grid_cell_px=30, corners_per_cell=2))
+    cells2 = (uv2[:, 1] // 30).astype(int) * 100 + (uv2[:, 0] // 30).astype(int)
+    assert np.bincount(np.unique(cells2, return_inverse=True)[1]).max() == 2
+    assert len(uv2) > len(uv)
+
+
+def test_threshold_is_lowered_in_empty_cells():
+    rng = np.random.default_rng(8)
+    (img,) = to_u8(fine_texture(rng))
+    img = img.astype(np.float32)
+    img[:, W // 2 :] = 128 + (img[:, W // 2 :] - 128) * 0.12  # a low-contrast right half
+    img = img.round().astype(np.uint8)
+    strict = FrontendConfig(fast_threshold=25, fast_min_threshold=25)
+    lowered = FrontendConfig(fast_threshold=25, fast_min_threshold=3)
+    right_strict = (detect_grid(img, None, strict)[:, 0] >= W // 2 + 5).sum()
+    uv = detect_grid(img, None, lowered)
+    right_lowered = (uv[:, 0] >= W // 2 + 5).sum()
+    assert right_lowered > right_strict + 10
+    # The high-contrast half is not affected by the lowered threshold.
+    left_strict = (detect_grid(img, None, strict)[:, 0] < W // 2 - 5).sum()
+    assert abs((uv[:, 0] < W // 2 - 5).sum() - left_strict) <= 3
+
+
+CAM = stereo_camera(400.0, 400.0, W / 2, H / 2, 0.5)
+
+
+def test_stereo_lk_recovers_disparity_and_triangulates():
+    rng = np.random.default_rng(9)
+    base = texture(rng)
+    disparity = 12.35
+    left, right = to_u8(base, shifted(base, -disparity, 0.0))
+    fcfg, scfg = FrontendConfig(), StereoConfig(min_depth_m=1.0, max_depth_m=60.0)
+    uv = grid_points()
+    u_right = match_stereo_lk(build_pyramid(left, fcfg), build_pyramid(right, fcfg), uv, CAM, fcfg, scfg)
+    ok = np.isfinite(u_right)
+    assert ok.mean() > 0.9
+    assert np.median(np.abs(uv[ok, 0] - u_right[ok] - disparity)) < 0.03
+    pts = triangulate_rectified(CAM, uv[ok], u_right[ok])
+    assert np.allclose(np.median(pts[:, 2]), CAM.fx * CAM.baseline_m / disparity, rtol=2e-3)
+
+
+def test_stereo_rejects_vertical_offset_and_wrong_sign():
+    rng = np.random.default_rng(10)
+    base = texture(rng)
+    fcfg, scfg = FrontendConfig(), StereoConfig(epipolar_max_dy_px=1.0)
+    uv = grid_points()
+    left, right_dy = to_u8(base, shifted(base, -8.0, 3.0))  # not rectified: 3 px vertical offset
+    u = match_stereo_lk(build_pyramid(left, fcfg), build_pyramid(right_dy, fcfg), uv, CAM, fcfg, scfg)
+    assert np.isfinite(u).mean() < 0.05
+    left, right_neg = to_u8(base, shifted(base, +8.0, 0.0))  # negative disparity: behind the rig
+    u = match_stereo_lk(build_pyramid(left, fcfg), build_pyramid(right_neg, fcfg), uv, CAM, fcfg, scfg)
+    assert np.isfinite(u).mean() < 0.05
+
+
+def test_triangulation_inverts_projection():
+    rng = np.random.default_rng(11)
+    pts = np.column_stack([rng.uniform(-5, 5, 50), rng.uniform(-2, 2, 50), rng.uniform(2, 40, 50)])
+    uv, u_right = project(CAM, pts)
+    assert np.allclose(triangulate_rectified(CAM, uv, u_right), pts, atol=1e-9)
+    bad = triangulate_rectified(CAM, uv[:1], uv[:1, 0] + 1.0)  # negative disparity
+    assert np.all(np.isnan(bad))

@@ -1,0 +1,110 @@
+"""The whole estimator on the real KITTI snippet (51 frames, 60 m; SYNTHVO_REFDATA): accuracy
+against ground truth, the output files of ``vo run``, and a run through black and corrupt frames."""
+
+from __future__ import annotations
+
+import json
+import shutil
+
+import numpy as np
+import pytest
+
+from vo.cli import main
+from vo.config import VOConfig
+from vo.dataset import open_sequence
+from vo.eval.io import read_kitti_poses, read_tum
+from vo.pipeline import run_sequence
+
+
+def ate_se3_m(gt: np.ndarray, est: np.ndarray) -> float:
+    """RMSE of positions after the least-squares rigid alignment (Umeyama, no scale), as evo_ape -a."""
+    x, y = est[:, :3, 3], gt[:, :3, 3]
+    mx, my = x.mean(0), y.mean(0)
+    U, _, Vt = np.linalg.svd((y - my).T @ (x - mx))
+    S = np.diag([1.0, 1.0, np.sign(np.linalg.det(U @ Vt))])
+    R = U @ S @ Vt
+    return float(np.sqrt(np.mean(np.sum((x @ R.T + (my - R @ mx) - y) ** 2, axis=1))))
+
+
+@pytest.fixture(scope="module")
+def stereo_run(kitti_snippet, tmp_path_factory):
+    out = tmp_path_factory.mktemp("vo_stereo")
+    rc = main(["run", str(kitti_snippet), "--mode", "stereo", "--out", str(out), "--quiet"])
+    assert rc == 0
+    return out
+
+
+def test_stereo_accuracy_on_real_kitti(kitti_snippet, stereo_run):
+    gt = read_kitti_poses(kitti_snippet / "poses" / "00.txt")
+    est = read_kitti_poses(stereo_run / "00.txt")
+    assert est.shape == gt.shape == (51, 4, 4)
+    assert np.allclose(est[0], np.eye(4))
+    ate = ate_se3_m(gt, est)
+    end = float(np.linalg.norm(est[-1, :3, 3] - gt[-1, :3, 3]))
+    # VISO2-S on the same frames: 0.120 m ATE, 0.64 m end-point error.
+    assert ate <= 0.06, f"ATE {ate:.3f} m"
+    assert end <= END_POINT_BOUND_M, f"end-point error {end:.3f} m"
+
+
+END_POINT_BOUND_M = 0.6
+
+
+def test_stereo_outputs_follow_the_contract(kitti_snippet, stereo_run):
+    stamps, T_tum = read_tum(stereo_run / "00_tum.txt")
+    T_kitti = read_kitti_poses(stereo_run / "00.txt")
+    times = np.loadtxt(kitti_snippet / "sequences" / "00" / "times.txt")
+    assert np.allclose(stamps, times) and np.allclose(T_tum, T_kitti, atol=1e-9)
+    stats = json.loads((stereo_run / "00_stats.json").read_text())
+    assert stats["mode"] == "stereo" and len(stats["frames"]) == 51
+    f = stats["frames"][10]
+    for key in ("tracked", "new", "inliers", "lost", "keyframe", "ms"):
+        assert key in f
+    assert set(f["ms"]) >= {"load", "track", "pnp", "total"}
+    assert stats["totals"]["lost_frames"] == 0 and stats["totals"]["keyframes"] >= 5
+    assert stats["config"]["frontend"]["grid_cell_px"] == 30
+    assert min(fr["inliers"] for fr in stats["frames"][1:]) >= 50
+
+
+def test_descriptor_mode_runs_and_tracks(kitti_snippet):
+    ds = open_sequence(kitti_snippet, "00")
+    ds.times_s = ds.times_s[:15]  # a short prefix keeps the test fast
+    res = run_sequence(ds, VOConfig(), "descriptor")
+    gt = read_kitti_poses(kitti_snippet / "poses" / "00.txt")[:15]
+    assert res.T_c0_ci.shape == (15, 4, 4) and not res.lost.any()
+    assert ate_se3_m(gt, res.T_c0_ci) < 0.15
+    assert all(f.inliers >= 30 for f in res.frames[1:])
+
+
+def test_black_and_corrupt_frames_are_flagged_lost_and_the_run_goes_on(kitti_snippet, tmp_path):
+    import cv2
+
+    n = 20
+    src = kitti_snippet / "sequences" / "00"
+    dst = tmp_path / "data" / "sequences" / "00"
+    for cam in ("image_0", "image_1"):
+        (dst / cam).mkdir(parents=True)
+        for i in range(n):
+            shutil.copy(src / cam / f"{i:06d}.png", dst / cam / f"{i:06d}.png")
+    shutil.copy(src / "calib.txt", dst / "calib.txt")
+    stamps = (src / "times.txt").read_text().split()[:n]
+    (dst / "times.txt").write_text("".join(line + "\n" for line in stamps))
+    black = np.zeros((370, 1226), np.uint8)
+    for cam in ("image_0", "image_1"):
+        cv2.imwrite(str(dst / cam / "000006.png"), black)
+        cv2.imwrite(str(dst / cam / "000007.png"), black)
+    header = (dst / "image_0" / "000012.png").read_bytes()[:64]
+    (dst / "image_0" / "000012.png").write_bytes(header + bytes(range(256)) * 8)  # truncated PNG
+    (dst / "image_1" / "000015.png").write_bytes(b"not an image at all")
+    out = tmp_path / "out"
+    assert main(["run", str(tmp_path / "data"), "--mode", "stereo", "--out", str(out), "--quiet"]) == 0
+    est = read_kitti_poses(out / "00.txt")
+    assert est.shape == (n, 4, 4) and np.all(np.isfinite(est))
+    stats = json.loads((out / "00_stats.json").read_text())
+    lost = [f["index"] for f in stats["frames"] if f["lost"]]
+    assert lost == [6, 7, 12, 15]
+    assert "000012.png" in stats["frames"][12]["reason"]
+    # The trajectory through the gaps stays close to the truth (lost poses are predictions).
+    gt = read_kitti_poses(kitti_snippet / "poses" / "00.txt")[:n]
+    good = np.setdiff1d(np.arange(n), lost)
+    assert ate_se3_m(gt[good], est[good]) < 0.1
+    assert ate_se3_m(gt, est) < 0.15

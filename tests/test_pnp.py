@@ -1,0 +1,95 @@
+"""PnP + refinement on synthetic 2D-3D matches with a known pose, and the sliding-window BA glue."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from vo.backend.camera import project, stereo_camera
+from vo.backend.pnp import estimate_pose, reprojection_errors_px
+from vo.backend.window import Keyframe, LandmarkMap, SlidingWindow
+from vo.config import BackendConfig
+from vo.geometry import inv_T, make_T, rotation_angle, so3_exp, transform_points
+
+CAM = stereo_camera(700.0, 700.0, 600.0, 180.0, 0.54)
+
+
+def scene(rng: np.random.Generator, n: int) -> np.ndarray:
+    return np.column_stack([rng.uniform(-12, 12, n), rng.uniform(-3, 2, n), rng.uniform(4, 40, n)])
+
+
+def observe(T_w_c, points_w, rng, noise_px=0.0):
+    uv, u_right = project(CAM, transform_points(inv_T(T_w_c), points_w))
+    uv = uv + rng.normal(0, noise_px, uv.shape) if noise_px else uv
+    u_right = u_right + rng.normal(0, noise_px, u_right.shape) if noise_px else u_right
+    return uv, u_right
+
+
+def test_pnp_recovers_pose_with_outliers_and_noise():
+    rng = np.random.default_rng(1)
+    pts = scene(rng, 300)
+    T_true = make_T(so3_exp([0.02, -0.05, 0.01]), [0.3, -0.05, 1.2])
+    uv, u_right = observe(T_true, pts, rng, noise_px=0.3)
+    outliers = rng.choice(300, 90, replace=False)
+    uv[outliers] += rng.uniform(-60, 60, (90, 2))
+    est = estimate_pose(pts, uv, u_right, CAM, BackendConfig(), np.eye(4))
+    assert est.ok
+    assert np.linalg.norm(est.T_w_c[:3, 3] - T_true[:3, 3]) < 0.02
+    assert np.degrees(rotation_angle(est.T_w_c[:3, :3].T @ T_true[:3, :3])) < 0.05
+    inl = np.ones(300, bool)
+    inl[outliers] = False
+    big = np.linalg.norm(rng.uniform(-60, 60, (1, 2))) > 0  # outliers moved by up to 85 px
+    assert big and est.inlier[inl].mean() > 0.97
+    assert est.inlier[outliers].mean() < 0.1
+
+
+def test_pnp_exact_without_noise_for_each_solver():
+    rng = np.random.default_rng(2)
+    pts = scene(rng, 60)
+    T_true = make_T(so3_exp([-0.01, 0.2, 0.0]), [-0.5, 0.1, 2.0])
+    uv, u_right = observe(T_true, pts, rng)
+    for method in ("p3p", "ap3p", "sqpnp", "epnp"):
+        est = estimate_pose(pts, uv, u_right, CAM, BackendConfig(pnp_method=method), np.eye(4))
+        assert est.ok, method
+        assert np.abs(est.T_w_c - T_true).max() < 1e-6, method
+        assert reprojection_errors_px(est.T_w_c, pts, uv, u_right, CAM).max() < 1e-4
+
+
+def test_pnp_fails_cleanly_with_too_few_or_inconsistent_points():
+    rng = np.random.default_rng(3)
+    pts = scene(rng, 8)
+    uv, ur = observe(np.eye(4), pts, rng)
+    prior = make_T(np.eye(3), [1.0, 2.0, 3.0])
+    est = estimate_pose(pts, uv, ur, CAM, BackendConfig(min_inliers=12), prior)
+    assert not est.ok and np.array_equal(est.T_w_c, prior) and est.n_inliers == 0
+    pts = scene(rng, 100)
+    uv = rng.uniform([0, 0], [1200, 360], (100, 2))  # no consistent pose
+    est = estimate_pose(pts, uv, None, CAM, BackendConfig(), np.eye(4))
+    assert not est.ok
+
+
+def test_sliding_window_ba_recovers_perturbed_keyframes_and_culls_outliers():
+    rng = np.random.default_rng(4)
+    pts = scene(rng, 200)
+    lm = LandmarkMap(capacity=8)  # grows
+    ids = lm.add(pts + rng.normal(0, 0.05, pts.shape))
+    poses = [make_T(so3_exp([0, 0.01 * k, 0]), [0.0, 0.0, 1.0 * k]) for k in range(4)]
+    win = SlidingWindow(size=3)
+    bad_id = None
+    for k, T in enumerate(poses):
+        uv, ur = observe(T, pts, rng, noise_px=0.2)
+        if k == 3:
+            bad_id = ids[7]
+            uv[7] += 40.0  # a gross outlier in the newest keyframe
+        T_init = T if k == 1 else T @ make_T(so3_exp([0.001, -0.002, 0.001]), [0.03, -0.02, 0.05])
+        win.add(Keyframe(k, T_init, ids.copy(), uv, ur))
+    assert [kf.frame_index for kf in win.keyframes] == [1, 2, 3]  # oldest dropped
+    stats = win.optimise(lm, CAM, huber_px=1.0, max_iters=10, min_observations=1, max_depth_m=100.0)
+    assert stats is not None and stats.cost_final < stats.cost_initial
+    for kf in win.keyframes:
+        assert np.linalg.norm(kf.T_w_c[:3, 3] - poses[kf.frame_index][:3, 3]) < 0.01
+        assert np.array_equal(win.final_poses[kf.frame_index], kf.T_w_c)
+    assert bad_id not in set(win.latest.ids.tolist())
+    # Landmarks start 5 cm off per axis; the close ones (well constrained by stereo) come back.
+    close = pts[:, 2] < 15
+    err = np.linalg.norm(lm.points_w[ids] - pts, axis=1)
+    assert np.median(err[close]) < 0.02

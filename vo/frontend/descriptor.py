@@ -1,0 +1,139 @@
+"""The descriptor front end (``--mode descriptor``): ORB features matched by descriptor.
+
+Every frame gets ORB features in both images. Stereo: each left feature is matched to the right
+features that satisfy the rectified epipolar constraint (``|dy| <= epipolar_max_dy_px``, disparity
+within the depth limits), with Lowe's ratio test and a Hamming bound. Temporal: each track
+(carrying the descriptor of its last observation) is matched to the current left features within
+``search_radius_px`` of its predicted position, with the same tests and one track per feature.
+The two nearest neighbours come from one masked ``cv2.batchDistance`` call per matching.
+It feeds the same back end as the optical-flow front end, for the flow-vs-descriptor comparison.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from vo.backend.camera import StereoCamera
+from vo.config import VOConfig
+from vo.dataset import StereoFrame
+from vo.frontend import Tracks
+from vo.frontend.stereo import disparity_bounds_px
+
+
+@dataclass
+class DescriptorView:
+    """ORB features of one stereo pair, the stereo match of each left feature, and which are used."""
+
+    frame: StereoFrame
+    uv: np.ndarray  # (n, 2) float32 left keypoints
+    desc: np.ndarray  # (n, 32) uint8
+    u_right: np.ndarray  # (n,) right-image u of the stereo match, NaN if none
+    used: np.ndarray  # (n,) bool, feature already continues a track
+
+
+def orb_features(image: np.ndarray, orb) -> tuple[np.ndarray, np.ndarray]:
+    import cv2
+
+    kps, desc = orb.detectAndCompute(image, None)
+    if desc is None or not kps:
+        return np.empty((0, 2), np.float32), np.empty((0, 32), np.uint8)
+    return cv2.KeyPoint_convert(kps).reshape(-1, 2).astype(np.float32), desc
+
+
+def ratio_match(
+    desc_a: np.ndarray, desc_b: np.ndarray, allowed: np.ndarray, ratio: float, max_hamming: int
+) -> np.ndarray:
+    """For each row of ``desc_a``, the index of its best allowed match in ``desc_b`` or -1.
+
+    ``allowed`` (n, m) bool restricts the candidates. A match must pass Lowe's ratio test against the
+    second-best allowed candidate and the Hamming bound; a column claimed by several rows goes to the
+    closest one only. The two nearest neighbours come from one ``cv2.batchDistance`` call (masked).
+    """
+    import cv2
+
+    n, m = desc_a.shape[0], desc_b.shape[0]
+    out = np.full(n, -1, np.int64)
+    if n == 0 or m == 0:
+        return out
+    k = min(2, m)
+    dist, nidx = cv2.batchDistance(
+        desc_a, desc_b, cv2.CV_32S, normType=cv2.NORM_HAMMING, K=k, mask=allowed.astype(np.uint8)
+    )
+    d1 = dist[:, 0].astype(np.int64)
+    best = nidx[:, 0].astype(np.int64)
+    if k == 2:
+        has2 = nidx[:, 1] >= 0
+        d2 = np.where(has2, dist[:, 1], np.iinfo(np.int64).max).astype(np.int64)
+    else:
+        d2 = np.full(n, np.iinfo(np.int64).max)
+    ok = (best >= 0) & (d1 <= max_hamming) & ((d2 == np.iinfo(np.int64).max) | (d1 < ratio * d2))
+    rows = np.flatnonzero(ok)
+    if rows.size == 0:
+        return out
+    order = np.lexsort((d1[rows], best[rows]))
+    rows = rows[order]
+    cols = best[rows]
+    first_of_col = np.r_[True, cols[1:] != cols[:-1]]
+    out[rows[first_of_col]] = cols[first_of_col]
+    return out
+
+
+class DescriptorFrontend:
+    with_desc = True
+
+    def __init__(self, cfg: VOConfig, cam: StereoCamera):
+        import cv2
+
+        self.cfg = cfg
+        self.cam = cam
+        d = cfg.descriptor
+        self.orb = cv2.ORB_create(
+            nfeatures=d.orb_features, scaleFactor=d.orb_scale_factor, nlevels=d.orb_levels,
+            edgeThreshold=max(15, cfg.frontend.border_px), fastThreshold=cfg.frontend.fast_threshold,
+        )
+
+    def prepare(self, frame: StereoFrame) -> DescriptorView:
+        uv_l, desc_l = orb_features(frame.left, self.orb)
+        uv_r, desc_r = orb_features(frame.right, self.orb)
+        u_right = np.full(uv_l.shape[0], np.nan)
+        if uv_l.shape[0] and uv_r.shape[0]:
+            lo, hi = disparity_bounds_px(self.cam, self.cfg.stereo)
+            disp = uv_l[:, None, 0] - uv_r[None, :, 0]
+            allowed = (
+                (np.abs(uv_l[:, None, 1] - uv_r[None, :, 1]) <= self.cfg.stereo.epipolar_max_dy_px)
+                & (disp >= lo)
+                & (disp <= hi)
+            )
+            dc = self.cfg.descriptor
+            j = ratio_match(desc_l, desc_r, allowed, dc.ratio, dc.max_hamming)
+            ok = j >= 0
+            u_right[ok] = uv_r[j[ok], 0]
+        return DescriptorView(frame, uv_l, desc_l, u_right, np.zeros(uv_l.shape[0], bool))
+
+    def track(self, prev: DescriptorView, cur: DescriptorView, tracks: Tracks, guess_uv) -> Tracks:
+        guess = tracks.uv if guess_uv is None else np.where(np.isfinite(guess_uv), guess_uv, tracks.uv)
+        r = self.cfg.descriptor.search_radius_px
+        near = np.sum((guess[:, None, :] - cur.uv[None, :, :]) ** 2, axis=2) <= r * r
+        dc = self.cfg.descriptor
+        j = ratio_match(tracks.desc, cur.desc, near, dc.ratio, dc.max_hamming)
+        ok = j >= 0
+        jj = j[ok]
+        cur.used[jj] = True
+        return Tracks(tracks.ids[ok], cur.uv[jj], cur.u_right[jj].copy(), cur.desc[jj])
+
+    def stereo(self, cur: DescriptorView, tracks: Tracks, disparity_guess_px) -> Tracks:
+        return tracks  # matched in prepare(); track() already carries each feature's right u
+
+    def detect(self, cur: DescriptorView, tracks: Tracks) -> Tracks:
+        """Unused features with a stereo match, away from existing tracks (ids -1)."""
+        ok = ~cur.used & np.isfinite(cur.u_right)
+        md = self.cfg.frontend.min_track_distance_px
+        if len(tracks) and ok.any() and md > 0:
+            from scipy.spatial import cKDTree
+
+            d, _ = cKDTree(tracks.uv).query(cur.uv[ok], k=1, distance_upper_bound=md)
+            idx = np.flatnonzero(ok)
+            ok[idx[np.isfinite(d)]] = False
+        return Tracks(np.full(int(ok.sum()), -1, np.int64), cur.uv[ok], cur.u_right[ok], cur.desc[ok])
