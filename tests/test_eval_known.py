@@ -224,7 +224,8 @@ def test_rotation_angles_match_scipy_rotvec_norm():
         near_pi,
     ):
         expected = np.linalg.norm(Rotation.from_matrix(X).as_rotvec(), axis=1)
-        np.testing.assert_allclose(rotation_angles_rad(X), expected, rtol=1e-12, atol=1e-15)
+        # 1e-14 rad: the rounding of orthogonalising a matrix whose entries carry 1e-16 (SVD or Newton)
+        np.testing.assert_allclose(rotation_angles_rad(X), expected, rtol=1e-12, atol=1e-14)
     assert rotation_angles_rad(np.eye(3))[0] == 0.0
 
 
@@ -239,3 +240,15 @@ def test_rpe_pairs_in_metres_match_evo_filter():
         i, j = rpe_pairs(T, delta_m, "m")
         theirs = filters.filter_pairs_by_path(list(T), delta_m, 0.1 * delta_m, all_pairs=False)
         assert list(zip(i.tolist(), j.tolist(), strict=True)) == theirs
+
+
+def test_nearest_rotation_is_the_svd_polar_factor():
+    from vo.eval.metrics import nearest_rotation
+
+    rng = np.random.default_rng(13)
+    near = Rotation.random(300, random_state=5).as_matrix() + rng.normal(scale=1e-5, size=(300, 3, 3))
+    far = rng.normal(size=(50, 3, 3))
+    far[np.linalg.det(far) < 0] *= -1.0  # positive determinant, far from any rotation
+    for M in (near, far):
+        U, _, Vt = np.linalg.svd(M)
+        np.testing.assert_allclose(nearest_rotation(M), U @ Vt, atol=1e-13)

@@ -57,21 +57,45 @@ def _inv_rigid(T: np.ndarray) -> np.ndarray:
     return inv_T(T)
 
 
+def nearest_rotation(M: np.ndarray) -> np.ndarray:
+    """The orthogonal polar factor ``U V^T`` of matrices (n, 3, 3) with positive determinant.
+
+    Newton's iteration ``X <- (X + X^-T) / 2`` converges quadratically to ``U V^T``; matrices read from
+    pose files are within 1e-6 of a rotation, so three steps reach machine precision, far cheaper
+    than a batched SVD. Matrices that have not converged after a few steps get the SVD.
+    """
+    X = np.array(M, dtype=float)
+    for _ in range(6):
+        r0, r1, r2 = X[:, 0], X[:, 1], X[:, 2]
+        cof = np.stack([np.cross(r1, r2), np.cross(r2, r0), np.cross(r0, r1)], axis=1)
+        det = np.einsum("ni,ni->n", r0, cof[:, 0])
+        X_next = 0.5 * (X + cof / det[:, None, None])
+        step = np.abs(X_next - X).max(axis=(1, 2))
+        X = X_next
+        if step.max() < 1e-15:
+            break
+    slow = ~(step < 1e-15)
+    if slow.any():
+        U, _, Vt = np.linalg.svd(M[slow])
+        X[slow] = U @ Vt
+    return X
+
+
 def rotation_angles_rad(R: np.ndarray) -> np.ndarray:
     """Rotation angles (n,) of matrices (n, 3, 3), as evo's ``so3_log_angle`` computes them.
 
     evo takes the norm of ``scipy.spatial.transform.Rotation.from_matrix(R).as_rotvec()``; this is
     the same algorithm in plain numpy (agreeing to 1e-15, tested), without scipy's import cost:
     a matrix that is not orthogonal within 1e-12 is first replaced by its nearest rotation (``U V^T``
-    of its SVD), then the quaternion comes from Shepperd's method (the largest of the diagonal and
-    the trace picks the stable formula) and the angle is ``2 atan2(|q_xyz|, |q_w|)``.
+    of its SVD, see ``nearest_rotation``), then the quaternion comes from Shepperd's method (the
+    largest of the diagonal and the trace picks the stable formula) and the angle is
+    ``2 atan2(|q_xyz|, |q_w|)``.
     """
     R = np.array(R, dtype=float).reshape(-1, 3, 3)
     gram = R @ np.swapaxes(R, 1, 2)
     ortho = np.all(np.isclose(gram, np.eye(3), rtol=1e-5, atol=1e-12), axis=(1, 2))
     if not ortho.all():
-        U, _, Vt = np.linalg.svd(R[~ortho])
-        R[~ortho] = U @ Vt
+        R[~ortho] = nearest_rotation(R[~ortho])
     tr = R[:, 0, 0] + R[:, 1, 1] + R[:, 2, 2]
     choice = np.argmax(np.stack([R[:, 0, 0], R[:, 1, 1], R[:, 2, 2], tr], axis=1), axis=1)
     q = np.empty((R.shape[0], 4))  # x, y, z, w
