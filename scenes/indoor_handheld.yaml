@@ -48,4 +48,5 @@ trajectory:
   rotation_amplitude_deg: [6.0, 12.0, 70.0]
   rotation_period_s: [6.0, 8.0, 14.0]
   yaw_offset_deg: 0.0
+  pitch_offset_deg: 8.0   # looking slightly down, at the furniture more than the ceiling
   harmonics: 3

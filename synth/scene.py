@@ -205,6 +205,7 @@ TRAJECTORY_DEFAULTS: dict[str, dict[str, Any]] = {
         "rotation_amplitude_deg": [6.0, 10.0, 45.0],
         "rotation_period_s": [7.0, 9.0, 16.0],
         "yaw_offset_deg": 0.0,
+        "pitch_offset_deg": 0.0,
         "harmonics": 3,
     },
 }
@@ -514,6 +515,7 @@ def _check_trajectory(c: _Checker) -> dict[str, Any]:
             "rotation_amplitude_deg": c.vec("trajectory.rotation_amplitude_deg", 3, lo=0.0, hi=180.0),
             "rotation_period_s": c.vec("trajectory.rotation_period_s", 3, lo=0.1),
             "yaw_offset_deg": c.num("trajectory.yaw_offset_deg", lo=-360.0, hi=360.0),
+            "pitch_offset_deg": c.num("trajectory.pitch_offset_deg", lo=-90.0, hi=90.0),
             "harmonics": c.integer("trajectory.harmonics", lo=1, hi=8),
         }
     wps = c.get("trajectory.waypoints_m")

@@ -368,20 +368,68 @@ def room_walls(
     )
     _frame(img, row(2.15), door_x - 0.05 * ppm, row(0.0), door_x + 0.95 * ppm, 0.06 * ppm, 0.9)
     _rect(img, row(1.05), door_x + 0.75 * ppm, row(0.98), door_x + 0.85 * ppm, 0.1)
+    taken = [(door_x - 0.15 * ppm, door_x + 1.05 * ppm)]
+
+    def free_span(width_px: float) -> float | None:
+        """A random free stretch of wall (nothing overlaps: posters stay apart by 10 cm)."""
+        for _ in range(60):
+            x0 = rng.uniform(0, w - width_px)
+            if all(x0 + width_px + 0.1 * ppm < a or x0 > b + 0.1 * ppm for a, b in taken):
+                taken.append((x0, x0 + width_px))
+                return x0
+        return None
+
+    if n_posters >= 6:  # a busy room: a whiteboard and a notice board too
+        bw, bh = rng.uniform(1.5, 2.2) * ppm, 1.1 * ppm
+        x0 = free_span(bw)
+        if x0 is not None:
+            y0 = row(2.05)
+            _rect(img, y0, x0, y0 + bh, x0 + bw, 0.95)
+            for _ in range(int(rng.integers(5, 12))):  # marker strokes
+                y, x, ang = rng.uniform(0.1, 0.9) * bh, rng.uniform(0.05, 0.8) * bw, rng.uniform(-0.3, 0.3)
+                for _ in range(int(rng.uniform(60, 240))):
+                    ang += rng.normal(0, 0.5)
+                    y, x = (
+                        np.clip(y + 1.5 * np.sin(ang), 4, bh - 6),
+                        np.clip(x + 1.5 * abs(np.cos(ang)), 4, bw - 6),
+                    )
+                    _rect(img, y0 + y, x0 + x, y0 + y + 2.5, x0 + x + 2.5, 0.2)
+            _frame(img, y0, x0, y0 + bh, x0 + bw, 0.025 * ppm, 0.6)
+        nw, nh = rng.uniform(0.9, 1.4) * ppm, 0.9 * ppm
+        x0 = free_span(nw)
+        if x0 is not None:
+            y0 = row(2.0)
+            cork = 0.5 + 0.06 * fractal_noise(rng, int(nh) + 2, int(nw) + 2, 4, 4)
+            cork += 0.08 * speckle(rng, int(nh) + 2, int(nw) + 2, 0.05, 0.8)
+            _rect(img, y0, x0, y0 + nh, x0 + nw, cork)
+            for _ in range(int(rng.integers(8, 16))):
+                sw, sh = rng.uniform(0.1, 0.22) * ppm, rng.uniform(0.1, 0.25) * ppm
+                sx, sy = x0 + rng.uniform(0, nw - sw), y0 + rng.uniform(0, nh - sh)
+                _rect(img, sy, sx, sy + sh, sx + sw, rng.uniform(0.8, 0.98))
+                for k in range(2, int(sh // 8)):
+                    _rect(img, sy + 6 * k, sx + 4, sy + 6 * k + 2, sx + rng.uniform(0.4, 0.9) * sw, 0.2)
+                _rect(img, sy + 2, sx + sw / 2 - 3, sy + 8, sx + sw / 2 + 3, 0.1)  # pin
+            _frame(img, y0, x0, y0 + nh, x0 + nw, 0.03 * ppm, 0.3)
     for _ in range(n_posters):
         pw, ph = rng.uniform(0.35, 1.1) * ppm, rng.uniform(0.4, 0.9) * ppm
-        x0 = rng.uniform(0, w - pw)
-        if x0 + pw > door_x - 0.1 * ppm and x0 < door_x + 1.0 * ppm:
+        x0 = free_span(pw)
+        if x0 is None:
             continue
-        y0 = row(rng.uniform(1.15, min(height_m - 0.2, 2.3)) + ph / ppm)
-        y0 = max(y0, 2.0)
+        y0 = max(row(rng.uniform(1.15, min(height_m - 0.2, 2.3)) + ph / ppm), 2.0)
         _poster(rng, img, y0, x0, y0 + ph, x0 + pw)
+    x = rng.uniform(0.5, 2.5) * ppm
+    while x < w - 0.2 * ppm:  # wall sockets just above the skirting
+        if all(x + 0.1 * ppm < a or x > b for a, b in taken[:1]):
+            _rect(img, row(0.38), x, row(0.3), x + 0.08 * ppm, 0.92)
+            for dx in (0.025, 0.05):
+                _rect(img, row(0.35), x + dx * ppm - 2, row(0.34), x + dx * ppm + 2, 0.1)
+        x += rng.uniform(2.0, 4.0) * ppm
     return finish(img, contrast), (perimeter_m, height_m)
 
 
 def _poster(rng: np.random.Generator, img: np.ndarray, y0: float, x0: float, y1: float, x1: float) -> None:
     ph, pw = int(y1 - y0), int(x1 - x0)
-    kind = rng.integers(0, 3)
+    kind = rng.integers(0, 4)
     if kind == 0:  # text page
         sub = np.full((ph, pw), 0.93, np.float32)
         y = 0.08 * ph
@@ -392,6 +440,13 @@ def _poster(rng: np.random.Generator, img: np.ndarray, y0: float, x0: float, y1:
     elif kind == 1:  # a picture: high-contrast noise landscape
         sub = 0.5 + 0.45 * fractal_noise(rng, ph, pw, 2, 5, 0.55)
         sub = np.where(np.arange(ph)[:, None] < rng.uniform(0.3, 0.6) * ph, 0.85 - 0.2 * sub, sub)
+    elif kind == 2:  # a geometric print: checkers and discs
+        yy, xx = np.mgrid[0:ph, 0:pw].astype(np.float32)
+        cell = rng.uniform(0.08, 0.2) * min(ph, pw)
+        sub = np.where(((yy // cell + xx // cell) % 2) == 0, 0.85, 0.25).astype(np.float32)
+        for _ in range(int(rng.integers(2, 5))):
+            cy, cx, rad = rng.uniform(0, ph), rng.uniform(0, pw), rng.uniform(0.08, 0.25) * min(ph, pw)
+            sub[np.hypot(yy - cy, xx - cx) < rad] = rng.uniform(0.05, 0.95)
     else:  # a chart: bars on a grid
         sub = np.full((ph, pw), 0.9, np.float32)
         sub[:: max(4, ph // 10), :] = 0.6

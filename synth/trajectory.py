@@ -309,6 +309,7 @@ class HandheldTrajectory(Trajectory):
         self._phase = rng.uniform(0.0, 2.0 * np.pi, size=(6, h))
         self._center = np.asarray(spec["center_m"], dtype=float)
         self._yaw0 = math.radians(spec["yaw_offset_deg"])
+        self._pitch0 = math.radians(spec.get("pitch_offset_deg", 0.0))
 
     def _channels(self, t: np.ndarray, order: int = 0) -> np.ndarray:
         """(n, 6) x, y, z, roll, pitch, yaw offsets (order 0), or their time derivatives (order 1, 2)."""
@@ -326,7 +327,7 @@ class HandheldTrajectory(Trajectory):
         t = np.atleast_1d(np.asarray(times_s, dtype=float))
         c = self._channels(t)
         T = np.tile(np.eye(4), (len(t), 1, 1))
-        T[:, :3, :3] = _rot_zyx(self._yaw0 + c[:, 5], c[:, 4], c[:, 3])
+        T[:, :3, :3] = _rot_zyx(self._yaw0 + c[:, 5], self._pitch0 + c[:, 4], c[:, 3])
         T[:, :3, 3] = self._center + c[:, :3]
         return T
 
