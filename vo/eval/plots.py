@@ -1,5 +1,6 @@
 """``vo eval --plot``: one PNG with the top view of both trajectories (aligned), the position error
-along the path and the per-segment drift (KITTI lengths, or 10..50 % of the path when it is short).
+along the path and the drift of every segment along the path, one curve per segment length (KITTI
+lengths, or 10..50 % of the path when it is shorter than 100 m).
 
 matplotlib is imported inside the function (Agg backend), so ``vo.eval`` imports without it.
 """
@@ -32,7 +33,7 @@ def plot_evaluation(result, path: str | os.PathLike, title: str = "") -> Path:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from vo.eval.kitti import trajectory_distances_m
+    from vo.eval.kitti import KITTI_LENGTHS_M, segment_errors, trajectory_distances_m
 
     path = Path(path)
     p_ref = result.T_ref[:, :3, 3]
@@ -59,23 +60,31 @@ def plot_evaluation(result, path: str | os.PathLike, title: str = "") -> Path:
     ax1.set_title("ATE along the path")
     ax1.legend(loc="best", fontsize=8)
 
-    per = result.kitti.get("per_length") or []
     if result.kitti.get("t_err_pct") is not None:
-        lengths = [p["length_m"] for p in per if p["t_err_pct"] is not None]
-        t_err = [p["t_err_pct"] for p in per if p["t_err_pct"] is not None]
-        ax2.set_title("KITTI drift per segment length")
+        lengths = list(KITTI_LENGTHS_M)
+        ax2.set_title("drift of each segment (KITTI lengths)")
     else:
-        rel = result.rel
-        pairs = [(L, t) for L, t in zip(rel["lengths_m"], rel["t_err_pct"], strict=True) if t is not None]
-        lengths = [L for L, _ in pairs]
-        t_err = [t for _, t in pairs]
-        ax2.set_title("drift per segment length (10..50 % of the path)")
-    if lengths:
-        ax2.plot(lengths, t_err, "C2o-")
+        lengths = [L for L in result.rel["lengths_m"] if L > 0]
+        ax2.set_title("drift of each segment (10..50 % of the path)")
+    seg = segment_errors(result.T_ref, result.T_est_aligned, lengths) if lengths else None
+    if seg is not None and seg.count:
+        cmap = plt.get_cmap("viridis")
+        for k, L in enumerate(lengths):
+            sel = seg.length_m == L
+            if sel.any():
+                ax2.plot(
+                    dist[seg.first[sel]],
+                    100.0 * seg.t_err[sel],
+                    "-",
+                    lw=0.9,
+                    color=cmap(k / max(len(lengths) - 1, 1)),
+                    label=f"{L:.4g} m: mean {100.0 * seg.t_err[sel].mean():.3g} %",
+                )
+        ax2.legend(loc="best", fontsize=7)
     else:
         ax2.text(0.5, 0.5, "path too short for segments", ha="center", transform=ax2.transAxes)
-    ax2.set_xlabel("segment length (m)")
-    ax2.set_ylabel("translation error (%)")
+    ax2.set_xlabel("distance at the segment start (m)")
+    ax2.set_ylabel("translation error / segment length (%)")
     ax2.set_ylim(bottom=0.0)
     if title:
         fig.suptitle(title, fontsize=9)
