@@ -61,42 +61,34 @@ def test_euroc_csv_w_first_and_ns(tmp_path):
     np.testing.assert_allclose(T[0, :3, :3], [[0, -1, 0], [1, 0, 0], [0, 0, 1]], atol=1e-15)
 
 
+KITTI_BAD = [
+    ("1 0 0 0 0 1 0 0 0 0 1 0\n1 0 0 0 0 1 0 0 0 0 1\n", ":2: expected 12 numbers"),
+    ("1 0 0 0 0 1 0 0 0 0 1 0\n1 0 0 0 0 1 0 x 0 0 1 0\n", ":2: not a number: 'x'"),
+    ("1 0 0 0 0 1 0 0 0 0 1 0\n1 0 0 nan 0 1 0 0 0 0 1 0\n", ":2: non-finite"),
+    ("\n# header\n1 0 0 0 0 1.01 0 0 0 0 1 0\n", ":3: rotation is not orthonormal"),
+    ("1 0 0 0 0 1 0 0 0 0 -1 0\n", ":1: rotation is not orthonormal"),  # reflection, det -1
+    ("# only a comment\n", "no poses"),
+]
+TUM_BAD = [
+    ("1 0 0 0 0 0 0 1\n1 0 0 0 0 0 0 1\n", ":2: duplicate timestamp"),
+    ("1 0 0 0 0 0 0 1\n2 0 0 0 0 0 0 1\n1.5 0 0 0 0 0 0 1\n", ":3: unsorted timestamp"),
+    ("1 0 0 0 0 0 0 1.1\n", ":1: quaternion norm"),
+    ("1 0 0 0 0 0 0 1 5\n", ":1: expected 8 numbers"),
+    ("1 0 0 0 0 0 0 inf\n", ":1: non-finite"),
+]
+
+
 @pytest.mark.parametrize(
-    "content, message",
-    [
-        ("1 0 0 0 0 1 0 0 0 0 1 0\n1 0 0 0 0 1 0 0 0 0 1\n", ":2: expected 12 numbers"),
-        ("1 0 0 0 0 1 0 0 0 0 1 0\n1 0 0 0 0 1 0 x 0 0 1 0\n", ":2: not a number: 'x'"),
-        ("1 0 0 0 0 1 0 0 0 0 1 0\n1 0 0 nan 0 1 0 0 0 0 1 0\n", ":2: non-finite"),
-        ("\n# header\n1 0 0 0 0 1.01 0 0 0 0 1 0\n", ":3: rotation is not orthonormal"),
-        ("1 0 0 0 0 1 0 0 0 0 -1 0\n", ":1: rotation is not orthonormal"),  # reflection, det -1
-        ("# only a comment\n", "no poses"),
-    ],
+    "reader, content, message",
+    [(io.read_kitti_poses, c, m) for c, m in KITTI_BAD] + [(io.read_tum, c, m) for c, m in TUM_BAD],
 )
-def test_kitti_errors_name_file_and_line(tmp_path, content, message):
+def test_errors_name_file_and_line(tmp_path, reader, content, message):
     path = tmp_path / "bad.txt"
     path.write_text(content)
     with pytest.raises(InputError, match="bad.txt") as e:
-        io.read_kitti_poses(path)
+        reader(path)
     assert message in str(e.value)
     assert "\n" not in str(e.value)
-
-
-@pytest.mark.parametrize(
-    "content, message",
-    [
-        ("1 0 0 0 0 0 0 1\n1 0 0 0 0 0 0 1\n", ":2: duplicate timestamp"),
-        ("1 0 0 0 0 0 0 1\n2 0 0 0 0 0 0 1\n1.5 0 0 0 0 0 0 1\n", ":3: unsorted timestamp"),
-        ("1 0 0 0 0 0 0 1.1\n", ":1: quaternion norm"),
-        ("1 0 0 0 0 0 0 1 5\n", ":1: expected 8 numbers"),
-        ("1 0 0 0 0 0 0 inf\n", ":1: non-finite"),
-    ],
-)
-def test_tum_errors_name_file_and_line(tmp_path, content, message):
-    path = tmp_path / "bad_tum.txt"
-    path.write_text(content)
-    with pytest.raises(InputError, match="bad_tum.txt") as e:
-        io.read_tum(path)
-    assert message in str(e.value)
 
 
 def test_duplicates_kept_on_request(tmp_path):
