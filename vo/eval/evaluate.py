@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import logging
 import os
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -120,7 +120,6 @@ class Evaluation:
     kitti: dict
     rel: dict
     length_m: float
-    extra: dict = field(default_factory=dict)
 
     @property
     def ate(self) -> Stats:
@@ -146,7 +145,6 @@ class Evaluation:
             "align": self.alignment.as_dict(),
             "length_m": self.length_m,
             "n_poses": self.n_poses,
-            **self.extra,
         }
 
 
