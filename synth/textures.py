@@ -159,10 +159,12 @@ def facade(
         row = np.floor(yy / row_h)
         xo = xx + (row % 2) * brick_l * 0.5
         col = np.floor(xo / brick_l) % 85
-        shade = rng.uniform(-0.09, 0.09, size=(int(h / row_h) + 1, 86)).astype(np.float32)
-        img = 0.50 + shade[row.astype(int), col.astype(int)]
+        shade = rng.uniform(-0.12, 0.12, size=(int(h / row_h) + 1, 86)).astype(np.float32)
+        clinker = rng.uniform(size=shade.shape) < 0.06  # odd dark bricks make each patch unique
+        shade[clinker] -= 0.2
+        img = 0.52 + shade[row.astype(int), col.astype(int)]
         mortar = ((yy % row_h) < 1.3) | ((xo % brick_l) < 1.3)
-        img = np.where(mortar, 0.72, img).astype(np.float32)
+        img = np.where(mortar, 0.64, img).astype(np.float32)
         img += 0.05 * fractal_noise(rng, h, w, 16, 4)
     elif style == "panel":
         panel = h / 8.0
@@ -211,7 +213,16 @@ def road(rng: np.random.Generator, road_width_m: float, contrast: float = 1.0):
     centre line, parking-strip lines with bay separators and solid edge lines. 2304 x 768 px."""
     h, w = 768, 2304
     ppm_u = w / 27.0
-    img = 0.34 + 0.06 * fractal_noise(rng, h, w, 3, 6) + 0.12 * speckle(rng, h, w, 0.03, 1.0)
+    img = 0.38 + 0.06 * fractal_noise(rng, h, w, 3, 6) + 0.12 * speckle(rng, h, w, 0.03, 1.0)
+    img -= 0.22 * np.clip(speckle(rng, h, w, 0.0004, 5.0), 0, 1)  # oil stains, 5-10 cm
+    img += 0.15 * np.clip(speckle(rng, h, w, 0.002, 1.8), 0, 1)  # light grit and chips, 2-3 cm
+    yy, xx = np.mgrid[0:h, 0:w].astype(np.float32)
+    for _ in range(2):  # manhole covers with a ring and a grid
+        cy, cx = rng.uniform(0.15, 0.85) * h, rng.uniform(0.05, 0.95) * w
+        r = np.hypot(yy - cy, xx - cx)
+        lid = r < 0.3 * ppm_u
+        img[lid] = np.where(((yy[lid] // 7 + xx[lid] // 7) % 2) == 0, 0.22, 0.4)
+        img[(r >= 0.3 * ppm_u) & (r < 0.36 * ppm_u)] = 0.55
     for _ in range(7):  # repaired patches with crisp edges
         ph, pw = rng.uniform(0.05, 0.3) * h, rng.uniform(0.5, 3.5) * ppm_u
         y0, x0 = rng.uniform(0, h - ph), rng.uniform(0, w - pw)
@@ -221,7 +232,7 @@ def road(rng: np.random.Generator, road_width_m: float, contrast: float = 1.0):
             x0,
             y0 + ph,
             x0 + pw,
-            rng.uniform(0.22, 0.3) + 0.03 * fractal_noise(rng, int(ph) + 2, int(pw) + 2, 2, 3),
+            rng.uniform(0.2, 0.28) + 0.03 * fractal_noise(rng, int(ph) + 2, int(pw) + 2, 2, 3),
         )
     for _ in range(10):  # cracks: dark random walks
         y, x = rng.uniform(0, h), rng.uniform(0, w)
