@@ -33,45 +33,72 @@ def beam_directions(spec: LidarSpec) -> np.ndarray:
     return dirs.reshape(-1, 3)
 
 
-def make_intersector(mesh):
-    """An Embree intersector for ``mesh`` (built once; falls back to trimesh's slow tracer with a
-    warning when embreex is missing)."""
-    try:
-        from trimesh.ray.ray_pyembree import RayMeshIntersector
-    except ImportError:  # pragma: no cover - embreex is a dependency
-        from trimesh.ray.ray_triangle import RayMeshIntersector
+def rotate_rows(vectors: np.ndarray, R: np.ndarray) -> np.ndarray:
+    """``vectors @ R.T`` for (n, 3) rows, elementwise: a BLAS matmul of a tall (n, 3) by a 3x3 takes
+    50 ms instead of 1 ms when BLAS threads compete with the renderer's for the cores."""
+    return vectors[:, 0:1] * R[:, 0] + vectors[:, 1:2] * R[:, 1] + vectors[:, 2:3] * R[:, 2]
 
-        log.warning("embreex not available: LIDAR ray casting uses trimesh's slow pure-numpy tracer")
-    return RayMeshIntersector(mesh)
+
+class FirstHitCaster:
+    """First-hit ray casting into a triangle mesh with Embree (embreex), built once.
+
+    Embree works in float32, so the vertices are shifted to the mesh's bounding-box centre first (at
+    1 km from the centre float32 resolves 0.06 mm). The hit triangle comes from Embree; the range is
+    then computed exactly in float64 by intersecting the ray with that triangle's plane.
+    """
+
+    def __init__(self, mesh):
+        from embreex import rtcore_scene
+        from embreex.mesh_construction import TriangleMesh
+
+        vertices = np.asarray(mesh.vertices, dtype=np.float64)
+        faces = np.asarray(mesh.faces, dtype=np.int64)
+        self.center = 0.5 * (vertices.min(axis=0) + vertices.max(axis=0))
+        self.scene = rtcore_scene.EmbreeScene()
+        TriangleMesh(scene=self.scene, vertices=(vertices - self.center).astype(np.float32),
+                     indices=faces.astype(np.int32))
+        tri = vertices[faces]
+        normals = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+        norm = np.linalg.norm(normals, axis=1, keepdims=True)
+        self.plane_normals = normals / np.where(norm > 0, norm, 1.0)
+        self.plane_offsets = np.einsum("ij,ij->i", self.plane_normals, tri[:, 0])
+
+    def cast(self, origin: np.ndarray, dirs: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Rays from one ``origin`` (3,) along unit ``dirs`` (n, 3): ray indices that hit (ascending),
+        ranges in metres (float64) and the face indices hit."""
+        origin = np.asarray(origin, dtype=np.float64)
+        o32 = np.broadcast_to((origin - self.center).astype(np.float32), dirs.shape)
+        prim = self.scene.run(np.ascontiguousarray(o32), np.ascontiguousarray(dirs, dtype=np.float32))
+        idx_ray = np.flatnonzero(prim >= 0)
+        idx_tri = prim[idx_ray].astype(np.int64)
+        n = self.plane_normals[idx_tri]
+        d = dirs[idx_ray]
+        denom = np.einsum("ij,ij->i", n, d)
+        n_dot_o = n[:, 0] * origin[0] + n[:, 1] * origin[1] + n[:, 2] * origin[2]
+        ranges = (self.plane_offsets[idx_tri] - n_dot_o) / np.where(denom != 0, denom, 1e-300)
+        good = np.isfinite(ranges) & (ranges > 0)
+        return idx_ray[good], ranges[good], idx_tri[good]
 
 
 class LidarScanner:
     """Casts the beam pattern of ``spec`` into ``collision_mesh``; reflectance from ``face_reflectance``."""
 
-    def __init__(self, collision_mesh, face_reflectance: np.ndarray, spec: LidarSpec, *, intersector=None):
+    def __init__(self, collision_mesh, face_reflectance: np.ndarray, spec: LidarSpec):
         self.spec = spec
-        self.mesh = collision_mesh
         self.face_reflectance = np.asarray(face_reflectance, dtype=np.float32).reshape(-1)
         n_faces = len(collision_mesh.faces)
         if self.face_reflectance.shape[0] != n_faces:
             n_refl = self.face_reflectance.shape[0]
             raise ValueError(f"face_reflectance has {n_refl} values for {n_faces} faces")
         self.dirs_lidar = beam_directions(spec)
-        self.intersector = intersector if intersector is not None else make_intersector(collision_mesh)
+        self.caster = FirstHitCaster(collision_mesh)
 
     def cast(self, T_world_lidar: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Noise-free first hits: ray indices (m,), ranges (m,) in metres, face indices (m,), by ray."""
-        R = np.asarray(T_world_lidar, dtype=float)[:3, :3]
-        origin = np.asarray(T_world_lidar, dtype=float)[:3, 3]
-        dirs_world = self.dirs_lidar @ R.T
-        origins = np.broadcast_to(origin, dirs_world.shape)
-        loc, idx_ray, idx_tri = self.intersector.intersects_location(origins, dirs_world, multiple_hits=False)
-        order = np.argsort(idx_ray, kind="stable")
-        idx_ray, idx_tri, loc = idx_ray[order], idx_tri[order], loc[order]
-        ranges = np.einsum("ij,ij->i", loc - origin, dirs_world[idx_ray])
-        return idx_ray, ranges, idx_tri
+        T = np.asarray(T_world_lidar, dtype=float)
+        return self.caster.cast(T[:3, 3], rotate_rows(self.dirs_lidar, T[:3, :3]))
 
-    def scan(self, T_world_lidar: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+    def scan(self, T_world_lidar: np.ndarray, rng: np.random.Generator | None) -> np.ndarray:
         """One scan: (n, 4) float32 rows (x, y, z, reflectance) in the LIDAR frame."""
         idx_ray, ranges, idx_tri = self.cast(T_world_lidar)
         spec = self.spec

@@ -44,8 +44,12 @@ from vo.kitti_format import encode_depth, format_calib, format_times, frame_name
 
 log = logging.getLogger(__name__)
 
-PNG_COMPRESSION = 1
-"""zlib level of the PNGs (1: fast; deterministic for a given OpenCV build like every level)."""
+def png_params() -> list[int]:
+    """PNG encoder settings: zlib level 1 with run-length encoding, the fastest setting that still
+    compresses gray images ~3x and depth ~100x (deterministic, like every setting)."""
+    import cv2
+
+    return [cv2.IMWRITE_PNG_COMPRESSION, 1, cv2.IMWRITE_PNG_STRATEGY, cv2.IMWRITE_PNG_STRATEGY_RLE]
 
 FRAME_DIRS = ("image_0", "image_1", "depth_0", "velodyne")
 MANIFEST = "manifest.json"
@@ -63,6 +67,18 @@ class FrameData:
 
 
 @dataclass
+class RenderedViews:
+    """The OpenGL output of one frame: sub-frame images of both cameras, depth at the frame time."""
+
+    index: int
+    t_s: float
+    T_world_body: np.ndarray
+    lefts: list
+    rights: list
+    depth_m: np.ndarray
+
+
+@dataclass
 class Timing:
     """Seconds spent per stage (for the benchmark): bare pyrender calls vs everything else."""
 
@@ -70,6 +86,8 @@ class Timing:
     lidar_s: float = 0.0
     effects_s: float = 0.0
     encode_write_s: float = 0.0
+    loop_s: float = 0.0
+    """Wall time of the frame loop (everything per frame, without the one-time set-up)."""
     frames: int = 0
     extra: dict = field(default_factory=dict)
 
@@ -118,6 +136,11 @@ class FrameRenderer:
         return out
 
     def render_frame(self, index: int) -> FrameData:
+        """Everything of frame ``index``: rendered views, image effects, LIDAR scan."""
+        return self.finish(self.render_views(index))
+
+    def render_views(self, index: int) -> RenderedViews:
+        """The OpenGL part of a frame (call from the thread that created the renderer)."""
         scene = self.scene
         t_s = index / float(scene.rate_hz)
         T_world_body = self.trajectory.pose_at(t_s)
@@ -138,6 +161,11 @@ class FrameRenderer:
                 rights.append(self._render(T_sub_cam1[k])[0])
             if depth is None:  # an even number of sub-frames: depth at the frame time itself
                 depth = self._render(T_world_cam0)[1]
+        return RenderedViews(index, t_s, T_world_body, lefts, rights, depth)
+
+    def finish(self, views: RenderedViews) -> FrameData:
+        """Image effects and the LIDAR scan of rendered views (no OpenGL: may run in another thread)."""
+        scene, index, t_s, lefts, rights = self.scene, views.index, views.t_s, views.lefts, views.rights
         t0 = time.perf_counter()
         if any_image_effect(scene.effects):
             left = finish_image(lefts, scene.effects, t_s, frame_rng(scene.seed, index, STREAM_NOISE_LEFT),
@@ -149,19 +177,48 @@ class FrameRenderer:
         t1 = time.perf_counter()
         scan = None
         if self.scanner is not None:
-            scan = self.scanner.scan(lidar_pose(scene.lidar, T_world_body),
+            scan = self.scanner.scan(lidar_pose(scene.lidar, views.T_world_body),
                                      frame_rng(scene.seed, index, STREAM_LIDAR))
         t2 = time.perf_counter()
         self.timing.effects_s += t1 - t0
         self.timing.lidar_s += t2 - t1
         self.timing.frames += 1
-        return FrameData(index, left, right, depth, scan)
+        return FrameData(index, left, right, views.depth_m, scan)
+
+    def finish_and_write(self, views: RenderedViews, seq_dir: Path) -> int:
+        frame = self.finish(views)
+        t0 = time.perf_counter()
+        write_frame(seq_dir, encode_frame(frame))
+        self.timing.encode_write_s += time.perf_counter() - t0
+        return views.index
+
+    def render_and_write(self, frames: list[int], seq_dir: Path, done: Callable[[int], None]) -> None:
+        """Render ``frames`` into ``seq_dir``, calling ``done(i)`` as each frame becomes complete.
+
+        Pipelined: while OpenGL renders frame i+1 here, one helper thread applies the effects, casts
+        the LIDAR scan, encodes and writes frame i (OpenCV and the OpenGL calls release the GIL).
+        """
+        from collections import deque
+        from concurrent.futures import ThreadPoolExecutor
+
+        t_loop = time.perf_counter()
+        try:
+            with ThreadPoolExecutor(max_workers=1, thread_name_prefix="synth-write") as pool:
+                queue: deque = deque()
+                for i in frames:
+                    queue.append(pool.submit(self.finish_and_write, self.render_views(i), seq_dir))
+                    while len(queue) > 1 or (queue and queue[0].done()):
+                        done(queue.popleft().result())
+                while queue:
+                    done(queue.popleft().result())
+        finally:
+            self.timing.loop_s += time.perf_counter() - t_loop
 
 
 def encode_png(img: np.ndarray) -> bytes:
     import cv2
 
-    ok, buf = cv2.imencode(".png", img, [cv2.IMWRITE_PNG_COMPRESSION, PNG_COMPRESSION])
+    ok, buf = cv2.imencode(".png", img, png_params())
     if not ok:  # pragma: no cover - only on an OpenCV failure
         raise RuntimeError("PNG encoding failed")
     return buf.tobytes()
@@ -358,15 +415,14 @@ def _render_frames_here(scene, world, trajectory, seq_dir, frames, bar, on_frame
     if not frames:
         return Timing()
     fr = FrameRenderer(scene, world, trajectory)
+
+    def done(i: int) -> None:
+        bar.update(1)
+        if on_frame is not None:
+            on_frame(i)
+
     try:
-        for i in frames:
-            data = fr.render_frame(i)
-            t0 = time.perf_counter()
-            write_frame(seq_dir, encode_frame(data))
-            fr.timing.encode_write_s += time.perf_counter() - t0
-            bar.update(1)
-            if on_frame is not None:
-                on_frame(i)
+        fr.render_and_write(frames, seq_dir, done)
     finally:
         fr.close()
     return fr.timing
@@ -384,8 +440,7 @@ def _worker_init(scene, world, trajectory, seq_dir) -> None:
 
 def _worker_run(frames: list[int]) -> list[int]:
     fr: FrameRenderer = _WORKER["fr"]
-    for i in frames:
-        write_frame(_WORKER["seq_dir"], encode_frame(fr.render_frame(i)))
+    fr.render_and_write(frames, _WORKER["seq_dir"], lambda i: None)
     return frames
 
 
