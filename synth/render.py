@@ -121,14 +121,46 @@ class Renderer:
         self.camera_node = self.scene.add(camera, pose=np.eye(4))
         self._flags = pyrender.RenderFlags.FLAT
         self._renderer = pyrender.OffscreenRenderer(self.width_px, self.height_px)
+        self._gray_textures = all(_is_gray(m) for m in meshes)
+        self._platform = self._renderer._platform
+        self._inner = self._renderer._renderer
+        if self._platform.supports_framebuffers():  # pragma: no cover - OSMesa renders to its buffer
+            raise RuntimeError("synth.render expects pyrender's OSMesa platform (PYOPENGL_PLATFORM=osmesa)")
         log.debug("renderer: %d meshes, %dx%d", len(meshes), self.width_px, self.height_px)
 
-    def render(self, T_world_cam: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Gray image (H, W) uint8 and planar depth (H, W) float32 metres of a camera at ``T_world_cam``
-        (OpenCV axes)."""
+    def render(self, T_world_cam: np.ndarray, *, depth: bool = True) -> tuple[np.ndarray, np.ndarray | None]:
+        """Gray image (H, W) uint8 and planar depth (H, W) float32 metres (0 = no surface; None when
+        ``depth`` is False) of a camera at ``T_world_cam`` (OpenCV axes).
+
+        Does what ``pyrender.OffscreenRenderer.render`` does on OSMesa (draw into the OSMesa buffer,
+        read it back) but reads one channel when every texture is gray (R = G = B) and the depth
+        buffer only when asked for. tests/test_render.py checks the output against the geometry.
+        """
+        from OpenGL import GL
+
         self.scene.set_pose(self.camera_node, T_world_camgl_from_camcv(T_world_cam))
-        color, depth = self._renderer.render(self.scene, flags=self._flags)
-        return rgb_to_gray(color), depth
+        w, h = self.width_px, self.height_px
+        self._platform.make_current()
+        try:
+            self._inner.viewport_width, self._inner.viewport_height = w, h
+            self._inner.render(self.scene, self._flags)
+            GL.glBindFramebuffer(GL.GL_READ_FRAMEBUFFER, 0)
+            GL.glReadBuffer(GL.GL_FRONT)
+            GL.glPixelStorei(GL.GL_PACK_ALIGNMENT, 1)
+            if self._gray_textures:
+                buf = GL.glReadPixels(0, 0, w, h, GL.GL_RED, GL.GL_UNSIGNED_BYTE)
+                gray = np.ascontiguousarray(np.frombuffer(buf, dtype=np.uint8).reshape(h, w)[::-1])
+            else:
+                buf = GL.glReadPixels(0, 0, w, h, GL.GL_RGB, GL.GL_UNSIGNED_BYTE)
+                gray = rgb_to_gray(np.frombuffer(buf, dtype=np.uint8).reshape(h, w, 3)[::-1])
+            z = None
+            if depth:
+                buf = GL.glReadPixels(0, 0, w, h, GL.GL_DEPTH_COMPONENT, GL.GL_FLOAT)
+                window_z = np.frombuffer(buf, dtype=np.float32).reshape(h, w)[::-1]
+                z = linear_depth(window_z, self.rig.znear_m, self.rig.zfar_m)
+        finally:
+            self._platform.make_uncurrent()
+        return gray, z
 
     def close(self) -> None:
         if self._renderer is not None:
@@ -140,6 +172,32 @@ class Renderer:
 
     def __exit__(self, *exc):
         self.close()
+
+
+def linear_depth(window_z: np.ndarray, znear_m: float, zfar_m: float) -> np.ndarray:
+    """OpenGL window depth in [0, 1] of a perspective projection -> planar z in metres (float32);
+    1 (the cleared far plane: no surface) -> 0. ``z = n f / (f - d (f - n))``."""
+    n, f = np.float32(znear_m), np.float32(zfar_m)
+    d = np.asarray(window_z, dtype=np.float32)
+    z = (n * f) / (f - d * (f - n))
+    z[d >= np.float32(1.0)] = 0.0
+    return z
+
+
+def _is_gray(mesh) -> bool:
+    """True when the mesh renders gray: a texture with R = G = B, or no texture (a gray factor)."""
+    visual = getattr(mesh, "visual", None)
+    if visual is None or getattr(visual, "kind", None) != "texture":
+        return True
+    image = getattr(visual.material, "image", None)
+    if image is None:
+        image = getattr(visual.material, "baseColorTexture", None)
+    if image is None:
+        return True
+    arr = np.asarray(image)
+    return arr.ndim == 2 or arr.shape[2] == 1 or bool(
+        np.array_equal(arr[..., 0], arr[..., 1]) and np.array_equal(arr[..., 0], arr[..., 2])
+    )
 
 
 def rgb_to_gray(color: np.ndarray) -> np.ndarray:

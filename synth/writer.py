@@ -129,9 +129,9 @@ class FrameRenderer:
     def close(self) -> None:
         self.renderer.close()
 
-    def _render(self, T_world_cam: np.ndarray):
+    def _render(self, T_world_cam: np.ndarray, depth: bool = True):
         t0 = time.perf_counter()
-        out = self.renderer.render(T_world_cam)
+        out = self.renderer.render(T_world_cam, depth=depth)
         self.timing.render_s += time.perf_counter() - t0
         return out
 
@@ -148,17 +148,18 @@ class FrameRenderer:
         times_s = subframe_times_s(scene.effects, t_s)
         if times_s.size == 1:
             left, depth = self._render(T_world_cam0)
-            right, _ = self._render(T_world_cam1)
+            right, _ = self._render(T_world_cam1, depth=False)
             lefts, rights = [left], [right]
         else:
             T_sub_cam0, T_sub_cam1 = camera_poses(scene.rig, self.trajectory.poses_at(times_s))
             lefts, rights, depth = [], [], None
             for k in range(times_s.size):
-                g, d = self._render(T_sub_cam0[k])
+                at_frame_time = bool(times_s[k] == t_s)
+                g, d = self._render(T_sub_cam0[k], depth=at_frame_time)
                 lefts.append(g)
-                if times_s[k] == t_s:
+                if at_frame_time:
                     depth = d
-                rights.append(self._render(T_sub_cam1[k])[0])
+                rights.append(self._render(T_sub_cam1[k], depth=False)[0])
             if depth is None:  # an even number of sub-frames: depth at the frame time itself
                 depth = self._render(T_world_cam0)[1]
         return RenderedViews(index, t_s, T_world_body, lefts, rights, depth)
