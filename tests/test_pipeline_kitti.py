@@ -13,17 +13,13 @@ from vo.cli import main
 from vo.config import VOConfig
 from vo.dataset import open_sequence
 from vo.eval.io import read_kitti_poses, read_tum
+from vo.eval.metrics import ate
 from vo.pipeline import run_sequence
 
 
 def ate_se3_m(gt: np.ndarray, est: np.ndarray) -> float:
-    """RMSE of positions after the least-squares rigid alignment (Umeyama, no scale), as evo_ape -a."""
-    x, y = est[:, :3, 3], gt[:, :3, 3]
-    mx, my = x.mean(0), y.mean(0)
-    U, _, Vt = np.linalg.svd((y - my).T @ (x - mx))
-    S = np.diag([1.0, 1.0, np.sign(np.linalg.det(U @ Vt))])
-    R = U @ S @ Vt
-    return float(np.sqrt(np.mean(np.sum((x @ R.T + (my - R @ mx) - y) ** 2, axis=1))))
+    """RMSE of positions after SE3 alignment, as ``evo_ape -a`` (vo.eval agrees with evo to 1e-6)."""
+    return ate(gt, est, align="se3").rmse
 
 
 @pytest.fixture(scope="module")

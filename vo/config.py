@@ -46,7 +46,7 @@ class StereoConfig:
     min_disparity_px: float = 1.0
     min_depth_m: float = 1.0
     max_depth_m: float = 60.0
-    max_stereo_depth_m: float = 12.0
+    max_stereo_depth_m: float = 10.0
 
 
 @dataclass(frozen=True)

@@ -149,12 +149,14 @@ class _Timer:
     ms: dict[str, float] = field(default_factory=dict)
     _t: float = field(default_factory=time.perf_counter)
     _start: float = field(default_factory=time.perf_counter)
+    wait_ms: float = 0.0
 
     def lap(self, stage: str) -> None:
-        """Charge the time since the last lap to ``stage``; "total" is everything, loading included."""
+        """Charge the time since the last lap to ``stage``; "total" is the frame's wall time,
+        including the wait for its images."""
         now = time.perf_counter()
         if stage == "total":
-            self.ms["total"] = self.ms.get("load", 0.0) + (now - self._start) * 1e3
+            self.ms["total"] = self.wait_ms + (now - self._start) * 1e3
         else:
             self.ms[stage] = self.ms.get(stage, 0.0) + (now - self._t) * 1e3
         self._t = now
@@ -204,20 +206,14 @@ class Estimator:
         log.info("frame %d lost: %s", index, reason)
         self._record(index, T, FrameStats(index, t_s, tracked, 0, inl, True, False, reason, timer.ms))
 
-    def _make_keyframe(self, index: int, view, T_w_c: np.ndarray, tracks: Tracks, timer: _Timer):
-        """Add landmarks for new corners, push the keyframe, bundle-adjust the window."""
+    def _make_keyframe(self, index: int, T_w_c: np.ndarray, tracks: Tracks, new: Tracks, timer: _Timer):
+        """Add landmarks for the new stereo points, push the keyframe, bundle-adjust the window."""
         b = self.cfg.backend
-        if len(tracks) and not b.stereo_every_frame:
-            tracks = self._trusted(self.frontend.stereo(view, tracks, self._disparity_guess(T_w_c, tracks)))
-            timer.lap("stereo")
-        new = self.frontend.detect(view, tracks)
         if len(new):
             from vo.frontend.stereo import triangulate
 
             pts_w = transform_points(T_w_c, triangulate(self.cam, new.uv, new.u_right))
-            ids = self.landmarks.add(pts_w)
-            new = self._trusted(Tracks(ids, new.uv, new.u_right, new.desc))
-        timer.lap("detect")
+            new = self._trusted(Tracks(self.landmarks.add(pts_w), new.uv, new.u_right, new.desc))
         allt = tracks.concat(new)
         self.window.add(Keyframe(index, T_w_c.copy(), allt.ids.copy(), allt.uv.astype(float), allt.u_right))
         self.kf_index = index
@@ -231,6 +227,22 @@ class Estimator:
         timer.lap("ba")
         self.kf_tracks = len(allt)
         return T_w_c, allt, len(new)
+
+    def _detect_stereo(self, view, tracks: Tracks, guess_px: np.ndarray | None, timer: _Timer):
+        """New corners (away from ``tracks``) and one stereo matching for tracks and corners together.
+
+        Returns (tracks with right-image u, new stereo points with a valid match)."""
+        new = self.frontend.detect(view, tracks)
+        timer.lap("detect")
+        both = tracks.concat(new)
+        guess = np.full(len(both), np.nan)
+        if guess_px is not None:
+            guess[: len(tracks)] = guess_px
+        both = self.frontend.stereo(view, both, guess)
+        timer.lap("stereo")
+        old = both.subset(slice(0, len(tracks)))
+        new = both.subset(slice(len(tracks), len(both)))
+        return self._trusted(old), new.subset(np.isfinite(new.u_right))
 
     def _trusted(self, tracks: Tracks) -> Tracks:
         """Tracks whose right-image u is dropped (NaN: mono observation) beyond ``max_stereo_depth_m``."""
@@ -263,9 +275,14 @@ class Estimator:
         load_error: str | None = None,
         load_ms: float = 0.0,
         t_s: float = float("nan"),
+        wait_ms: float | None = None,
     ) -> FrameStats:
-        """Process frame ``index`` (a ``StereoFrame``, or None with ``load_error`` when unreadable)."""
-        timer = _Timer()
+        """Process frame ``index`` (a ``StereoFrame``, or None with ``load_error`` when unreadable).
+
+        ``load_ms``: time spent reading the pair; ``wait_ms``: the part of it on this thread's
+        critical path (defaults to ``load_ms``), which "total" includes.
+        """
+        timer = _Timer(wait_ms=load_ms if wait_ms is None else wait_ms)
         timer.ms["load"] = load_ms
         b = self.cfg.backend
         T_pred = self._predict(index)
@@ -278,14 +295,23 @@ class Estimator:
 
         n_tracked = 0
         est = None
+        is_kf = False
+        new = Tracks.empty(self.frontend.with_desc)
         if self.tracks is not None and len(self.tracks) >= b.min_inliers:
             pts_w = self.landmarks.points_w[self.tracks.ids]
-            uv_guess, ur_guess = project(self.cam, transform_points(inv_T(T_pred), pts_w))
+            uv_guess, _ = project(self.cam, transform_points(inv_T(T_pred), pts_w))
             cur = self.frontend.track(self.prev_view, view, self.tracks, uv_guess)
             n_tracked = len(cur)
             timer.lap("track")
             if n_tracked >= b.min_inliers:
-                if b.stereo_every_frame:
+                is_kf = (
+                    n_tracked < b.keyframe_min_tracked_fraction * self.kf_tracks
+                    or n_tracked < b.keyframe_min_tracks
+                    or index - self.kf_index >= b.keyframe_max_interval_frames
+                )
+                if is_kf:
+                    cur, new = self._detect_stereo(view, cur, self._disparity_guess(T_pred, cur), timer)
+                elif b.stereo_every_frame:
                     cur = self._trusted(self.frontend.stereo(view, cur, self._disparity_guess(T_pred, cur)))
                     timer.lap("stereo")
                 est = estimate_pose(
@@ -296,14 +322,9 @@ class Estimator:
         if est is not None and est.ok:
             cur = cur.subset(est.inlier)
             T_w_c = _rigid(est.T_w_c)
-            is_kf = (
-                len(cur) < b.keyframe_min_tracked_fraction * self.kf_tracks
-                or len(cur) < b.keyframe_min_tracks
-                or index - self.kf_index >= b.keyframe_max_interval_frames
-            )
             n_new = 0
             if is_kf:
-                T_w_c, cur, n_new = self._make_keyframe(index, view, T_w_c, cur, timer)
+                T_w_c, cur, n_new = self._make_keyframe(index, T_w_c, cur, new, timer)
             self._accept(index, view, T_w_c, cur)
             timer.lap("total")
             stats = FrameStats(index, t_s, n_tracked, n_new, est.n_inliers, False, is_kf, None, timer.ms)
@@ -314,8 +335,7 @@ class Estimator:
         first = self.last_good < 0 and not self.stats
         reason = "first frame" if first else ("too few tracks" if est is None else "too few PnP inliers")
         T_init = T_pred if b.lost_pose == "constant_velocity" or first else self.T_w_last
-        new = self.frontend.detect(view, Tracks.empty(self.frontend.with_desc))
-        timer.lap("detect")
+        _, new = self._detect_stereo(view, Tracks.empty(self.frontend.with_desc), None, timer)
         if len(new) < b.keyframe_min_tracks:
             self._lost(index, t_s, T_pred, f"{reason}; only {len(new)} stereo points to re-initialise", timer,
                        n_tracked, 0 if est is None else est.n_inliers)
@@ -350,20 +370,50 @@ class Estimator:
         return T_c0_w @ T
 
 
-def run_sequence(dataset, config: VOConfig, mode: str = "stereo", *, quiet: bool = True) -> VOResult:
-    """Run VO over every frame of ``dataset`` (a ``vo.dataset.StereoSequence``)."""
+def _load(dataset, index: int):
+    """(frame, None, ms) or (None, message, ms) when the pair cannot be read."""
+    t0 = time.perf_counter()
+    try:
+        frame, err = dataset.load(index), None
+    except InputError as e:
+        frame, err = None, str(e)
+    return frame, err, (time.perf_counter() - t0) * 1e3
+
+
+def run_sequence(
+    dataset, config: VOConfig, mode: str = "stereo", *, quiet: bool = True, prefetch: bool = True
+) -> VOResult:
+    """Run VO over every frame of ``dataset`` (a ``vo.dataset.StereoSequence``).
+
+    With ``prefetch`` the next stereo pair is read and decoded in a background thread while the
+    current one is processed (OpenCV releases the GIL while decoding PNGs); the "load" stage then
+    records the decoding time of that thread, and "total" only the time the estimator waited for it.
+    """
+    from concurrent.futures import ThreadPoolExecutor
+
     from vo.cliutil import progress
 
     est = Estimator(config, dataset.camera, mode)
     n = len(dataset)
-    for i in progress(range(n), total=n, desc=f"vo {mode}", quiet=quiet):
-        t0 = time.perf_counter()
-        try:
-            frame, err = dataset.load(i), None
-        except InputError as e:
-            frame, err = None, str(e)
-            log.warning("frame %d: %s (flagged lost)", i, e)
-        est.process(i, frame, err, (time.perf_counter() - t0) * 1e3, float(dataset.times_s[i]))
+    pool = ThreadPoolExecutor(max_workers=1) if prefetch and n > 1 else None
+    try:
+        pending = pool.submit(_load, dataset, 0) if pool else None
+        for i in progress(range(n), total=n, desc=f"vo {mode}", quiet=quiet):
+            t0 = time.perf_counter()
+            if pool:
+                frame, err, load_ms = pending.result()
+                if i + 1 < n:
+                    pending = pool.submit(_load, dataset, i + 1)
+                wait_ms = (time.perf_counter() - t0) * 1e3
+            else:
+                frame, err, load_ms = _load(dataset, i)
+                wait_ms = load_ms
+            if err is not None:
+                log.warning("frame %d: %s (flagged lost)", i, err)
+            est.process(i, frame, err, load_ms, float(dataset.times_s[i]), wait_ms=wait_ms)
+    finally:
+        if pool:
+            pool.shutdown(wait=True)
     stats = tuple(est.stats)
     times = np.asarray(dataset.times_s, dtype=float)
     return VOResult(est.trajectory(), times, stats, mode, config)

@@ -57,10 +57,6 @@ class FlowFrontend:
         return replace(tracks, u_right=u_right)
 
     def detect(self, cur: FlowView, tracks: Tracks) -> Tracks:
-        """New corners in empty cells that have a valid stereo match (ids -1)."""
+        """New corners in empty grid cells (ids -1, no right-image match yet)."""
         uv = detect_grid(cur.frame.left, tracks.uv, self.cfg.frontend)
-        u_right = match_stereo_lk(
-            cur.left, cur.right(self.cfg.frontend), uv, self.cam, self.cfg.frontend, self.cfg.stereo
-        )
-        ok = np.isfinite(u_right)
-        return Tracks(np.full(int(ok.sum()), -1, np.int64), uv[ok], u_right[ok])
+        return Tracks(np.full(len(uv), -1, np.int64), uv, np.full(len(uv), np.nan))

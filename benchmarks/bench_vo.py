@@ -1,0 +1,115 @@
+"""Speed (and accuracy) of ``vo run`` per mode, with per-stage medians.
+
+    .venv/bin/python benchmarks/bench_vo.py [--data ROOT] [--sequence SS] [--mode stereo descriptor]
+        [--size 1241x376] [--repeat 3] [--set KEY=VALUE ...]
+
+By default it runs on the real KITTI snippet (``$SYNTHVO_REFDATA/kitti-snippet``, 1226x370), resized
+to 1241x376 (the KITTI 00-02 size of the speed target) into a temporary copy with the calibration
+scaled to match. Frames per second are measured on wall time over the whole sequence, image loading
+(PNG decoding) included; each repeat is a fresh run; the best repeat is reported with its per-stage
+medians (ms). With ground truth present, the ATE (SE3 alignment, as evo_ape -a) and the end-point error
+are printed too.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import shutil
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+REPO = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(REPO))
+
+
+def resized_copy(root: Path, sequence: str, size: tuple[int, int], out: Path) -> Path:
+    """A copy of ``root``'s sequence with images resized to ``size`` (w, h) and P0/P1 scaled."""
+    import cv2
+
+    from vo.kitti_format import Calib, format_calib, read_calib
+
+    src = root / "sequences" / sequence
+    dst = out / "sequences" / sequence
+    calib = read_calib(src / "calib.txt")
+    first = cv2.imread(str(src / "image_0" / "000000.png"), cv2.IMREAD_GRAYSCALE)
+    sx, sy = size[0] / first.shape[1], size[1] / first.shape[0]
+    S = np.diag([sx, sy, 1.0])
+    for cam in ("image_0", "image_1"):
+        (dst / cam).mkdir(parents=True)
+        for p in sorted((src / cam).glob("*.png")):
+            img = cv2.imread(str(p), cv2.IMREAD_GRAYSCALE)
+            cv2.imwrite(str(dst / cam / p.name), cv2.resize(img, size, interpolation=cv2.INTER_LINEAR))
+    (dst / "calib.txt").write_text(format_calib(Calib(S @ calib.P0, S @ calib.P1)))
+    shutil.copy(src / "times.txt", dst / "times.txt")
+    if (root / "poses" / f"{sequence}.txt").is_file():
+        (out / "poses").mkdir()
+        shutil.copy(root / "poses" / f"{sequence}.txt", out / "poses" / f"{sequence}.txt")
+    return out
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    default_data = Path(os.environ.get("SYNTHVO_REFDATA", REPO.parent / "shared" / "data")) / "kitti-snippet"
+    ap.add_argument("--data", type=Path, default=default_data)
+    ap.add_argument("--sequence", default="00")
+    ap.add_argument("--mode", nargs="+", default=["stereo"], choices=["stereo", "descriptor"])
+    ap.add_argument("--size", default="1241x376", help="WxH to resize to, or 'native'")
+    ap.add_argument("--repeat", type=int, default=3)
+    ap.add_argument("--no-prefetch", action="store_true", help="load images on the estimator's thread")
+    ap.add_argument("--set", dest="assignments", action="append", default=[], metavar="KEY=VALUE")
+    args = ap.parse_args()
+
+    import cv2
+
+    from vo.config import load_config
+    from vo.dataset import open_sequence
+    from vo.eval.io import read_kitti_poses
+    from vo.eval.metrics import ate
+    from vo.pipeline import STAGES, run_sequence
+
+    cfg = load_config(None, args.assignments)
+    with tempfile.TemporaryDirectory(prefix="bench_vo_") as tmp:
+        root = args.data
+        if args.size != "native":
+            w, h = (int(v) for v in args.size.lower().split("x"))
+            root = resized_copy(args.data, args.sequence, (w, h), Path(tmp))
+        ds = open_sequence(root, args.sequence)
+        gt_path = root / "poses" / f"{args.sequence}.txt"
+        gt = read_kitti_poses(gt_path) if gt_path.is_file() else None
+        print(f"data {args.data} -> {ds.image_size[0]}x{ds.image_size[1]}, {len(ds)} frames, "
+              f"cv2 threads {cv2.getNumThreads()}, prefetch {not args.no_prefetch}")
+        for mode in args.mode:
+            run_sequence(ds, cfg, mode, prefetch=not args.no_prefetch)  # warm-up: imports, caches
+            best = None
+            for _ in range(args.repeat):
+                t0 = time.perf_counter()
+                res = run_sequence(ds, cfg, mode, prefetch=not args.no_prefetch)
+                wall = time.perf_counter() - t0
+                if best is None or wall < best[0]:
+                    best = (wall, res)
+            wall, res = best
+            tot = res.stats_dict()["totals"]
+            med = tot["ms_median"]
+            line = " ".join(f"{s}={med[s]:.2f}" for s in STAGES)
+            fps = len(ds) / wall
+            print(f"[{mode}] {fps:.1f} frames/s (wall, best of {args.repeat}); keyframes {tot['keyframes']}, "
+                  f"lost {tot['lost_frames']}, tracked {tot['tracked_mean']:.0f}")
+            print(f"[{mode}] median ms per stage: {line}")
+            kf = [f for f in res.frames if f.keyframe]
+            if kf:
+                kf_line = " ".join(f"{s}={np.median([f.ms.get(s, 0.0) for f in kf]):.2f}" for s in STAGES)
+                print(f"[{mode}] keyframes only:      {kf_line}")
+            if gt is not None:
+                end = float(np.linalg.norm(res.T_c0_ci[-1, :3, 3] - gt[-1, :3, 3]))
+                rmse = ate(gt, res.T_c0_ci, align="se3").rmse
+                print(f"[{mode}] ATE (SE3) {rmse:.4f} m, end-point error {end:.3f} m")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
