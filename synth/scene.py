@@ -172,7 +172,9 @@ WORLD_DEFAULTS: dict[str, dict[str, Any]] = {
         "car_gap_m": [1.5, 12.0],
         "pole_spacing_m": 30.0,
         "ground_margin_m": 80.0,
+        "facade_styles": ["brick", "panel", "stucco"],
         "texture_contrast": 1.0,
+        "texture_files": {},
     },
     "indoor": {
         "type": "indoor",
@@ -183,6 +185,7 @@ WORLD_DEFAULTS: dict[str, dict[str, Any]] = {
         "n_posters": 12,
         "furniture_clearance_m": 0.6,
         "texture_contrast": 1.0,
+        "texture_files": {},
     },
 }
 
@@ -241,6 +244,11 @@ def _load_with_bases(path: Path, chain: tuple[Path, ...] = ()) -> dict[str, Any]
     if resolved_path in chain:
         raise InputError(f"{path}: base: circular reference")
     doc = _read_yaml(path, "", str(path))
+    files = doc.get("world", {}).get("texture_files") if isinstance(doc.get("world"), dict) else None
+    if isinstance(files, dict):  # image paths are relative to the scene file that names them
+        for name, value in files.items():
+            if isinstance(value, str) and value and not Path(value).expanduser().is_absolute():
+                files[name] = str(path.parent / value)
     base = doc.pop("base", None)
     if base is None:
         return doc
@@ -494,12 +502,60 @@ def _check_world(c: _Checker) -> dict[str, Any]:
         out["car_gap_m"] = c.range_pair("world.car_gap_m")
         out["pole_spacing_m"] = c.num("world.pole_spacing_m", lo=1.0)
         out["ground_margin_m"] = c.num("world.ground_margin_m", lo=0.0)
+        styles = c.get("world.facade_styles")
+        if (
+            not isinstance(styles, list)
+            or not styles
+            or len(set(map(str, styles))) != len(styles)
+            or not set(map(str, styles)) <= set(FACADE_STYLES)
+        ):
+            raise c.fail(
+                "world.facade_styles",
+                f"expected a non-empty list of distinct styles from {FACADE_STYLES}, got {styles!r}",
+            )
+        out["facade_styles"] = [str(x) for x in styles]
     else:
         out = {"type": "indoor", "room_size_m": c.vec("world.room_size_m", 3, lo=1.0, hi=200.0)}
         for key in ("n_tables", "n_shelves", "n_boxes", "n_posters"):
             out[key] = c.integer(f"world.{key}", lo=0, hi=200)
         out["furniture_clearance_m"] = c.num("world.furniture_clearance_m", lo=0.0)
     out["texture_contrast"] = c.num("world.texture_contrast", lo=0.0, lo_open=True, hi=2.0)
+    out["texture_files"] = _check_texture_files(c, kind, out)
+    return out
+
+
+FACADE_STYLES = ("brick", "panel", "stucco")
+
+
+def world_materials(world: Mapping[str, Any]) -> tuple[str, ...]:
+    """Names of the materials (one render mesh each) of a validated ``world`` section."""
+    if world["type"] == "urban":
+        facades = tuple(f"facade_{s}" for s in world["facade_styles"])
+        return ("road", "sidewalk", "ground", *facades, "cars", "props")
+    return ("walls", "floor", "ceiling", "furniture", "boxes")
+
+
+def _check_texture_files(c: _Checker, kind: str, world: Mapping[str, Any]) -> dict[str, str]:
+    """``world.texture_files``: material name -> gray image file replacing the procedural texture."""
+    files = c.get("world.texture_files")
+    if not isinstance(files, Mapping):
+        raise c.fail("world.texture_files", f"expected a mapping of material: image file, got {files!r}")
+    known = world_materials(world)
+    out: dict[str, str] = {}
+    for name, value in files.items():
+        key = f"world.texture_files.{name}"
+        if name not in known:
+            raise c.fail(key, f"unknown material (known: {', '.join(known)})")
+        if not isinstance(value, str) or not value:
+            raise c.fail(key, f"expected an image file name, got {value!r}")
+        path = Path(value).expanduser().resolve()
+        if not path.is_file():
+            raise c.fail(key, f"file not found: {path}")
+        import cv2
+
+        if cv2.imread(str(path), cv2.IMREAD_GRAYSCALE) is None:
+            raise c.fail(key, f"not a readable image: {path}")
+        out[str(name)] = str(path)
     return out
 
 

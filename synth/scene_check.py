@@ -7,7 +7,9 @@ world's collision mesh (Embree through trimesh):
 - inside geometry: from each camera and LIDAR origin, rays in 18 directions; every surface of the
   world faces the free space (``synth.world``: closed boxes face out, room walls face in, the ground
   faces up), so a point that sees the back of any surface first is inside a solid (or under the
-  ground, or outside the room). A camera closer than ``rig.znear_m`` to a surface is also rejected;
+  ground, or outside the room); six rays tilted by about 1 degree must agree, so that a ray grazing
+  a box corner (which can slip between two faces) is not mistaken for one from inside. A camera
+  closer than ``rig.znear_m`` to a surface is also rejected;
 - through a wall: the segment each camera, the LIDAR (and, for a vehicle, two points of its body
   at 0.4 m and 1.0 m above the road) travels between consecutive samples, and the stereo baseline
   at every sample, must not cross a surface.
@@ -47,6 +49,36 @@ def _first_hits(mesh, origins: np.ndarray, dirs: np.ndarray) -> tuple[np.ndarray
         dist[idx_ray] = np.einsum("ij,ij->i", locs - origins[idx_ray], dirs[idx_ray])
         face[idx_ray] = idx_tri
     return dist, face
+
+
+def _perturbed(dirs: np.ndarray, angle_rad: float = 0.02) -> np.ndarray:
+    """(k, 6, 3): each direction tilted by ``angle_rad`` towards six directions around it."""
+    helper = np.where(np.abs(dirs[:, 2:3]) < 0.9, [[0.0, 0.0, 1.0]], [[1.0, 0.0, 0.0]])
+    e1 = np.cross(dirs, helper)
+    e1 /= np.linalg.norm(e1, axis=1, keepdims=True)
+    e2 = np.cross(dirs, e1)
+    phis = np.arange(6) * (np.pi / 3.0)
+    offs = np.cos(phis)[None, :, None] * e1[:, None] + np.sin(phis)[None, :, None] * e2[:, None]
+    out = dirs[:, None] + np.tan(angle_rad) * offs
+    return out / np.linalg.norm(out, axis=2, keepdims=True)
+
+
+def _confirmed_back_hits(mesh, normals, origins, dirs, point_index, n_points: int) -> np.ndarray:
+    """(n_points,) bool: points that see the back of a surface along a ray and along most of six rays
+    tilted 1 degree around it. A ray that merely grazes an edge or a corner can slip between two
+    faces and report the far side of a box; its tilted neighbours do not."""
+    inside = np.zeros(n_points, bool)
+    if len(origins) == 0:
+        return inside
+    tilted = _perturbed(dirs)
+    k = tilted.shape[1]
+    dist, face = _first_hits(mesh, np.repeat(origins, k, axis=0), tilted.reshape(-1, 3))
+    hit = face >= 0
+    back = np.zeros(len(face), bool)
+    back[hit] = np.einsum("ij,ij->i", normals[face[hit]], tilted.reshape(-1, 3)[hit]) > 0
+    confirmed = back.reshape(-1, k).sum(axis=1) >= 4
+    inside[point_index[confirmed]] = True
+    return inside
 
 
 def sample_times_s(scene) -> np.ndarray:
@@ -105,8 +137,7 @@ def validate_scene_geometry(scene, world, trajectory) -> None:
         hit = face >= 0
         back = np.zeros(len(face), bool)
         back[hit] = np.einsum("ij,ij->i", normals[face[hit]], dirs[hit]) > 0
-        n_back = back.reshape(n, m).sum(axis=1)
-        inside = n_back >= 1
+        inside = _confirmed_back_hits(mesh, normals, origins[back], dirs[back], np.flatnonzero(back) // m, n)
         if inside.any():
             i = int(np.argmax(inside))
             raise fail(f"{name} is inside geometry", i, p[i])

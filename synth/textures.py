@@ -150,6 +150,8 @@ def facade(
 
     ``style`` "brick": running-bond bricks, framed windows with mullions, sills, floor cornices.
     ``style`` "panel": concrete panels with joints, wide windows with blinds, some blank bays.
+    ``style`` "stucco": plaster with grooves, tall windows with surrounds, slatted shutters (some
+    closed) and railings.
     """
     h, w = 1024, 2048
     ppm = h / 12.0
@@ -173,6 +175,11 @@ def facade(
         img = 0.62 + shade[pr, pc] + 0.04 * fractal_noise(rng, h, w, 12, 5)
         joint = ((yy % panel) < 2.0) | ((xx % panel) < 2.0)
         img = np.where(joint, 0.38, img).astype(np.float32)
+    elif style == "stucco":
+        img = 0.7 + 0.05 * fractal_noise(rng, h, w, 6, 6, 0.6) + 0.03 * speckle(rng, h, w, 0.03, 1.0)
+        for y in range(0, h, int(h / 4)):  # rusticated base courses: horizontal grooves
+            for k in range(1, 4):
+                _rect(img, y + h / 4 - k * 0.3 * ppm, 0, y + h / 4 - k * 0.3 * ppm + 2, w, 0.45)
     else:
         raise ValueError(f"unknown facade style {style!r}")
     img *= _grime(rng, h, w)
@@ -180,12 +187,13 @@ def facade(
     floor_h = h / 4.0
     for f in range(4):
         top_of_floor = h - (f + 1) * floor_h  # image rows grow downward; floor 0 at the bottom
-        _rect(img, top_of_floor, 0, top_of_floor + 0.22 * ppm, w, 0.78 if style == "brick" else 0.45)
+        cornice = {"brick": 0.78, "panel": 0.45, "stucco": 0.88}[style]
+        _rect(img, top_of_floor, 0, top_of_floor + 0.22 * ppm, w, cornice)
         for c in range(8):
             if style == "panel" and rng.uniform() < 0.15:
                 continue  # a blank bay breaks the regular grid
-            ww = (1.2 if style == "brick" else 2.0) * ppm * rng.uniform(0.95, 1.05)
-            wh = (1.5 if style == "brick" else 1.6) * ppm
+            ww = {"brick": 1.2, "panel": 2.0, "stucco": 1.0}[style] * ppm * rng.uniform(0.95, 1.05)
+            wh = {"brick": 1.5, "panel": 1.6, "stucco": 1.8}[style] * ppm
             x0 = c * bay + 0.5 * (bay - ww)
             y1 = h - f * floor_h - 0.9 * ppm
             y0 = y1 - wh
@@ -199,7 +207,32 @@ def facade(
             if rng.uniform() < 0.12:  # a lit room
                 _rect(img, y0, x0, y1, x0 + ww, rng.uniform(0.75, 0.9))
             fw = 0.07 * ppm
-            frame_v = 0.88 if style == "brick" else 0.25
+            frame_v = {"brick": 0.88, "panel": 0.25, "stucco": 0.92}[style]
+            if style == "stucco":
+                _frame(img, y0 - 0.12 * ppm, x0 - 0.12 * ppm, y1, x0 + ww + 0.12 * ppm, 0.1 * ppm, 0.86)
+                sw = 0.5 * ww
+                closed = rng.uniform() < 0.25
+                shade = rng.choice([0.22, 0.35, 0.8])
+                rows = int(wh) + 2
+                slats = shade + 0.1 * (((yy[:rows, :1] // 6) % 2) - 0.5)
+                for xs in (
+                    (x0 - sw - 0.14 * ppm, x0 - 0.14 * ppm),
+                    (x0 + ww + 0.14 * ppm, x0 + ww + sw + 0.14 * ppm),
+                ):
+                    if closed:
+                        break
+                    _rect(img, y0, xs[0], y1, xs[1], np.broadcast_to(slats, (rows, int(sw) + 2)))
+                    _frame(img, y0, xs[0], y1, xs[1], 3, shade * 0.6)
+                if closed:  # shutters closed over the window
+                    _rect(img, y0, x0, y1, x0 + ww, np.broadcast_to(slats, (rows, int(ww) + 2)))
+                    _rect(img, y0, x0 + 0.5 * ww - 1.5, y1, x0 + 0.5 * ww + 1.5, shade * 0.5)
+                if rng.uniform() < 0.3:  # a railing across the lower part
+                    ry0 = y1 - 0.45 * ppm
+                    _rect(img, ry0, x0 - 0.1 * ppm, ry0 + 5, x0 + ww + 0.1 * ppm, 0.12)
+                    for xb in np.arange(x0, x0 + ww, 0.11 * ppm):
+                        _rect(img, ry0, xb, y1, xb + 3, 0.12)
+                if closed:
+                    continue
             _frame(img, y0, x0, y1, x0 + ww, fw, frame_v)
             _rect(img, y0, x0 + 0.5 * ww - fw / 2, y1, x0 + 0.5 * ww + fw / 2, frame_v)
             _rect(img, y0 + 0.3 * wh, x0, y0 + 0.3 * wh + fw, x0 + ww, frame_v)

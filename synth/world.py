@@ -208,6 +208,20 @@ def _outline_points(corners_xy: np.ndarray, step_m: float = 0.5) -> np.ndarray:
     return np.concatenate(pts)
 
 
+def _material_image(world: dict, name: str, make) -> np.ndarray:
+    """The texture of material ``name``: the scene's ``world.texture_files`` image when it names
+    one (gray, scaled to [0, 1], contrast applied), else the procedural ``make()``."""
+    path = world.get("texture_files", {}).get(name)
+    if path is None:
+        return make()
+    import cv2
+
+    u8 = cv2.imread(path, cv2.IMREAD_GRAYSCALE)
+    if u8 is None:
+        raise InputError(f"world.texture_files.{name}: not a readable image: {path}")
+    return tex.finish(u8.astype(np.float32) / 255.0, world["texture_contrast"], blur_px=0.0)
+
+
 # --------------------------------------------------------------------------------------------------
 # Urban street
 
@@ -230,20 +244,21 @@ def build_urban(scene, trajectory) -> World:
     contrast = w["texture_contrast"]
     r = _texture_rngs(scene.seed, 8)
     W, S, curb = w["road_width_m"], w["sidewalk_width_m"], w["curb_height_m"]
-    road_img, (road_u_m, _) = tex.road(r[0], W, contrast)
-    side_img, (side_m, _) = tex.sidewalk(r[1], contrast)
-    ground_img, (ground_m, _) = tex.ground(r[2], contrast)
-    fac_a, (fac_u_m, fac_v_m) = tex.facade(r[3], "brick", contrast)
-    fac_b, _ = tex.facade(r[4], "panel", contrast)
+    img = lambda name, make: _material_image(w, name, make)  # noqa: E731
+    road_u_m, side_m, ground_m, fac_u_m, fac_v_m = 27.0, 6.0, 16.0, 24.0, 12.0  # metres per texture tile
     parts = {
-        "road": _Part("road", 0.15, road_img),
-        "sidewalk": _Part("sidewalk", 0.35, side_img),
-        "ground": _Part("ground", 0.25, ground_img),
-        "facade_brick": _Part("facade_brick", 0.45, fac_a),
-        "facade_panel": _Part("facade_panel", 0.55, fac_b),
-        "cars": _Part("cars", 0.7, tex.car_atlas(r[5], contrast)),
-        "props": _Part("props", 0.6, tex.props_atlas(r[6], contrast)),
+        "road": _Part("road", 0.15, img("road", lambda: tex.road(r[0], W, contrast)[0])),
+        "sidewalk": _Part("sidewalk", 0.35, img("sidewalk", lambda: tex.sidewalk(r[1], contrast)[0])),
+        "ground": _Part("ground", 0.25, img("ground", lambda: tex.ground(r[2], contrast)[0])),
     }
+    facade_rng = {"brick": r[3], "panel": r[4], "stucco": r[7]}
+    facade_reflectance = {"brick": 0.45, "panel": 0.55, "stucco": 0.5}
+    for style in w["facade_styles"]:
+        name = f"facade_{style}"
+        make = lambda st=style: tex.facade(facade_rng[st], st, contrast)[0]  # noqa: E731
+        parts[name] = _Part(name, facade_reflectance[style], img(name, make))
+    parts["cars"] = _Part("cars", 0.7, img("cars", lambda: tex.car_atlas(r[5], contrast)))
+    parts["props"] = _Part("props", 0.6, img("props", lambda: tex.props_atlas(r[6], contrast)))
     path = trajectory.path
     ext = 60.0
     L = path.length_m
@@ -341,7 +356,8 @@ def build_urban(scene, trajectory) -> World:
             fp = _footprint(center, yaw, width, depth)
             if clear_of_path(fp, 0.5 * W + S + 0.2) and occ.free(fp):
                 occ.add(fp)
-                part = parts["facade_brick" if rng.uniform() < 0.5 else "facade_panel"]
+                styles = w["facade_styles"]
+                part = parts[f"facade_{styles[int(rng.integers(0, len(styles)))]}"]
                 u_off, v_off = rng.uniform(0, 1), rng.uniform(0, 1)
                 _box(
                     part,
@@ -466,17 +482,20 @@ def build_indoor(scene, trajectory) -> World:
     r = _texture_rngs(scene.seed, 6)
     X, Y, Z = w["room_size_m"]
     perimeter = 2 * (X + Y)
-    wall_img, _ = tex.room_walls(r[0], perimeter, Z, w["n_posters"], contrast)
-    floor_img, (floor_m, _) = tex.wood_floor(r[1], contrast)
-    ceil_img, (ceil_m, _) = tex.ceiling(r[2], contrast)
-    wood_img, (wood_m, _) = tex.furniture_wood(r[3], contrast)
-    card_img, (card_m, _) = tex.cardboard(r[4], contrast)
+    img = lambda name, make: _material_image(w, name, make)  # noqa: E731
+    floor_m, ceil_m, wood_m, card_m = 4.0, 4.8, 2.0, 1.2  # metres per texture tile
     parts = {
-        "walls": _Part("walls", 0.6, wall_img),
-        "floor": _Part("floor", 0.35, floor_img),
-        "ceiling": _Part("ceiling", 0.7, ceil_img),
-        "furniture": _Part("furniture", 0.45, wood_img),
-        "boxes": _Part("boxes", 0.5, card_img),
+        "walls": _Part(
+            "walls",
+            0.6,
+            img("walls", lambda: tex.room_walls(r[0], perimeter, Z, w["n_posters"], contrast)[0]),
+        ),
+        "floor": _Part("floor", 0.35, img("floor", lambda: tex.wood_floor(r[1], contrast)[0])),
+        "ceiling": _Part("ceiling", 0.7, img("ceiling", lambda: tex.ceiling(r[2], contrast)[0])),
+        "furniture": _Part(
+            "furniture", 0.45, img("furniture", lambda: tex.furniture_wood(r[3], contrast)[0])
+        ),
+        "boxes": _Part("boxes", 0.5, img("boxes", lambda: tex.cardboard(r[4], contrast)[0])),
     }
     hx, hy = 0.5 * X, 0.5 * Y
     # Walls seen from inside, left to right (clockwise from above): u runs once around the room.

@@ -197,3 +197,56 @@ def test_frames_auto_covers_the_whole_trajectory():
 
 def test_lidar_disabled_gives_none():
     assert load_scene(KITTI, ["lidar.enabled=false"]).lidar is None
+
+
+def test_texture_files_replace_procedural_textures(tmp_path: Path):
+    import cv2
+
+    from synth.world import build_world
+
+    checker = ((np.indices((64, 64)).sum(axis=0) // 8) % 2 * 200 + 30).astype(np.uint8)
+    (tmp_path / "img").mkdir()
+    cv2.imwrite(str(tmp_path / "img" / "floor.png"), checker)
+    doc = {
+        "base": str(SCENES / "indoor_handheld.yaml"),
+        "frames": 5,
+        "world": {"texture_files": {"floor": "img/floor.png"}},
+    }  # relative to this scene file
+    s = load_scene(_write(tmp_path, doc))
+    assert s.world["texture_files"]["floor"] == str((tmp_path / "img" / "floor.png").resolve())
+    world = build_world(s)
+    floor = dict(zip(world.mesh_names, world.render_meshes, strict=True))["floor"]
+    assert np.array_equal(np.asarray(floor.visual.material.image)[:, :, 0], checker)
+    # the resolved scene.yaml holds the absolute path, so it loads from anywhere
+    out = tmp_path / "elsewhere" / "scene.yaml"
+    out.parent.mkdir()
+    out.write_text(dump_resolved(s))
+    assert load_scene(out).world == s.world
+
+
+@pytest.mark.parametrize(
+    "files, message",
+    [
+        ({"floor": "absent.png"}, r"world\.texture_files\.floor: file not found"),
+        ({"carpet": "absent.png"}, r"world\.texture_files\.carpet: unknown material"),
+        ({"floor": "not_an_image.png"}, r"world\.texture_files\.floor: not a readable image"),
+        ({"floor": 3}, r"world\.texture_files\.floor: expected an image file name"),
+    ],
+)
+def test_bad_texture_files(tmp_path: Path, files, message):
+    (tmp_path / "not_an_image.png").write_text("hello")
+    doc = {"base": str(SCENES / "indoor_handheld.yaml"), "world": {"texture_files": files}}
+    with pytest.raises(InputError, match=rf"s\.yaml: {message}"):
+        load_scene(_write(tmp_path, doc))
+
+
+def test_facade_styles_choose_the_facade_meshes(tmp_path: Path):
+    from synth.world import build_world
+
+    with pytest.raises(InputError, match=r"kitti_urban\.yaml: world\.facade_styles: expected"):
+        load_scene(KITTI, ["world.facade_styles=[brick, glass]"])
+    with pytest.raises(InputError, match=r"world\.facade_styles: expected"):
+        load_scene(KITTI, ["world.facade_styles=[]"])
+    doc = {"world": {"facade_styles": ["stucco"]}, "trajectory": {"waypoints_m": [[0, 0], [120, 0]]}}
+    world = build_world(load_scene(_write(tmp_path, doc)))
+    assert [n for n in world.mesh_names if n.startswith("facade")] == ["facade_stucco"]
