@@ -127,3 +127,15 @@ def test_config_defaults_yaml_and_overrides(tmp_path):
     path.write_text("frontend: [1, 2\n")
     with pytest.raises(InputError, match="not valid YAML"):
         load_config(path)
+
+
+def test_shipped_config_file_is_the_defaults_and_every_key_is_documented():
+    from pathlib import Path
+
+    repo = Path(__file__).resolve().parents[1]
+    assert load_config(repo / "configs" / "stereo_kitti.yaml") == VOConfig()
+    doc = (repo / "docs" / "vo_config.md").read_text()
+    for section, values in VOConfig().to_dict().items():
+        keys = values.keys() if isinstance(values, dict) else [section]
+        for key in keys:
+            assert f"`{key}`" in doc, f"{section}.{key} is not documented in docs/vo_config.md"

@@ -1,0 +1,46 @@
+# The VO defaults (vo/config.py), tuned on real KITTI stereo; every key is documented in docs/vo_config.md.
+# Use: vo run ROOT --mode stereo --config configs/stereo_kitti.yaml [--set KEY=VALUE ...] --out OUT
+frontend:
+  grid_cell_px: 30
+  corners_per_cell: 1
+  fast_threshold: 20
+  fast_min_threshold: 7
+  min_track_distance_px: 10.0
+  border_px: 10
+  pyramid_levels: 4
+  lk_window_px: 11
+  lk_max_iters: 10
+  lk_eps_px: 0.01
+  fb_max_px: 0.2
+stereo:
+  epipolar_max_dy_px: 1.0
+  min_disparity_px: 1.0
+  min_depth_m: 1.0
+  max_depth_m: 60.0
+  max_stereo_depth_m: 10.0
+descriptor:
+  orb_features: 1500
+  orb_levels: 8
+  orb_scale_factor: 1.2
+  ratio: 0.8
+  max_hamming: 64
+  search_radius_px: 40.0
+backend:
+  pnp_method: ap3p
+  pnp_ransac_reproj_px: 2.0
+  pnp_ransac_iters: 100
+  pnp_confidence: 0.999
+  min_inliers: 12
+  refine_huber_px: 1.0
+  refine_max_iters: 10
+  stereo_every_frame: true
+  keyframe_min_tracked_fraction: 0.5
+  keyframe_min_tracks: 80
+  keyframe_max_interval_frames: 5
+  window_keyframes: 7
+  ba_enabled: true
+  ba_huber_px: 1.0
+  ba_max_iters: 10
+  cull_min_observations: 1
+  lost_pose: constant_velocity
+seed: 0
