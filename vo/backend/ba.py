@@ -141,6 +141,42 @@ def huber_weight(s: np.ndarray, k: float) -> np.ndarray:
     return np.where(s <= k * k, 1.0, k / np.sqrt(np.maximum(s, k * k)))
 
 
+def residuals_soa(p_c: np.ndarray, meas: np.ndarray, stereo: np.ndarray, cam: StereoCamera):
+    """The error model on columns: points ``p_c`` (3, o) in their observing camera, ``meas`` (3, o).
+
+    Returns ``r`` (3, o) (row 2 is 0 where not ``stereo``) and ``valid`` (o,) bool (depth at least
+    MIN_DEPTH_M); columns of invalid observations are zero.
+    """
+    z = p_c[2]
+    valid = z >= MIN_DEPTH_M
+    iz = 1.0 / np.where(valid, z, 1.0)
+    u = cam.fx * p_c[0] * iz + cam.cx
+    r = np.empty((3, p_c.shape[1]))
+    r[0] = u - meas[0]
+    r[1] = cam.fy * p_c[1] * iz + cam.cy - meas[1]
+    r[2] = np.where(stereo, u - cam.fx * cam.baseline_m * iz - meas[2], 0.0)
+    r[:, ~valid] = 0.0
+    return r, valid
+
+
+def jacobian_terms(p_c: np.ndarray, valid: np.ndarray, stereo: np.ndarray, cam: StereoCamera):
+    """The non-zero entries of ``d r / d p_c``, per observation, for ``p_c`` (3, o).
+
+    The Jacobian's rows are ``(a, 0, c0)``, ``(0, d, c1)`` and ``(a s, 0, c2)`` with ``a = fx / z``,
+    ``d = fy / z``, ``c0 = -fx x / z^2``, ``c1 = -fy y / z^2``, ``c2 = -fx (x - b) / z^2 * s`` and
+    ``s`` = 1.0 for stereo, 0.0 for mono observations. Returns ``(a, d, c0, c1, c2, s)``, zero where
+    not ``valid``.
+    """
+    s = (stereo & valid).astype(float)
+    iz = np.where(valid, 1.0 / np.where(valid, p_c[2], 1.0), 0.0)
+    a = cam.fx * iz
+    d = cam.fy * iz
+    c0 = -a * p_c[0] * iz
+    c1 = -d * p_c[1] * iz
+    c2 = -a * (p_c[0] - cam.baseline_m) * iz * s
+    return a, d, c0, c1, c2, s
+
+
 def project_residuals(
     p_c: np.ndarray, meas: np.ndarray, stereo: np.ndarray, cam: StereoCamera, jacobian: bool
 ):
@@ -148,33 +184,18 @@ def project_residuals(
 
     Returns ``r`` (o, 3) (third column 0 where not ``stereo``), ``valid`` (o,) bool (depth at least
     MIN_DEPTH_M) and, with ``jacobian``, ``J_proj`` (o, 3, 3) = d r / d p_c, or None. Rows of invalid
-    observations are zero.
+    observations are zero. (Row-per-observation form of :func:`residuals_soa`.)
     """
-    z = p_c[:, 2]
-    valid = z >= MIN_DEPTH_M
-    iz = 1.0 / np.where(valid, z, 1.0)
-    x_iz = p_c[:, 0] * iz
-    y_iz = p_c[:, 1] * iz
-    fx, fy = cam.fx, cam.fy
-    fb_iz = fx * cam.baseline_m * iz
-    r = np.empty_like(p_c)
-    r[:, 0] = fx * x_iz + cam.cx - meas[:, 0]
-    r[:, 1] = fy * y_iz + cam.cy - meas[:, 1]
-    r[:, 2] = np.where(stereo, r[:, 0] + meas[:, 0] - fb_iz - meas[:, 2], 0.0)
-    r[~valid] = 0.0
+    p_c_T = np.ascontiguousarray(np.asarray(p_c, dtype=float).T)
+    r_T, valid = residuals_soa(p_c_T, np.asarray(meas, dtype=float).T, stereo, cam)
     if not jacobian:
-        return r, valid, None
-    J = np.zeros((len(z), 3, 3))
-    fx_iz = fx * iz
-    J[:, 0, 0] = fx_iz
-    J[:, 0, 2] = -fx_iz * x_iz
-    J[:, 1, 1] = fy * iz
-    J[:, 1, 2] = -fy * iz * y_iz
-    st = stereo & valid
-    J[:, 2, 0] = np.where(st, fx_iz, 0.0)
-    J[:, 2, 2] = np.where(st, -fx_iz * x_iz + fb_iz * iz, 0.0)
-    J[~valid] = 0.0
-    return r, valid, J
+        return r_T.T.copy(), valid, None
+    a, d, c0, c1, c2, s = jacobian_terms(p_c_T, valid, stereo, cam)
+    J = np.zeros((len(valid), 3, 3))
+    J[:, 0, 0], J[:, 0, 2] = a, c0
+    J[:, 1, 1], J[:, 1, 2] = d, c1
+    J[:, 2, 0], J[:, 2, 2] = a * s, c2
+    return r_T.T.copy(), valid, J
 
 
 def pose_jacobian(p_c: np.ndarray, J_proj: np.ndarray) -> np.ndarray:
@@ -308,240 +329,8 @@ def _check_positive(name: str, value: float) -> float:
 
 
 # ----------------------------------------------------------------------------------------------
-# Schur-complement Levenberg-Marquardt (default backend)
+# Drivers: two rounds (all observations; chi-square inliers), each solved by a backend
 # ----------------------------------------------------------------------------------------------
-
-
-class _WindowProblem:
-    """The fixed structure of one BA problem, observations sorted by keyframe.
-
-    Per-keyframe work (transforming points, Hessian blocks of the poses) runs on contiguous slices
-    as small matrix products; per-landmark sums are sparse (m x o) products; the pose-landmark
-    blocks W live in a dense (6 n_free) x (3 m) matrix, which with <= 10 free poses is small.
-    """
-
-    def __init__(self, n_kf, fixed, n_pt, obs_kf, obs_pt, meas, stereo, cam, huber_px):
-        import scipy.sparse as sp
-
-        order = np.argsort(obs_kf, kind="stable")
-        self.cam = cam
-        self.k = huber_px
-        self.obs_kf = obs_kf[order]
-        self.obs_pt = obs_pt[order]
-        self.meas = meas[order]
-        self.stereo = stereo[order]
-        self.order = order
-        self.n_kf = n_kf
-        self.n_pt = n_pt
-        n_obs = len(order)
-        bounds = np.searchsorted(self.obs_kf, np.arange(n_kf + 1))
-        self.slices = [slice(int(bounds[i]), int(bounds[i + 1])) for i in range(n_kf)]
-        self.free = np.flatnonzero(~fixed)
-        self.n_free = len(self.free)
-        free_of_kf = np.full(n_kf, -1, dtype=np.intp)
-        free_of_kf[self.free] = np.arange(self.n_free)
-        obs_free = free_of_kf[self.obs_kf]
-        self.of = np.flatnonzero(obs_free >= 0)  # observations from free keyframes
-        self.of_pose = obs_free[self.of]
-        self.of_pt = self.obs_pt[self.of]
-        self.S_pt = sp.csr_matrix((np.ones(n_obs), (self.obs_pt, np.arange(n_obs))), shape=(n_pt, n_obs))
-        pair = self.of_pose * n_pt + self.of_pt
-        self.duplicate_pairs = len(np.unique(pair)) != len(pair)
-
-    def transform(self, R_cw, t_cw, pts):
-        pts_o = pts[self.obs_pt]
-        p_c = np.empty_like(pts_o)
-        for k, sl in enumerate(self.slices):
-            if sl.stop > sl.start:
-                p_c[sl] = pts_o[sl] @ R_cw[k].T + t_cw[k]
-        return p_c
-
-    def cost(self, R_cw, t_cw, pts, use):
-        r, valid, _ = project_residuals(
-            self.transform(R_cw, t_cw, pts), self.meas, self.stereo, self.cam, False
-        )
-        return _observation_cost(r, valid, self.k, use)
-
-    def _scatter_W(self, blocks):
-        """Dense (6 n_free, 3 m) matrix of per-observation (6, 3) blocks at (pose, landmark)."""
-        W = np.zeros((self.n_free, 6, self.n_pt, 3))
-        if self.duplicate_pairs:
-            np.add.at(W, (self.of_pose, slice(None), self.of_pt, slice(None)), blocks)
-        else:
-            W[self.of_pose, :, self.of_pt, :] = blocks
-        return W.reshape(6 * self.n_free, 3 * self.n_pt)
-
-
-def _weighted_pose_rows(px, py, pz, a, d, c0, c1, c2, s, w, r):
-    """Rows ``sqrt(w) J [I, -[p_c]_x]`` (n, 3, 6) of the pose Jacobian and ``sqrt(w) r`` (n, 3).
-
-    ``J`` has the rows (a, 0, c0), (0, d, c1), s * (a, 0, c2); the rotation columns are the cross
-    products ``p_c x row``, written out.
-    """
-    sw = np.sqrt(w)
-    Jp = np.zeros((len(w), 3, 6))
-    a_w, c0_w = sw * a, sw * c0
-    Jp[:, 0, 0], Jp[:, 0, 2] = a_w, c0_w
-    Jp[:, 0, 3], Jp[:, 0, 4], Jp[:, 0, 5] = py * c0_w, pz * a_w - px * c0_w, -py * a_w
-    d_w, c1_w = sw * d, sw * c1
-    Jp[:, 1, 1], Jp[:, 1, 2] = d_w, c1_w
-    Jp[:, 1, 3], Jp[:, 1, 4], Jp[:, 1, 5] = py * c1_w - pz * d_w, -px * c1_w, px * d_w
-    a2_w, c2_w = a_w * s, sw * c2
-    Jp[:, 2, 0], Jp[:, 2, 2] = a2_w, c2_w
-    Jp[:, 2, 3], Jp[:, 2, 4], Jp[:, 2, 5] = py * c2_w, pz * a2_w - px * c2_w, -py * a2_w
-    return Jp, r * sw[:, None]
-
-
-def _jacobian_terms(p_c, valid, stereo, cam):
-    """Scalars of the projection Jacobian rows, per observation (see _weighted_pose_rows)."""
-    s = stereo.astype(float)
-    px, py, pz = p_c[:, 0], p_c[:, 1], np.where(valid, p_c[:, 2], 1.0)
-    iz = 1.0 / pz
-    a = cam.fx * iz
-    d = cam.fy * iz
-    c0 = -a * px * iz
-    c1 = -d * py * iz
-    c2 = -a * (px - cam.baseline_m) * iz * s  # 0 for mono rows
-    return px, py, pz, a, d, c0, c1, c2, s
-
-
-def _linearize(prob: _WindowProblem, R_cw, t_cw, pts, use):
-    """Normal-equation blocks of the IRLS-weighted problem at the current state.
-
-    Returns ``Hpp`` (n_free, 6, 6), ``gp`` (n_free, 6), ``Hll`` (m, 3, 3), ``gl`` (m, 3) and the
-    pose-landmark blocks ``B`` (o_free, 6, 3) of the observations from free keyframes.
-
-    Written out from the structure of the projection Jacobian ``J`` (rows (a, 0, c0), (0, d, c1),
-    (a, 0, c2)) rather than as generic batched products, which numpy runs slowly for 3x3 blocks:
-    with ``M = w J^T J`` and ``g_c = w J^T r`` in camera coordinates, ``Hll_o = R^T M R`` (one 9x9
-    GEMM per keyframe, ``vec(R^T M R) = vec(M) kron(R, R)``), ``gl_o = R^T g_c``,
-    ``B_o = G^T M R`` with ``G = [I, -[p_c]_x]``, and ``Hpp`` from the rows ``sqrt(w) J G``.
-    """
-    cam = prob.cam
-    p_c = prob.transform(R_cw, t_cw, pts)
-    r, valid, _ = project_residuals(p_c, prob.meas, prob.stereo, cam, False)
-    w = huber_weight(np.einsum("oi,oi->o", r, r), prob.k) * (use & valid)
-    px, py, pz, a, d, c0, c1, c2, s = _jacobian_terms(p_c, valid, prob.stereo, cam)
-    n = len(w)
-    M = np.zeros((n, 3, 3))
-    M[:, 0, 0] = w * a * a * (1.0 + s)
-    M[:, 0, 2] = M[:, 2, 0] = w * a * (c0 + c2)
-    M[:, 1, 1] = w * d * d
-    M[:, 1, 2] = M[:, 2, 1] = w * d * c1
-    M[:, 2, 2] = w * (c0 * c0 + c1 * c1 + c2 * c2)
-    gc = np.empty((n, 3))
-    gc[:, 0] = w * a * (r[:, 0] + r[:, 2])
-    gc[:, 1] = w * d * r[:, 1]
-    gc[:, 2] = w * (c0 * r[:, 0] + c1 * r[:, 1] + c2 * r[:, 2])
-    Jp, rw = _weighted_pose_rows(px, py, pz, a, d, c0, c1, c2, s, w, r)
-    Hl_o = np.empty((n, 9))
-    gl_o = np.empty((n, 3))
-    MR = np.empty((n, 3, 3))
-    Mf = M.reshape(n, 9)
-    for k, sl in enumerate(prob.slices):
-        if sl.stop > sl.start:
-            R = R_cw[k]
-            Hl_o[sl] = Mf[sl] @ np.kron(R, R)
-            gl_o[sl] = gc[sl] @ R
-            MR[sl] = (M[sl].reshape(-1, 3) @ R).reshape(-1, 3, 3)
-    Hll = (prob.S_pt @ Hl_o).reshape(-1, 3, 3)
-    gl = prob.S_pt @ gl_o
-    # A landmark without an active observation (none, all outliers or behind the camera) has a zero
-    # block and zero gradient: make the block the identity so that its step is exactly 0 rather
-    # than 0 * (1 / tiny determinant).
-    Hll[np.einsum("mii->m", Hll) <= 0.0] = np.eye(3)
-    nf = prob.n_free
-    Hpp = np.empty((nf, 6, 6))
-    gp = np.empty((nf, 6))
-    for i, k in enumerate(prob.free):
-        sl = prob.slices[k]
-        Jk = Jp[sl].reshape(-1, 6)
-        Hpp[i] = Jk.T @ Jk
-        gp[i] = Jk.T @ rw[sl].reshape(-1)
-        if not np.trace(Hpp[i]) > 0.0:
-            Hpp[i] = np.eye(6)  # a free keyframe without active observations stays where it is
-    of = prob.of
-    X = MR[of]
-    qx, qy, qz = px[of, None], py[of, None], pz[of, None]
-    B = np.empty((len(of), 6, 3))
-    B[:, :3] = X
-    # [p]_x X, column by column
-    B[:, 3] = qy * X[:, 2] - qz * X[:, 1]
-    B[:, 4] = qz * X[:, 0] - qx * X[:, 2]
-    B[:, 5] = qx * X[:, 1] - qy * X[:, 0]
-    return Hpp, gp, Hll, gl, B
-
-
-def _lm_window(prob: _WindowProblem, R_cw, t_cw, pts, use, max_iters, lam):
-    """Levenberg-Marquardt on the observations ``use`` (in the problem's order).
-
-    Returns the new state, the iterations done, the final damping and whether it converged.
-    """
-    nf, m = prob.n_free, prob.n_pt
-    iters = 0
-    nu = 2.0
-    cost = prob.cost(R_cw, t_cw, pts, use)
-    while iters < max_iters:
-        Hpp, gp, Hll, gl, B = _linearize(prob, R_cw, t_cw, pts, use)
-        if max(np.abs(gl).max(initial=0.0), np.abs(gp).max(initial=0.0)) < 1e-12:
-            return R_cw, t_cw, pts, iters, lam, True
-        Wm = prob._scatter_W(B) if nf else None
-        dpp = np.clip(np.einsum("nii->ni", Hpp), 1e-6, 1e32)
-        dll = np.clip(np.einsum("mii->mi", Hll), 1e-6, 1e32)
-        while iters < max_iters:
-            iters += 1
-            Hll_d = Hll.copy()
-            Hll_d[:, [0, 1, 2], [0, 1, 2]] += lam * dll
-            Hll_inv = _inv_sym3(Hll_d)
-            if nf:
-                # Schur complement on the free poses: S = Hpp - W Hll^-1 W^T, b = gp - W Hll^-1 gl.
-                Ym = prob._scatter_W(B @ Hll_inv[prob.of_pt])
-                S = -(Ym @ Wm.T)
-                Hd = Hpp.copy()
-                Hd[:, np.arange(6), np.arange(6)] += lam * dpp
-                for i in range(nf):
-                    S[6 * i : 6 * i + 6, 6 * i : 6 * i + 6] += Hd[i]
-                b = gp.reshape(-1) - Ym @ gl.reshape(-1)
-                try:
-                    dp = -np.linalg.solve(S, b)
-                except np.linalg.LinAlgError:
-                    dp = -np.linalg.lstsq(S, b, rcond=None)[0]
-                # back-substitution: dl_j = -Hll_j^-1 (gl_j + sum_k W_kj^T dp_k)
-                Wt_dp = (Wm.T @ dp).reshape(m, 3)
-                dp = dp.reshape(nf, 6)
-            else:
-                dp = np.zeros((0, 6))
-                Wt_dp = 0.0
-            dl = -(Hll_inv @ (gl + Wt_dp)[:, :, None])[:, :, 0]
-            if not (np.all(np.isfinite(dp)) and np.all(np.isfinite(dl))):
-                lam *= nu
-                nu *= 2.0
-                continue
-            R_new, t_new = R_cw.copy(), t_cw.copy()
-            if nf:
-                R_new[prob.free], t_new[prob.free] = _apply_pose_increment(
-                    R_cw[prob.free], t_cw[prob.free], dp
-                )
-            pts_new = pts + dl
-            cost_new = prob.cost(R_new, t_new, pts_new, use)
-            # decrease predicted by the damped quadratic model: 0.5 (-g.d + lam d^T D d)
-            pred = 0.5 * (
-                -(gp * dp).sum() - (gl * dl).sum() + lam * ((dpp * dp * dp).sum() + (dll * dl * dl).sum())
-            )
-            gain = (cost - cost_new) / pred if pred > 0 else -1.0
-            if gain > 0:
-                rel = (cost - cost_new) / max(cost, 1e-300)
-                R_cw, t_cw, pts, cost = R_new, t_new, pts_new, cost_new
-                lam *= max(1.0 / 3.0, 1.0 - (2.0 * gain - 1.0) ** 3)
-                nu = 2.0
-                if rel < FUNCTION_TOLERANCE:
-                    return R_cw, t_cw, pts, iters, lam, True
-                break
-            lam *= nu
-            nu *= 2.0
-            if lam > 1e16:
-                return R_cw, t_cw, pts, iters, lam, True
-    return R_cw, t_cw, pts, iters, lam, False
 
 
 def _split_iters(max_iters: int) -> tuple[int, int]:
@@ -559,16 +348,21 @@ def _split_iters(max_iters: int) -> tuple[int, int]:
 def _bundle_adjust_schur(
     R_cw, t_cw, pts, fixed, obs_kf, obs_pt, meas, stereo, cam, huber_px, sigma_px, max_iters
 ):
-    prob = _WindowProblem(len(R_cw), fixed, len(pts), obs_kf, obs_pt, meas, stereo, cam, huber_px)
-    r, valid, _ = project_residuals(prob.transform(R_cw, t_cw, pts), prob.meas, prob.stereo, cam, False)
-    use = valid
+    from vo.backend import ba_schur
+
+    prob = ba_schur.WindowProblem(len(R_cw), fixed, len(pts), obs_kf, obs_pt, meas, stereo, cam, huber_px)
+    _, use, _ = prob.residuals(R_cw, t_cw, pts)
     it1, _ = _split_iters(max_iters)
-    R_cw, t_cw, pts, n1, lam, converged = _lm_window(prob, R_cw, t_cw, pts, use, it1, INITIAL_DAMPING)
-    r, valid, _ = project_residuals(prob.transform(R_cw, t_cw, pts), prob.meas, prob.stereo, cam, False)
-    inl = chi2_inliers(r, valid, prob.stereo, sigma_px)
+    R_cw, t_cw, pts, n1, lam, converged = ba_schur.lm_window(
+        prob, R_cw, t_cw, pts, use, it1, INITIAL_DAMPING, FUNCTION_TOLERANCE
+    )
+    r, valid, _ = prob.residuals(R_cw, t_cw, pts)
+    inl = chi2_inliers(r.T, valid, prob.stereo, sigma_px)
     n2 = 0
     if max_iters - n1 > 0 and (np.any(use & ~inl) or not converged):
-        R_cw, t_cw, pts, n2, _, _ = _lm_window(prob, R_cw, t_cw, pts, inl, max_iters - n1, lam)
+        R_cw, t_cw, pts, n2, _, _ = ba_schur.lm_window(
+            prob, R_cw, t_cw, pts, inl, max_iters - n1, lam, FUNCTION_TOLERANCE
+        )
     return R_cw, t_cw, pts, n1 + n2
 
 
@@ -748,70 +542,24 @@ def refine_pose(
     meas = np.column_stack([uv, np.where(stereo, u_right, 0.0)])
     T_c_w = inv_T(T_w_c[None])[0]
     R, t = T_c_w[:3, :3].copy(), T_c_w[:3, 3].copy()
+    from vo.backend.ba_schur import lm_pose
+
     max_iters = int(max_iters)
     it1, _ = _split_iters(max_iters)
-    _, use, _ = _pose_residuals(R, t, points_w, meas, stereo, cam)
-    R, t, n1, lam, converged = _lm_pose(
-        R, t, points_w, meas, stereo, cam, huber_px, use, it1, INITIAL_DAMPING
-    )
-    r, valid, _ = _pose_residuals(R, t, points_w, meas, stereo, cam)
-    inl = chi2_inliers(r, valid, stereo, sigma_px)
+    pts_T = np.ascontiguousarray(points_w.T)
+    meas_T = np.ascontiguousarray(meas.T)
+    args = (pts_T, meas_T, stereo, cam, huber_px)
+
+    def inliers(R, t):
+        r, valid = residuals_soa(R @ pts_T + t[:, None], meas_T, stereo, cam)
+        return chi2_inliers(r.T, valid, stereo, sigma_px), valid
+
+    _, use = inliers(R, t)
+    R, t, n1, lam, converged = lm_pose(R, t, *args, use, it1, INITIAL_DAMPING, FUNCTION_TOLERANCE)
+    inl, _ = inliers(R, t)
     if max_iters - n1 > 0 and (np.any(use & ~inl) or not converged) and inl.sum() >= 3:
-        R, t, _, _, _ = _lm_pose(R, t, points_w, meas, stereo, cam, huber_px, inl, max_iters - n1, lam)
-        r, valid, _ = _pose_residuals(R, t, points_w, meas, stereo, cam)
-        inl = chi2_inliers(r, valid, stereo, sigma_px)
+        R, t, _, _, _ = lm_pose(R, t, *args, inl, max_iters - n1, lam, FUNCTION_TOLERANCE)
+        inl, _ = inliers(R, t)
     T_c_w = np.eye(4)
     T_c_w[:3, :3], T_c_w[:3, 3] = R, t
     return inv_T(T_c_w[None])[0], inl
-
-
-def _pose_residuals(R, t, pts, meas, stereo, cam):
-    p_c = pts @ R.T + t
-    r, valid, _ = project_residuals(p_c, meas, stereo, cam, False)
-    return r, valid, p_c
-
-
-def _lm_pose(R, t, pts, meas, stereo, cam, k, use, max_iters, lam):
-    """LM on one pose (6 parameters); returns R, t, iterations, damping, converged."""
-    iters = 0
-    nu = 2.0
-    r, valid, p_c = _pose_residuals(R, t, pts, meas, stereo, cam)
-    cost = _observation_cost(r, valid, k, use)
-    while iters < max_iters:
-        w = huber_weight(np.einsum("oi,oi->o", r, r), k) * (use & valid)
-        Jp, rw = _weighted_pose_rows(*_jacobian_terms(p_c, valid, stereo, cam), w, r)
-        Jf = Jp.reshape(-1, 6)
-        H = Jf.T @ Jf
-        g = Jf.T @ rw.reshape(-1)
-        if np.abs(g).max() < 1e-12:
-            return R, t, iters, lam, True
-        D = np.clip(np.diag(H), 1e-6, 1e32)
-        while iters < max_iters:
-            iters += 1
-            try:
-                d = -np.linalg.solve(H + np.diag(lam * D), g)
-            except np.linalg.LinAlgError:
-                d = np.full(6, np.nan)
-            if not np.all(np.isfinite(d)):
-                lam *= nu
-                nu *= 2.0
-                continue
-            R_new, t_new = _apply_pose_increment(R[None], t[None], d[None])
-            R_new, t_new = R_new[0], t_new[0]
-            r_new, valid_new, p_c_new = _pose_residuals(R_new, t_new, pts, meas, stereo, cam)
-            cost_new = _observation_cost(r_new, valid_new, k, use)
-            pred = 0.5 * (-(g @ d) + lam * (D * d * d).sum())
-            gain = (cost - cost_new) / pred if pred > 0 else -1.0
-            if gain > 0:
-                rel = (cost - cost_new) / max(cost, 1e-300)
-                R, t, cost, r, valid, p_c = R_new, t_new, cost_new, r_new, valid_new, p_c_new
-                lam *= max(1.0 / 3.0, 1.0 - (2.0 * gain - 1.0) ** 3)
-                nu = 2.0
-                if rel < FUNCTION_TOLERANCE:
-                    return R, t, iters, lam, True
-                break
-            lam *= nu
-            nu *= 2.0
-            if lam > 1e16:
-                return R, t, iters, lam, True
-    return R, t, iters, lam, False

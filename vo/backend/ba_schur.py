@@ -1,0 +1,337 @@
+"""The default BA backend: Levenberg-Marquardt with the landmarks eliminated (Schur complement).
+
+Everything per observation is held as columns (structure of arrays: ``(k, o)`` with one column per
+observation), so that each step of the linearisation is a handful of contiguous numpy vector
+operations or one small GEMM per keyframe, never a generic batched 3x3 product (which numpy runs an
+order of magnitude slower). Observations are sorted by keyframe once, so that a keyframe's
+observations are one contiguous slice.
+
+With the projection Jacobian rows ``(a, 0, c0)``, ``(0, d, c1)``, ``s (a, 0, c2)``
+(:func:`vo.backend.ba.jacobian_terms`), the IRLS weight ``w``, ``M = w J^T J`` (camera frame) and
+``G = [I, -[p_c]_x]`` (the left pose increment ``(rho, phi)`` of ``T_c_w``):
+
+* landmark block ``Hll_o = R^T M R``: ``vec(Hll_o) = kron(R, R)^T vec(M)``, one 9x9 GEMM per keyframe;
+* landmark gradient ``gl_o = R^T w J^T r``;
+* pose block: ``Hpp_k = sum_o (sqrt(w) J G)^T (sqrt(w) J G)``, three (6 x n_k) GEMMs per keyframe;
+* pose-landmark block ``B_o = G^T M R = [M R; [p_c]_x M R]``.
+
+The reduced system ``S = Hpp - W Hll^-1 W^T`` is dense ``(6 n_free)^2``; ``W`` (``6 n_free x 3 m``)
+is a dense buffer whose non-zero positions are fixed for the problem, so it is written in place.
+Damping: ``H + lambda diag(H)`` (diagonal clipped to [1e-6, 1e32], as Ceres), Nielsen's update.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from vo.backend import ba as model
+
+
+class WindowProblem:
+    """The fixed structure of one BA problem (observations sorted by keyframe)."""
+
+    def __init__(self, n_kf, fixed, n_pt, obs_kf, obs_pt, meas, stereo, cam, huber_px):
+        order = np.argsort(obs_kf, kind="stable")
+        self.order = order
+        self.cam = cam
+        self.k = huber_px
+        self.obs_kf = obs_kf[order]
+        self.obs_pt = obs_pt[order]
+        self.meas = np.ascontiguousarray(meas[order].T)  # (3, o)
+        self.stereo = stereo[order]
+        self.n_kf, self.n_pt = n_kf, n_pt
+        n_obs = len(order)
+        self.n_obs = n_obs
+        bounds = np.searchsorted(self.obs_kf, np.arange(n_kf + 1))
+        self.slices = [slice(int(bounds[i]), int(bounds[i + 1])) for i in range(n_kf)]
+        self.free = np.flatnonzero(~fixed)
+        nf = self.n_free = len(self.free)
+        free_of_kf = np.full(n_kf, -1, dtype=np.intp)
+        free_of_kf[self.free] = np.arange(nf)
+        fo = free_of_kf[self.obs_kf]
+        on_free = fo >= 0
+        m = n_pt
+        # per-landmark sums of 12 rows (9 of Hll, 3 of gl) in one bincount
+        self.sum_idx = (self.obs_pt[None, :] + m * np.arange(12)[:, None]).ravel()
+        # W buffer, layout (n_free, 6, 3, m) + one dummy slot for observations of fixed keyframes
+        size = nf * 18 * m
+        c = np.arange(6)[:, None, None]
+        dd = np.arange(3)[None, :, None]
+        idx = fo[None, None, :] * (18 * m) + c * (3 * m) + dd * m + self.obs_pt[None, None, :]
+        self.w_idx = np.where(on_free[None, None, :], idx, size).ravel()  # (6 * 3 * o,)
+        pair = fo[on_free] * m + self.obs_pt[on_free]
+        self.duplicate_pairs = len(np.unique(pair)) != len(pair)
+        self.w_size = size
+        self.W_buf = np.zeros(size + 1)
+        self.Y_buf = np.zeros(size + 1)
+
+    def transform(self, R_cw, t_cw, pts):
+        """Landmarks in their observing camera, (3, o)."""
+        pts_T = pts.T
+        p_c = np.empty((3, self.n_obs))
+        for k, sl in enumerate(self.slices):
+            if sl.stop > sl.start:
+                p_c[:, sl] = R_cw[k] @ pts_T[:, self.obs_pt[sl]] + t_cw[k][:, None]
+        return p_c
+
+    def residuals(self, R_cw, t_cw, pts):
+        p_c = self.transform(R_cw, t_cw, pts)
+        r, valid = model.residuals_soa(p_c, self.meas, self.stereo, self.cam)
+        return r, valid, p_c
+
+    def cost(self, R_cw, t_cw, pts, use):
+        """The robust cost on ``use`` and the ``(r, valid, p_c)`` it came from."""
+        state = self.residuals(R_cw, t_cw, pts)
+        return robust_cost(state[0], state[1], self.k, use), state
+
+    def scatter(self, buf, blocks):
+        """Write per-observation (6, 3) blocks, given as (6, 3, o), into a W-shaped buffer."""
+        if self.duplicate_pairs:
+            buf[:] = 0.0
+            np.add.at(buf, self.w_idx, blocks.ravel())
+        else:
+            buf[self.w_idx] = blocks.ravel()
+        return buf[: self.w_size].reshape(6 * self.n_free, 3 * self.n_pt)
+
+
+def robust_cost(r, valid, k, use):
+    """0.5 * sum of Huber(|r|^2) over the observations ``use``; ``r`` is (3, o)."""
+    s = (r * r).sum(axis=0)
+    rho = np.where(valid, model.huber_rho(s, k), model.huber_rho(model.BEHIND_PENALTY_PX**2, k))
+    return 0.5 * float(rho[use].sum())
+
+
+def pose_rows(p_c, terms, sw):
+    """``sqrt(w) J G`` as (6, 3, o): column c of the pose Jacobian, residual row i, observation o."""
+    a, d, c0, c1, c2, s = terms
+    px, py, pz = p_c
+    Jp = np.zeros((6, 3, p_c.shape[1]))
+    a_w, c0_w = sw * a, sw * c0
+    Jp[0, 0], Jp[2, 0] = a_w, c0_w
+    Jp[3, 0], Jp[4, 0], Jp[5, 0] = py * c0_w, pz * a_w - px * c0_w, -py * a_w
+    d_w, c1_w = sw * d, sw * c1
+    Jp[1, 1], Jp[2, 1] = d_w, c1_w
+    Jp[3, 1], Jp[4, 1], Jp[5, 1] = py * c1_w - pz * d_w, -px * c1_w, px * d_w
+    a2_w, c2_w = a_w * s, sw * c2
+    Jp[0, 2], Jp[2, 2] = a2_w, c2_w
+    Jp[3, 2], Jp[4, 2], Jp[5, 2] = py * c2_w, pz * a2_w - px * c2_w, -py * a2_w
+    return Jp
+
+
+def linearize(prob: WindowProblem, R_cw, t_cw, pts, use, state=None):
+    """Normal-equation blocks at the current state.
+
+    Returns ``Hpp`` (n_free, 6, 6), ``gp`` (n_free, 6), ``Hll`` (9, m) and ``gl`` (3, m) as columns,
+    and ``B`` (6, 3, o), the pose-landmark block of every observation (unused for fixed keyframes).
+    ``state``: the ``(r, valid, p_c)`` of ``prob.residuals`` at this state, when already known.
+    """
+    r, valid, p_c = prob.residuals(R_cw, t_cw, pts) if state is None else state
+    w = model.huber_weight((r * r).sum(axis=0), prob.k) * (use & valid)
+    terms = model.jacobian_terms(p_c, valid, prob.stereo, prob.cam)
+    a, d, c0, c1, c2, s = terms
+    n = len(w)
+    M = np.zeros((3, 3, n))
+    M[0, 0] = w * a * a * (1.0 + s)
+    M[0, 2] = M[2, 0] = w * a * (c0 + c2)
+    M[1, 1] = w * d * d
+    M[1, 2] = M[2, 1] = w * d * c1
+    M[2, 2] = w * (c0 * c0 + c1 * c1 + c2 * c2)
+    gc = np.empty((3, n))
+    gc[0] = w * a * (r[0] + r[2])
+    gc[1] = w * d * r[1]
+    gc[2] = w * (c0 * r[0] + c1 * r[1] + c2 * r[2])
+    sw = np.sqrt(w)
+    Jp = pose_rows(p_c, terms, sw)
+    rw = r * sw
+    sums = np.empty((12, n))  # rows 0..8: vec(R^T M R), rows 9..11: R^T gc
+    MR = np.empty((3, 3, n))
+    Mf = M.reshape(9, n)
+    # kron(R, R)^T for every keyframe: [(a, b), (i, j)] = R[i, a] R[j, b]
+    kronT = (
+        R_cw.transpose(0, 2, 1)[:, :, None, :, None] * R_cw.transpose(0, 2, 1)[:, None, :, None, :]
+    ).reshape(-1, 9, 9)
+    for k, sl in enumerate(prob.slices):
+        if sl.stop > sl.start:
+            R = R_cw[k]
+            sums[:9, sl] = kronT[k] @ Mf[:, sl]
+            sums[9:, sl] = R.T @ gc[:, sl]
+            MR[:, :, sl] = R.T @ M[:, :, sl]  # row i of M R, for each i: (M R)[i, j] = (R^T M[i])[j]
+    m = prob.n_pt
+    per_pt = np.bincount(prob.sum_idx, weights=sums.ravel(), minlength=12 * m).reshape(12, m)
+    Hll, gl = per_pt[:9], per_pt[9:]
+    # A landmark without an active observation (none, all outliers or behind the camera) has a zero
+    # block and gradient: make the block the identity so that its step is exactly 0.
+    empty = (Hll[0] + Hll[4] + Hll[8]) <= 0.0
+    if empty.any():
+        Hll[:, empty] = np.eye(3).reshape(9, 1)
+    nf = prob.n_free
+    Hpp = np.empty((nf, 6, 6))
+    gp = np.empty((nf, 6))
+    for i, k in enumerate(prob.free):
+        sl = prob.slices[k]
+        J0, J1, J2 = Jp[:, 0, sl], Jp[:, 1, sl], Jp[:, 2, sl]
+        Hpp[i] = J0 @ J0.T + J1 @ J1.T + J2 @ J2.T
+        gp[i] = J0 @ rw[0, sl] + J1 @ rw[1, sl] + J2 @ rw[2, sl]
+        if not np.trace(Hpp[i]) > 0.0:
+            Hpp[i] = np.eye(6)  # a free keyframe without active observations stays where it is
+    px, py, pz = p_c
+    B = np.empty((6, 3, n))
+    B[:3] = MR
+    # [p_c]_x (M R), column by column
+    B[3] = py * MR[2] - pz * MR[1]
+    B[4] = pz * MR[0] - px * MR[2]
+    B[5] = px * MR[1] - py * MR[0]
+    return Hpp, gp, Hll, gl, B
+
+
+def inv_sym3_soa(H):
+    """Inverses of symmetric 3x3 matrices given as columns (9, m) (row-major entries)."""
+    a, b, c, d, e, f = H[0], H[1], H[2], H[4], H[5], H[8]
+    c00 = d * f - e * e
+    c01 = c * e - b * f
+    c02 = b * e - c * d
+    c11 = a * f - c * c
+    c12 = b * c - a * e
+    c22 = a * d - b * b
+    inv_det = 1.0 / (a * c00 + b * c01 + c * c02)
+    out = np.empty_like(H)
+    out[0] = c00 * inv_det
+    out[1] = out[3] = c01 * inv_det
+    out[2] = out[6] = c02 * inv_det
+    out[4] = c11 * inv_det
+    out[5] = out[7] = c12 * inv_det
+    out[8] = c22 * inv_det
+    return out
+
+
+def lm_window(prob: WindowProblem, R_cw, t_cw, pts, use, max_iters, lam, function_tolerance):
+    """Levenberg-Marquardt on the observations ``use`` (in the problem's order).
+
+    Returns the new state, the iterations done, the final damping and whether it converged.
+    """
+    nf, m = prob.n_free, prob.n_pt
+    iters = 0
+    nu = 2.0
+    diag3 = [0, 4, 8]
+    cost, state = prob.cost(R_cw, t_cw, pts, use)
+    while iters < max_iters:
+        Hpp, gp, Hll, gl, B = linearize(prob, R_cw, t_cw, pts, use, state)
+        if max(np.abs(gl).max(initial=0.0), np.abs(gp).max(initial=0.0)) < 1e-12:
+            return R_cw, t_cw, pts, iters, lam, True
+        Wm = prob.scatter(prob.W_buf, B) if nf else None
+        dpp = np.clip(np.einsum("nii->ni", Hpp), 1e-6, 1e32)
+        dll = np.clip(Hll[diag3], 1e-6, 1e32)
+        pt = prob.obs_pt
+        while iters < max_iters:
+            iters += 1
+            Hd = Hll.copy()
+            Hd[diag3] += lam * dll
+            Hinv = inv_sym3_soa(Hd)
+            if nf:
+                # Y_o = B_o Hinv_j: (6, 3, o); then S = Hpp - W Hinv W^T, b = gp - W Hinv gl
+                Hi = Hinv[:, pt].reshape(3, 3, -1)
+                Y = B[:, 0:1] * Hi[0][None] + B[:, 1:2] * Hi[1][None] + B[:, 2:3] * Hi[2][None]
+                Ym = prob.scatter(prob.Y_buf, Y)
+                S = -(Ym @ Wm.T)
+                for i in range(nf):
+                    blk = S[6 * i : 6 * i + 6, 6 * i : 6 * i + 6]
+                    blk += Hpp[i]
+                    blk[np.arange(6), np.arange(6)] += lam * dpp[i]
+                b = gp.reshape(-1) - Ym @ gl.reshape(-1)
+                try:
+                    dp = -np.linalg.solve(S, b)
+                except np.linalg.LinAlgError:
+                    dp = -np.linalg.lstsq(S, b, rcond=None)[0]
+                v = gl + (Wm.T @ dp).reshape(3, m)
+                dp = dp.reshape(nf, 6)
+            else:
+                dp = np.zeros((0, 6))
+                v = gl
+            Hv = Hinv.reshape(3, 3, m)
+            dl = -(Hv[:, 0] * v[0] + Hv[:, 1] * v[1] + Hv[:, 2] * v[2])  # (3, m)
+            if not (np.all(np.isfinite(dp)) and np.all(np.isfinite(dl))):
+                lam *= nu
+                nu *= 2.0
+                continue
+            R_new, t_new = R_cw.copy(), t_cw.copy()
+            if nf:
+                R_new[prob.free], t_new[prob.free] = model._apply_pose_increment(
+                    R_cw[prob.free], t_cw[prob.free], dp
+                )
+            pts_new = pts + dl.T
+            cost_new, state_new = prob.cost(R_new, t_new, pts_new, use)
+            # decrease predicted by the damped quadratic model: 0.5 (-g.d + lam d^T D d)
+            pred = 0.5 * (
+                -(gp * dp).sum() - (gl * dl).sum() + lam * ((dpp * dp * dp).sum() + (dll * dl * dl).sum())
+            )
+            gain = (cost - cost_new) / pred if pred > 0 else -1.0
+            if gain > 0:
+                rel = (cost - cost_new) / max(cost, 1e-300)
+                R_cw, t_cw, pts, cost, state = R_new, t_new, pts_new, cost_new, state_new
+                lam *= max(1.0 / 3.0, 1.0 - (2.0 * gain - 1.0) ** 3)
+                nu = 2.0
+                if rel < function_tolerance:
+                    return R_cw, t_cw, pts, iters, lam, True
+                break
+            lam *= nu
+            nu *= 2.0
+            if lam > 1e16:
+                return R_cw, t_cw, pts, iters, lam, True
+    return R_cw, t_cw, pts, iters, lam, False
+
+
+def lm_pose(R, t, pts_T, meas_T, stereo, cam, k, use, max_iters, lam, function_tolerance):
+    """LM on one pose (6 parameters) against fixed landmarks ``pts_T`` (3, n), ``meas_T`` (3, n).
+
+    Returns R, t, iterations, damping, converged.
+    """
+    iters = 0
+    nu = 2.0
+
+    def residuals(R, t):
+        p_c = R @ pts_T + t[:, None]
+        r, valid = model.residuals_soa(p_c, meas_T, stereo, cam)
+        return r, valid, p_c
+
+    r, valid, p_c = residuals(R, t)
+    cost = robust_cost(r, valid, k, use)
+    while iters < max_iters:
+        w = model.huber_weight((r * r).sum(axis=0), k) * (use & valid)
+        sw = np.sqrt(w)
+        Jp = pose_rows(p_c, model.jacobian_terms(p_c, valid, stereo, cam), sw)
+        rw = r * sw
+        J0, J1, J2 = Jp[:, 0], Jp[:, 1], Jp[:, 2]
+        H = J0 @ J0.T + J1 @ J1.T + J2 @ J2.T
+        g = J0 @ rw[0] + J1 @ rw[1] + J2 @ rw[2]
+        if np.abs(g).max() < 1e-12:
+            return R, t, iters, lam, True
+        D = np.clip(np.diag(H), 1e-6, 1e32)
+        while iters < max_iters:
+            iters += 1
+            try:
+                d = -np.linalg.solve(H + np.diag(lam * D), g)
+            except np.linalg.LinAlgError:
+                d = np.full(6, np.nan)
+            if not np.all(np.isfinite(d)):
+                lam *= nu
+                nu *= 2.0
+                continue
+            R_new, t_new = model._apply_pose_increment(R[None], t[None], d[None])
+            R_new, t_new = R_new[0], t_new[0]
+            r_new, valid_new, p_c_new = residuals(R_new, t_new)
+            cost_new = robust_cost(r_new, valid_new, k, use)
+            pred = 0.5 * (-(g @ d) + lam * (D * d * d).sum())
+            gain = (cost - cost_new) / pred if pred > 0 else -1.0
+            if gain > 0:
+                rel = (cost - cost_new) / max(cost, 1e-300)
+                R, t, cost, r, valid, p_c = R_new, t_new, cost_new, r_new, valid_new, p_c_new
+                lam *= max(1.0 / 3.0, 1.0 - (2.0 * gain - 1.0) ** 3)
+                nu = 2.0
+                if rel < function_tolerance:
+                    return R, t, iters, lam, True
+                break
+            lam *= nu
+            nu *= 2.0
+            if lam > 1e16:
+                return R, t, iters, lam, True
+    return R, t, iters, lam, False
