@@ -266,3 +266,35 @@ def test_other_backends_reach_the_same_solution(backend):
     np.testing.assert_allclose(res.T_w_c[:, :3, 3], ref.T_w_c[:, :3, 3], atol=tol_m)
     assert abs(res.cost_final - ref.cost_final) < tol_cost * ref.cost_final
     np.testing.assert_array_equal(res.T_w_c[w.fixed], w.T_w_c_init[w.fixed])
+
+
+def test_duplicate_observations_and_single_mono_observation():
+    w = make_window(np.random.default_rng(13), n_kf=5, n_points=150, noise_px=0.0, outlier_frac=0.0)
+    # observation 0 repeated (same keyframe, same landmark), and a landmark seen once, left only
+    kf = np.append(w.obs_kf, [w.obs_kf[0], 4])
+    k4 = w.T_w_c_true[4]
+    p_new = (k4 @ np.array([1.0, 0.5, 12.0, 1.0]))[:3]
+    uv_new = w.cam.project(np.array([[1.0, 0.5, 12.0]]))[0, :2]
+    pts = np.vstack([w.points_w_init, p_new + [0.3, -0.2, 0.5]])
+    pt = np.append(w.obs_pt, [w.obs_pt[0], len(pts) - 1])
+    uv = np.vstack([w.obs_uv, w.obs_uv[0], uv_new])
+    ur = np.append(w.obs_u_right, [w.obs_u_right[0], np.nan])
+    res = bundle_adjust(w.T_w_c_init, w.fixed, pts, kf, pt, uv, ur, w.cam, max_iters=10)
+    assert np.all(np.isfinite(res.points_w))
+    t_err, r_err = pose_errors(res.T_w_c, w.T_w_c_true)
+    assert t_err.max() < 1e-4 and r_err.max() < 1e-5
+    # the single mono observation is fitted (its depth is free), so it is an inlier
+    assert res.inlier.all()
+    T_c_w = inv_T(res.T_w_c[4])
+    q = T_c_w[:3, :3] @ res.points_w[-1] + T_c_w[:3, 3]
+    np.testing.assert_allclose(w.cam.project(q[None])[0, :2], uv_new, atol=1e-3)
+
+
+def test_no_observations_returns_the_input():
+    T = np.tile(np.eye(4), (2, 1, 1))
+    cam = StereoCamera(fx=700.0, fy=700.0, cx=600.0, cy=180.0, baseline_m=0.5)
+    e = np.zeros(0, dtype=int)
+    res = bundle_adjust(T, np.array([True, False]), np.ones((3, 3)), e, e, np.zeros((0, 2)), np.zeros(0), cam)
+    np.testing.assert_array_equal(res.T_w_c, T)
+    np.testing.assert_array_equal(res.points_w, np.ones((3, 3)))
+    assert res.iterations == 0 and res.inlier.shape == (0,)

@@ -234,12 +234,16 @@ def stereo_residuals(
     return r, valid, pose_jacobian(p_c, J_proj), J_proj @ R_c_w
 
 
-def _observation_cost(r: np.ndarray, valid: np.ndarray, k: float, use: np.ndarray | None = None) -> float:
-    s = np.einsum("oi,oi->o", r, r)
+def robust_cost_sq(s: np.ndarray, valid: np.ndarray, k: float, use: np.ndarray | None = None) -> float:
+    """``0.5 * sum rho(s)`` over squared residual norms ``s`` (o,); invalid ones pay the penalty."""
     rho = np.where(valid, huber_rho(s, k), huber_rho(BEHIND_PENALTY_PX**2, k))
     if use is not None:
         rho = rho[use]
     return 0.5 * float(rho.sum())
+
+
+def _observation_cost(r: np.ndarray, valid: np.ndarray, k: float, use: np.ndarray | None = None) -> float:
+    return robust_cost_sq(np.einsum("oi,oi->o", r, r), valid, k, use)
 
 
 def chi2_inliers(r: np.ndarray, valid: np.ndarray, stereo: np.ndarray, sigma_px: float) -> np.ndarray:
@@ -267,28 +271,6 @@ def _apply_pose_increment(R: np.ndarray, t: np.ndarray, delta: np.ndarray):
     """``T_c_w <- Exp(delta) T_c_w`` with the decoupled increment ``(rho, phi)``; stacks (n, ...)."""
     dR = so3_exp_batch(delta[:, 3:])
     return dR @ R, np.einsum("nij,nj->ni", dR, t) + delta[:, :3]
-
-
-def _inv_sym3(A: np.ndarray) -> np.ndarray:
-    """Inverses of a stack (n, 3, 3) of symmetric positive-definite matrices (cofactor formula)."""
-    a, b, c = A[:, 0, 0], A[:, 0, 1], A[:, 0, 2]
-    d, e, f = A[:, 1, 1], A[:, 1, 2], A[:, 2, 2]
-    c00 = d * f - e * e
-    c01 = c * e - b * f
-    c02 = b * e - c * d
-    c11 = a * f - c * c
-    c12 = b * c - a * e
-    c22 = a * d - b * b
-    det = a * c00 + b * c01 + c * c02
-    inv_det = 1.0 / det
-    out = np.empty_like(A)
-    out[:, 0, 0] = c00 * inv_det
-    out[:, 0, 1] = out[:, 1, 0] = c01 * inv_det
-    out[:, 0, 2] = out[:, 2, 0] = c02 * inv_det
-    out[:, 1, 1] = c11 * inv_det
-    out[:, 1, 2] = out[:, 2, 1] = c12 * inv_det
-    out[:, 2, 2] = c22 * inv_det
-    return out
 
 
 # ----------------------------------------------------------------------------------------------

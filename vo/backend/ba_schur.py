@@ -96,9 +96,7 @@ class WindowProblem:
 
 def robust_cost(r, valid, k, use):
     """0.5 * sum of Huber(|r|^2) over the observations ``use``; ``r`` is (3, o)."""
-    s = (r * r).sum(axis=0)
-    rho = np.where(valid, model.huber_rho(s, k), model.huber_rho(model.BEHIND_PENALTY_PX**2, k))
-    return 0.5 * float(rho[use].sum())
+    return model.robust_cost_sq((r * r).sum(axis=0), valid, k, use)
 
 
 def pose_rows(p_c, terms, sw):
