@@ -148,12 +148,18 @@ def format_times(times_s: np.ndarray) -> str:
 
 
 def encode_depth(depth_m: np.ndarray) -> np.ndarray:
-    """Planar z-depth in metres -> uint16 ``round(m * 256)``; non-finite, <= 0 or too far -> 0."""
-    d = np.asarray(depth_m, dtype=np.float64)
-    valid = np.isfinite(d) & (d > 0) & (d * DEPTH_SCALE <= 65535.0)
-    out = np.zeros(d.shape, dtype=np.uint16)
-    out[valid] = np.rint(d[valid] * DEPTH_SCALE).astype(np.uint16)
-    return out
+    """Planar z-depth in metres -> uint16 ``round(m * 256)``; non-finite, <= 0 or too far -> 0.
+
+    float32 input (a renderer's depth buffer) is scaled in float32: multiplying by 256 is exact, so the
+    result is the same as in float64, at a third of the cost.
+    """
+    d = np.asarray(depth_m)
+    if d.dtype != np.float32:
+        d = d.astype(np.float64)
+    scaled = d * d.dtype.type(DEPTH_SCALE)
+    with np.errstate(invalid="ignore"):
+        valid = np.isfinite(scaled) & (scaled > 0) & (scaled <= 65535.0)
+    return np.where(valid, np.rint(scaled), 0).astype(np.uint16)
 
 
 def decode_depth(depth_u16: np.ndarray) -> np.ndarray:
