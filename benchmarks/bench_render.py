@@ -4,7 +4,8 @@
         [--repeats 3] [--workers 1] [--start-frame 0]
 
 Renders ``--frames`` frames of the scene at its full resolution (kitti_urban: 1241x376) and reports
- - bare: the pyrender render calls alone for the same frames (left and right camera, one call each),
+ - bare: pyrender's own render calls for the same frames (``OffscreenRenderer.render``, left and right
+   camera, colour and depth read back, one call each),
  - pipeline: ``synth.writer.render_sequence`` for the same frames: images + depth + LIDAR + effects +
    PNG/.bin encoding + atomic writes (+ poses and manifest), into a temporary folder,
 each as the median over ``--repeats`` runs, and the overhead ``pipeline / bare - 1`` (target: at most
@@ -27,18 +28,22 @@ REPO = Path(__file__).resolve().parents[1]
 
 
 def bare_render_s(scene, world, trajectory, frames: list[int]) -> float:
-    """Wall time of the pyrender calls alone: one left and one right render per frame."""
+    """Wall time of the bare pyrender calls: ``pyrender.OffscreenRenderer.render(scene, FLAT)`` (colour
+    and depth read back) for the left and the right camera of every frame, on the same scene nodes."""
     from synth.render import Renderer
-    from synth.rig import camera_poses
+    from synth.rig import T_world_camgl_from_camcv, camera_poses
 
     times_s = np.array(frames, dtype=float) / scene.rate_hz
     T_cam0, T_cam1 = camera_poses(scene.rig, trajectory.poses_at(times_s))
     with Renderer(world.render_meshes, scene.rig) as r:
-        r.render(T_cam0[0])  # warm-up (shader compilation, texture upload)
+        offscreen, pr_scene, node, flags = r._renderer, r.scene, r.camera_node, r._flags
+        pr_scene.set_pose(node, T_world_camgl_from_camcv(T_cam0[0]))
+        offscreen.render(pr_scene, flags=flags)  # warm-up (shader compilation, texture upload)
         t0 = time.perf_counter()
         for k in range(len(frames)):
-            r.render(T_cam0[k])
-            r.render(T_cam1[k])
+            for T in (T_cam0[k], T_cam1[k]):
+                pr_scene.set_pose(node, T_world_camgl_from_camcv(T))
+                offscreen.render(pr_scene, flags=flags)
         return time.perf_counter() - t0
 
 

@@ -36,15 +36,16 @@ def beam_directions(spec: LidarSpec) -> np.ndarray:
 def rotate_rows(vectors: np.ndarray, R: np.ndarray) -> np.ndarray:
     """``vectors @ R.T`` for (n, 3) rows, elementwise: a BLAS matmul of a tall (n, 3) by a 3x3 takes
     50 ms instead of 1 ms when BLAS threads compete with the renderer's for the cores."""
+    R = R.astype(vectors.dtype)
     return vectors[:, 0:1] * R[:, 0] + vectors[:, 1:2] * R[:, 1] + vectors[:, 2:3] * R[:, 2]
 
 
 class FirstHitCaster:
     """First-hit ray casting into a triangle mesh with Embree (embreex), built once.
 
-    Embree works in float32, so the vertices are shifted to the mesh's bounding-box centre first (at
-    1 km from the centre float32 resolves 0.06 mm). The hit triangle comes from Embree; the range is
-    then computed exactly in float64 by intersecting the ray with that triangle's plane.
+    Embree works in float32, so the vertices are shifted to the mesh's bounding-box centre first: at
+    1 km from the centre float32 resolves 0.06 mm, and the ranges Embree returns agree with an exact
+    float64 ray-plane intersection to 1e-6 relative, 0.3 mm at 300 m (tests/test_lidar.py).
     """
 
     def __init__(self, mesh):
@@ -57,27 +58,17 @@ class FirstHitCaster:
         self.scene = rtcore_scene.EmbreeScene()
         TriangleMesh(scene=self.scene, vertices=(vertices - self.center).astype(np.float32),
                      indices=faces.astype(np.int32))
-        tri = vertices[faces]
-        normals = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
-        norm = np.linalg.norm(normals, axis=1, keepdims=True)
-        self.plane_normals = normals / np.where(norm > 0, norm, 1.0)
-        self.plane_offsets = np.einsum("ij,ij->i", self.plane_normals, tri[:, 0])
 
     def cast(self, origin: np.ndarray, dirs: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Rays from one ``origin`` (3,) along unit ``dirs`` (n, 3): ray indices that hit (ascending),
-        ranges in metres (float64) and the face indices hit."""
-        origin = np.asarray(origin, dtype=np.float64)
-        o32 = np.broadcast_to((origin - self.center).astype(np.float32), dirs.shape)
-        prim = self.scene.run(np.ascontiguousarray(o32), np.ascontiguousarray(dirs, dtype=np.float32))
+        """Rays from one ``origin`` (3,) along unit ``dirs`` (n, 3) float32: ray indices that hit
+        (ascending), ranges in metres (float32) and the face indices hit."""
+        dirs = np.ascontiguousarray(dirs, dtype=np.float32)
+        origins = np.empty_like(dirs)
+        origins[:] = (np.asarray(origin, dtype=np.float64) - self.center).astype(np.float32)
+        res = self.scene.run(origins, dirs, output=1)
+        prim = res["primID"]
         idx_ray = np.flatnonzero(prim >= 0)
-        idx_tri = prim[idx_ray].astype(np.int64)
-        n = self.plane_normals[idx_tri]
-        d = dirs[idx_ray]
-        denom = np.einsum("ij,ij->i", n, d)
-        n_dot_o = n[:, 0] * origin[0] + n[:, 1] * origin[1] + n[:, 2] * origin[2]
-        ranges = (self.plane_offsets[idx_tri] - n_dot_o) / np.where(denom != 0, denom, 1e-300)
-        good = np.isfinite(ranges) & (ranges > 0)
-        return idx_ray[good], ranges[good], idx_tri[good]
+        return idx_ray, res["tfar"][idx_ray], prim[idx_ray].astype(np.int64)
 
 
 class LidarScanner:
@@ -90,7 +81,7 @@ class LidarScanner:
         if self.face_reflectance.shape[0] != n_faces:
             n_refl = self.face_reflectance.shape[0]
             raise ValueError(f"face_reflectance has {n_refl} values for {n_faces} faces")
-        self.dirs_lidar = beam_directions(spec)
+        self.dirs_lidar = beam_directions(spec).astype(np.float32)
         self.caster = FirstHitCaster(collision_mesh)
 
     def cast(self, T_world_lidar: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -104,8 +95,8 @@ class LidarScanner:
         spec = self.spec
         if spec.range_noise_std_m > 0:
             # one draw per ray of the full pattern, so a hit's noise does not depend on other rays
-            noise = rng.normal(0.0, spec.range_noise_std_m, size=self.dirs_lidar.shape[0])
-            ranges = ranges + noise[idx_ray]
+            noise = rng.standard_normal(self.dirs_lidar.shape[0], dtype=np.float32)
+            ranges = ranges + noise[idx_ray] * np.float32(spec.range_noise_std_m)
         keep = (ranges >= spec.min_range_m) & (ranges <= spec.max_range_m)
         idx_ray, ranges, idx_tri = idx_ray[keep], ranges[keep], idx_tri[keep]
         out = np.empty((idx_ray.shape[0], 4), dtype=np.float32)

@@ -44,14 +44,19 @@ from vo.kitti_format import encode_depth, format_calib, format_times, frame_name
 
 log = logging.getLogger(__name__)
 
-def png_params() -> list[int]:
-    """PNG encoder settings: zlib level 1 with run-length encoding, the fastest setting that still
-    compresses gray images ~3x and depth ~100x (deterministic, like every setting)."""
+def png_params(depth: bool) -> list[int]:
+    """PNG encoder settings (deterministic, like every setting), the fastest that still compress well
+    (kitti_urban at 1241x376): gray images with the SUB filter and run-length zlib level 1 (4.6 ms,
+    2.3x smaller than raw), depth with the UP filter and zlib level 1 (1.9 ms, 50x smaller)."""
     import cv2
 
-    return [cv2.IMWRITE_PNG_COMPRESSION, 1, cv2.IMWRITE_PNG_STRATEGY, cv2.IMWRITE_PNG_STRATEGY_RLE]
+    if depth:
+        return [cv2.IMWRITE_PNG_COMPRESSION, 1, cv2.IMWRITE_PNG_FILTER, cv2.IMWRITE_PNG_FILTER_UP]
+    return [cv2.IMWRITE_PNG_COMPRESSION, 1, cv2.IMWRITE_PNG_STRATEGY, cv2.IMWRITE_PNG_STRATEGY_RLE,
+            cv2.IMWRITE_PNG_FILTER, cv2.IMWRITE_PNG_FILTER_SUB]
 
 FRAME_DIRS = ("image_0", "image_1", "depth_0", "velodyne")
+LIDAR_PROCESS_MIN_FRAMES = 16
 MANIFEST = "manifest.json"
 
 
@@ -112,14 +117,25 @@ def build_world_and_trajectory(scene: Scene, *, validate: bool = True):
 class FrameRenderer:
     """Everything needed to render any frame of a scene: one persistent renderer, one LIDAR scanner."""
 
-    def __init__(self, scene: Scene, world, trajectory):
+    def __init__(self, scene: Scene, world, trajectory, *, lidar_process: bool = False):
         from synth.render import Renderer
 
         self.scene = scene
         self.trajectory = trajectory
         self.renderer = Renderer(world.render_meshes, scene.rig)
         self.scanner = None
-        if scene.lidar is not None:
+        self.lidar_pool = None
+        if scene.lidar is not None and lidar_process:
+            # Embree holds the GIL: a helper process casts (and writes) the scans on the other core
+            import multiprocessing as mp
+            from concurrent.futures import ProcessPoolExecutor
+
+            self.lidar_pool = ProcessPoolExecutor(
+                max_workers=1, mp_context=mp.get_context("spawn"), initializer=_lidar_init,
+                initargs=(np.asarray(world.collision_mesh.vertices), np.asarray(world.collision_mesh.faces),
+                          np.asarray(world.face_reflectance), scene.lidar),
+            )
+        elif scene.lidar is not None:
             from synth.lidar import LidarScanner
 
             self.scanner = LidarScanner(world.collision_mesh, world.face_reflectance, scene.lidar)
@@ -128,6 +144,9 @@ class FrameRenderer:
 
     def close(self) -> None:
         self.renderer.close()
+        if self.lidar_pool is not None:
+            self.lidar_pool.shutdown(wait=True)
+            self.lidar_pool = None
 
     def _render(self, T_world_cam: np.ndarray, depth: bool = True):
         t0 = time.perf_counter()
@@ -186,10 +205,27 @@ class FrameRenderer:
         self.timing.frames += 1
         return FrameData(index, left, right, views.depth_m, scan)
 
-    def finish_and_write(self, views: RenderedViews, seq_dir: Path) -> int:
+    def submit_scan(self, index: int, seq_dir: Path):
+        """Start casting and writing frame ``index``'s scan in the LIDAR process (None without one)."""
+        if self.lidar_pool is None:
+            return None
+        T_world_body = self.trajectory.pose_at(index / float(self.scene.rate_hz))
+        T_world_lidar = lidar_pose(self.scene.lidar, T_world_body)
+        return self.lidar_pool.submit(_lidar_write, index, T_world_lidar, self.scene.seed, str(seq_dir))
+
+    def finish_and_write(self, views: RenderedViews, seq_dir: Path, scan_future=None) -> int:
         frame = self.finish(views)
         t0 = time.perf_counter()
-        write_frame(seq_dir, encode_frame(frame))
+        files = encode_frame(frame)
+        if scan_future is not None:  # the scan is written by the LIDAR process; image_0 must come after it
+            last = f"image_0/{frame_name(views.index)}.png"
+            write_frame(seq_dir, {k: v for k, v in files.items() if k != last})
+            self.timing.encode_write_s += time.perf_counter() - t0
+            self.timing.lidar_s += scan_future.result()
+            t0 = time.perf_counter()
+            write_frame(seq_dir, {last: files[last]})
+        else:
+            write_frame(seq_dir, files)
         self.timing.encode_write_s += time.perf_counter() - t0
         return views.index
 
@@ -207,7 +243,8 @@ class FrameRenderer:
             with ThreadPoolExecutor(max_workers=1, thread_name_prefix="synth-write") as pool:
                 queue: deque = deque()
                 for i in frames:
-                    queue.append(pool.submit(self.finish_and_write, self.render_views(i), seq_dir))
+                    scan = self.submit_scan(i, seq_dir)
+                    queue.append(pool.submit(self.finish_and_write, self.render_views(i), seq_dir, scan))
                     while len(queue) > 1 or (queue and queue[0].done()):
                         done(queue.popleft().result())
                 while queue:
@@ -219,7 +256,7 @@ class FrameRenderer:
 def encode_png(img: np.ndarray) -> bytes:
     import cv2
 
-    ok, buf = cv2.imencode(".png", img, png_params())
+    ok, buf = cv2.imencode(".png", img, png_params(depth=img.dtype == np.uint16))
     if not ok:  # pragma: no cover - only on an OpenCV failure
         raise RuntimeError("PNG encoding failed")
     return buf.tobytes()
@@ -355,12 +392,15 @@ def render_sequence(
     trajectory=None,
     max_new_frames: int | None = None,
     on_frame: Callable[[int], None] | None = None,
+    lidar_process: bool | None = None,
 ) -> Timing:
     """Render ``scene`` into ``root/sequences/SEQUENCE`` (KITTI layout) and return stage timings.
 
     ``world``/``trajectory`` default to the scene's own (built and geometrically validated here).
     ``max_new_frames`` stops after that many newly rendered frames without writing poses or the
     manifest, exactly as an interrupted run would (for tests); ``--resume`` then finishes it.
+    ``lidar_process``: cast the scans in a helper process (one worker only; default: when at least
+    ``LIDAR_PROCESS_MIN_FRAMES`` frames are to be rendered). Output bytes do not depend on it.
     """
     from vo.cliutil import progress
     from vo.eval.io import write_kitti_poses, write_text_atomic, write_tum_poses
@@ -395,7 +435,10 @@ def render_sequence(
     bar = progress(None, total=len(pending), desc=f"render {sequence}", quiet=quiet)
     try:
         if workers == 1 or len(pending) <= 1:
-            timing = _render_frames_here(scene, world, trajectory, seq_dir, pending, bar, on_frame)
+            if lidar_process is None:  # worth a process start (~1 s) on longer renders only
+                lidar_process = len(pending) >= LIDAR_PROCESS_MIN_FRAMES
+            timing = _render_frames_here(scene, world, trajectory, seq_dir, pending, bar, on_frame,
+                                         lidar_process and scene.lidar is not None)
         else:
             _render_frames_in_workers(scene, world, trajectory, seq_dir, pending, workers, bar, on_frame)
     finally:
@@ -412,10 +455,10 @@ def render_sequence(
     return timing
 
 
-def _render_frames_here(scene, world, trajectory, seq_dir, frames, bar, on_frame) -> Timing:
+def _render_frames_here(scene, world, trajectory, seq_dir, frames, bar, on_frame, lidar_process) -> Timing:
     if not frames:
         return Timing()
-    fr = FrameRenderer(scene, world, trajectory)
+    fr = FrameRenderer(scene, world, trajectory, lidar_process=lidar_process)
 
     def done(i: int) -> None:
         bar.update(1)
@@ -427,6 +470,30 @@ def _render_frames_here(scene, world, trajectory, seq_dir, frames, bar, on_frame
     finally:
         fr.close()
     return fr.timing
+
+
+# --- the LIDAR helper process of a single-process render ---------------------------------------------
+
+_LIDAR: dict = {}
+
+
+def _lidar_init(vertices, faces, face_reflectance, spec) -> None:
+    import trimesh
+
+    from synth.lidar import LidarScanner
+
+    mesh = trimesh.Trimesh(vertices, faces, process=False)
+    _LIDAR["scanner"] = LidarScanner(mesh, face_reflectance, spec)
+
+
+def _lidar_write(index: int, T_world_lidar: np.ndarray, seed: int, seq_dir: str) -> float:
+    """Cast frame ``index``'s scan and write its .bin atomically; returns the seconds it took."""
+    from synth.lidar import scan_bytes
+
+    t0 = time.perf_counter()
+    scan = _LIDAR["scanner"].scan(T_world_lidar, frame_rng(seed, index, STREAM_LIDAR))
+    write_bytes_atomic(Path(seq_dir) / "velodyne" / f"{frame_name(index)}.bin", scan_bytes(scan))
+    return time.perf_counter() - t0
 
 
 # --- worker processes (spawn): one renderer per process, created once -------------------------------

@@ -116,3 +116,25 @@ def test_scan_lands_on_rendered_depth_through_Tr(tmp_path):
     assert np.median(err) < 5e-4 and np.percentile(err, 95) < 3e-3, (
         f"LIDAR vs depth: median {np.median(err) * 1e3:.2f} mm, 95% {np.percentile(err, 95) * 1e3:.2f} mm"
     )
+
+
+def test_embree_ranges_exact_to_a_fraction_of_a_millimetre_far_from_the_origin():
+    """Embree is float32: ranges to a tilted wall 80-350 m away, with the world 900 m from the origin,
+    agree with the exact float64 ray-plane intersection to 1e-6 relative (0.3 mm at 300 m)."""
+    offset = np.array([900.0, -400.0, 3.0])
+    n = np.array([-1.0, 0.3, 0.1])
+    n /= np.linalg.norm(n)
+    p0 = offset + np.array([90.0, 0.0, 0.0])
+    a = np.cross(n, [0, 0, 1.0])
+    a /= np.linalg.norm(a)
+    b = np.cross(n, a)
+    quad = np.array([p0 + 300 * (sa * a + sb * b) for sa, sb in [(-1, -1), (1, -1), (1, 1), (-1, 1)]])
+    mesh = trimesh.Trimesh(quad, [[0, 1, 2], [0, 2, 3]], process=False)
+    spec = LidarSpec(T_body_lidar=np.eye(4), n_beams=16, elevation_max_deg=10, elevation_min_deg=-10,
+                     azimuth_steps=720, min_range_m=0.5, max_range_m=200)
+    T = make_T(so3_exp([0.01, -0.02, 0.1]), offset)
+    idx_ray, ranges, _ = LidarScanner(mesh, np.zeros(2, np.float32), spec).cast(T)
+    dirs = beam_directions(spec)[idx_ray] @ T[:3, :3].T
+    exact = (n @ p0 - n @ T[:3, 3]) / (dirs @ n)
+    assert len(idx_ray) > 300 and exact.min() > 60 and exact.max() > 200
+    assert np.abs(ranges / exact - 1).max() < 1e-6 and np.abs(ranges - exact).max() < 3e-4

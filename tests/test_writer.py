@@ -161,3 +161,29 @@ def test_frame_chunks_cover_every_frame_once():
     chunks = frame_chunks(frames, 3)
     assert [i for c in chunks for i in c] == frames
     assert all(c == list(range(c[0], c[-1] + 1)) for c in chunks)  # contiguous ranges
+
+
+def test_lidar_helper_process_gives_the_same_bytes(tmp_path, reference, inputs):
+    _render(tmp_path / "lp", inputs, lidar_process=True)
+    assert tree_bytes(tmp_path / "lp") == tree_bytes(reference)
+
+
+def test_interrupt_mid_render_then_resume(tmp_path, reference, inputs):
+    """A KeyboardInterrupt after two complete frames (as Ctrl-C would) leaves only complete frames;
+    --resume finishes to the bytes of an uninterrupted run."""
+    root = tmp_path / "ctrl_c"
+
+    def interrupt(i):
+        if i == 1:
+            raise KeyboardInterrupt
+
+    with pytest.raises(KeyboardInterrupt):
+        _render(root, inputs, on_frame=interrupt)
+    seq = root / "sequences" / "00"
+    assert not (root / "manifest.json").exists()
+    frames = sorted(p.name for p in (seq / "image_0").iterdir())
+    assert 2 <= len(frames) < FRAMES
+    for name in frames:  # every visible frame is complete
+        assert (seq / "depth_0" / name).exists() and (seq / "image_1" / name).exists()
+    _render(root, inputs, resume=True)
+    assert tree_bytes(root) == tree_bytes(reference)
