@@ -15,8 +15,10 @@ With the projection Jacobian rows ``(a, 0, c0)``, ``(0, d, c1)``, ``s (a, 0, c2)
 * pose block: ``Hpp_k = sum_o (sqrt(w) J G)^T (sqrt(w) J G)``, three (6 x n_k) GEMMs per keyframe;
 * pose-landmark block ``B_o = G^T M R = [M R; [p_c]_x M R]``.
 
-The reduced system ``S = Hpp - W Hll^-1 W^T`` is dense ``(6 n_free)^2``; ``W`` (``6 n_free x 3 m``)
-is a dense buffer whose non-zero positions are fixed for the problem, so it is written in place.
+The reduced system ``S = Hpp - W Hll^-1 W^T`` is dense ``(6 n_free)^2``. With ``Hll_j = U_j^T U_j``
+(3x3 Cholesky, closed form on columns) it is ``S = Hpp - V V^T`` for ``V = W U^-1``, which is
+formed per observation (``B_o U_j^-1``) in a dense ``6 n_free x 3 m`` buffer whose non-zero
+positions are fixed for the problem, so it is written in place and never re-zeroed.
 Damping: ``H + lambda diag(H)`` (diagonal clipped to [1e-6, 1e32], as Ceres), Nielsen's update.
 """
 
@@ -63,7 +65,6 @@ class WindowProblem:
         self.duplicate_pairs = len(np.unique(pair)) != len(pair)
         self.w_size = size
         self.W_buf = np.zeros(size + 1)
-        self.Y_buf = np.zeros(size + 1)
 
     def transform(self, R_cw, t_cw, pts):
         """Landmarks in their observing camera, (3, o)."""
@@ -182,23 +183,42 @@ def linearize(prob: WindowProblem, R_cw, t_cw, pts, use, state=None):
     return Hpp, gp, Hll, gl, B
 
 
-def inv_sym3_soa(H):
-    """Inverses of symmetric 3x3 matrices given as columns (9, m) (row-major entries)."""
-    a, b, c, d, e, f = H[0], H[1], H[2], H[4], H[5], H[8]
-    c00 = d * f - e * e
-    c01 = c * e - b * f
-    c02 = b * e - c * d
-    c11 = a * f - c * c
-    c12 = b * c - a * e
-    c22 = a * d - b * b
-    inv_det = 1.0 / (a * c00 + b * c01 + c * c02)
-    out = np.empty_like(H)
-    out[0] = c00 * inv_det
-    out[1] = out[3] = c01 * inv_det
-    out[2] = out[6] = c02 * inv_det
-    out[4] = c11 * inv_det
-    out[5] = out[7] = c12 * inv_det
-    out[8] = c22 * inv_det
+def upper_cholesky_inverse_soa(H):
+    """``U^-1`` of ``H = U^T U`` (U upper triangular) for symmetric 3x3 matrices given as columns
+    (9, m), row-major entries. Returns (6, m): rows i00, i01, i02, i11, i12, i22. NaN where ``H`` is
+    not positive definite (the LM step is then rejected and the damping raised)."""
+    with np.errstate(invalid="ignore", divide="ignore"):
+        u00 = np.sqrt(H[0])
+        u01 = H[1] / u00
+        u02 = H[2] / u00
+        u11 = np.sqrt(H[4] - u01 * u01)
+        u12 = (H[5] - u01 * u02) / u11
+        u22 = np.sqrt(H[8] - u02 * u02 - u12 * u12)
+        out = np.empty((6, H.shape[1]))
+        out[0] = 1.0 / u00
+        out[3] = 1.0 / u11
+        out[5] = 1.0 / u22
+        out[1] = -u01 * out[0] * out[3]
+        out[4] = -u12 * out[3] * out[5]
+        out[2] = (u01 * u12 - u02 * u11) * out[0] * out[3] * out[5]
+    return out
+
+
+def lower_solve_soa(Ui, g):
+    """``U^-T g`` for columns ``g`` (3, m), with ``Ui`` from :func:`upper_cholesky_inverse_soa`."""
+    out = np.empty_like(g)
+    out[0] = Ui[0] * g[0]
+    out[1] = Ui[1] * g[0] + Ui[3] * g[1]
+    out[2] = Ui[2] * g[0] + Ui[4] * g[1] + Ui[5] * g[2]
+    return out
+
+
+def upper_mul_soa(Ui, y):
+    """``U^-1 y`` for columns ``y`` (3, m)."""
+    out = np.empty_like(y)
+    out[0] = Ui[0] * y[0] + Ui[1] * y[1] + Ui[2] * y[2]
+    out[1] = Ui[3] * y[1] + Ui[4] * y[2]
+    out[2] = Ui[5] * y[2]
     return out
 
 
@@ -216,7 +236,6 @@ def lm_window(prob: WindowProblem, R_cw, t_cw, pts, use, max_iters, lam, functio
         Hpp, gp, Hll, gl, B = linearize(prob, R_cw, t_cw, pts, use, state)
         if max(np.abs(gl).max(initial=0.0), np.abs(gp).max(initial=0.0)) < 1e-12:
             return R_cw, t_cw, pts, iters, lam, True
-        Wm = prob.scatter(prob.W_buf, B) if nf else None
         dpp = np.clip(np.einsum("nii->ni", Hpp), 1e-6, 1e32)
         dll = np.clip(Hll[diag3], 1e-6, 1e32)
         pt = prob.obs_pt
@@ -224,29 +243,33 @@ def lm_window(prob: WindowProblem, R_cw, t_cw, pts, use, max_iters, lam, functio
             iters += 1
             Hd = Hll.copy()
             Hd[diag3] += lam * dll
-            Hinv = inv_sym3_soa(Hd)
+            # Hd_j = U_j^T U_j; with V_o = B_o U_j^-1 and z_j = U_j^-T gl_j the reduced system is
+            # S = Hpp - V V^T, b = gp - V z, and dl_j = -U_j^-1 (z_j + (V^T dp)_j).
+            Ui = upper_cholesky_inverse_soa(Hd)  # rows i00, i01, i02, i11, i12, i22
+            z = lower_solve_soa(Ui, gl)
             if nf:
-                # Y_o = B_o Hinv_j: (6, 3, o); then S = Hpp - W Hinv W^T, b = gp - W Hinv gl
-                Hi = Hinv[:, pt].reshape(3, 3, -1)
-                Y = B[:, 0:1] * Hi[0][None] + B[:, 1:2] * Hi[1][None] + B[:, 2:3] * Hi[2][None]
-                Ym = prob.scatter(prob.Y_buf, Y)
-                S = -(Ym @ Wm.T)
+                u = Ui[:, pt]
+                V = np.empty_like(B)
+                V[:, 0] = B[:, 0] * u[0]
+                V[:, 1] = B[:, 0] * u[1] + B[:, 1] * u[3]
+                V[:, 2] = B[:, 0] * u[2] + B[:, 1] * u[4] + B[:, 2] * u[5]
+                Vm = prob.scatter(prob.W_buf, V)
+                S = -(Vm @ Vm.T)
                 for i in range(nf):
                     blk = S[6 * i : 6 * i + 6, 6 * i : 6 * i + 6]
                     blk += Hpp[i]
                     blk[np.arange(6), np.arange(6)] += lam * dpp[i]
-                b = gp.reshape(-1) - Ym @ gl.reshape(-1)
+                b = gp.reshape(-1) - Vm @ z.reshape(-1)
                 try:
                     dp = -np.linalg.solve(S, b)
                 except np.linalg.LinAlgError:
                     dp = -np.linalg.lstsq(S, b, rcond=None)[0]
-                v = gl + (Wm.T @ dp).reshape(3, m)
+                y = z + (Vm.T @ dp).reshape(3, m)
                 dp = dp.reshape(nf, 6)
             else:
                 dp = np.zeros((0, 6))
-                v = gl
-            Hv = Hinv.reshape(3, 3, m)
-            dl = -(Hv[:, 0] * v[0] + Hv[:, 1] * v[1] + Hv[:, 2] * v[2])  # (3, m)
+                y = z
+            dl = -upper_mul_soa(Ui, y)  # (3, m)
             if not (np.all(np.isfinite(dp)) and np.all(np.isfinite(dl))):
                 lam *= nu
                 nu *= 2.0
