@@ -27,7 +27,15 @@ import numpy as np
 REPO = Path(__file__).resolve().parents[1]
 
 
-def bare_render_s(scene, world, trajectory, frames: list[int]) -> float:
+def cpu_s() -> float:
+    """CPU seconds of this process (all its threads, llvmpipe's too) and of its finished children."""
+    import resource
+
+    return time.process_time() + resource.getrusage(resource.RUSAGE_CHILDREN).ru_utime + \
+        resource.getrusage(resource.RUSAGE_CHILDREN).ru_stime
+
+
+def bare_render_s(scene, world, trajectory, frames: list[int]) -> tuple[float, float]:
     """Wall time of the bare pyrender calls: ``pyrender.OffscreenRenderer.render(scene, FLAT)`` (colour
     and depth read back) for the left and the right camera of every frame, on the same scene nodes."""
     from synth.render import Renderer
@@ -39,26 +47,27 @@ def bare_render_s(scene, world, trajectory, frames: list[int]) -> float:
         offscreen, pr_scene, node, flags = r._renderer, r.scene, r.camera_node, r._flags
         pr_scene.set_pose(node, T_world_camgl_from_camcv(T_cam0[0]))
         offscreen.render(pr_scene, flags=flags)  # warm-up (shader compilation, texture upload)
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), cpu_s()
         for k in range(len(frames)):
             for T in (T_cam0[k], T_cam1[k]):
                 pr_scene.set_pose(node, T_world_camgl_from_camcv(T))
                 offscreen.render(pr_scene, flags=flags)
-        return time.perf_counter() - t0
+        return time.perf_counter() - t0, cpu_s() - c0
 
 
-def pipeline_s(scene, world, trajectory, workers: int) -> tuple[float, float, dict]:
-    """(frame-loop seconds, whole-call seconds, stage timings) of one full render into a temp dir."""
+def pipeline_s(scene, world, trajectory, workers: int, lidar_process) -> tuple[float, float, float, dict]:
+    """(frame-loop seconds, whole-call seconds, CPU seconds, stage timings) of one full render into a
+    temporary folder."""
     from synth.writer import render_sequence
 
     with tempfile.TemporaryDirectory(prefix="synth-bench-") as tmp:
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), cpu_s()
         timing = render_sequence(scene, tmp, "00", world=world, trajectory=trajectory, workers=workers,
-                                 quiet=True)
-        total = time.perf_counter() - t0
+                                 quiet=True, lidar_process=lidar_process)
+        total, cpu = time.perf_counter() - t0, cpu_s() - c0
     stages = {k: getattr(timing, k) for k in ("render_s", "lidar_s", "effects_s", "encode_write_s", "loop_s")}
     loop = timing.loop_s if workers == 1 else total
-    return loop, total, stages
+    return loop, total, cpu, stages
 
 
 def main(argv=None) -> int:
@@ -71,6 +80,8 @@ def main(argv=None) -> int:
     ap.add_argument("--frames", type=int, default=20)
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--workers", type=int, default=1)
+    ap.add_argument("--lidar-process", choices=["auto", "on", "off"], default="auto",
+                    help="cast LIDAR scans in a helper process (default: synth's own choice)")
     ap.add_argument("--json", metavar="FILE", help="also write the figures as JSON")
     args = ap.parse_args(argv)
     logging.basicConfig(level=logging.WARNING)
@@ -83,15 +94,19 @@ def main(argv=None) -> int:
     print(f"scene {scene.name}: {scene.rig.width_px}x{scene.rig.height_px}, {len(frames)} frames, "
           f"LIDAR {'on' if scene.lidar else 'off'}; world built in {world_s:.2f} s", flush=True)
 
-    bare, loops, totals, stages = [], [], [], []
+    lidar_process = {"auto": None, "on": True, "off": False}[args.lidar_process]
+    bare, bare_cpu, loops, totals, cpus, stages = [], [], [], [], [], []
     for rep in range(args.repeats):  # interleaved, so both see the same machine load
-        bare.append(bare_render_s(scene, world, trajectory, frames))
-        loop, total, st = pipeline_s(scene, world, trajectory, args.workers)
+        b_s, b_cpu = bare_render_s(scene, world, trajectory, frames)
+        bare.append(b_s)
+        bare_cpu.append(b_cpu)
+        loop, total, cpu, st = pipeline_s(scene, world, trajectory, args.workers, lidar_process)
         loops.append(loop)
         totals.append(total)
+        cpus.append(cpu)
         stages.append(st)
-        print(f"  run {rep + 1}: bare render {bare[-1]:.2f} s, pipeline {loop:.2f} s "
-              f"(call {total:.2f} s)", flush=True)
+        print(f"  run {rep + 1}: bare render {b_s:.2f} s ({b_cpu:.2f} s CPU), pipeline {loop:.2f} s "
+              f"(call {total:.2f} s, {cpu:.2f} s CPU)", flush=True)
     n = len(frames)
     b, p = float(np.median(bare)), float(np.median(loops))
     med_stage = {k: float(np.median([s[k] for s in stages])) for k in stages[0]}
@@ -101,10 +116,13 @@ def main(argv=None) -> int:
         "bare_render_s": b, "bare_render_fps": n / b,
         "pipeline_s": p, "pipeline_fps": n / p, "pipeline_call_s": float(np.median(totals)),
         "overhead_pct": 100.0 * (p / b - 1.0), "stages_s": med_stage, "world_build_s": world_s,
+        "bare_cpu_s": float(np.median(bare_cpu)), "pipeline_cpu_s": float(np.median(cpus)),
+        "cpu_overhead_pct": 100.0 * (float(np.median(cpus)) / float(np.median(bare_cpu)) - 1.0),
     }
     print(f"bare pyrender render calls: {n / b:6.2f} stereo frames/s ({1000 * b / n:.0f} ms/frame)")
     print(f"whole pipeline            : {n / p:6.2f} stereo frames/s ({1000 * p / n:.0f} ms/frame)")
-    print(f"overhead beyond the render calls: {result['overhead_pct']:+.0f} %  (target <= +50 %, aim +25 %)")
+    print(f"overhead beyond the render calls: {result['overhead_pct']:+.0f} % wall clock, "
+          f"{result['cpu_overhead_pct']:+.0f} % CPU time  (target <= +50 %, aim +25 %)")
     print("pipeline stages (median s; the helper thread's stages overlap the renders): "
           + ", ".join(f"{k}={v:.2f}" for k, v in med_stage.items()))
     if args.json:

@@ -179,7 +179,9 @@ def linear_depth(window_z: np.ndarray, znear_m: float, zfar_m: float) -> np.ndar
     1 (the cleared far plane: no surface) -> 0. ``z = n f / (f - d (f - n))``."""
     n, f = np.float32(znear_m), np.float32(zfar_m)
     d = np.asarray(window_z, dtype=np.float32)
-    z = (n * f) / (f - d * (f - n))
+    z = np.multiply(d, n - f)  # in place from here on: one temporary instead of four
+    z += f
+    np.divide(n * f, z, out=z)
     z[d >= np.float32(1.0)] = 0.0
     return z
 

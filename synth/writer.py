@@ -135,6 +135,7 @@ class FrameRenderer:
                 initargs=(np.asarray(world.collision_mesh.vertices), np.asarray(world.collision_mesh.faces),
                           np.asarray(world.face_reflectance), scene.lidar),
             )
+            self.lidar_pool.submit(int, 0)  # start the process now, while the renderer starts
         elif scene.lidar is not None:
             from synth.lidar import LidarScanner
 
