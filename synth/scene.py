@@ -171,6 +171,7 @@ WORLD_DEFAULTS: dict[str, dict[str, Any]] = {
         "car_probability": 0.6,
         "car_gap_m": [1.5, 12.0],
         "pole_spacing_m": 30.0,
+        "tree_spacing_m": 20.0,
         "ground_margin_m": 80.0,
         "facade_styles": ["brick", "panel", "stucco"],
         "texture_contrast": 1.0,
@@ -501,6 +502,11 @@ def _check_world(c: _Checker) -> dict[str, Any]:
         out["car_probability"] = c.num("world.car_probability", lo=0.0, hi=1.0)
         out["car_gap_m"] = c.range_pair("world.car_gap_m")
         out["pole_spacing_m"] = c.num("world.pole_spacing_m", lo=1.0)
+        out["tree_spacing_m"] = c.num("world.tree_spacing_m", lo=0.0)
+        if 0.0 < out["tree_spacing_m"] < 1.0:
+            raise c.fail(
+                "world.tree_spacing_m", f"must be 0 (no trees) or >= 1, got {out['tree_spacing_m']:g}"
+            )
         out["ground_margin_m"] = c.num("world.ground_margin_m", lo=0.0)
         styles = c.get("world.facade_styles")
         if (

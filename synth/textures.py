@@ -361,7 +361,8 @@ def car_atlas(rng: np.random.Generator, contrast: float = 1.0) -> np.ndarray:
 
 def props_atlas(rng: np.random.Generator, contrast: float = 1.0) -> np.ndarray:
     """Poles (u 0..0.25: painted metal with bands), signs (0.25..0.5: bordered boards with
-    symbols) and roofs (0.5..1: gravel). 1024 x 512 px (rows x columns: 512 x 1024)."""
+    symbols), roofs (0.5..0.75: gravel) and tree crowns (0.75..1: leaf clumps).
+    1024 x 512 px (rows x columns: 512 x 1024)."""
     h, w = 512, 1024
     img = np.zeros((h, w), np.float32)
     img[:, :256] = 0.5 + 0.04 * fractal_noise(rng, h, 256, 4, 4)
@@ -376,7 +377,9 @@ def props_atlas(rng: np.random.Generator, contrast: float = 1.0) -> np.ndarray:
     sign[np.hypot(yy - h / 2, xx - 128) < 70] = 0.15
     sign[(np.abs(yy - h / 2) < 14) & (np.abs(xx - 128) < 50)] = 0.9
     img[:, 256:512] = sign
-    img[:, 512:] = 0.45 + 0.1 * fractal_noise(rng, h, 512, 8, 5) + 0.1 * speckle(rng, h, 512, 0.05, 1.0)
+    img[:, 512:768] = 0.45 + 0.1 * fractal_noise(rng, h, 256, 8, 5) + 0.1 * speckle(rng, h, 256, 0.05, 1.0)
+    leaves = 0.32 + 0.12 * fractal_noise(rng, h, 256, 6, 4) + 0.22 * speckle(rng, h, 256, 0.02, 2.5)
+    img[:, 768:] = leaves
     return finish(img, contrast)
 
 

@@ -5,7 +5,8 @@
 - ``urban``: a street built along the vehicle's path: a textured road ribbon (asphalt, centre dashes,
   parking strips), raised sidewalks with curbs, building blocks on both sides with brick or panel
   facades (heights, widths, setbacks and gaps drawn per building; side streets where the gaps are),
-  parked-car-sized boxes along both edges, poles with signs and lamp arms, and a ground plane.
+  parked-car-sized boxes along both edges, poles with signs and lamp arms, street trees (trunk and
+  a low-poly crown), and a ground plane.
 - ``indoor``: a furnished room: walls with wainscot, door and posters (one texture around the whole
   room, so nothing repeats), wooden floor, suspended ceiling, tables, shelves and cardboard boxes,
   kept ``furniture_clearance_m`` away from the hand-held camera path.
@@ -76,6 +77,13 @@ class _Part:
         self.uv.append(uvs.reshape(-1, 2))
         self.f.append(f)
         self.n += 4 * k
+
+    def mesh_part(self, vertices: np.ndarray, faces: np.ndarray, uv: np.ndarray) -> None:
+        """Add an indexed triangle mesh (faces counter-clockwise seen from outside)."""
+        self.v.append(np.asarray(vertices, float))
+        self.uv.append(np.asarray(uv, float))
+        self.f.append(np.asarray(faces, np.int64) + self.n)
+        self.n += len(vertices)
 
     def wall(self, p0_xy, p1_xy, z0: float, z1: float, uv_rect) -> None:
         """A vertical quad from ``p0`` to ``p1`` (left to right as seen from its front), z0..z1."""
@@ -376,10 +384,13 @@ def build_urban(scene, trajectory) -> World:
                 )
                 corners = _footprint(center, yaw, width, depth)
                 parts["props"].flat(
-                    corners, height, np.array([[0.52, 0.02], [0.98, 0.02], [0.98, 0.98], [0.52, 0.98]])
+                    corners, height, np.array([[0.52, 0.02], [0.73, 0.02], [0.73, 0.98], [0.52, 0.98]])
                 )
                 n_buildings += 1
             cur += width + rng.uniform(*w["building_gap_m"])
+
+    buildings = _Occupancy(lo_xy, hi_xy, 0.5)
+    buildings.grid = occ.grid.copy()  # building footprints only, for the tree crowns
 
     # Parked cars
     band = 1.0 / tex.CAR_VARIANTS
@@ -464,8 +475,47 @@ def build_urban(scene, trajectory) -> World:
                 )
             n_poles += 1
         cur += w["pole_spacing_m"] * rng.uniform(0.7, 1.3)
+    # Street trees at the back of the sidewalks: a trunk and a low-poly crown clear of the facades
+    n_trees = 0
+    if w["tree_spacing_m"] > 0:
+        import trimesh
+
+        sphere = trimesh.creation.icosphere(subdivisions=1)
+        sv, sf = np.asarray(sphere.vertices), np.asarray(sphere.faces)
+        s_uv = np.column_stack(
+            [
+                0.76 + 0.22 * (np.arctan2(sv[:, 1], sv[:, 0]) + np.pi) / (2 * np.pi),
+                0.3 + 0.06 * (sv[:, 2] + 1),
+            ]
+        )
+        cur = -ext + rng.uniform(0, w["tree_spacing_m"])
+        while cur < L + ext:
+            side = 1.0 if rng.uniform() < 0.5 else -1.0
+            pm, _, nm, yaw = frame_at(cur)
+            center = pm + nm * side * (0.5 * W + S - 0.7)
+            radius, trunk = rng.uniform(1.2, 2.2), rng.uniform(2.2, 3.2)
+            crown = _footprint(center, yaw, 2 * radius, 2 * radius)
+            fp = _footprint(center, yaw, 0.35, 0.35)
+            if (
+                clear_of_path(fp, 0.5 * W + 0.5)
+                and clear_of_path(crown, 0.5 * W - 1.0)
+                and occ.free(fp)
+                and (buildings.free(crown))
+            ):
+                occ.add(fp)
+                _box(parts["props"], center, yaw, 0.3, 0.3, curb, curb + trunk, pole_uv)
+                zc = curb + trunk + 0.7 * radius
+                verts = sv * [radius, radius, 0.8 * radius] + [center[0], center[1], zc]
+                parts["props"].mesh_part(verts, sf, s_uv)
+                n_trees += 1
+            cur += w["tree_spacing_m"] * rng.uniform(0.6, 1.4)
     log.info(
-        "urban world: %.0f m of street, %d buildings, %d cars, %d poles", L, n_buildings, n_cars, n_poles
+        "urban world: %.0f m of street, %d buildings, %d cars, %d poles, %d trees",
+        L,
+        n_buildings,
+        n_cars,
+        n_poles,
+        n_trees,
     )
     return _finish(list(parts.values()))
 

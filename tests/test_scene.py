@@ -250,3 +250,17 @@ def test_facade_styles_choose_the_facade_meshes(tmp_path: Path):
     doc = {"world": {"facade_styles": ["stucco"]}, "trajectory": {"waypoints_m": [[0, 0], [120, 0]]}}
     world = build_world(load_scene(_write(tmp_path, doc)))
     assert [n for n in world.mesh_names if n.startswith("facade")] == ["facade_stucco"]
+
+
+def test_mount_angles_follow_the_documented_convention():
+    from synth.scene import camera_mount_transform, mount_transform
+
+    fwd = np.array([1.0, 0.0, 0.0])
+    # positive pitch tips the forward axis down, positive yaw turns it left, roll turns y up
+    assert (mount_transform([0, 0, 0], [0, 10, 0])[:3, :3] @ fwd)[2] < 0
+    assert (mount_transform([0, 0, 0], [0, 0, 10])[:3, :3] @ fwd)[1] > 0
+    assert (mount_transform([0, 0, 0], [10, 0, 0])[:3, :3] @ [0, 1, 0])[2] > 0
+    T = camera_mount_transform([0.1, 0.2, 0.3], [0, 0, 90])  # a camera looking left
+    assert np.allclose(T[:3, :3] @ [0, 0, 1], [0, 1, 0]) and np.allclose(T[:3, 3], [0.1, 0.2, 0.3])
+    assert np.allclose(T[:3, :3] @ [1, 0, 0], [1, 0, 0])  # its x (right in the image) is body forward
+    assert np.isclose(np.linalg.det(T[:3, :3]), 1.0)

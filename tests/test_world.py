@@ -56,21 +56,33 @@ def test_urban_has_buildings_cars_and_poles_along_the_path(urban):
     scene, world, _ = urban
     traj = build_trajectory(scene)
     by_name = dict(zip(world.mesh_names, world.render_meshes, strict=True))
-    facade_faces = len(by_name["facade_brick"].faces) + len(by_name["facade_panel"].faces)
-    assert facade_faces // 10 >= 40  # a box: 4 walls of 2 triangles (+ roof in props)
-    assert len(by_name["cars"].faces) // 10 >= 30
+    facades = [n for n in world.mesh_names if n.startswith("facade_")]
+    assert len(facades) == 3
+    facade_faces = sum(len(by_name[n].faces) for n in facades)
+    assert facade_faces // 12 >= 40  # a closed box: 4 walls, top and bottom of 2 triangles each
+    assert len(by_name["cars"].faces) // 12 >= 30
     # buildings are tall and line both sides of the path: sample the path, look left and right
+    first = np.cumsum([0] + [len(m.faces) for m in world.render_meshes])
+    mesh_of_face = np.searchsorted(first, np.arange(len(world.collision_mesh.faces)), side="right") - 1
+    is_facade = np.isin(np.array(world.mesh_names)[mesh_of_face], facades)
     s = np.linspace(20, traj.length_m - 20, 60)
     p, d = traj.path.points_and_tangents(s)
     n = np.column_stack([-d[:, 1], d[:, 0]])
     origins = np.column_stack([p, np.full(len(p), 3.0)])
     for side in (1.0, -1.0):
         dirs = np.column_stack([side * n, np.zeros(len(n))])
-        locs, idx, _ = world.collision_mesh.ray.intersects_location(origins, dirs, multiple_hits=False)
+        locs, idx, tri = world.collision_mesh.ray.intersects_location(origins, dirs, multiple_hits=True)
         dist = np.linalg.norm(locs - origins[idx], axis=1)
-        assert len(idx) >= 0.7 * len(s)  # gaps between buildings are side streets
-        assert dist.min() >= 0.5 * scene.world["road_width_m"] + scene.world["sidewalk_width_m"] - 1e-6
-        assert np.median(dist) < 15.0
+        on_facade = is_facade[tri]
+        first_facade = {}
+        for i, dd in zip(idx[on_facade], dist[on_facade], strict=True):
+            first_facade[i] = min(dd, first_facade.get(i, np.inf))
+        near = np.array(list(first_facade.values()))
+        assert len(near) >= 0.7 * len(s)  # gaps between buildings are side streets
+        assert near.min() >= 0.5 * scene.world["road_width_m"] + scene.world["sidewalk_width_m"] - 1e-6
+        assert np.median(near) < 15.0
+        # anything closer than the facades (trees, poles, signs) stays off the road
+        assert dist.min() > 0.5 * scene.world["road_width_m"] - 1.0
 
 
 def test_surfaces_face_the_free_space(urban, indoor):
