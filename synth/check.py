@@ -160,7 +160,8 @@ def photometric_error(
     z: np.ndarray,
 ) -> float:
     """Mean absolute gray-level difference between ``I_ref`` at (u, v) and ``I_tgt`` where those pixels
-    land (depth ``z`` in the reference camera, motion ``T_tgt_ref``); the worst 10 % (occlusions) are
+    land (depth ``z`` in the reference camera, motion ``T_tgt_ref``), after fitting an affine
+    brightness change ``I_tgt ~ a I_ref + b`` (exposure changes); the worst 10 % (occlusions) are
     left out. NaN when too few pixels land inside the target image."""
     X = np.stack([(u - K[0, 2]) / K[0, 0] * z, (v - K[1, 2]) / K[1, 1] * z, z], axis=1)
     Xt = X @ T_tgt_ref[:3, :3].T + T_tgt_ref[:3, 3]
@@ -171,10 +172,23 @@ def photometric_error(
     ok &= (ut >= 0) & (ut <= w - 1) & (vt >= 0) & (vt <= h - 1)
     if ok.sum() < 50:
         return float("nan")
-    ref = I_ref[v[ok].astype(int), u[ok].astype(int)].astype(np.float32)
-    err = np.abs(_bilinear(I_tgt, ut[ok], vt[ok]) - ref)
+    ref = I_ref[v[ok].astype(int), u[ok].astype(int)].astype(np.float64)
+    tgt = _bilinear(I_tgt, ut[ok], vt[ok]).astype(np.float64)
+    a, b = _affine_brightness(ref, tgt)
+    err = np.abs(tgt - (a * ref + b))
     err.sort()
     return float(err[: max(1, int(0.9 * err.size))].mean())
+
+
+def _affine_brightness(ref: np.ndarray, tgt: np.ndarray) -> tuple[float, float]:
+    """Least-squares ``tgt ~ a ref + b``, refitted once without the worst 20 % (occlusions)."""
+    A = np.column_stack([ref, np.ones_like(ref)])
+    coef = np.linalg.lstsq(A, tgt, rcond=None)[0]
+    res = np.abs(tgt - A @ coef)
+    keep = res <= np.percentile(res, 80)
+    if keep.sum() >= 10:
+        coef = np.linalg.lstsq(A[keep], tgt[keep], rcond=None)[0]
+    return float(coef[0]), float(coef[1])
 
 
 def _perturbations(K: np.ndarray, median_depth_m: float, size_px: float) -> dict[tuple[int, int], np.ndarray]:
