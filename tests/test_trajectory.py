@@ -151,3 +151,17 @@ def test_straight_path_is_exactly_straight_and_speed_profile_distance(tmp_path):
     assert traj.duration_s == pytest.approx(10.0 + 5.0 + 162.5 / 5.0, abs=1e-9)
     s, v, _ = traj.distance_speed_accel(np.array([10.0, 15.0]))
     assert s.tolist() == pytest.approx([100.0, 137.5]) and v.tolist() == pytest.approx([10.0, 5.0])
+
+
+def test_nose_dips_when_braking(urban):
+    scene, traj = urban
+    assert scene.trajectory["pitch_per_accel_deg"] > 0
+    a, _ = traj.stops[0]
+    t = np.linspace(a - 4.0, a, 50)  # braking into the stop
+    _, _, acc = traj.distance_speed_accel(t)
+    T = traj.poses_at(t)
+    braking = acc < -0.5
+    assert braking.any()
+    assert np.all(T[braking, 2, 0] < 0)  # forward axis tipped down
+    pitch_deg = np.degrees(-np.arcsin(T[braking, 2, 0]))
+    assert np.allclose(pitch_deg, -scene.trajectory["pitch_per_accel_deg"] * acc[braking], atol=1e-9)

@@ -192,3 +192,27 @@ def test_low_contrast_textures_are_low_contrast():
     full, _ = tex.facade(rng(), "panel", 1.0)
     low, _ = tex.facade(rng(), "panel", 0.15)
     assert low.std() == pytest.approx(0.15 * full.std(), rel=0.1)
+
+
+def _world_digest(path: str, seed: int) -> str:
+    import hashlib
+
+    world = build_world(load_scene(path, seed=seed))
+    h = hashlib.sha256()
+    for a in _arrays(world):
+        h.update(np.ascontiguousarray(a).tobytes())
+    return h.hexdigest()
+
+
+def test_world_is_identical_in_another_process(indoor):
+    import subprocess
+    import sys
+
+    path = str(SCENES / "indoor_handheld.yaml")
+    code = (
+        "import sys; sys.path.insert(0, sys.argv[1]); from test_world import _world_digest; "
+        "print(_world_digest(sys.argv[2], 11))"
+    )
+    here = str(Path(__file__).resolve().parent)
+    out = subprocess.run([sys.executable, "-c", code, here, path], capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == _world_digest(path, 11)
