@@ -10,7 +10,8 @@ Three checks, each reporting its figures:
     pose file shifted by one frame wherever the motion is not uniform).
     Without depth_0 (real KITTI) the depth comes from stereo matching (OpenCV SGBM) of the pair.
 (b) ``stereo``: P1 explains the right image: warping it onto the left with depth_0 and the baseline
-    from calib.txt; the baseline scale that fits best must be 1 (a wrong baseline shows as its ratio).
+    from calib.txt; the baseline scale that fits best must be 1 to within 0.25 px of disparity (a
+    wrong baseline shows as its ratio to the true one).
 (c) ``lidar``: scans moved into camera 0 with ``Tr`` and projected with P0 land on depth_0: median
     absolute depth difference (mm) and the fraction within 10 cm, away from depth edges.
 
@@ -43,8 +44,9 @@ log = logging.getLogger(__name__)
 
 MOTION_MIN_RATIO = 1.5
 """(a): the best perturbed pose must have at least this times the photometric error of the GT pose."""
-STEREO_MAX_SCALE_ERR = 0.01
-"""(b): the best-fitting baseline scale must be within 1 % of the calibrated baseline."""
+STEREO_MAX_DISPARITY_ERR_PX = 0.25
+"""(b): the best-fitting baseline scale s must be 1 to within 0.25 px of disparity: |s - 1| times the
+median disparity of the compared pixels (1 % at KITTI's typical 25 px, 6 % indoors at 4 px)."""
 LIDAR_MAX_MEDIAN_MM = 30.0
 LIDAR_MIN_FRACTION_10CM = 0.85
 PERTURB_PX = 4.0
@@ -295,7 +297,7 @@ def check_stereo(seq: Sequence, max_frames: int = 4) -> CheckResult:
     P1 = seq.calib.P1
     K = seq.calib.K
     scales = np.linspace(0.85, 1.15, 61)
-    curves = []
+    curves, disparities = [], []
     for i in _pairs(seq.frames + 1, max_frames):
         L, R, depth = seq.image(0, i), seq.image(1, i), seq.depth(i)
         u, v = _informative_pixels(L, depth, step=1)
@@ -305,6 +307,7 @@ def check_stereo(seq: Sequence, max_frames: int = 4) -> CheckResult:
         ref = L[v.astype(int), u.astype(int)].astype(np.float32)
         # P1 maps a camera-0 point (x, y, z) to u_r = u + (P1[0,3] - P0[0,3]) / z; scale the baseline term
         du = (P1[0, 3] - seq.calib.P0[0, 3]) / z
+        disparities.append(float(np.median(np.abs(du))))
         w = R.shape[1]
         errs = []
         for s in scales:
@@ -326,9 +329,12 @@ def check_stereo(seq: Sequence, max_frames: int = 4) -> CheckResult:
             best += 0.5 * (a - c) / denom * (scales[1] - scales[0])
     i1 = int(np.argmin(np.abs(scales - 1.0)))
     i_lo, i_hi = int(np.argmin(np.abs(scales - 0.95))), int(np.argmin(np.abs(scales - 1.05)))
+    disparity_px = float(np.median(disparities))
+    disparity_err_px = abs(best - 1.0) * disparity_px
     figures = {"frames": len(curves), "err_true_dn": float(curve[i1]), "best_baseline_scale": best,
+               "median_disparity_px": disparity_px, "disparity_err_px": disparity_err_px,
                "ratio_5pct": float(min(curve[i_lo], curve[i_hi]) / max(curve[i1], 0.05))}
-    ok = abs(best - 1.0) <= STEREO_MAX_SCALE_ERR
+    ok = disparity_err_px <= STEREO_MAX_DISPARITY_ERR_PX
     return CheckResult("stereo", "pass" if ok else "FAIL", figures)
 
 
