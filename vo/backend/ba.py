@@ -27,12 +27,13 @@ Optimisation is in two rounds, as in ORB-SLAM's local BA: Levenberg-Marquardt on
 with the Huber kernel; then the observations that fail the chi-square test are dropped and LM goes
 on with the rest (Huber still on), so that gross outliers do not keep their bounded but non-zero pull.
 
-The default backend (``"schur"``) is a Levenberg-Marquardt written here in numpy: analytic,
-vectorised Jacobians; the 3x3 landmark blocks of the normal equations are eliminated (Schur
-complement), leaving a dense 6k x 6k system in the free poses. ``docs/optimiser.md`` gives the
-measurements (``benchmarks/bench_ba.py``) that made it the default over ``scipy`` (sparse
-``least_squares``) and ``gtsam`` (``LevenbergMarquardtOptimizer`` on stereo factors), which stay
-selectable through ``backend=``.
+The default backend (``"schur"``, in ``ba_schur.py``) is a Levenberg-Marquardt written in numpy:
+analytic Jacobians written out per observation; the 3x3 landmark blocks of the normal equations are
+eliminated (Schur complement), leaving a dense 6k x 6k system in the free poses.
+``docs/optimiser.md`` gives the measurements (``benchmarks/bench_ba.py``) that made it the default
+over ``scipy`` (sparse ``least_squares``, ``ba_scipy.py``), ``gtsam`` (stereo factors and its
+``LevenbergMarquardtOptimizer``, ``ba_gtsam.py``) and ``pyceres`` (Ceres with Python cost
+functions, ``ba_pyceres.py``), which stay selectable through ``backend=``.
 
 Pose increments are ``delta = (rho, phi)`` applied on the left of ``T_c_w``:
 ``R_c_w <- Exp(phi) R_c_w``, ``t_c_w <- Exp(phi) t_c_w + rho``, so that
