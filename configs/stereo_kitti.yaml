@@ -20,11 +20,12 @@ stereo:
   max_stereo_depth_m: 10.0
 descriptor:
   orb_features: 1500
-  orb_levels: 8
+  orb_levels: 4
   orb_scale_factor: 1.2
   ratio: 0.8
   max_hamming: 64
   search_radius_px: 40.0
+  stereo_sad_half_px: 5
 backend:
   pnp_method: ap3p
   pnp_ransac_reproj_px: 2.0

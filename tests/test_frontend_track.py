@@ -178,3 +178,21 @@ def test_triangulation_inverts_projection():
     assert np.allclose(triangulate_rectified(CAM, uv, u_right), pts, atol=1e-9)
     bad = triangulate_rectified(CAM, uv[:1], uv[:1, 0] + 1.0)  # negative disparity
     assert np.all(np.isnan(bad))
+
+
+@pytest.mark.parametrize("disparity", [12.0, 12.25, 12.5, 12.75, 30.4])
+def test_sad_subpixel_disparity_is_unbiased(disparity):
+    """The equiangular SAD fit used for descriptor stereo matches: |bias| < 0.02 px at any fraction
+    (a parabola fit would be off by up to 0.09 px at quarter pixels)."""
+    from vo.frontend.stereo import refine_disparity_sad
+
+    rng = np.random.default_rng(12)
+    base = texture(rng)
+    left, right = to_u8(base, shifted(base, -disparity, 0.0))
+    uv = grid_points(step=12) + np.float32(0.3)  # sub-pixel left positions
+    start = uv[:, 0] - np.round(disparity) + rng.integers(-1, 2, len(uv))  # integer-ish descriptor match
+    u_right = refine_disparity_sad(left, right, uv, start)
+    ok = np.isfinite(u_right)
+    assert ok.mean() > 0.75  # minima on the +-2 px search border are rejected
+    err = (uv[ok, 0] - u_right[ok]) - disparity
+    assert abs(err.mean()) < 0.02 and np.median(np.abs(err)) < 0.05

@@ -54,11 +54,12 @@ class DescriptorConfig:
     """ORB features matched by descriptor (``--mode descriptor``)."""
 
     orb_features: int = 1500
-    orb_levels: int = 8
+    orb_levels: int = 4
     orb_scale_factor: float = 1.2
     ratio: float = 0.8
     max_hamming: int = 64
     search_radius_px: float = 40.0
+    stereo_sad_half_px: int = 5
 
 
 @dataclass(frozen=True)
@@ -210,6 +211,7 @@ def _validate(cfg: VOConfig) -> None:
     need(s.min_disparity_px > 0, "stereo.min_disparity_px", "must be > 0")
     need(0 < s.min_depth_m < s.max_depth_m, "stereo.max_depth_m", "need 0 < min_depth_m < max_depth_m")
     need(s.min_depth_m < s.max_stereo_depth_m, "stereo.max_stereo_depth_m", "must be > min_depth_m")
+    need(0 <= d.stereo_sad_half_px <= 15, "descriptor.stereo_sad_half_px", "must be in 0..15 (0: off)")
     need(d.orb_features >= 10, "descriptor.orb_features", "must be >= 10")
     need(d.orb_levels >= 1, "descriptor.orb_levels", "must be >= 1")
     need(d.orb_scale_factor > 1.0, "descriptor.orb_scale_factor", "must be > 1")

@@ -19,7 +19,15 @@ from vo.backend.camera import StereoCamera
 from vo.config import VOConfig
 from vo.dataset import StereoFrame
 from vo.frontend import Tracks
-from vo.frontend.stereo import disparity_bounds_px
+from vo.frontend.stereo import disparity_bounds_px, refine_disparity_sad
+
+
+def check_stereo_u(uv_left: np.ndarray, u_right: np.ndarray, cam: StereoCamera, cfg) -> np.ndarray:
+    """Disparity within the depth limits (rows already agree by construction)."""
+    lo, hi = disparity_bounds_px(cam, cfg)
+    d = uv_left[:, 0] - u_right
+    with np.errstate(invalid="ignore"):
+        return np.isfinite(d) & (d >= lo) & (d <= hi)
 
 
 @dataclass
@@ -109,7 +117,13 @@ class DescriptorFrontend:
             dc = self.cfg.descriptor
             j = ratio_match(desc_l, desc_r, allowed, dc.ratio, dc.max_hamming)
             ok = j >= 0
-            u_right[ok] = uv_r[j[ok], 0]
+            if dc.stereo_sad_half_px > 0:
+                u_right[ok] = refine_disparity_sad(
+                    frame.left, frame.right, uv_l[ok], uv_r[j[ok], 0], dc.stereo_sad_half_px
+                )
+            else:
+                u_right[ok] = uv_r[j[ok], 0]
+            u_right[~check_stereo_u(uv_l, u_right, self.cam, self.cfg.stereo)] = np.nan
         return DescriptorView(frame, uv_l, desc_l, u_right, np.zeros(uv_l.shape[0], bool))
 
     def track(self, prev: DescriptorView, cur: DescriptorView, tracks: Tracks, guess_uv) -> Tracks:
