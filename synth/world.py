@@ -283,6 +283,19 @@ def build_urban(scene, trajectory) -> World:
             "from the path; raise trajectory.corner_radius_m or narrow the road"
         )
     tree = cKDTree(p)
+    # Streets of two parts of the path must not overlap (crossing roads and curbs would z-fight and
+    # cut through each other): points far apart along the path must stay apart in the plane.
+    pairs = np.array(sorted(tree.query_pairs(2.0 * reach)), dtype=int).reshape(-1, 2)
+    if len(pairs):
+        far = np.abs(s[pairs[:, 0]] - s[pairs[:, 1]]) > 4.0 * reach
+        if far.any():
+            i, j = pairs[far][0]
+            gap = float(np.linalg.norm(p[i] - p[j]))
+            raise InputError(
+                f"{src}: trajectory.waypoints_m: the path passes within {gap:.1f} m of itself (at "
+                f"{s[i]:.0f} m and {s[j]:.0f} m along it, counting 60 m of street beyond each end); "
+                f"the streets ({reach:.1f} m each side) would overlap"
+            )
 
     def ribbon(part: _Part, q0: float, q1: float, z: float, uv_fn) -> None:
         a0, a1 = p + n * q0, p + n * q1

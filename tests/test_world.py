@@ -216,3 +216,33 @@ def test_world_is_identical_in_another_process(indoor):
     here = str(Path(__file__).resolve().parent)
     out = subprocess.run([sys.executable, "-c", code, here, path], capture_output=True, text=True, check=True)
     assert out.stdout.strip() == _world_digest(path, 11)
+
+
+@pytest.mark.parametrize(
+    "sets, message",
+    [
+        (["trajectory.corner_radius_m=3"], r"trajectory\.corner_radius_m: the tightest turn has a radius of"),
+        (
+            ["trajectory.waypoints_m=[[0, 0], [150, 0], [150, 80], [60, 80], [60, -60]]"],
+            r"trajectory\.waypoints_m: the path passes within .* of itself",
+        ),
+    ],
+)
+def test_impossible_streets_are_input_errors(sets, message):
+    from vo.errors import InputError
+
+    one_speed = ["trajectory.stops=[]", "trajectory.speed_profile=[{from_m: 0, speed_mps: 8}]"]
+    scene = load_scene(SCENES / "kitti_urban.yaml", [*sets, *one_speed], frames=10)
+    with pytest.raises(InputError, match=rf"kitti_urban\.yaml: {message}"):
+        build_world(scene)
+
+
+def test_urban_world_needs_a_vehicle(tmp_path):
+    from vo.errors import InputError
+
+    path = tmp_path / "walk.yaml"
+    path.write_text("world: {type: urban}\ntrajectory: {type: handheld, duration_s: 3}\n")
+    with pytest.raises(
+        InputError, match=r"walk\.yaml: world\.type: 'urban' needs trajectory\.type 'vehicle'"
+    ):
+        build_world(load_scene(path))
