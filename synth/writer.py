@@ -409,20 +409,24 @@ def render_sequence(
     root = Path(root)
     if workers < 1:
         raise InputError(f"--workers {workers}: must be at least 1")
+    if root.exists() and not root.is_dir():
+        raise InputError(f"--out {root}: not a directory")
     if world is None or trajectory is None:
         built_world, built_trajectory = build_world_and_trajectory(scene)
         world = built_world if world is None else world
         trajectory = built_trajectory if trajectory is None else trajectory
     seq_dir = sequence_dir(root, sequence)
     _prepare_directory(root, seq_dir, sequence, scene, resume=resume, force=force)
-    for d in FRAME_DIRS[:3] + (("velodyne",) if scene.lidar is not None else ()):
-        (seq_dir / d).mkdir(parents=True, exist_ok=True)
-    (root / "poses").mkdir(parents=True, exist_ok=True)
-
     times_s = scene.frame_times_s()
-    write_text_atomic(seq_dir / "calib.txt", format_calib(build_calib(scene.rig, scene.lidar)))
-    write_text_atomic(seq_dir / "times.txt", format_times(times_s))
-    write_text_atomic(seq_dir / "scene.yaml", scene_yaml_text(scene))
+    try:
+        for d in FRAME_DIRS[:3] + (("velodyne",) if scene.lidar is not None else ()):
+            (seq_dir / d).mkdir(parents=True, exist_ok=True)
+        (root / "poses").mkdir(parents=True, exist_ok=True)
+        write_text_atomic(seq_dir / "calib.txt", format_calib(build_calib(scene.rig, scene.lidar)))
+        write_text_atomic(seq_dir / "times.txt", format_times(times_s))
+        write_text_atomic(seq_dir / "scene.yaml", scene_yaml_text(scene))
+    except OSError as e:
+        raise InputError(f"--out {root}: cannot write the sequence: {e.strerror or e}") from None
 
     done = complete_frames(seq_dir, scene.frames, scene.lidar is not None) if resume else set()
     pending = [i for i in range(scene.frames) if i not in done]
