@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # Set up (scripts/setup.sh), render a short sequence of a shipped scene, check it, run stereo VO on
 # it, print the ATE and write a plot. Output goes to out/demo/.
-# The kitti_urban street is shortened with --set to about 100 m with one right turn (about 130 frames):
+# The kitti_urban street is shortened with --set to about 100 m with one turn (about 130 frames):
 # a straight-only path would make the SE(3) alignment of the ATE degenerate, as in evo.
 set -euo pipefail
 cd "$(dirname "$0")/.."
