@@ -61,12 +61,14 @@ BEHIND_PENALTY_PX = 100.0
 CHI2_95_MONO = 5.991
 CHI2_95_STEREO = 7.815
 
-FUNCTION_TOLERANCE = 1e-2
+FUNCTION_TOLERANCE = 1e-3
 """An LM round stops when an accepted step lowers the cost by less than this fraction.
 
-Far looser than Ceres' offline default (1e-6): in the VO the window is solved again at the next
-keyframe from this solution, and on the benchmark windows 1e-2 instead of 1e-3 saved 1.7 iterations
-(of 8) and moved the poses by less than 0.01 mm (docs/optimiser.md)."""
+Looser than Ceres' offline default (1e-6) because the window is solved again at every keyframe,
+but not by much: on the real KITTI snippet (vo run, stereo mode) the ATE was 0.022 m with 1e-3,
+0.021-0.025 m with 3e-3 .. 1e-6, and 0.045 m with 1e-2, where a warm-started window stops after a
+single iteration (its cost is dominated by the noise floor, so its relative decrease is small).
+docs/optimiser.md has the figures."""
 
 INITIAL_DAMPING = 1e-4
 """Initial LM damping, relative to the diagonal of J^T J: the initial guess is close (tracking)."""
