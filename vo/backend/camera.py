@@ -8,18 +8,9 @@ from __future__ import annotations
 
 import numpy as np
 
-try:
-    from vo.backend.ba import StereoCamera
-except ImportError:  # the optimiser module has not landed yet: same fields, same meaning
-    from dataclasses import dataclass
+from vo.backend.ba import StereoCamera
 
-    @dataclass(frozen=True)
-    class StereoCamera:  # type: ignore[no-redef]
-        fx: float
-        fy: float
-        cx: float
-        cy: float
-        baseline_m: float
+__all__ = ["StereoCamera", "camera_matrix", "project", "stereo_camera", "triangulate_rectified"]
 
 
 def stereo_camera(fx: float, fy: float, cx: float, cy: float, baseline_m: float) -> StereoCamera:
