@@ -369,6 +369,7 @@ def _prepare_directory(root: Path, seq_dir: Path, sequence: str, scene: Scene, *
         for d in FRAME_DIRS:  # left-over temporary files of the interrupted run
             for tmp in (seq_dir / d).glob(".*.tmp") if (seq_dir / d).is_dir() else ():
                 tmp.unlink()
+        _drop_manifest_entry(root, sequence)
         return
     if exists and not force:
         raise InputError(f"{seq_dir}: sequence exists; use --force to overwrite or --resume to continue")
@@ -378,6 +379,22 @@ def _prepare_directory(root: Path, seq_dir: Path, sequence: str, scene: Scene, *
             shutil.rmtree(seq_dir)
         for p in poses:
             p.unlink(missing_ok=True)
+    _drop_manifest_entry(root, sequence)  # until this render completes, the manifest does not list it
+
+
+def _drop_manifest_entry(root: Path, sequence: str) -> None:
+    from vo.eval.io import write_text_atomic
+
+    manifest = _read_manifest(root)
+    sequences = dict(manifest.get("sequences", {}))
+    if sequence not in sequences:
+        return
+    del sequences[sequence]
+    if sequences:
+        manifest["sequences"] = sequences
+        write_text_atomic(root / MANIFEST, json.dumps(manifest, indent=1, sort_keys=False) + "\n")
+    else:
+        (root / MANIFEST).unlink()
 
 
 def render_sequence(

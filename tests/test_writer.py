@@ -187,3 +187,13 @@ def test_interrupt_mid_render_then_resume(tmp_path, reference, inputs):
         assert (seq / "depth_0" / name).exists() and (seq / "image_1" / name).exists()
     _render(root, inputs, resume=True)
     assert tree_bytes(root) == tree_bytes(reference)
+
+
+def test_forced_rerender_drops_the_stale_manifest_entry_until_done(tmp_path, reference, inputs):
+    root = tmp_path / "m"
+    _render(root, inputs)
+    assert json.loads((root / "manifest.json").read_text())["sequences"]["00"]
+    _render(root, inputs, force=True, max_new_frames=1)  # interrupted re-render
+    assert not (root / "manifest.json").exists()
+    _render(root, inputs, resume=True)
+    assert tree_bytes(root) == tree_bytes(reference)
