@@ -298,3 +298,50 @@ def test_no_observations_returns_the_input():
     np.testing.assert_array_equal(res.T_w_c, T)
     np.testing.assert_array_equal(res.points_w, np.ones((3, 3)))
     assert res.iterations == 0 and res.inlier.shape == (0,)
+
+
+def test_schur_blocks_match_the_dense_normal_equations():
+    """ba_schur.linearize against J^T W J built from the finite-difference-checked Jacobians."""
+    from vo.backend import ba_schur
+    from vo.backend.ba import huber_weight
+
+    w = make_window(np.random.default_rng(14), n_kf=4, n_points=40, noise_px=0.5, outlier_frac=0.1)
+    stereo = np.isfinite(w.obs_u_right)
+    meas = np.column_stack([w.obs_uv, np.where(stereo, w.obs_u_right, 0.0)])
+    T_c_w = inv_T(w.T_w_c_init)
+    R, t = T_c_w[:, :3, :3], T_c_w[:, :3, 3]
+    pts = w.points_w_init
+    prob = ba_schur.WindowProblem(4, w.fixed, len(pts), w.obs_kf, w.obs_pt, meas, stereo, w.cam, 1.0)
+    use = np.ones(len(meas), bool)
+    Hpp, gp, Hll, gl, B = ba_schur.linearize(prob, R, t, pts, use)
+    # dense: parameters = free poses (6 each), then points (3 each)
+    r, valid, Jp, Jl = stereo_residuals(R[w.obs_kf], t[w.obs_kf], pts[w.obs_pt], meas, stereo, w.cam, True)
+    wt = huber_weight(np.einsum("oi,oi->o", r, r), 1.0)
+    free = np.flatnonzero(~w.fixed)
+    nf, m = len(free), len(pts)
+    J = np.zeros((3 * len(r), 6 * nf + 3 * m))
+    for o in range(len(r)):
+        rows = slice(3 * o, 3 * o + 3)
+        f = np.flatnonzero(free == w.obs_kf[o])
+        if f.size:
+            J[rows, 6 * f[0] : 6 * f[0] + 6] = Jp[o] * np.sqrt(wt[o])
+        J[rows, 6 * nf + 3 * w.obs_pt[o] : 6 * nf + 3 * w.obs_pt[o] + 3] = Jl[o] * np.sqrt(wt[o])
+    rw = (r * np.sqrt(wt)[:, None]).reshape(-1)
+    H = J.T @ J
+    g = J.T @ rw
+    for i in range(nf):
+        np.testing.assert_allclose(Hpp[i], H[6 * i : 6 * i + 6, 6 * i : 6 * i + 6], rtol=1e-9, atol=1e-6)
+        np.testing.assert_allclose(gp[i], g[6 * i : 6 * i + 6], rtol=1e-9, atol=1e-6)
+    for j in range(m):
+        c = 6 * nf + 3 * j
+        np.testing.assert_allclose(Hll[:, j].reshape(3, 3), H[c : c + 3, c : c + 3], rtol=1e-9, atol=1e-6)
+        np.testing.assert_allclose(gl[:, j], g[c : c + 3], rtol=1e-9, atol=1e-6)
+    # pose-landmark blocks of the observations from free keyframes
+    order_kf, order_pt = prob.obs_kf, prob.obs_pt
+    for o in range(len(order_kf)):
+        f = np.flatnonzero(free == order_kf[o])
+        if f.size:
+            c = 6 * nf + 3 * order_pt[o]
+            np.testing.assert_allclose(
+                B[:, :, o], H[6 * f[0] : 6 * f[0] + 6, c : c + 3], rtol=1e-9, atol=1e-6
+            )
