@@ -423,6 +423,11 @@ def build_urban(scene, trajectory) -> World:
                     v0, v1 = 1.0 - (k + 1) * band + 0.002, 1.0 - k * band - 0.002
                     regions = {0: (0.5, 0.75), 1: (0.0, 0.5), 2: (0.5, 0.75), 3: (0.0, 0.5)}
                     yaw_car = yaw if rng.uniform() < 0.8 else yaw + math.pi
+                    # Two boxes: the body (painted wheels, doors, lights) and a narrower, shorter cabin
+                    # (windows) set back from the bonnet; each maps onto its part of the atlas band.
+                    v_split = v1 - 0.45 * (v1 - v0)
+                    body_h = 0.58 * ch
+                    roof_uv = np.array([[0.76, v0], [0.99, v0], [0.99, v1], [0.76, v1]])
                     _box(
                         parts["cars"],
                         center,
@@ -430,9 +435,21 @@ def build_urban(scene, trajectory) -> World:
                         length,
                         cw,
                         0.0,
+                        body_h,
+                        lambda i, wm, um, v0=v0, vs=v_split, rg=regions: (rg[i][0], v0, rg[i][1], vs),
+                        top_uv=roof_uv,
+                    )
+                    a_car = np.array([math.cos(yaw_car), math.sin(yaw_car)])
+                    _box(
+                        parts["cars"],
+                        center - 0.08 * length * a_car,
+                        yaw_car,
+                        0.58 * length,
+                        cw - 0.12,
+                        body_h,
                         ch,
-                        lambda i, wm, um, v0=v0, v1=v1, rg=regions: (rg[i][0], v0, rg[i][1], v1),
-                        top_uv=np.array([[0.76, v0], [0.99, v0], [0.99, v1], [0.76, v1]]),
+                        lambda i, wm, um, vs=v_split, v1=v1, rg=regions: (rg[i][0], vs, rg[i][1], v1),
+                        top_uv=roof_uv,
                     )
                     n_cars += 1
             cur += length + rng.uniform(*w["car_gap_m"])
