@@ -375,9 +375,14 @@ def check_lidar(seq: Sequence, max_frames: int = 6) -> CheckResult:
     return CheckResult("lidar", "pass" if ok else "FAIL", figures)
 
 
-def check_sequence(root: str | Path, sequence: str = "00") -> list[CheckResult]:
+def check_sequence(root: str | Path, sequence: str = "00", *, quiet: bool = True) -> list[CheckResult]:
+    """Run the three checks (a progress bar on stderr unless ``quiet`` or not a terminal)."""
+    from vo.cliutil import progress
+
     seq = open_sequence(root, sequence)
-    return [check_motion(seq), check_stereo(seq), check_lidar(seq)]
+    checks = (check_motion, check_stereo, check_lidar)
+    bar = progress(checks, total=len(checks), desc=f"check {sequence}", quiet=quiet)
+    return [check(seq) for check in bar]
 
 
 def format_results(results: list[CheckResult]) -> str:

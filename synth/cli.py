@@ -94,7 +94,7 @@ def run_check(args) -> int:
     from vo.kitti_format import check_sequence_name
 
     check_sequence_name(args.sequence)
-    results = check_sequence(args.root, args.sequence)
+    results = check_sequence(args.root, args.sequence, quiet=args.quiet)
     if not args.quiet or any(r.failed for r in results):
         print(format_results(results))
     raise_if_failed(args.root, args.sequence, results)
