@@ -157,6 +157,35 @@ DEFAULTS: dict[str, Any] = {
     },
 }
 
+REFLECTANCE: dict[str, float] = {
+    "road": 0.15,
+    "sidewalk": 0.35,
+    "ground": 0.25,
+    "facade_brick": 0.45,
+    "facade_panel": 0.55,
+    "facade_stucco": 0.5,
+    "cars": 0.7,
+    "props": 0.6,
+    "walls": 0.6,
+    "floor": 0.35,
+    "ceiling": 0.7,
+    "furniture": 0.45,
+    "boxes": 0.5,
+}
+"""Default LIDAR reflectance of each material (``world.reflectance`` overrides them)."""
+
+_URBAN_MATERIALS = (
+    "road",
+    "sidewalk",
+    "ground",
+    "facade_brick",
+    "facade_panel",
+    "facade_stucco",
+    "cars",
+    "props",
+)
+_INDOOR_MATERIALS = ("walls", "floor", "ceiling", "furniture", "boxes")
+
 WORLD_DEFAULTS: dict[str, dict[str, Any]] = {
     "urban": {
         "type": "urban",
@@ -176,6 +205,7 @@ WORLD_DEFAULTS: dict[str, dict[str, Any]] = {
         "facade_styles": ["brick", "panel", "stucco"],
         "texture_contrast": 1.0,
         "texture_files": {},
+        "reflectance": {m: REFLECTANCE[m] for m in _URBAN_MATERIALS},
     },
     "indoor": {
         "type": "indoor",
@@ -187,6 +217,7 @@ WORLD_DEFAULTS: dict[str, dict[str, Any]] = {
         "furniture_clearance_m": 0.6,
         "texture_contrast": 1.0,
         "texture_files": {},
+        "reflectance": {m: REFLECTANCE[m] for m in _INDOOR_MATERIALS},
     },
 }
 
@@ -527,6 +558,9 @@ def _check_world(c: _Checker) -> dict[str, Any]:
         out["furniture_clearance_m"] = c.num("world.furniture_clearance_m", lo=0.0)
     out["texture_contrast"] = c.num("world.texture_contrast", lo=0.0, lo_open=True, hi=2.0)
     out["texture_files"] = _check_texture_files(c, kind, out)
+    out["reflectance"] = {
+        name: c.num(f"world.reflectance.{name}", lo=0.0, hi=1.0) for name in c.get("world.reflectance")
+    }
     return out
 
 

@@ -28,6 +28,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from synth import textures as tex
+from synth.scene import REFLECTANCE
 from vo.errors import InputError
 
 log = logging.getLogger(__name__)
@@ -253,20 +254,22 @@ def build_urban(scene, trajectory) -> World:
     r = _texture_rngs(scene.seed, 8)
     W, S, curb = w["road_width_m"], w["sidewalk_width_m"], w["curb_height_m"]
     img = lambda name, make: _material_image(w, name, make)  # noqa: E731
+    refl = {**REFLECTANCE, **w.get("reflectance", {})}
     road_u_m, side_m, ground_m, fac_u_m, fac_v_m = 27.0, 6.0, 16.0, 24.0, 12.0  # metres per texture tile
     parts = {
-        "road": _Part("road", 0.15, img("road", lambda: tex.road(r[0], W, contrast)[0])),
-        "sidewalk": _Part("sidewalk", 0.35, img("sidewalk", lambda: tex.sidewalk(r[1], contrast)[0])),
-        "ground": _Part("ground", 0.25, img("ground", lambda: tex.ground(r[2], contrast)[0])),
+        "road": _Part("road", refl["road"], img("road", lambda: tex.road(r[0], W, contrast)[0])),
+        "sidewalk": _Part(
+            "sidewalk", refl["sidewalk"], img("sidewalk", lambda: tex.sidewalk(r[1], contrast)[0])
+        ),
+        "ground": _Part("ground", refl["ground"], img("ground", lambda: tex.ground(r[2], contrast)[0])),
     }
     facade_rng = {"brick": r[3], "panel": r[4], "stucco": r[7]}
-    facade_reflectance = {"brick": 0.45, "panel": 0.55, "stucco": 0.5}
     for style in w["facade_styles"]:
         name = f"facade_{style}"
         make = lambda st=style: tex.facade(facade_rng[st], st, contrast)[0]  # noqa: E731
-        parts[name] = _Part(name, facade_reflectance[style], img(name, make))
-    parts["cars"] = _Part("cars", 0.7, img("cars", lambda: tex.car_atlas(r[5], contrast)))
-    parts["props"] = _Part("props", 0.6, img("props", lambda: tex.props_atlas(r[6], contrast)))
+        parts[name] = _Part(name, refl[name], img(name, make))
+    parts["cars"] = _Part("cars", refl["cars"], img("cars", lambda: tex.car_atlas(r[5], contrast)))
+    parts["props"] = _Part("props", refl["props"], img("props", lambda: tex.props_atlas(r[6], contrast)))
     path = trajectory.path
     ext = 60.0
     L = path.length_m
@@ -563,19 +566,20 @@ def build_indoor(scene, trajectory) -> World:
     X, Y, Z = w["room_size_m"]
     perimeter = 2 * (X + Y)
     img = lambda name, make: _material_image(w, name, make)  # noqa: E731
+    refl = {**REFLECTANCE, **w.get("reflectance", {})}
     floor_m, ceil_m, wood_m, card_m = 4.0, 4.8, 2.0, 1.2  # metres per texture tile
     parts = {
         "walls": _Part(
             "walls",
-            0.6,
+            refl["walls"],
             img("walls", lambda: tex.room_walls(r[0], perimeter, Z, w["n_posters"], contrast)[0]),
         ),
-        "floor": _Part("floor", 0.35, img("floor", lambda: tex.wood_floor(r[1], contrast)[0])),
-        "ceiling": _Part("ceiling", 0.7, img("ceiling", lambda: tex.ceiling(r[2], contrast)[0])),
+        "floor": _Part("floor", refl["floor"], img("floor", lambda: tex.wood_floor(r[1], contrast)[0])),
+        "ceiling": _Part("ceiling", refl["ceiling"], img("ceiling", lambda: tex.ceiling(r[2], contrast)[0])),
         "furniture": _Part(
-            "furniture", 0.45, img("furniture", lambda: tex.furniture_wood(r[3], contrast)[0])
+            "furniture", refl["furniture"], img("furniture", lambda: tex.furniture_wood(r[3], contrast)[0])
         ),
-        "boxes": _Part("boxes", 0.5, img("boxes", lambda: tex.cardboard(r[4], contrast)[0])),
+        "boxes": _Part("boxes", refl["boxes"], img("boxes", lambda: tex.cardboard(r[4], contrast)[0])),
     }
     hx, hy = 0.5 * X, 0.5 * Y
     # Walls seen from inside, left to right (clockwise from above): u runs once around the room.

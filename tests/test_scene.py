@@ -264,3 +264,18 @@ def test_mount_angles_follow_the_documented_convention():
     assert np.allclose(T[:3, :3] @ [0, 0, 1], [0, 1, 0]) and np.allclose(T[:3, 3], [0.1, 0.2, 0.3])
     assert np.allclose(T[:3, :3] @ [1, 0, 0], [1, 0, 0])  # its x (right in the image) is body forward
     assert np.isclose(np.linalg.det(T[:3, :3]), 1.0)
+
+
+def test_reflectance_comes_from_the_scene(tmp_path: Path):
+    from synth.world import build_world
+
+    with pytest.raises(InputError, match=r"kitti_urban\.yaml: world\.reflectance\.road: must be <= 1"):
+        load_scene(KITTI, ["world.reflectance.road=1.5"])
+    with pytest.raises(InputError, match=r"kitti_urban\.yaml: unknown key 'world\.reflectance\.carpet'"):
+        load_scene(KITTI, ["world.reflectance.carpet=0.5"])
+    s = load_scene(SCENES / "indoor_handheld.yaml", ["world.reflectance.floor=0.9"], frames=3)
+    world = build_world(s)
+    first = np.cumsum([0] + [len(m.faces) for m in world.render_meshes])
+    for k, name in enumerate(world.mesh_names):
+        expected = 0.9 if name == "floor" else s.world["reflectance"][name]
+        assert np.all(world.face_reflectance[first[k] : first[k + 1]] == np.float32(expected))
