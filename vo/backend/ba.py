@@ -450,9 +450,14 @@ def bundle_adjust(
     R_cw, t_cw = T_c_w[:, :3, :3].copy(), T_c_w[:, :3, 3].copy()
     pts = points_w.copy()
 
+    meas_T = meas.T
+
     def total_cost(R, t, p):
-        r, valid = stereo_residuals(R[obs_kf], t[obs_kf], p[obs_pt], meas, stereo, cam)
-        return _observation_cost(r, valid, huber_px), r, valid
+        # every landmark in every keyframe (k * m columns; k <= ~10 here), then the observed pairs
+        p_c = (np.matmul(R, p.T) + t[:, :, None])[obs_kf, :, obs_pt].T
+        r, valid = residuals_soa(p_c, meas_T, stereo, cam)
+        s = (r * r).sum(axis=0)
+        return robust_cost_sq(s, valid, huber_px), r.T, valid
 
     cost0, _, _ = total_cost(R_cw, t_cw, pts)
     if n_obs == 0 or max_iters == 0:

@@ -62,17 +62,17 @@ class WindowProblem:
         idx = fo[None, None, :] * (18 * m) + c * (3 * m) + dd * m + self.obs_pt[None, None, :]
         self.w_idx = np.where(on_free[None, None, :], idx, size).ravel()  # (6 * 3 * o,)
         pair = fo[on_free] * m + self.obs_pt[on_free]
-        self.duplicate_pairs = len(np.unique(pair)) != len(pair)
+        self.duplicate_pairs = bool(pair.size) and int(np.bincount(pair).max()) > 1
         self.w_size = size
         self.W_buf = np.zeros(size + 1)
 
     def transform(self, R_cw, t_cw, pts):
         """Landmarks in their observing camera, (3, o)."""
-        pts_T = pts.T
+        pts_o = pts[self.obs_pt]  # (o, 3), one contiguous gather
         p_c = np.empty((3, self.n_obs))
         for k, sl in enumerate(self.slices):
             if sl.stop > sl.start:
-                p_c[:, sl] = R_cw[k] @ pts_T[:, self.obs_pt[sl]] + t_cw[k][:, None]
+                p_c[:, sl] = R_cw[k] @ pts_o[sl].T + t_cw[k][:, None]
         return p_c
 
     def residuals(self, R_cw, t_cw, pts):
