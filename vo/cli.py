@@ -9,10 +9,18 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import os
 import sys
 
 from vo import __version__
 from vo.cliutil import run_main
+
+# One OpenBLAS thread unless the user set it: the per-frame maths is small matrices, and on a busy
+# 2-core machine OpenBLAS's second thread spin-waits for a core. Measured with `vo run` on the KITTI
+# snippet under load: bundle adjustment 1100-1200 ms in total with the default, 135-225 ms with one
+# thread; 13 vs 21-27 frames/s overall (docs/optimiser.md). numpy reads it when first imported,
+# which for the command line is after this point (subcommand modules are imported lazily below).
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 # subcommand -> (module, one-line help). Modules are imported lazily.
 SUBCOMMANDS = {
