@@ -345,3 +345,28 @@ def test_schur_blocks_match_the_dense_normal_equations():
             np.testing.assert_allclose(
                 B[:, :, o], H[6 * f[0] : 6 * f[0] + 6, c : c + 3], rtol=1e-9, atol=1e-6
             )
+
+
+def test_refine_pose_with_points_behind_the_camera():
+    w = make_window(np.random.default_rng(15), n_kf=2, n_points=100, noise_px=0.0, outlier_frac=0.0)
+    sel = w.obs_kf == 1
+    T_true = w.T_w_c_true[1]
+    pts = w.points_w_true[w.obs_pt[sel]].copy()
+    # mirror five landmarks to behind the camera (their measurements stay)
+    T_c_w = inv_T(T_true)
+    p_c = pts[:5] @ T_c_w[:3, :3].T + T_c_w[:3, 3]
+    p_c[:, 2] *= -1.0
+    pts[:5] = (p_c - T_c_w[:3, 3]) @ T_c_w[:3, :3]
+    T0 = perturb_pose(T_true, np.random.default_rng(16), 0.05, np.deg2rad(0.5))
+    T, inl = refine_pose(T0, pts, w.obs_uv[sel], w.obs_u_right[sel], w.cam)
+    assert not inl[:5].any() and inl[5:].all()
+    t_err, r_err = pose_errors(T[None], T_true[None])
+    assert t_err[0] < 1e-6 and r_err[0] < 1e-7
+
+
+def test_zero_iterations_returns_the_input():
+    w = make_window(np.random.default_rng(17), n_kf=3, n_points=50)
+    res = _run(w, max_iters=0)
+    np.testing.assert_array_equal(res.T_w_c, w.T_w_c_init)
+    np.testing.assert_array_equal(res.points_w, w.points_w_init)
+    assert res.iterations == 0 and res.cost_final == res.cost_initial

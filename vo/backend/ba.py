@@ -473,7 +473,7 @@ def bundle_adjust(
     cost1, r, valid = total_cost(R_cw, t_cw, pts)
     T_c_w = np.tile(np.eye(4), (n_kf, 1, 1))
     T_c_w[:, :3, :3], T_c_w[:, :3, 3] = R_cw, t_cw
-    T_out = inv_T(T_c_w)
+    T_out = inv_T(T_c_w) if iters else T_w_c.copy()
     T_out[fixed] = T_w_c[fixed]  # bit-exact
     log.debug(
         "BA %s: %d kf, %d pts, %d obs, cost %.4g -> %.4g in %d it",
