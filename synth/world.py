@@ -239,317 +239,297 @@ def _texture_rngs(seed: int, n: int) -> list[np.random.Generator]:
     return [np.random.default_rng([int(seed), _SEED_STREAM_TEXTURES, k]) for k in range(n)]
 
 
-def build_urban(scene, trajectory) -> World:
-    """A street along the vehicle path (see the module docstring)."""
-    from scipy.spatial import cKDTree
+# Metres per texture repeat of the urban materials (as the builders in ``synth.textures`` draw them).
+_ROAD_U_M, _SIDEWALK_M, _GROUND_M, _FACADE_U_M, _FACADE_V_M = 27.0, 6.0, 16.0, 24.0, 12.0
+_STREET_BEYOND_PATH_M = 60.0
+_GROUND_Z_M = -0.05
+_ROOF_UV = np.array([[0.52, 0.02], [0.73, 0.02], [0.73, 0.98], [0.52, 0.98]])
+_POLE_TOP_UV = np.array([[0.01, 0.0], [0.2, 0.0], [0.2, 0.05], [0.01, 0.05]])
 
-    from synth.trajectory import VehicleTrajectory
 
-    w = scene.world
-    src = scene.source
-    if not isinstance(trajectory, VehicleTrajectory):
-        raise InputError(f"{src}: world.type: 'urban' needs trajectory.type 'vehicle'")
-    rng = np.random.default_rng([int(scene.seed), _SEED_STREAM_GEOMETRY])
-    contrast = w["texture_contrast"]
-    r = _texture_rngs(scene.seed, 8)
-    W, S, curb = w["road_width_m"], w["sidewalk_width_m"], w["curb_height_m"]
-    img = lambda name, make: _material_image(w, name, make)  # noqa: E731
-    refl = {**REFLECTANCE, **w.get("reflectance", {})}
-    road_u_m, side_m, ground_m, fac_u_m, fac_v_m = 27.0, 6.0, 16.0, 24.0, 12.0  # metres per texture tile
-    parts = {
-        "road": _Part("road", refl["road"], img("road", lambda: tex.road(r[0], W, contrast)[0])),
-        "sidewalk": _Part(
-            "sidewalk", refl["sidewalk"], img("sidewalk", lambda: tex.sidewalk(r[1], contrast)[0])
-        ),
-        "ground": _Part("ground", refl["ground"], img("ground", lambda: tex.ground(r[2], contrast)[0])),
-    }
-    facade_rng = {"brick": r[3], "panel": r[4], "stucco": r[7]}
-    for style in w["facade_styles"]:
-        name = f"facade_{style}"
-        make = lambda st=style: tex.facade(facade_rng[st], st, contrast)[0]  # noqa: E731
-        parts[name] = _Part(name, refl[name], img(name, make))
-    parts["cars"] = _Part("cars", refl["cars"], img("cars", lambda: tex.car_atlas(r[5], contrast)))
-    parts["props"] = _Part("props", refl["props"], img("props", lambda: tex.props_atlas(r[6], contrast)))
-    path = trajectory.path
-    ext = 60.0
-    L = path.length_m
-    s = np.linspace(-ext, L + ext, int(math.ceil((L + 2 * ext) / 1.0)) + 1)
-    p, d = path.points_and_tangents(s)
-    n = np.column_stack([-d[:, 1], d[:, 0]])
-    heading = np.unwrap(np.arctan2(d[:, 1], d[:, 0]))
-    curvature = np.abs(np.gradient(heading, s))
-    reach = 0.5 * W + S + 0.5
-    if curvature.max() * reach >= 0.9:
-        raise InputError(
-            f"{src}: trajectory.corner_radius_m: the tightest turn has a radius of "
-            f"{1.0 / curvature.max():.1f} m, too tight for road and sidewalks reaching {reach:.1f} m "
-            "from the path; raise trajectory.corner_radius_m or narrow the road"
+def _pole_uv(i: int, width_m: float, u_m: float) -> tuple[float, float, float, float]:
+    return (0.01 + 0.06 * i, 0.0, 0.05 + 0.06 * i, 1.0)
+
+
+class _Street:
+    """The state shared by the urban builders: the path sampled every metre (``s``, points ``p``,
+    left normals ``n``), a k-d tree of it, the ground occupancy, the geometry rng and the parts."""
+
+    def __init__(self, scene, trajectory, parts: dict[str, _Part]):
+        from scipy.spatial import cKDTree
+
+        self.w, self.src, self.parts = scene.world, scene.source, parts
+        self.rng = np.random.default_rng([int(scene.seed), _SEED_STREAM_GEOMETRY])
+        self.W, self.S, self.curb = (
+            self.w["road_width_m"],
+            self.w["sidewalk_width_m"],
+            self.w["curb_height_m"],
         )
-    tree = cKDTree(p)
-    # Streets of two parts of the path must not overlap (crossing roads and curbs would z-fight and
-    # cut through each other): points far apart along the path must stay apart in the plane.
-    pairs = np.array(sorted(tree.query_pairs(2.0 * reach)), dtype=int).reshape(-1, 2)
-    if len(pairs):
-        far = np.abs(s[pairs[:, 0]] - s[pairs[:, 1]]) > 4.0 * reach
-        if far.any():
-            i, j = pairs[far][0]
-            gap = float(np.linalg.norm(p[i] - p[j]))
-            raise InputError(
-                f"{src}: trajectory.waypoints_m: the path passes within {gap:.1f} m of itself (at "
-                f"{s[i]:.0f} m and {s[j]:.0f} m along it, counting 60 m of street beyond each end); "
-                f"the streets ({reach:.1f} m each side) would overlap"
-            )
+        self.path = trajectory.path
+        self.ext, self.L = _STREET_BEYOND_PATH_M, self.path.length_m
+        self.s = np.linspace(-self.ext, self.L + self.ext, int(math.ceil(self.L + 2 * self.ext)) + 1)
+        self.p, d = self.path.points_and_tangents(self.s)
+        self.n = np.column_stack([-d[:, 1], d[:, 0]])
+        self.reach = 0.5 * self.W + self.S + 0.5
+        self._check_path(d)
+        self.tree = cKDTree(self.p)
+        self.lo_xy = self.p.min(axis=0) - self.w["ground_margin_m"] - 40.0
+        self.hi_xy = self.p.max(axis=0) + self.w["ground_margin_m"] + 40.0
+        self.occ = _Occupancy(self.lo_xy, self.hi_xy, 0.5)
+        self.building_occ = _Occupancy(self.lo_xy, self.hi_xy, 0.5)
 
-    def ribbon(part: _Part, q0: float, q1: float, z: float, uv_fn) -> None:
-        a0, a1 = p + n * q0, p + n * q1
+    def _check_path(self, tangents: np.ndarray) -> None:
+        from scipy.spatial import cKDTree
+
+        heading = np.unwrap(np.arctan2(tangents[:, 1], tangents[:, 0]))
+        curvature = np.abs(np.gradient(heading, self.s))
+        if curvature.max() * self.reach >= 0.9:
+            raise InputError(
+                f"{self.src}: trajectory.corner_radius_m: the tightest turn has a radius of "
+                f"{1.0 / curvature.max():.1f} m, too tight for road and sidewalks reaching "
+                f"{self.reach:.1f} m from the path; raise trajectory.corner_radius_m or narrow the road"
+            )
+        # Streets of two parts of the path must not overlap (crossing roads and curbs would z-fight
+        # and cut through each other): points far apart along the path must stay apart in the plane.
+        pairs = np.array(sorted(cKDTree(self.p).query_pairs(2.0 * self.reach)), dtype=int).reshape(-1, 2)
+        if len(pairs):
+            far = np.abs(self.s[pairs[:, 0]] - self.s[pairs[:, 1]]) > 4.0 * self.reach
+            if far.any():
+                i, j = pairs[far][0]
+                gap = float(np.linalg.norm(self.p[i] - self.p[j]))
+                raise InputError(
+                    f"{self.src}: trajectory.waypoints_m: the path passes within {gap:.1f} m of itself (at "
+                    f"{self.s[i]:.0f} m and {self.s[j]:.0f} m along it, counting 60 m of street beyond each "
+                    f"end); the streets ({self.reach:.1f} m each side) would overlap"
+                )
+
+    # helpers ------------------------------------------------------------------------------------
+
+    def frame_at(self, s_m: float):
+        """Point, left normal and heading of the path at arc length ``s_m``."""
+        pp, dd = self.path.points_and_tangents(np.array([s_m]))
+        return pp[0], np.array([-dd[0, 1], dd[0, 0]]), math.atan2(dd[0, 1], dd[0, 0])
+
+    def clear_of_path(self, corners: np.ndarray, margin_m: float) -> bool:
+        dist, _ = self.tree.query(_outline_points(corners, 0.5))
+        return bool(dist.min() >= margin_m)
+
+    def ribbon(self, part: _Part, q0: float, q1: float, z: float, uv_fn) -> None:
+        """A horizontal strip from ``q0`` to ``q1`` metres left of the path, facing up."""
+        a0, a1 = self.p + self.n * q0, self.p + self.n * q1
         c = np.stack([a0[:-1], a0[1:], a1[1:], a1[:-1]], axis=1)
         c = np.concatenate([c, np.full(c.shape[:2] + (1,), z)], axis=2)
-        sq = np.stack([s[:-1], s[1:], s[1:], s[:-1]], axis=1)
+        sq = np.stack([self.s[:-1], self.s[1:], self.s[1:], self.s[:-1]], axis=1)
         qq = np.array([q0, q0, q1, q1])[None, :].repeat(len(sq), 0)
         part.quads(c, uv_fn(sq, qq))
 
-    def strip(part: _Part, q: float, z0: float, z1: float, facing_left: bool, uv_scale: float) -> None:
-        a = p + n * q
+    def strip(self, part: _Part, q: float, z0: float, z1: float, facing_left: bool, uv_scale: float) -> None:
+        """A vertical strip along the path at ``q``, from ``z0`` to ``z1``, facing left or right."""
+        a = self.p + self.n * q
         i0, i1 = (slice(1, None), slice(None, -1)) if facing_left else (slice(None, -1), slice(1, None))
-        bl, br = a[i0], a[i1]
-        c = np.stack(
-            [
-                np.column_stack([bl, np.full(len(bl), z0)]),
-                np.column_stack([br, np.full(len(br), z0)]),
-                np.column_stack([br, np.full(len(br), z1)]),
-                np.column_stack([bl, np.full(len(bl), z1)]),
-            ],
-            axis=1,
-        )
-        su, sv = s[i0], s[i1]
-        uv = np.stack(
-            [
-                np.column_stack([su, np.full(len(su), z0)]),
-                np.column_stack([sv, np.full(len(sv), z0)]),
-                np.column_stack([sv, np.full(len(sv), z1)]),
-                np.column_stack([su, np.full(len(su), z1)]),
-            ],
-            axis=1,
-        )
-        part.quads(c, uv / uv_scale)
 
-    ribbon(
-        parts["road"],
-        -0.5 * W,
-        0.5 * W,
-        0.0,
-        lambda sq, qq: np.stack([sq / road_u_m, (qq + 0.5 * W) / W], axis=2),
-    )
-    ground_z = -0.05
-    for side in (-1.0, 1.0):
-        q_in, q_out = side * 0.5 * W, side * (0.5 * W + S)
-        lo, hi = sorted((q_in, q_out))
-        ribbon(parts["sidewalk"], lo, hi, curb, lambda sq, qq: np.stack([sq, qq], axis=2) / side_m)
-        strip(parts["sidewalk"], q_in, 0.0, curb, facing_left=side < 0, uv_scale=side_m)
-        strip(parts["sidewalk"], q_out, ground_z, curb, facing_left=side > 0, uv_scale=side_m)
-    lo_xy = p.min(axis=0) - w["ground_margin_m"] - 40.0
-    hi_xy = p.max(axis=0) + w["ground_margin_m"] + 40.0
-    parts["ground"].flat(
-        [lo_xy, [hi_xy[0], lo_xy[1]], hi_xy, [lo_xy[0], hi_xy[1]]],
-        ground_z,
-        np.array([lo_xy, [hi_xy[0], lo_xy[1]], hi_xy, [lo_xy[0], hi_xy[1]]]) / ground_m,
-    )
-    occ = _Occupancy(lo_xy, hi_xy, 0.5)
-
-    def frame_at(s_m: float):
-        pp, dd = path.points_and_tangents(np.array([s_m]))
-        return pp[0], dd[0], np.array([-dd[0, 1], dd[0, 0]]), math.atan2(dd[0, 1], dd[0, 0])
-
-    def clear_of_path(corners: np.ndarray, margin: float) -> bool:
-        dist, _ = tree.query(_outline_points(corners, 0.5))
-        return bool(dist.min() >= margin)
-
-    # Buildings
-    n_buildings = 0
-    for side in (-1.0, 1.0):
-        cur = -ext + rng.uniform(0.0, 10.0)
-        while True:
-            width = rng.uniform(*w["building_width_m"])
-            if cur + width > L + ext:
-                break
-            depth = rng.uniform(*w["building_depth_m"])
-            height = rng.uniform(*w["building_height_m"])
-            setback = rng.uniform(*w["building_setback_m"])
-            pm, _, nm, yaw = frame_at(cur + 0.5 * width)
-            center = pm + nm * side * (0.5 * W + S + setback + 0.5 * depth)
-            fp = _footprint(center, yaw, width, depth)
-            if clear_of_path(fp, 0.5 * W + S + 0.2) and occ.free(fp):
-                occ.add(fp)
-                styles = w["facade_styles"]
-                part = parts[f"facade_{styles[int(rng.integers(0, len(styles)))]}"]
-                u_off, v_off = rng.uniform(0, 1), rng.uniform(0, 1)
-                _box(
-                    part,
-                    center,
-                    yaw,
-                    width,
-                    depth,
-                    0.0,
-                    height,
-                    lambda i, wm, um, uo=u_off, vo=v_off, h=height: (
-                        uo + um / fac_u_m,
-                        vo,
-                        uo + (um + wm) / fac_u_m,
-                        vo + h / fac_v_m,
-                    ),
-                )
-                corners = _footprint(center, yaw, width, depth)
-                parts["props"].flat(
-                    corners, height, np.array([[0.52, 0.02], [0.73, 0.02], [0.73, 0.98], [0.52, 0.98]])
-                )
-                n_buildings += 1
-            cur += width + rng.uniform(*w["building_gap_m"])
-
-    buildings = _Occupancy(lo_xy, hi_xy, 0.5)
-    buildings.grid = occ.grid.copy()  # building footprints only, for the tree crowns
-
-    # Parked cars
-    band = 1.0 / tex.CAR_VARIANTS
-    n_cars = 0
-    for side in (-1.0, 1.0):
-        cur = -ext + rng.uniform(0.0, 8.0)
-        while cur < L + ext - 5.0:
-            length = rng.uniform(3.9, 4.7)
-            if rng.uniform() < w["car_probability"]:
-                cw, ch = rng.uniform(1.72, 1.86), rng.uniform(1.38, 1.58)
-                pm, _, nm, yaw = frame_at(cur + 0.5 * length)
-                center = pm + nm * side * (0.5 * W - 0.15 - 0.5 * cw)
-                fp = _footprint(center, yaw, length, cw)
-                if clear_of_path(fp, 1.6) and occ.free(fp):
-                    occ.add(fp)
-                    k = int(rng.integers(0, tex.CAR_VARIANTS))
-                    v0, v1 = 1.0 - (k + 1) * band + 0.002, 1.0 - k * band - 0.002
-                    regions = {0: (0.5, 0.75), 1: (0.0, 0.5), 2: (0.5, 0.75), 3: (0.0, 0.5)}
-                    yaw_car = yaw if rng.uniform() < 0.8 else yaw + math.pi
-                    # Two boxes: the body (painted wheels, doors, lights) and a narrower, shorter cabin
-                    # (windows) set back from the bonnet; each maps onto its part of the atlas band.
-                    v_split = v1 - 0.45 * (v1 - v0)
-                    body_h = 0.58 * ch
-                    roof_uv = np.array([[0.76, v0], [0.99, v0], [0.99, v1], [0.76, v1]])
-                    _box(
-                        parts["cars"],
-                        center,
-                        yaw_car,
-                        length,
-                        cw,
-                        0.0,
-                        body_h,
-                        lambda i, wm, um, v0=v0, vs=v_split, rg=regions: (rg[i][0], v0, rg[i][1], vs),
-                        top_uv=roof_uv,
-                    )
-                    a_car = np.array([math.cos(yaw_car), math.sin(yaw_car)])
-                    _box(
-                        parts["cars"],
-                        center - 0.08 * length * a_car,
-                        yaw_car,
-                        0.58 * length,
-                        cw - 0.12,
-                        body_h,
-                        ch,
-                        lambda i, wm, um, vs=v_split, v1=v1, rg=regions: (rg[i][0], vs, rg[i][1], v1),
-                        top_uv=roof_uv,
-                    )
-                    n_cars += 1
-            cur += length + rng.uniform(*w["car_gap_m"])
-
-    # Poles with signs or lamp arms
-    pole_uv = lambda i, wm, um: (0.01 + 0.06 * i, 0.0, 0.05 + 0.06 * i, 1.0)  # noqa: E731
-    cur = -ext + rng.uniform(0, w["pole_spacing_m"])
-    n_poles = 0
-    while cur < L + ext:
-        side = 1.0 if rng.uniform() < 0.5 else -1.0
-        pm, _, nm, yaw = frame_at(cur)
-        center = pm + nm * side * (0.5 * W + 0.45)
-        height = rng.uniform(3.5, 7.0)
-        fp = _footprint(center, yaw, 0.16, 0.16)
-        if clear_of_path(fp, 0.5 * W + 0.2) and occ.free(fp):
-            occ.add(fp)
-            _box(
-                parts["props"],
-                center,
-                yaw,
-                0.14,
-                0.14,
-                curb,
-                curb + height,
-                pole_uv,
-                top_uv=np.array([[0.01, 0.0], [0.2, 0.0], [0.2, 0.05], [0.01, 0.05]]),
+        def quad(left, right):
+            return np.stack(
+                [
+                    np.column_stack([left, np.full(len(left), z0)]),
+                    np.column_stack([right, np.full(len(right), z0)]),
+                    np.column_stack([right, np.full(len(right), z1)]),
+                    np.column_stack([left, np.full(len(left), z1)]),
+                ],
+                axis=1,
             )
-            if rng.uniform() < 0.5:  # a sign facing the traffic
-                z = curb + rng.uniform(2.1, min(2.9, height - 0.4))
-                _box(
-                    parts["props"],
-                    center - 0.1 * np.array([math.cos(yaw), math.sin(yaw)]),
-                    yaw,
-                    0.04,
-                    0.65,
-                    z,
-                    z + 0.65,
-                    lambda i, wm, um: (0.26, 0.01, 0.49, 0.99) if i % 2 == 0 else (0.01, 0.0, 0.05, 0.1),
-                    top_uv=np.array([[0.01, 0.0], [0.05, 0.0], [0.05, 0.05], [0.01, 0.05]]),
-                )
-            else:  # a lamp arm over the road
-                arm_c = center - nm * side * 0.8
-                _box(
-                    parts["props"],
-                    arm_c,
-                    yaw + math.pi / 2,
-                    1.6,
-                    0.1,
-                    curb + height - 0.12,
-                    curb + height,
-                    pole_uv,
-                    top_uv=np.array([[0.01, 0.0], [0.2, 0.0], [0.2, 0.05], [0.01, 0.05]]),
-                )
-            n_poles += 1
-        cur += w["pole_spacing_m"] * rng.uniform(0.7, 1.3)
-    # Street trees at the back of the sidewalks: a trunk and a low-poly crown clear of the facades
-    n_trees = 0
-    if w["tree_spacing_m"] > 0:
+
+        part.quads(quad(a[i0], a[i1]), quad(self.s[i0][:, None], self.s[i1][:, None]) / uv_scale)
+
+    # elements -----------------------------------------------------------------------------------
+
+    def surfaces(self) -> None:
+        """Road, sidewalks with curbs, and the ground plane."""
+        W, S, curb = self.W, self.S, self.curb
+        self.ribbon(
+            self.parts["road"], -0.5 * W, 0.5 * W, 0.0,
+            lambda sq, qq: np.stack([sq / _ROAD_U_M, (qq + 0.5 * W) / W], axis=2),
+        )  # fmt: skip
+        for side in (-1.0, 1.0):
+            q_in, q_out = side * 0.5 * W, side * (0.5 * W + S)
+            lo, hi = sorted((q_in, q_out))
+            sidewalk = self.parts["sidewalk"]
+            self.ribbon(sidewalk, lo, hi, curb, lambda sq, qq: np.stack([sq, qq], axis=2) / _SIDEWALK_M)
+            self.strip(sidewalk, q_in, 0.0, curb, facing_left=side < 0, uv_scale=_SIDEWALK_M)
+            self.strip(sidewalk, q_out, _GROUND_Z_M, curb, facing_left=side > 0, uv_scale=_SIDEWALK_M)
+        lo, hi = self.lo_xy, self.hi_xy
+        corners = np.array([lo, [hi[0], lo[1]], hi, [lo[0], hi[1]]])
+        self.parts["ground"].flat(corners, _GROUND_Z_M, corners / _GROUND_M)
+
+    def buildings(self) -> int:
+        """Blocks along both sides, set back from the sidewalk, clear of every part of the street."""
+        w, rng, n_built = self.w, self.rng, 0
+        for side in (-1.0, 1.0):
+            cur = -self.ext + rng.uniform(0.0, 10.0)
+            while True:
+                width = rng.uniform(*w["building_width_m"])
+                if cur + width > self.L + self.ext:
+                    break
+                depth = rng.uniform(*w["building_depth_m"])
+                height = rng.uniform(*w["building_height_m"])
+                setback = rng.uniform(*w["building_setback_m"])
+                pm, nm, yaw = self.frame_at(cur + 0.5 * width)
+                center = pm + nm * side * (0.5 * self.W + self.S + setback + 0.5 * depth)
+                fp = _footprint(center, yaw, width, depth)
+                if self.clear_of_path(fp, 0.5 * self.W + self.S + 0.2) and self.occ.free(fp):
+                    self.occ.add(fp)
+                    styles = w["facade_styles"]
+                    part = self.parts[f"facade_{styles[int(rng.integers(0, len(styles)))]}"]
+                    uo, vo = rng.uniform(0, 1), rng.uniform(0, 1)  # so that neighbours do not repeat
+                    _box(
+                        part, center, yaw, width, depth, 0.0, height,
+                        lambda i, wm, um, uo=uo, vo=vo, h=height: (
+                            uo + um / _FACADE_U_M, vo, uo + (um + wm) / _FACADE_U_M, vo + h / _FACADE_V_M
+                        ),
+                    )  # fmt: skip
+                    self.parts["props"].flat(fp, height, _ROOF_UV)
+                    n_built += 1
+                cur += width + rng.uniform(*w["building_gap_m"])
+        self.building_occ.grid = self.occ.grid.copy()  # building footprints only, for tree crowns
+        return n_built
+
+    def cars(self) -> int:
+        """Parked cars along both road edges: a body and a set-back cabin on one atlas band."""
+        w, rng, n_built = self.w, self.rng, 0
+        band = 1.0 / tex.CAR_VARIANTS
+        regions = {0: (0.5, 0.75), 1: (0.0, 0.5), 2: (0.5, 0.75), 3: (0.0, 0.5)}  # ends, sides
+        for side in (-1.0, 1.0):
+            cur = -self.ext + rng.uniform(0.0, 8.0)
+            while cur < self.L + self.ext - 5.0:
+                length = rng.uniform(3.9, 4.7)
+                if rng.uniform() < w["car_probability"]:
+                    cw, ch = rng.uniform(1.72, 1.86), rng.uniform(1.38, 1.58)
+                    pm, nm, yaw = self.frame_at(cur + 0.5 * length)
+                    center = pm + nm * side * (0.5 * self.W - 0.15 - 0.5 * cw)
+                    fp = _footprint(center, yaw, length, cw)
+                    if self.clear_of_path(fp, 1.6) and self.occ.free(fp):
+                        self.occ.add(fp)
+                        k = int(rng.integers(0, tex.CAR_VARIANTS))
+                        v0, v1 = 1.0 - (k + 1) * band + 0.002, 1.0 - k * band - 0.002
+                        yaw_car = yaw if rng.uniform() < 0.8 else yaw + math.pi
+                        v_split = v1 - 0.45 * (v1 - v0)  # windows above, wheels and doors below
+                        body_h = 0.58 * ch
+                        roof_uv = np.array([[0.76, v0], [0.99, v0], [0.99, v1], [0.76, v1]])
+                        _box(
+                            self.parts["cars"], center, yaw_car, length, cw, 0.0, body_h,
+                            lambda i, wm, um, v0=v0, vs=v_split: (regions[i][0], v0, regions[i][1], vs),
+                            top_uv=roof_uv,
+                        )  # fmt: skip
+                        a_car = np.array([math.cos(yaw_car), math.sin(yaw_car)])
+                        _box(
+                            self.parts["cars"], center - 0.08 * length * a_car, yaw_car, 0.58 * length,
+                            cw - 0.12, body_h, ch,
+                            lambda i, wm, um, vs=v_split, v1=v1: (regions[i][0], vs, regions[i][1], v1),
+                            top_uv=roof_uv,
+                        )  # fmt: skip
+                        n_built += 1
+                cur += length + rng.uniform(*w["car_gap_m"])
+        return n_built
+
+    def poles(self) -> int:
+        """Poles at the curb, each with a sign facing the traffic or a lamp arm over the road."""
+        w, rng, n_built, props, curb = self.w, self.rng, 0, self.parts["props"], self.curb
+        cur = -self.ext + rng.uniform(0, w["pole_spacing_m"])
+        while cur < self.L + self.ext:
+            side = 1.0 if rng.uniform() < 0.5 else -1.0
+            pm, nm, yaw = self.frame_at(cur)
+            center = pm + nm * side * (0.5 * self.W + 0.45)
+            height = rng.uniform(3.5, 7.0)
+            fp = _footprint(center, yaw, 0.16, 0.16)
+            if self.clear_of_path(fp, 0.5 * self.W + 0.2) and self.occ.free(fp):
+                self.occ.add(fp)
+                _box(props, center, yaw, 0.14, 0.14, curb, curb + height, _pole_uv, top_uv=_POLE_TOP_UV)
+                if rng.uniform() < 0.5:  # a sign facing the traffic
+                    z = curb + rng.uniform(2.1, min(2.9, height - 0.4))
+                    _box(
+                        props, center - 0.1 * np.array([math.cos(yaw), math.sin(yaw)]), yaw, 0.04, 0.65,
+                        z, z + 0.65,
+                        lambda i, wm, um: (0.26, 0.01, 0.49, 0.99) if i % 2 == 0 else (0.01, 0.0, 0.05, 0.1),
+                        top_uv=np.array([[0.01, 0.0], [0.05, 0.0], [0.05, 0.05], [0.01, 0.05]]),
+                    )  # fmt: skip
+                else:  # a lamp arm over the road
+                    _box(
+                        props, center - nm * side * 0.8, yaw + math.pi / 2, 1.6, 0.1,
+                        curb + height - 0.12, curb + height, _pole_uv, top_uv=_POLE_TOP_UV,
+                    )  # fmt: skip
+                n_built += 1
+            cur += w["pole_spacing_m"] * rng.uniform(0.7, 1.3)
+        return n_built
+
+    def trees(self) -> int:
+        """Street trees at the back of the sidewalks: a trunk and a low-poly crown clear of facades."""
         import trimesh
 
+        w, rng, n_built = self.w, self.rng, 0
+        if w["tree_spacing_m"] <= 0:
+            return 0
         sphere = trimesh.creation.icosphere(subdivisions=1)
         sv, sf = np.asarray(sphere.vertices), np.asarray(sphere.faces)
-        s_uv = np.column_stack(
+        crown_uv = np.column_stack(
             [
                 0.76 + 0.22 * (np.arctan2(sv[:, 1], sv[:, 0]) + np.pi) / (2 * np.pi),
                 0.3 + 0.06 * (sv[:, 2] + 1),
             ]
         )
-        cur = -ext + rng.uniform(0, w["tree_spacing_m"])
-        while cur < L + ext:
+        cur = -self.ext + rng.uniform(0, w["tree_spacing_m"])
+        while cur < self.L + self.ext:
             side = 1.0 if rng.uniform() < 0.5 else -1.0
-            pm, _, nm, yaw = frame_at(cur)
-            center = pm + nm * side * (0.5 * W + S - 0.7)
+            pm, nm, yaw = self.frame_at(cur)
+            center = pm + nm * side * (0.5 * self.W + self.S - 0.7)
             radius, trunk = rng.uniform(1.2, 2.2), rng.uniform(2.2, 3.2)
             crown = _footprint(center, yaw, 2 * radius, 2 * radius)
             fp = _footprint(center, yaw, 0.35, 0.35)
             if (
-                clear_of_path(fp, 0.5 * W + 0.5)
-                and clear_of_path(crown, 0.5 * W - 1.0)
-                and occ.free(fp)
-                and (buildings.free(crown))
+                self.clear_of_path(fp, 0.5 * self.W + 0.5)
+                and self.clear_of_path(crown, 0.5 * self.W - 1.0)
+                and self.occ.free(fp)
+                and self.building_occ.free(crown)
             ):
-                occ.add(fp)
-                _box(parts["props"], center, yaw, 0.3, 0.3, curb, curb + trunk, pole_uv)
-                zc = curb + trunk + 0.7 * radius
+                self.occ.add(fp)
+                _box(self.parts["props"], center, yaw, 0.3, 0.3, self.curb, self.curb + trunk, _pole_uv)
+                zc = self.curb + trunk + 0.7 * radius
                 verts = sv * [radius, radius, 0.8 * radius] + [center[0], center[1], zc]
-                parts["props"].mesh_part(verts, sf, s_uv)
-                n_trees += 1
+                self.parts["props"].mesh_part(verts, sf, crown_uv)
+                n_built += 1
             cur += w["tree_spacing_m"] * rng.uniform(0.6, 1.4)
-    log.info(
-        "urban world: %.0f m of street, %d buildings, %d cars, %d poles, %d trees",
-        L,
-        n_buildings,
-        n_cars,
-        n_poles,
-        n_trees,
-    )
+        return n_built
+
+
+def _urban_parts(scene) -> dict[str, _Part]:
+    """One part (mesh) per urban material, with its texture and reflectance."""
+    w = scene.world
+    contrast = w["texture_contrast"]
+    r = _texture_rngs(scene.seed, 8)
+    refl = {**REFLECTANCE, **w.get("reflectance", {})}
+    makers = {
+        "road": lambda: tex.road(r[0], w["road_width_m"], contrast)[0],
+        "sidewalk": lambda: tex.sidewalk(r[1], contrast)[0],
+        "ground": lambda: tex.ground(r[2], contrast)[0],
+    }
+    facade_rng = {"brick": r[3], "panel": r[4], "stucco": r[7]}
+    for style in w["facade_styles"]:
+        makers[f"facade_{style}"] = lambda st=style: tex.facade(facade_rng[st], st, contrast)[0]
+    makers["cars"] = lambda: tex.car_atlas(r[5], contrast)
+    makers["props"] = lambda: tex.props_atlas(r[6], contrast)
+    return {name: _Part(name, refl[name], _material_image(w, name, make)) for name, make in makers.items()}
+
+
+def build_urban(scene, trajectory) -> World:
+    """A street along the vehicle path (see the module docstring)."""
+    from synth.trajectory import VehicleTrajectory
+
+    if not isinstance(trajectory, VehicleTrajectory):
+        raise InputError(f"{scene.source}: world.type: 'urban' needs trajectory.type 'vehicle'")
+    parts = _urban_parts(scene)
+    street = _Street(scene, trajectory, parts)
+    street.surfaces()
+    counts = (street.buildings(), street.cars(), street.poles(), street.trees())
+    log.info("urban world: %.0f m of street, %d buildings, %d cars, %d poles, %d trees", street.L, *counts)
     return _finish(list(parts.values()))
 
 
