@@ -253,6 +253,25 @@ STOP_ITEM_DEFAULTS = {"at_m": 0.0, "duration_s": 2.0}
 # Reading and merging
 
 
+def _strict_loader():
+    """A YAML SafeLoader that rejects a key given twice in one mapping (PyYAML keeps the last)."""
+    import yaml
+
+    class StrictLoader(yaml.SafeLoader):
+        def construct_mapping(self, node, deep=False):
+            seen: set = set()
+            for key_node, _ in node.value:
+                key = self.construct_object(key_node, deep=deep)
+                if key in seen:
+                    raise yaml.constructor.ConstructorError(
+                        None, None, f"duplicate key {key!r}", key_node.start_mark
+                    )
+                seen.add(key)
+            return super().construct_mapping(node, deep=deep)
+
+    return StrictLoader
+
+
 def _read_yaml(path: Path, key: str, source: str) -> dict[str, Any]:
     import yaml
 
@@ -260,7 +279,7 @@ def _read_yaml(path: Path, key: str, source: str) -> dict[str, Any]:
         where = f"{source}: {key}: " if key else ""
         raise InputError(f"{where}file not found: {path}")
     try:
-        doc = yaml.safe_load(path.read_text())
+        doc = yaml.load(path.read_text(), Loader=_strict_loader())  # noqa: S506 - a SafeLoader subclass
     except yaml.YAMLError as e:
         raise InputError(f"{path}: not valid YAML: {' '.join(str(e).split())}") from None
     if doc is None:

@@ -279,3 +279,10 @@ def test_reflectance_comes_from_the_scene(tmp_path: Path):
     for k, name in enumerate(world.mesh_names):
         expected = 0.9 if name == "floor" else s.world["reflectance"][name]
         assert np.all(world.face_reflectance[first[k] : first[k + 1]] == np.float32(expected))
+
+
+def test_duplicate_keys_are_errors(tmp_path: Path):
+    path = tmp_path / "dup.yaml"
+    path.write_text("rig:\n  baseline_m: 0.5\n  baseline_m: 0.6\n")
+    with pytest.raises(InputError, match=r"dup\.yaml: not valid YAML: .*duplicate key 'baseline_m'.*line 3"):
+        load_scene(path)
