@@ -61,6 +61,7 @@ def main() -> int:
     ap.add_argument("--size", default="1241x376", help="WxH to resize to, or 'native'")
     ap.add_argument("--repeat", type=int, default=3)
     ap.add_argument("--no-prefetch", action="store_true", help="load images on the estimator's thread")
+    ap.add_argument("--cv-threads", type=int, default=None, help="cv2.setNumThreads (default: OpenCV's)")
     ap.add_argument("--set", dest="assignments", action="append", default=[], metavar="KEY=VALUE")
     args = ap.parse_args()
 
@@ -72,6 +73,8 @@ def main() -> int:
     from vo.eval.metrics import ate
     from vo.pipeline import STAGES, run_sequence
 
+    if args.cv_threads is not None:
+        cv2.setNumThreads(args.cv_threads)
     cfg = load_config(None, args.assignments)
     with tempfile.TemporaryDirectory(prefix="bench_vo_") as tmp:
         root = args.data
