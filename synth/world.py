@@ -537,181 +537,187 @@ def build_urban(scene, trajectory) -> World:
 # Indoor room
 
 
-def build_indoor(scene, trajectory) -> World:
-    """A furnished room around the hand-held path (see the module docstring)."""
+# Metres per texture repeat of the indoor materials (the walls texture runs once around the room).
+_FLOOR_M, _CEILING_M, _WOOD_M, _CARDBOARD_M = 4.0, 4.8, 2.0, 1.2
+
+
+def _indoor_parts(scene) -> dict[str, _Part]:
+    """One part (mesh) per indoor material, with its texture and reflectance."""
     w = scene.world
-    rng = np.random.default_rng([int(scene.seed), _SEED_STREAM_GEOMETRY])
     contrast = w["texture_contrast"]
     r = _texture_rngs(scene.seed, 6)
     X, Y, Z = w["room_size_m"]
-    perimeter = 2 * (X + Y)
-    img = lambda name, make: _material_image(w, name, make)  # noqa: E731
     refl = {**REFLECTANCE, **w.get("reflectance", {})}
-    floor_m, ceil_m, wood_m, card_m = 4.0, 4.8, 2.0, 1.2  # metres per texture tile
-    parts = {
-        "walls": _Part(
-            "walls",
-            refl["walls"],
-            img("walls", lambda: tex.room_walls(r[0], perimeter, Z, w["n_posters"], contrast)[0]),
-        ),
-        "floor": _Part("floor", refl["floor"], img("floor", lambda: tex.wood_floor(r[1], contrast)[0])),
-        "ceiling": _Part("ceiling", refl["ceiling"], img("ceiling", lambda: tex.ceiling(r[2], contrast)[0])),
-        "furniture": _Part(
-            "furniture", refl["furniture"], img("furniture", lambda: tex.furniture_wood(r[3], contrast)[0])
-        ),
-        "boxes": _Part("boxes", refl["boxes"], img("boxes", lambda: tex.cardboard(r[4], contrast)[0])),
+    makers = {
+        "walls": lambda: tex.room_walls(r[0], 2 * (X + Y), Z, w["n_posters"], contrast)[0],
+        "floor": lambda: tex.wood_floor(r[1], contrast)[0],
+        "ceiling": lambda: tex.ceiling(r[2], contrast)[0],
+        "furniture": lambda: tex.furniture_wood(r[3], contrast)[0],
+        "boxes": lambda: tex.cardboard(r[4], contrast)[0],
     }
-    hx, hy = 0.5 * X, 0.5 * Y
-    # Walls seen from inside, left to right (clockwise from above): u runs once around the room.
-    corners = [(-hx, -hy), (hx, -hy), (hx, hy), (-hx, hy)]
-    inward = corners[::-1]
-    u = 0.0
-    for i in range(4):
-        p0, p1 = np.array(inward[i]), np.array(inward[(i + 1) % 4])
-        length = float(np.linalg.norm(p1 - p0))
-        parts["walls"].wall(p0, p1, 0.0, Z, (u / perimeter, 0.0, (u + length) / perimeter, 1.0))
-        u += length
-    quad = np.array(corners, float)
-    parts["floor"].flat(quad, 0.0, quad / floor_m + rng.uniform(0, 1, 2))
-    parts["ceiling"].flat(quad, Z, quad / ceil_m + rng.uniform(0, 1, 2), up=False)
+    return {name: _Part(name, refl[name], _material_image(w, name, make)) for name, make in makers.items()}
 
-    times = np.linspace(-1.0, trajectory.duration_s + 1.0, int(trajectory.duration_s * 20) + 41)
-    path_xy = trajectory.positions_at(times)[:, :2]
-    clearance = w["furniture_clearance_m"]
-    occ = _Occupancy((-hx - 1, -hy - 1), (hx + 1, hy + 1), 0.05)
 
-    def place(length: float, width: float, against_wall: bool, tries: int = 60):
+def _metric_uv(off, tile_m: float, v0_m: float, v1_m: float):
+    """Side UVs of a box in metres of a texture that repeats every ``tile_m``: u runs around the box
+    from ``off[0]``, v from ``v0_m`` to ``v1_m`` (shifted by ``off[1]``)."""
+    return lambda i, wm, um: (
+        off[0] + um / tile_m,
+        off[1] + v0_m / tile_m,
+        off[0] + (um + wm) / tile_m,
+        off[1] + v1_m / tile_m,
+    )
+
+
+class _Room:
+    """The state shared by the indoor builders: room extent, the camera path in plan (furniture
+    keeps ``furniture_clearance_m`` from it), the floor occupancy, the geometry rng and the parts."""
+
+    def __init__(self, scene, trajectory, parts: dict[str, _Part]):
+        self.w, self.parts = scene.world, parts
+        self.rng = np.random.default_rng([int(scene.seed), _SEED_STREAM_GEOMETRY])
+        self.X, self.Y, self.Z = self.w["room_size_m"]
+        self.hx, self.hy = 0.5 * self.X, 0.5 * self.Y
+        times = np.linspace(-1.0, trajectory.duration_s + 1.0, int(trajectory.duration_s * 20) + 41)
+        self.path_xy = trajectory.positions_at(times)[:, :2]
+        self.occ = _Occupancy((-self.hx - 1, -self.hy - 1), (self.hx + 1, self.hy + 1), 0.05)
+
+    def shell(self) -> None:
+        """Walls facing in (u runs once around the room), the floor facing up, the ceiling down."""
+        hx, hy, perimeter = self.hx, self.hy, 2 * (self.X + self.Y)
+        corners = [(-hx, -hy), (hx, -hy), (hx, hy), (-hx, hy)]
+        inward = corners[::-1]  # seen from inside, left to right: clockwise from above
+        u = 0.0
+        for i in range(4):
+            p0, p1 = np.array(inward[i]), np.array(inward[(i + 1) % 4])
+            length = float(np.linalg.norm(p1 - p0))
+            self.parts["walls"].wall(p0, p1, 0.0, self.Z, (u / perimeter, 0.0, (u + length) / perimeter, 1.0))
+            u += length
+        quad = np.array(corners, float)
+        self.parts["floor"].flat(quad, 0.0, quad / _FLOOR_M + self.rng.uniform(0, 1, 2))
+        self.parts["ceiling"].flat(quad, self.Z, quad / _CEILING_M + self.rng.uniform(0, 1, 2), up=False)
+
+    def place(self, length: float, width: float, against_wall: bool, tries: int = 60):
+        """A free spot ``(center_xy, yaw)`` for a footprint, against a wall (its +b axis facing into
+        the room) or anywhere, clear of the camera path and of other furniture; None if none found."""
+        rng, X, Y, hx, hy = self.rng, self.X, self.Y, self.hx, self.hy
         for _ in range(tries):
             if against_wall:
                 k = int(rng.integers(0, 4))
-                yaw = [0.0, math.pi / 2, math.pi, -math.pi / 2][k]  # the item's +b axis faces into the room
+                yaw = [0.0, math.pi / 2, math.pi, -math.pi / 2][k]
                 t = rng.uniform(-0.5, 0.5)
+                inset = 0.5 * width + 0.02
                 if k in (0, 2):
                     if length > X - 0.4:
                         continue
-                    c = np.array(
-                        [
-                            t * (X - length - 0.2),
-                            (-hy if k == 0 else hy) + (0.5 * width + 0.02) * (1 if k == 0 else -1),
-                        ]
-                    )
+                    c = np.array([t * (X - length - 0.2), -hy + inset if k == 0 else hy - inset])
                 else:
                     if length > Y - 0.4:
                         continue
-                    c = np.array(
-                        [
-                            (hx if k == 1 else -hx) - (0.5 * width + 0.02) * (1 if k == 1 else -1),
-                            t * (Y - length - 0.2),
-                        ]
-                    )
+                    c = np.array([hx - inset if k == 1 else -hx + inset, t * (Y - length - 0.2)])
             else:
                 yaw = rng.uniform(-math.pi, math.pi)
                 c = rng.uniform([-hx + 0.8, -hy + 0.8], [hx - 0.8, hy - 0.8])
             fp = _footprint(c, yaw, length, width)
             if np.abs(fp).max(axis=0)[0] > hx - 0.01 or np.abs(fp).max(axis=0)[1] > hy - 0.01:
                 continue
-            d = np.min(np.linalg.norm(path_xy[:, None, :] - _outline_points(fp, 0.2)[None], axis=2))
-            if d >= clearance and occ.free(fp):
-                occ.add(fp)
+            d = np.min(np.linalg.norm(self.path_xy[:, None, :] - _outline_points(fp, 0.2)[None], axis=2))
+            if d >= self.w["furniture_clearance_m"] and self.occ.free(fp):
+                self.occ.add(fp)
                 return c, yaw
         return None
 
-    def wood_box(c, yaw, length, width, z0, z1):
-        off = rng.uniform(0, 1, 2)
+    def wood_box(self, c, yaw: float, length: float, width: float, z0: float, z1: float) -> None:
+        off = self.rng.uniform(0, 1, 2)
         top = _footprint(c, yaw, length, width)
         _box(
-            parts["furniture"],
-            c,
-            yaw,
-            length,
-            width,
-            z0,
-            z1,
-            lambda i, wm, um: (
-                off[0] + um / wood_m,
-                off[1] + z0 / wood_m,
-                off[0] + (um + wm) / wood_m,
-                off[1] + z1 / wood_m,
-            ),
-            top_uv=top / wood_m + off,
-        )
+            self.parts["furniture"], c, yaw, length, width, z0, z1,
+            _metric_uv(off, _WOOD_M, z0, z1),
+            top_uv=top / _WOOD_M + off,
+        )  # fmt: skip
 
-    def card_box(c, yaw, size, z0):
-        off = rng.uniform(0, 1, 2)
+    def card_box(self, c, yaw: float, size, z0: float) -> None:
+        off = self.rng.uniform(0, 1, 2)
         length, width, height = size
         top = _footprint(c, yaw, length, width)
         _box(
-            parts["boxes"],
-            c,
-            yaw,
-            length,
-            width,
-            z0,
-            z0 + height,
-            lambda i, wm, um: (
-                off[0] + um / card_m,
-                off[1],
-                off[0] + (um + wm) / card_m,
-                off[1] + height / card_m,
-            ),
-            top_uv=top / card_m + off,
-        )
+            self.parts["boxes"], c, yaw, length, width, z0, z0 + height,
+            _metric_uv(off, _CARDBOARD_M, 0.0, height),
+            top_uv=top / _CARDBOARD_M + off,
+        )  # fmt: skip
 
-    for _ in range(w["n_shelves"]):
-        length, depth, height = rng.uniform(0.8, 1.6), 0.38, rng.uniform(1.5, min(2.1, Z - 0.3))
-        spot = place(length, depth, against_wall=True)
-        if spot is None:
-            continue
-        c, yaw = spot
-        a = np.array([math.cos(yaw), math.sin(yaw)])
-        b = np.array([-a[1], a[0]])
-        for sgn in (-1, 1):  # side panels
-            wood_box(c + sgn * (0.5 * length - 0.015) * a, yaw, 0.03, depth, 0.0, height)
-        wood_box(c - b * (0.5 * depth - 0.01), yaw, length - 0.06, 0.02, 0.0, height)  # back panel
-        n_boards = int(rng.integers(3, 6))
-        for k in range(n_boards + 1):
-            z = 0.05 + k * (height - 0.08) / n_boards
-            wood_box(c + 0.01 * b, yaw, length - 0.06, depth - 0.02, z, z + 0.025)
-            if k < n_boards:
+    def shelves(self) -> None:
+        """Shelves against the walls: side panels, a back panel, boards with small boxes on them."""
+        rng = self.rng
+        for _ in range(self.w["n_shelves"]):
+            length, depth, height = rng.uniform(0.8, 1.6), 0.38, rng.uniform(1.5, min(2.1, self.Z - 0.3))
+            spot = self.place(length, depth, against_wall=True)
+            if spot is None:
+                continue
+            c, yaw = spot
+            a = np.array([math.cos(yaw), math.sin(yaw)])
+            b = np.array([-a[1], a[0]])
+            for sgn in (-1, 1):  # side panels
+                self.wood_box(c + sgn * (0.5 * length - 0.015) * a, yaw, 0.03, depth, 0.0, height)
+            self.wood_box(c - b * (0.5 * depth - 0.01), yaw, length - 0.06, 0.02, 0.0, height)  # back
+            n_boards = int(rng.integers(3, 6))
+            for k in range(n_boards + 1):
+                z = 0.05 + k * (height - 0.08) / n_boards
+                self.wood_box(c + 0.01 * b, yaw, length - 0.06, depth - 0.02, z, z + 0.025)
+                if k == n_boards:
+                    continue
                 x = -0.5 * length + 0.06
                 while x < 0.5 * length - 0.25:  # small boxes on the board
                     bl = rng.uniform(0.12, 0.3)
                     if rng.uniform() < 0.6 and x + bl < 0.5 * length - 0.04:
                         bh = min(rng.uniform(0.1, 0.3), (height - 0.08) / n_boards - 0.06)
-                        card_box(c + (x + 0.5 * bl) * a + 0.02 * b, yaw, (bl, depth - 0.1, bh), z + 0.025)
+                        size = (bl, depth - 0.1, bh)
+                        self.card_box(c + (x + 0.5 * bl) * a + 0.02 * b, yaw, size, z + 0.025)
                     x += bl + rng.uniform(0.02, 0.15)
-    for _ in range(w["n_tables"]):
-        length, width, height = rng.uniform(1.2, 1.8), rng.uniform(0.7, 0.9), rng.uniform(0.72, 0.76)
-        spot = place(length, width, against_wall=False)
-        if spot is None:
-            continue
-        c, yaw = spot
-        a = np.array([math.cos(yaw), math.sin(yaw)])
-        b = np.array([-a[1], a[0]])
-        wood_box(c, yaw, length, width, height - 0.04, height)
-        for sa in (-1, 1):
-            for sb in (-1, 1):
-                wood_box(
-                    c + sa * (0.5 * length - 0.06) * a + sb * (0.5 * width - 0.06) * b,
-                    yaw,
-                    0.05,
-                    0.05,
-                    0.0,
-                    height - 0.04,
-                )
-        if rng.uniform() < 0.8:
-            size = (rng.uniform(0.25, 0.5), rng.uniform(0.2, 0.4), rng.uniform(0.15, 0.35))
-            card_box(c + rng.uniform(-0.2, 0.2) * a, yaw + rng.uniform(-0.5, 0.5), size, height)
-    for _ in range(w["n_boxes"]):
-        size = (rng.uniform(0.3, 0.7), rng.uniform(0.3, 0.6), rng.uniform(0.25, 0.6))
-        spot = place(size[0], size[1], against_wall=rng.uniform() < 0.5)
-        if spot is None:
-            continue
-        c, yaw = spot
-        card_box(c, yaw, size, 0.0)
-        if rng.uniform() < 0.4:  # a smaller box stacked on top
-            top = (size[0] * 0.7, size[1] * 0.7, rng.uniform(0.2, 0.4))
-            card_box(c, yaw + rng.uniform(-0.3, 0.3), top, size[2])
+
+    def tables(self) -> None:
+        """Tables anywhere in the room: a top on four legs, most with a box on it."""
+        rng = self.rng
+        for _ in range(self.w["n_tables"]):
+            length, width, height = rng.uniform(1.2, 1.8), rng.uniform(0.7, 0.9), rng.uniform(0.72, 0.76)
+            spot = self.place(length, width, against_wall=False)
+            if spot is None:
+                continue
+            c, yaw = spot
+            a = np.array([math.cos(yaw), math.sin(yaw)])
+            b = np.array([-a[1], a[0]])
+            self.wood_box(c, yaw, length, width, height - 0.04, height)
+            for sa in (-1, 1):
+                for sb in (-1, 1):
+                    leg = c + sa * (0.5 * length - 0.06) * a + sb * (0.5 * width - 0.06) * b
+                    self.wood_box(leg, yaw, 0.05, 0.05, 0.0, height - 0.04)
+            if rng.uniform() < 0.8:
+                size = (rng.uniform(0.25, 0.5), rng.uniform(0.2, 0.4), rng.uniform(0.15, 0.35))
+                self.card_box(c + rng.uniform(-0.2, 0.2) * a, yaw + rng.uniform(-0.5, 0.5), size, height)
+
+    def boxes(self) -> None:
+        """Cardboard boxes on the floor, some against a wall, some with a smaller box on top."""
+        rng = self.rng
+        for _ in range(self.w["n_boxes"]):
+            size = (rng.uniform(0.3, 0.7), rng.uniform(0.3, 0.6), rng.uniform(0.25, 0.6))
+            spot = self.place(size[0], size[1], against_wall=rng.uniform() < 0.5)
+            if spot is None:
+                continue
+            c, yaw = spot
+            self.card_box(c, yaw, size, 0.0)
+            if rng.uniform() < 0.4:
+                top = (size[0] * 0.7, size[1] * 0.7, rng.uniform(0.2, 0.4))
+                self.card_box(c, yaw + rng.uniform(-0.3, 0.3), top, size[2])
+
+
+def build_indoor(scene, trajectory) -> World:
+    """A furnished room around the hand-held path (see the module docstring)."""
+    parts = _indoor_parts(scene)
+    room = _Room(scene, trajectory, parts)
+    room.shell()
+    room.shelves()
+    room.tables()
+    room.boxes()
     return _finish(list(parts.values()))
 
 
