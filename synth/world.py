@@ -113,6 +113,12 @@ class _Part:
         return m
 
 
+def _axes(yaw: float) -> tuple[np.ndarray, np.ndarray]:
+    """Unit vectors in the ground plane: ``a`` along ``yaw`` and ``b`` 90 degrees to its left."""
+    a = np.array([math.cos(yaw), math.sin(yaw)])
+    return a, np.array([-a[1], a[0]])
+
+
 def _box(
     part: _Part,
     center_xy,
@@ -131,8 +137,7 @@ def _box(
     the (4, 2) UVs of the top face (corners -a-b, +a-b, +a+b, -a+b; side 0's rectangle when None).
     The bottom repeats the top's UVs; it keeps the box closed, so the inside test of
     ``synth.scene_check`` holds from every direction."""
-    a = np.array([math.cos(yaw), math.sin(yaw)])
-    b = np.array([-a[1], a[0]])
+    a, b = _axes(yaw)
     c = np.asarray(center_xy, float)
     hl, hw = 0.5 * length, 0.5 * width
     corner = lambda sa, sb: c + sa * hl * a + sb * hw * b  # noqa: E731
@@ -200,8 +205,7 @@ class _Occupancy:
 
 
 def _footprint(center_xy, yaw: float, length: float, width: float) -> np.ndarray:
-    a = np.array([math.cos(yaw), math.sin(yaw)])
-    b = np.array([-a[1], a[0]])
+    a, b = _axes(yaw)
     c = np.asarray(center_xy, float)
     return np.array(
         [c + sa * 0.5 * length * a + sb * 0.5 * width * b for sa, sb in ((-1, -1), (1, -1), (1, 1), (-1, 1))]
@@ -655,8 +659,7 @@ class _Room:
             if spot is None:
                 continue
             c, yaw = spot
-            a = np.array([math.cos(yaw), math.sin(yaw)])
-            b = np.array([-a[1], a[0]])
+            a, b = _axes(yaw)
             for sgn in (-1, 1):  # side panels
                 self.wood_box(c + sgn * (0.5 * length - 0.015) * a, yaw, 0.03, depth, 0.0, height)
             self.wood_box(c - b * (0.5 * depth - 0.01), yaw, length - 0.06, 0.02, 0.0, height)  # back
@@ -684,8 +687,7 @@ class _Room:
             if spot is None:
                 continue
             c, yaw = spot
-            a = np.array([math.cos(yaw), math.sin(yaw)])
-            b = np.array([-a[1], a[0]])
+            a, b = _axes(yaw)
             self.wood_box(c, yaw, length, width, height - 0.04, height)
             for sa in (-1, 1):
                 for sb in (-1, 1):
