@@ -165,3 +165,14 @@ def test_nose_dips_when_braking(urban):
     assert np.all(T[braking, 2, 0] < 0)  # forward axis tipped down
     pitch_deg = np.degrees(-np.arcsin(T[braking, 2, 0]))
     assert np.allclose(pitch_deg, -scene.trajectory["pitch_per_accel_deg"] * acc[braking], atol=1e-9)
+
+
+def test_urban_yaw_rate_is_continuous(urban):
+    _, traj = urban
+    dt = 2e-3
+    t = np.arange(0.0, traj.duration_s, dt)
+    T = traj.poses_at(t)
+    yaw = np.unwrap(np.arctan2(T[:, 1, 0], T[:, 0, 0]))
+    rate = np.diff(yaw) / dt
+    assert np.abs(rate).max() < 1.0  # rad/s: 6 m/s through a 15 m corner is 0.4 rad/s
+    assert np.abs(np.diff(rate)).max() < 0.005  # no jump in the turning rate (curvature is continuous)
