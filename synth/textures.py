@@ -315,7 +315,9 @@ def ground(rng: np.random.Generator, contrast: float = 1.0):
     """Rough grass and dirt with stones, 16 m tile, 1024 px."""
     n = 1024
     img = 0.38 + 0.14 * fractal_noise(rng, n, n, 4, 7, 0.6) + 0.15 * speckle(rng, n, n, 0.004, 1.6)
-    return finish(img, contrast), (16.0, 16.0)
+    dirt = fractal_noise(rng, n, n, 10, 3) > 0.15  # bare patches of 0.5-2 m with soft-edged borders
+    img = np.where(dirt, img + 0.12, img) + 0.2 * np.clip(speckle(rng, n, n, 0.0008, 2.5), 0, 1)  # stones
+    return finish(img, contrast, blur_px=1.0), (16.0, 16.0)
 
 
 CAR_VARIANTS = 4
