@@ -2,8 +2,9 @@
 
 Everything per observation is held as columns (structure of arrays: ``(k, o)`` with one column per
 observation), so that each step of the linearisation is a handful of contiguous numpy vector
-operations or one small GEMM per keyframe, never a generic batched 3x3 product (which numpy runs an
-order of magnitude slower). Observations are sorted by keyframe once, so that a keyframe's
+operations or one small GEMM per keyframe, never a generic batched small-matrix product
+(``einsum`` or ``matmul`` of 3x6 blocks over 3000 observations took 0.5-0.8 ms each, and an
+iteration needed several). Observations are sorted by keyframe once, so that a keyframe's
 observations are one contiguous slice.
 
 With the projection Jacobian rows ``(a, 0, c0)``, ``(0, d, c1)``, ``s (a, 0, c2)``
