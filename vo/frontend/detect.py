@@ -1,11 +1,11 @@
 """FAST corners selected per grid cell, as Basalt's optical-flow front end does.
 
 The image is divided into square cells of ``grid_cell_px``; cells that already hold a tracked point
-are skipped; each empty cell receives its ``corners_per_cell`` strongest FAST corners, and cells still
-empty after the detection at ``fast_threshold`` are filled from a second detection at
-``fast_min_threshold`` (the threshold lowered in empty cells). Corners closer than
+are skipped; each empty cell receives its ``corners_per_cell`` strongest FAST corners: those above
+``fast_threshold`` when it has some, else the best down to ``fast_min_threshold`` (the threshold
+lowered in empty cells). Corners closer than
 ``min_track_distance_px`` to an existing track or than ``border_px`` to the image edge are rejected.
-Everything is vectorised: one or two FAST calls per image, no per-corner Python.
+Everything is vectorised: one FAST call per image, no per-corner Python.
 """
 
 from __future__ import annotations
@@ -34,24 +34,14 @@ def _cell_index(uv: np.ndarray, cell_px: int, n_cols: int) -> np.ndarray:
     return rows * n_cols + cols
 
 
-def _best_per_cell(cells: np.ndarray, resp: np.ndarray, per_cell: int) -> np.ndarray:
-    """Indices of the ``per_cell`` strongest candidates of each cell."""
-    if cells.size == 0:
-        return np.empty(0, np.int64)
-    order = np.lexsort((-resp, cells))
-    c = cells[order]
-    start = np.r_[0, np.flatnonzero(np.diff(c)) + 1]
-    rank = np.arange(c.size) - np.repeat(start, np.diff(np.r_[start, c.size]))
-    return order[rank < per_cell]
-
-
 def detect_grid(
     image: np.ndarray, existing_uv: np.ndarray | None, cfg: FrontendConfig
 ) -> np.ndarray:
     """New corners (n, 2) float32 in empty grid cells of ``image`` (8-bit gray).
 
-    ``existing_uv`` (m, 2): positions of points already tracked in this image; their cells are
-    skipped and new corners keep ``cfg.min_track_distance_px`` away from them.
+    ``existing_uv`` (m, 2): positions of points already tracked in this image; their cells receive
+    only what remains of ``cfg.corners_per_cell`` and new corners keep ``cfg.min_track_distance_px``
+    away from them.
     """
     h, w = image.shape[:2]
     cell = cfg.grid_cell_px
@@ -62,40 +52,31 @@ def detect_grid(
     if existing.size:
         inside = (existing[:, 0] >= 0) & (existing[:, 0] < w) & (existing[:, 1] >= 0) & (existing[:, 1] < h)
         np.add.at(occupied, _cell_index(existing[inside], cell, n_cols), 1)
-
-    selected: list[np.ndarray] = []
-    thresholds = [cfg.fast_threshold]
-    if cfg.fast_min_threshold < cfg.fast_threshold:
-        thresholds.append(cfg.fast_min_threshold)
-    for threshold in thresholds:
-        free = occupied < cfg.corners_per_cell
-        if not free.any():
-            break
-        pts, resp = _fast(image, threshold)
-        b = cfg.border_px
-        keep = (pts[:, 0] >= b) & (pts[:, 0] < w - b) & (pts[:, 1] >= b) & (pts[:, 1] < h - b)
-        pts, resp = pts[keep], resp[keep]
-        cells = _cell_index(pts, cell, n_cols)
-        keep = free[cells]
-        pts, resp, cells = pts[keep], resp[keep], cells[keep]
-        if existing.size and cfg.min_track_distance_px > 0 and pts.size:
-            from scipy.spatial import cKDTree
-
-            d, _ = cKDTree(existing).query(pts, k=1, distance_upper_bound=cfg.min_track_distance_px)
-            keep = ~np.isfinite(d)
-            pts, resp, cells = pts[keep], resp[keep], cells[keep]
-        # A cell partly filled by tracks receives only the remaining quota.
-        best = _best_per_cell(cells, resp, cfg.corners_per_cell)
-        if best.size:
-            c = cells[best]
-            order = np.lexsort((-resp[best], c))
-            best, c = best[order], c[order]
-            start = np.r_[0, np.flatnonzero(np.diff(c)) + 1]
-            rank = np.arange(c.size) - np.repeat(start, np.diff(np.r_[start, c.size]))
-            room = cfg.corners_per_cell - occupied[c]
-            best, c = best[rank < room], c[rank < room]
-            np.add.at(occupied, c, 1)
-            selected.append(pts[best])
-    if not selected:
+    free = occupied < cfg.corners_per_cell
+    if not free.any():
         return np.empty((0, 2), np.float32)
-    return np.concatenate(selected).astype(np.float32)
+    # One FAST pass at the lowered threshold, then the strongest corners of each cell: a corner
+    # scoring >= fast_threshold beats every weaker one of its cell, so this selects exactly what a
+    # pass at fast_threshold followed by a pass at fast_min_threshold in the cells left empty would,
+    # at the cost of one detection instead of two.
+    pts, resp = _fast(image, cfg.fast_min_threshold)
+    b = cfg.border_px
+    keep = (pts[:, 0] >= b) & (pts[:, 0] < w - b) & (pts[:, 1] >= b) & (pts[:, 1] < h - b)
+    pts, resp = pts[keep], resp[keep]
+    cells = _cell_index(pts, cell, n_cols)
+    keep = free[cells]
+    pts, resp, cells = pts[keep], resp[keep], cells[keep]
+    if existing.size and cfg.min_track_distance_px > 0 and pts.size:
+        from scipy.spatial import cKDTree
+
+        d, _ = cKDTree(existing).query(pts, k=1, distance_upper_bound=cfg.min_track_distance_px)
+        keep = ~np.isfinite(d)
+        pts, resp, cells = pts[keep], resp[keep], cells[keep]
+    if pts.size == 0:
+        return np.empty((0, 2), np.float32)
+    order = np.lexsort((-resp, cells))  # by cell, strongest first
+    c = cells[order]
+    start = np.r_[0, np.flatnonzero(np.diff(c)) + 1]
+    rank = np.arange(c.size) - np.repeat(start, np.diff(np.r_[start, c.size]))
+    best = order[rank < cfg.corners_per_cell - occupied[c]]
+    return pts[best].astype(np.float32)
