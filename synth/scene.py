@@ -230,6 +230,7 @@ TRAJECTORY_DEFAULTS: dict[str, dict[str, Any]] = {
         "stops": [],
         "accel_mps2": 1.5,
         "pitch_per_accel_deg": 0.0,
+        "start_standing_s": 0.0,
     },
     "handheld": {
         "type": "handheld",
@@ -673,6 +674,7 @@ def _check_trajectory(c: _Checker) -> dict[str, Any]:
         "stops": stops,
         "accel_mps2": c.num("trajectory.accel_mps2", lo=0.05, hi=20.0),
         "pitch_per_accel_deg": c.num("trajectory.pitch_per_accel_deg", lo=-5.0, hi=5.0),
+        "start_standing_s": c.num("trajectory.start_standing_s", lo=0.0),
     }
 
 

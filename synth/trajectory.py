@@ -9,7 +9,7 @@ points lie evenly along that polyline (about 2.8 ``corner_radius_m`` apart), so 
 exactly straight and corners are rounded with continuous curvature (C2). The path is parametrised by
 arc length, and the distance travelled ``s(t)`` follows the speed profile: constant speeds joined by
 smootherstep ramps (6x^5 - 15x^4 + 10x^3 of time), so velocity, acceleration and jerk are continuous,
-and a stop holds velocity at exactly zero. Heading is the path tangent; optional pitch follows the
+and a stop holds velocity at exactly zero (so does an optional standstill at the start). Heading is the path tangent; optional pitch follows the
 longitudinal acceleration (a car's nose dives when braking). Outside [0, length] the path continues
 straight along its end tangents.
 
@@ -241,6 +241,7 @@ def _speed_schedule(spec: Mapping[str, Any], length_m: float, source: str) -> li
     ramps: list[_Ramp] = []
     t, s, v = 0.0, 0.0, float(profile[0]["speed_mps"])
     target = v
+    stand = float(spec.get("start_standing_s", 0.0))
 
     def cruise_to(s_end: float, key: str) -> None:
         nonlocal t, s
@@ -261,6 +262,10 @@ def _speed_schedule(spec: Mapping[str, Any], length_m: float, source: str) -> li
             ramps.append(_Ramp(t, T, s, v, v_new))
             t, s, v = t + T, s + d, v_new
 
+    if stand > 0.0:  # stand still first, then pull away to the first speed
+        ramps.append(_Ramp(0.0, stand, 0.0, 0.0, 0.0))
+        t, v = stand, 0.0
+        ramp_to(target)
     for anchor, kind, i in events:
         if kind == "speed":
             key = f"trajectory.speed_profile[{i}].from_m"

@@ -176,3 +176,17 @@ def test_urban_yaw_rate_is_continuous(urban):
     rate = np.diff(yaw) / dt
     assert np.abs(rate).max() < 1.0  # rad/s: 6 m/s through a 15 m corner is 0.4 rad/s
     assert np.abs(np.diff(rate)).max() < 0.005  # no jump in the turning rate (curvature is continuous)
+
+
+def test_start_standing_then_pulling_away_smoothly():
+    scene = load_scene(SCENES / "kitti_urban.yaml", ["trajectory.start_standing_s=2.5"])
+    traj = build_trajectory(scene)
+    assert traj.stops[0] == (0.0, 2.5)
+    T = traj.poses_at(np.linspace(-0.5, 2.5, 40))
+    assert np.all(T == T[0]) and np.allclose(T[0], np.eye(4))
+    _, v, _ = traj.distance_speed_accel(np.array([2.5, 2.5 + 8.0 / 1.5]))
+    assert v.tolist() == pytest.approx([0.0, 8.0])
+    _assert_c2(traj, 0.0, 10.0, dt=1e-3, max_dv=0.01, max_da=0.05)
+    base = build_trajectory(load_scene(SCENES / "kitti_urban.yaml"))
+    # the same route, later: 2.5 s standing plus the extra time of the 0 -> 8 m/s ramp
+    assert traj.duration_s == pytest.approx(base.duration_s + 2.5 + 0.5 * (8.0 / 1.5), abs=1e-6)
