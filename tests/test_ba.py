@@ -370,3 +370,30 @@ def test_zero_iterations_returns_the_input():
     np.testing.assert_array_equal(res.T_w_c, w.T_w_c_init)
     np.testing.assert_array_equal(res.points_w, w.points_w_init)
     assert res.iterations == 0 and res.cost_final == res.cost_initial
+
+
+def test_solution_does_not_depend_on_observation_order_or_world_frame():
+    w = make_window(np.random.default_rng(18), n_kf=5, n_points=150, noise_px=0.5, outlier_frac=0.05)
+    ref = _run(w, max_iters=10)
+    perm = np.random.default_rng(19).permutation(len(w.obs_kf))
+    res = bundle_adjust(
+        w.T_w_c_init, w.fixed, w.points_w_init, w.obs_kf[perm], w.obs_pt[perm], w.obs_uv[perm],
+        w.obs_u_right[perm], w.cam, max_iters=10,
+    )  # fmt: skip
+    np.testing.assert_allclose(res.T_w_c, ref.T_w_c, atol=1e-9)
+    np.testing.assert_array_equal(res.inlier, ref.inlier[perm])
+    # the same problem expressed in another world frame: the solution moves with it
+    T_a_w = perturb_pose(np.eye(4), np.random.default_rng(20), 10.0, 1.0)
+    pts_a = w.points_w_init @ T_a_w[:3, :3].T + T_a_w[:3, 3]
+    res_a = bundle_adjust(
+        T_a_w @ w.T_w_c_init, w.fixed, pts_a, w.obs_kf, w.obs_pt, w.obs_uv, w.obs_u_right, w.cam, max_iters=10
+    )
+    np.testing.assert_allclose(res_a.T_w_c, T_a_w @ ref.T_w_c, atol=1e-6)
+    # LM's diagonal damping of the landmarks depends on the world axes, so after 10 iterations a
+    # landmark with an outlier among its observations (which it may partly fit) can sit elsewhere;
+    # all the others agree
+    good = _well_observed(w, min_obs=2)
+    moved = res_a.points_w - (ref.points_w @ T_a_w[:3, :3].T + T_a_w[:3, 3])
+    assert good.sum() > 100
+    assert np.abs(moved[good]).max() < 1e-3
+    assert res_a.cost_final == pytest.approx(ref.cost_final, rel=1e-3)
