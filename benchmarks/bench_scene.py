@@ -38,7 +38,8 @@ def main(paths: list[str]) -> int:
         length = float(np.linalg.norm(np.diff(pos, axis=0), axis=1).sum())
         print(
             f"{Path(path).name:24s} {t1 - t0:7.2f} {t2 - t1:8.2f} {t3 - t2:7.3f} {t4 - t3:8.3f} "
-            f"{len(world.render_meshes):6d} {len(world.collision_mesh.faces):7d} {scene.frames:6d} {length:8.1f}"
+            f"{len(world.render_meshes):6d} {len(world.collision_mesh.faces):7d} {scene.frames:6d} "
+            f"{length:8.1f}"
         )
     return 0
 

@@ -9,9 +9,9 @@ points lie evenly along that polyline (about 2.8 ``corner_radius_m`` apart), so 
 exactly straight and corners are rounded with continuous curvature (C2). The path is parametrised by
 arc length, and the distance travelled ``s(t)`` follows the speed profile: constant speeds joined by
 smootherstep ramps (6x^5 - 15x^4 + 10x^3 of time), so velocity, acceleration and jerk are continuous,
-and a stop holds velocity at exactly zero (so does an optional standstill at the start). Heading is the path tangent; optional pitch follows the
-longitudinal acceleration (a car's nose dives when braking). Outside [0, length] the path continues
-straight along its end tangents.
+and a stop holds velocity at exactly zero (so does an optional standstill at the start). Heading
+is the path tangent; optional pitch follows the longitudinal acceleration (a car's nose dives when
+braking). Outside [0, length] the path continues straight along its end tangents.
 
 Hand-held: every position axis and every roll/pitch/yaw angle is a sum of ``harmonics`` sines with
 seeded phases and incommensurate frequencies, so the motion is infinitely smooth and never repeats
