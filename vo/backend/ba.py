@@ -61,14 +61,14 @@ BEHIND_PENALTY_PX = 100.0
 CHI2_95_MONO = 5.991
 CHI2_95_STEREO = 7.815
 
-FUNCTION_TOLERANCE = 1e-3
+FUNCTION_TOLERANCE = 1e-5
 """An LM round stops when an accepted step lowers the cost by less than this fraction.
 
-Looser than Ceres' offline default (1e-6) because the window is solved again at every keyframe,
-but not by much: on the real KITTI snippet (vo run, stereo mode) the ATE was 0.022 m with 1e-3,
-0.021-0.025 m with 3e-3 .. 1e-6, and 0.045 m with 1e-2, where a warm-started window stops after a
-single iteration (its cost is dominated by the noise floor, so its relative decrease is small).
-docs/optimiser.md has the figures."""
+Chosen on the 17 real BA windows `vo run` builds on the KITTI snippet (7 keyframes, ~950 landmarks,
+~80 % mono observations), against each window solved to convergence: the largest pose gap is 33 mm
+at 1e-2, 12.5 mm at 1e-3, 2.5 mm at 1e-4, 0.34 mm at 1e-5 and 0.07 mm at 1e-6, for 4.3, 5.1, 6.2,
+7.1 and 9.3 ms CPU (median). The weak depth of mono landmarks makes LM creep, so a loose tolerance
+stops far from the optimum although the cost is within 0.01 % of it. docs/optimiser.md."""
 
 INITIAL_DAMPING = 1e-4
 """Initial LM damping, relative to the diagonal of J^T J: the initial guess is close (tracking)."""
