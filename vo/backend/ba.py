@@ -324,7 +324,7 @@ def _split_iters(max_iters: int) -> tuple[int, int]:
     Measured (benchmarks/bench_ba.py, 7 keyframes, 1000 landmarks): a first round of a third of the
     budget classifies too early (0.3 % more good observations dropped, cost +6 %), two thirds spends
     the iterations where Huber IRLS converges slowly (outliers in its linear zone); pose errors
-    were within 0.1 mm of each other.
+    were within 0.1 mm of each other. On real windows (warm started) it made no difference.
     """
     first = max_iters if max_iters <= 2 else max_iters // 2
     return first, max_iters - first
