@@ -221,12 +221,28 @@ def _outline_points(corners_xy: np.ndarray, step_m: float = 0.5) -> np.ndarray:
     return np.concatenate(pts)
 
 
-def _material_image(world: dict, name: str, make) -> np.ndarray:
+_TEXTURE_CACHE: dict[str, np.ndarray] = {}
+_TEXTURE_CACHE_MAX = 24
+
+
+def _material_image(world: dict, name: str, make, seed: int) -> np.ndarray:
     """The texture of material ``name``: the scene's ``world.texture_files`` image when it names
-    one (gray, scaled to [0, 1], contrast applied), else the procedural ``make()``."""
+    one (gray, scaled to [0, 1], contrast applied), else the procedural ``make()``.
+
+    Procedural textures are cached in the process, keyed by the seed, the material and the whole
+    ``world`` section (so any parameter change makes a new one), and returned read-only."""
     path = world.get("texture_files", {}).get(name)
     if path is None:
-        return make()
+        import json
+
+        key = json.dumps([int(seed), name, world], sort_keys=True)
+        if key not in _TEXTURE_CACHE:
+            if len(_TEXTURE_CACHE) >= _TEXTURE_CACHE_MAX:
+                _TEXTURE_CACHE.pop(next(iter(_TEXTURE_CACHE)))
+            image = make()
+            image.flags.writeable = False
+            _TEXTURE_CACHE[key] = image
+        return _TEXTURE_CACHE[key]
     import cv2
 
     u8 = cv2.imread(path, cv2.IMREAD_GRAYSCALE)
@@ -520,7 +536,10 @@ def _urban_parts(scene) -> dict[str, _Part]:
         makers[f"facade_{style}"] = lambda st=style: tex.facade(facade_rng[st], st, contrast)[0]
     makers["cars"] = lambda: tex.car_atlas(r[5], contrast)
     makers["props"] = lambda: tex.props_atlas(r[6], contrast)
-    return {name: _Part(name, refl[name], _material_image(w, name, make)) for name, make in makers.items()}
+    return {
+        name: _Part(name, refl[name], _material_image(w, name, make, scene.seed))
+        for name, make in makers.items()
+    }
 
 
 def build_urban(scene, trajectory) -> World:
@@ -559,7 +578,10 @@ def _indoor_parts(scene) -> dict[str, _Part]:
         "furniture": lambda: tex.furniture_wood(r[3], contrast)[0],
         "boxes": lambda: tex.cardboard(r[4], contrast)[0],
     }
-    return {name: _Part(name, refl[name], _material_image(w, name, make)) for name, make in makers.items()}
+    return {
+        name: _Part(name, refl[name], _material_image(w, name, make, scene.seed))
+        for name, make in makers.items()
+    }
 
 
 def _metric_uv(off, tile_m: float, v0_m: float, v1_m: float):

@@ -246,3 +246,19 @@ def test_urban_world_needs_a_vehicle(tmp_path):
         InputError, match=r"walk\.yaml: world\.type: 'urban' needs trajectory\.type 'vehicle'"
     ):
         build_world(load_scene(path))
+
+
+def test_texture_cache_follows_the_world_parameters(indoor):
+    scene, world = indoor
+
+    def walls(w):
+        return np.asarray(
+            dict(zip(w.mesh_names, w.render_meshes, strict=True))["walls"].visual.material.image
+        )
+
+    again = build_world(load_scene(SCENES / "indoor_handheld.yaml"))
+    assert np.array_equal(walls(world), walls(again))
+    fewer = build_world(load_scene(SCENES / "indoor_handheld.yaml", ["world.n_posters=3"]))
+    assert not np.array_equal(walls(world), walls(fewer))
+    flat = build_world(load_scene(SCENES / "indoor_handheld.yaml", ["world.texture_contrast=0.5"]))
+    assert walls(flat).std() < 0.7 * walls(world).std()
