@@ -42,6 +42,6 @@ backend:
   ba_enabled: true
   ba_huber_px: 1.0
   ba_max_iters: 10
-  cull_min_observations: 1
+  cull_min_observations: 2
   lost_pose: constant_velocity
 seed: 0

@@ -81,7 +81,7 @@ class BackendConfig:
     ba_enabled: bool = True
     ba_huber_px: float = 1.0
     ba_max_iters: int = 10
-    cull_min_observations: int = 1
+    cull_min_observations: int = 2
     lost_pose: str = "constant_velocity"
 
 

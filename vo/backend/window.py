@@ -122,39 +122,61 @@ class SlidingWindow:
         kfs = list(self.keyframes)
         if len(kfs) < 2:
             return None
-        # Only live landmarks take part.
-        kf_ids = [kf.ids[landmarks.alive[kf.ids]] for kf in kfs]
+        newest = len(kfs) - 1
+        # Observations of live landmarks, window-wide.
         sel = [landmarks.alive[kf.ids] for kf in kfs]
-        all_ids = np.concatenate(kf_ids)
-        uniq, obs_pt = np.unique(all_ids, return_inverse=True)
-        if uniq.size == 0:
+        all_ids = np.concatenate([kf.ids[s] for kf, s in zip(kfs, sel, strict=True)])
+        if all_ids.size == 0:
             return None
-        obs_kf = np.concatenate([np.full(len(ids), k, np.int64) for k, ids in enumerate(kf_ids)])
+        uniq, obs_pt = np.unique(all_ids, return_inverse=True)
+        obs_kf = np.concatenate([np.full(int(s.sum()), k, np.int64) for k, s in enumerate(sel)])
         obs_uv = np.concatenate([kf.uv[s] for kf, s in zip(kfs, sel, strict=True)])
         obs_ur = np.concatenate([kf.u_right[s] for kf, s in zip(kfs, sel, strict=True)])
+        # A landmark seen by one keyframe only does not tie poses together (its position just fits
+        # its own measurements): it stays out of the optimisation, which keeps the problem small.
+        n_kf = np.bincount(obs_pt, minlength=uniq.size)
+        in_ba = n_kf[obs_pt] >= 2
+        pt_ba = np.unique(obs_pt[in_ba])
+        remap = np.full(uniq.size, -1, np.int64)
+        remap[pt_ba] = np.arange(pt_ba.size)
         T = np.stack([kf.T_w_c for kf in kfs])
         fixed = np.zeros(len(kfs), bool)
         fixed[0] = True
-        res = bundle_adjust(
-            T,
-            fixed,
-            landmarks.points_w[uniq],
-            obs_kf,
-            obs_pt,
-            obs_uv,
-            obs_ur,
-            cam,
-            huber_px=huber_px,
-            max_iters=max_iters,
-        )
-        landmarks.points_w[uniq] = res.points_w
-        # Culling: behind or too far in a camera that sees the landmark, or too few inlier observations.
-        T_c_w = inv_T(res.T_w_c)
-        p_c = np.einsum("oij,oj->oi", T_c_w[obs_kf, :3, :3], res.points_w[obs_pt]) + T_c_w[obs_kf, :3, 3]
+        inlier = np.ones(obs_kf.size, bool)
+        T_new = T.copy()
+        cost0 = cost1 = 0.0
+        if pt_ba.size:
+            res = bundle_adjust(
+                T,
+                fixed,
+                landmarks.points_w[uniq[pt_ba]],
+                obs_kf[in_ba],
+                remap[obs_pt[in_ba]],
+                obs_uv[in_ba],
+                obs_ur[in_ba],
+                cam,
+                huber_px=huber_px,
+                max_iters=max_iters,
+            )
+            landmarks.points_w[uniq[pt_ba]] = res.points_w
+            T_new = res.T_w_c
+            inlier[in_ba] = res.inlier
+            cost0, cost1 = float(res.cost_initial), float(res.cost_final)
+        # Culling: behind or too far in a camera that sees it, no inlier observation left, or seen by
+        # fewer than ``min_observations`` keyframes once its track has ended (not in the newest one).
+        T_c_w = inv_T(T_new)
+        p_w = landmarks.points_w[all_ids]
+        p_c = np.einsum("oij,oj->oi", T_c_w[obs_kf, :3, :3], p_w) + T_c_w[obs_kf, :3, 3]
         bad_geom = (p_c[:, 2] <= 0) | (p_c[:, 2] > max_depth_m)
-        inlier = res.inlier & ~bad_geom
+        inlier &= ~bad_geom
         n_inl = np.bincount(obs_pt, weights=inlier, minlength=uniq.size)
-        bad_lm = (n_inl < min_observations) | (np.bincount(obs_pt, weights=bad_geom, minlength=uniq.size) > 0)
+        in_newest = np.zeros(uniq.size, bool)
+        in_newest[obs_pt[inlier & (obs_kf == newest)]] = True
+        bad_lm = (
+            (n_inl < 1)
+            | (np.bincount(obs_pt, weights=bad_geom, minlength=uniq.size) > 0)
+            | ((n_inl < min_observations) & ~in_newest)
+        )
         landmarks.kill(uniq[bad_lm])
         keep_obs = inlier & ~bad_lm[obs_pt]
         new_kfs = []
@@ -165,17 +187,17 @@ class SlidingWindow:
             start += n_k
             idx = np.flatnonzero(s)[keep]
             new = dataclasses.replace(
-                kf, T_w_c=res.T_w_c[k].copy(), ids=kf.ids[idx], uv=kf.uv[idx], u_right=kf.u_right[idx]
+                kf, T_w_c=T_new[k].copy(), ids=kf.ids[idx], uv=kf.uv[idx], u_right=kf.u_right[idx]
             )
             new_kfs.append(new)
             self.final_poses[kf.frame_index] = new.T_w_c.copy()
         self.keyframes = deque(new_kfs)
         return WindowStats(
             keyframes=len(kfs),
-            landmarks=int(uniq.size),
-            observations=int(obs_kf.size),
+            landmarks=int(pt_ba.size),
+            observations=int(in_ba.sum()),
             outliers=int((~keep_obs).sum()),
             culled=int(bad_lm.sum()),
-            cost_initial=float(res.cost_initial),
-            cost_final=float(res.cost_final),
+            cost_initial=cost0,
+            cost_final=cost1,
         )
