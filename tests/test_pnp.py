@@ -93,3 +93,25 @@ def test_sliding_window_ba_recovers_perturbed_keyframes_and_culls_outliers():
     close = pts[:, 2] < 15
     err = np.linalg.norm(lm.points_w[ids] - pts, axis=1)
     assert np.median(err[close]) < 0.02
+
+
+def test_window_culls_ended_short_tracks_and_keeps_fresh_landmarks():
+    rng = np.random.default_rng(5)
+    pts = scene(rng, 120)
+    lm = LandmarkMap()
+    ids = lm.add(pts)
+    win = SlidingWindow(size=3)
+    poses = [make_T(np.eye(3), [0.0, 0.0, 1.0 * k]) for k in range(3)]
+    for k, T in enumerate(poses):
+        uv, ur = observe(T, pts, rng, noise_px=0.1)
+        keep = np.ones(120, bool)
+        if k > 0:
+            keep[:10] = False  # landmarks 0-9: a track that ended after the first keyframe
+        if k < 2:
+            keep[110:] = False  # landmarks 110-119: new in the newest keyframe
+        win.add(Keyframe(k, T, ids[keep], uv[keep], ur[keep]))
+    win.optimise(lm, CAM, huber_px=1.0, max_iters=5, min_observations=2, max_depth_m=100.0)
+    assert not lm.alive[ids[:10]].any()  # seen by one keyframe, track ended: culled
+    assert lm.alive[ids[110:]].all()  # seen by the newest keyframe only: kept
+    assert lm.alive[ids[10:110]].mean() > 0.95
+    assert not np.isin(ids[:10], win.keyframes[0].ids).any()
