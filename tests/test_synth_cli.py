@@ -80,6 +80,10 @@ def test_bad_inputs_exit_2_with_one_line(scene_file, tmp_path, capsys):
     _one_line_error(code, err, "kitti_urban.yaml", "rig.no_such_key")
     code, _, err = run(["render", scene_file, "--out", out, "--set", "rig.baseline_m=0"], capsys)
     _one_line_error(code, err, "rig.baseline_m")
+    # a camera under the road: the scene's geometric validation (synth.scene_check) runs before rendering
+    code, _, err = run(["render", scene_file, "--out", out, "--frames", 2,
+                        "--set", "rig.cam0_mount.xyz_m=[0.27, 0.0, -0.5]"], capsys)
+    _one_line_error(code, err, "kitti_urban.yaml", "inside geometry")
     code, _, err = run(["render", scene_file, "--out", out, "--sequence", "7"], capsys)
     _one_line_error(code, err, "--sequence")
     code, _, err = run(["render", scene_file, "--out", out, "--workers", "0"], capsys)
