@@ -124,8 +124,12 @@ class Renderer:
         self._gray_textures = all(_is_gray(m) for m in meshes)
         self._platform = self._renderer._platform
         self._inner = self._renderer._renderer
-        if self._platform.supports_framebuffers():  # pragma: no cover - OSMesa renders to its buffer
-            raise RuntimeError("synth.render expects pyrender's OSMesa platform (PYOPENGL_PLATFORM=osmesa)")
+        # OSMesa renders into its own buffer, which render() reads directly; other platforms (EGL)
+        # render into pyrender's framebuffer objects and go through pyrender's own read-back
+        self._osmesa = not self._platform.supports_framebuffers()
+        if not self._osmesa:  # pragma: no cover - the tests run on OSMesa
+            log.warning("pyrender platform %s: using pyrender's read-back (slower; tested on OSMesa only)",
+                        type(self._platform).__name__)
         log.debug("renderer: %d meshes, %dx%d", len(meshes), self.width_px, self.height_px)
 
     def render(self, T_world_cam: np.ndarray, *, depth: bool = True) -> tuple[np.ndarray, np.ndarray | None]:
@@ -139,6 +143,9 @@ class Renderer:
         from OpenGL import GL
 
         self.scene.set_pose(self.camera_node, T_world_camgl_from_camcv(T_world_cam))
+        if not self._osmesa:  # pragma: no cover
+            color, z = self._renderer.render(self.scene, flags=self._flags)
+            return rgb_to_gray(color), (z if depth else None)
         w, h = self.width_px, self.height_px
         self._platform.make_current()
         try:
