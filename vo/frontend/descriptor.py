@@ -89,6 +89,8 @@ def ratio_match(
 
 
 class DescriptorFrontend:
+    """ORB features matched by descriptor, temporally and in stereo (``--mode descriptor``)."""
+
     with_desc = True
 
     def __init__(self, cfg: VOConfig, cam: StereoCamera):

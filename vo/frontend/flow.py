@@ -1,8 +1,10 @@
 """The optical-flow front end (``--mode stereo``): FAST per grid cell, pyramidal LK, stereo LK.
 
-Each image's pyramid is built once (``prepare``) and reused for the temporal tracking (previous left
--> current left), the stereo matching (current left -> current right) and, at the next frame, as the
-source of the temporal tracking.
+Each image is prepared once (``prepare``; the right one on first use) and serves the temporal
+tracking (previous left -> current left), the stereo matching (current left -> current right) and, at
+the next frame, the source of the temporal tracking. OpenCV's Python bindings cannot take prebuilt
+pyramids, so each LK call builds its own (see ``vo.frontend.track``); the pipeline keeps the number of
+calls to two forward/backward pairs per frame instead.
 """
 
 from __future__ import annotations
@@ -35,6 +37,8 @@ class FlowView:
 
 
 class FlowFrontend:
+    """FAST per grid cell + pyramidal LK with forward-backward check + stereo LK (``--mode stereo``)."""
+
     with_desc = False
 
     def __init__(self, cfg: VOConfig, cam: StereoCamera):
