@@ -3,8 +3,11 @@
 One :class:`Renderer` per process: the OpenGL context, the scene and its nodes are created once; per
 frame only the camera pose changes. Rendering is FLAT (unlit): a surface's gray level is its texture
 value whatever the view, so brightness constancy holds exactly between frames and cameras (up to
-texture filtering). Depth is pyrender's linearised depth buffer, i.e. planar z in the camera frame,
-0 where no surface (or beyond ``zfar_m``).
+texture filtering). Depth is the linearised depth buffer, i.e. planar z in the camera frame, 0
+where no surface (or beyond ``zfar_m``). OSMesa's depth buffer has 24 bits, so depth resolves about
+``z^2 / (znear_m * 2^24)``: with znear 0.1 m, 0.06 mm at 10 m, 1.5 mm at 50 m, 6 mm at 100 m (the
+depth PNG's own step is 3.9 mm); a larger znear_m buys precision far away.
+No anti-aliasing: OSMesa renders single-sampled; textures are mip-mapped (trilinear).
 """
 
 from __future__ import annotations
