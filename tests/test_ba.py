@@ -397,3 +397,18 @@ def test_solution_does_not_depend_on_observation_order_or_world_frame():
     assert good.sum() > 100
     assert np.abs(moved[good]).max() < 1e-3
     assert res_a.cost_final == pytest.approx(ref.cost_final, rel=1e-3)
+
+
+def test_converges_from_a_far_start():
+    w = make_window(
+        np.random.default_rng(21), n_kf=5, n_points=300, noise_px=0.0, outlier_frac=0.05,
+        pose_sigma_m=0.5, pose_sigma_deg=5.0, point_sigma_m=1.0,
+    )  # fmt: skip
+    t0, r0 = pose_errors(w.T_w_c_init, w.T_w_c_true)
+    assert t0.max() > 0.3 and np.rad2deg(r0.max()) > 3.0
+    res = _run(w, max_iters=20)
+    t_err, r_err = pose_errors(res.T_w_c, w.T_w_c_true)
+    assert t_err.max() < 1e-4 and r_err.max() < 1e-5
+    # an outlier on a two-view landmark can be fitted exactly by moving the landmark; others cannot
+    n_obs = np.bincount(w.obs_pt)[w.obs_pt]
+    assert not res.inlier[w.outlier & (n_obs >= 3)].any()
