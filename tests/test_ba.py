@@ -412,3 +412,35 @@ def test_converges_from_a_far_start():
     # an outlier on a two-view landmark can be fitted exactly by moving the landmark; others cannot
     n_obs = np.bincount(w.obs_pt)[w.obs_pt]
     assert not res.inlier[w.outlier & (n_obs >= 3)].any()
+
+
+def test_single_view_landmarks_in_closed_form_give_the_joint_optimum():
+    rng = np.random.default_rng(22)
+    w = make_window(rng, n_kf=5, n_points=200, noise_px=0.5, outlier_frac=0.0)
+    # add 60 landmarks seen once (30 stereo, 30 mono) from free keyframes, starting off their rays
+    extra_kf = rng.integers(2, 5, 60)
+    p_c = np.column_stack([rng.uniform(-5, 5, 60), rng.uniform(-1.5, 1.5, 60), rng.uniform(4, 30, 60)])
+    uvr = w.cam.project(p_c) + rng.normal(0, 0.5, (60, 3))
+    p_w = np.einsum("nij,nj->ni", w.T_w_c_true[extra_kf, :3, :3], p_c) + w.T_w_c_true[extra_kf, :3, 3]
+    m0 = len(w.points_w_init)
+    pts = np.vstack([w.points_w_init, p_w + rng.normal(0, 0.3, (60, 3))])
+    kf = np.append(w.obs_kf, extra_kf)
+    pt = np.append(w.obs_pt, m0 + np.arange(60))
+    uv = np.vstack([w.obs_uv, uvr[:, :2]])
+    ur = np.append(w.obs_u_right, np.where(np.arange(60) < 30, uvr[:, 2], np.nan))
+    args = (w.T_w_c_init, w.fixed, pts, kf, pt, uv, ur, w.cam)
+    fast = bundle_adjust(*args, max_iters=30)
+    full = bundle_adjust(*args, max_iters=30, single_view_closed_form=False)
+    np.testing.assert_allclose(fast.T_w_c, full.T_w_c, atol=1e-6)
+    assert fast.cost_final == pytest.approx(full.cost_final, rel=1e-6, abs=1e-6)
+    assert fast.inlier[-60:].all()
+    # stereo ones: triangulated from the observation in the solved camera
+    T_c_w = inv_T(fast.T_w_c[extra_kf[:30]])
+    q = np.einsum("nij,nj->ni", T_c_w[:, :3, :3], fast.points_w[m0 : m0 + 30]) + T_c_w[:, :3, 3]
+    np.testing.assert_allclose(w.cam.project(q), uvr[:30], atol=1e-6)
+    # mono ones: on the observed ray, at the depth they had in that camera (after the poses moved)
+    T_c_w = inv_T(fast.T_w_c[extra_kf[30:]])
+    q = np.einsum("nij,nj->ni", T_c_w[:, :3, :3], fast.points_w[m0 + 30 :]) + T_c_w[:, :3, 3]
+    q0 = np.einsum("nij,nj->ni", T_c_w[:, :3, :3], pts[m0 + 30 :]) + T_c_w[:, :3, 3]
+    np.testing.assert_allclose(w.cam.project(q)[:, :2], uvr[30:, :2], atol=1e-6)
+    np.testing.assert_allclose(q[:, 2], q0[:, 2], rtol=1e-12)

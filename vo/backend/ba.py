@@ -23,6 +23,9 @@ The error model (shared by every backend):
   ``s / sigma_px^2`` is below the 95 % quantile of chi-square with 3 (stereo) or 2 (mono) degrees of
   freedom: 7.815 and 5.991, as ORB-SLAM does.
 
+Landmarks seen once carry no information on the poses; by default they are left out of the joint
+solve and placed in closed form afterwards (see ``bundle_adjust``).
+
 Optimisation is in two rounds, as in ORB-SLAM's local BA: Levenberg-Marquardt on every observation
 with the Huber kernel; then the observations that fail the chi-square test are dropped and LM goes
 on with the rest (Huber still on), so that gross outliers do not keep their bounded but non-zero pull.
@@ -383,6 +386,25 @@ def _bundle_adjust_external(
     return R_cw, t_cw, pts, n1 + n2
 
 
+def _place_single_view(R_cw, t_cw, p_w, meas, stereo, cam):
+    """Closed-form optimum of landmarks seen once: (o, ...) per observation; returns new ``p_w``.
+
+    A stereo observation with positive disparity fixes the point (zero residual); a mono one (or a
+    stereo one with no positive disparity) fixes its ray, and the point moves onto it at its current
+    depth (the smallest change with zero residual). Points at or behind the camera stay put.
+    """
+    p_c = np.einsum("oij,oj->oi", R_cw, p_w) + t_cw
+    z = p_c[:, 2].copy()
+    disparity = meas[:, 0] - meas[:, 2]
+    tri = stereo & (disparity > 0)
+    z[tri] = cam.fx * cam.baseline_m / disparity[tri]
+    ok = z >= MIN_DEPTH_M
+    q = np.column_stack([(meas[:, 0] - cam.cx) * z / cam.fx, (meas[:, 1] - cam.cy) * z / cam.fy, z])
+    out = p_w.copy()
+    out[ok] = np.einsum("oji,oj->oi", R_cw[ok], q[ok] - t_cw[ok])  # R^T (p_c - t)
+    return out
+
+
 # ----------------------------------------------------------------------------------------------
 # Public API
 # ----------------------------------------------------------------------------------------------
@@ -402,6 +424,7 @@ def bundle_adjust(
     *,
     sigma_px: float = 1.0,
     backend: str = "schur",
+    single_view_closed_form: bool = True,
 ) -> BAResult:
     """Jointly refine keyframe poses and landmarks by minimising the robust stereo reprojection error.
 
@@ -418,6 +441,10 @@ def bundle_adjust(
     max_iters : Levenberg-Marquardt iteration budget over both rounds.
     sigma_px : per-coordinate noise used by the chi-square inlier test.
     backend : "schur" (default), "scipy", "gtsam" or "pyceres"; see docs/optimiser.md.
+    single_view_closed_form : landmarks with a single observation are left out of the joint solve
+        (they carry no information on the poses) and placed afterwards in closed form: triangulated
+        from a stereo observation with positive disparity, else moved onto the observed ray at
+        their current depth. False optimises them jointly like the others (same optimum, slower).
 
     Landmarks without observations are returned unchanged. Raises InputError on malformed input.
     """
@@ -466,15 +493,32 @@ def bundle_adjust(
         return robust_cost_sq(s, valid, huber_px), r.T, valid
 
     cost0, _, _ = total_cost(R_cw, t_cw, pts)
+    # A landmark with a single observation carries no information on the poses (its residual can be
+    # zeroed whatever the pose, so its Schur complement term vanishes); it is left out of the joint
+    # problem and placed in closed form afterwards, which is the joint optimum for it.
+    n_per_pt = np.bincount(obs_pt, minlength=len(pts))
+    single = n_per_pt[obs_pt] == 1 if single_view_closed_form else np.zeros(n_obs, dtype=bool)
+    core = ~single
+    core_pts = np.flatnonzero(n_per_pt >= (2 if single_view_closed_form else 1))
     if n_obs == 0 or max_iters == 0:
         iters = 0
-    elif backend == "schur":
-        R_cw, t_cw, pts, iters = _bundle_adjust_schur(
-            R_cw, t_cw, pts, fixed, obs_kf, obs_pt, meas, stereo, cam, huber_px, sigma_px, max_iters
-        )
+    elif core.any():
+        remap = np.full(len(pts), -1, dtype=np.intp)
+        remap[core_pts] = np.arange(len(core_pts))
+        args = (fixed, obs_kf[core], remap[obs_pt[core]], meas[core], stereo[core], cam, huber_px, sigma_px)
+        if backend == "schur":
+            R_cw, t_cw, p_core, iters = _bundle_adjust_schur(R_cw, t_cw, pts[core_pts], *args, max_iters)
+        else:
+            R_cw, t_cw, p_core, iters = _bundle_adjust_external(
+                backend, R_cw, t_cw, pts[core_pts], *args, max_iters
+            )
+        pts[core_pts] = p_core
     else:
-        R_cw, t_cw, pts, iters = _bundle_adjust_external(
-            backend, R_cw, t_cw, pts, fixed, obs_kf, obs_pt, meas, stereo, cam, huber_px, sigma_px, max_iters
+        iters = 0
+    if max_iters and single.any():
+        o = np.flatnonzero(single)
+        pts[obs_pt[o]] = _place_single_view(
+            R_cw[obs_kf[o]], t_cw[obs_kf[o]], pts[obs_pt[o]], meas[o], stereo[o], cam
         )
     cost1, r, valid = total_cost(R_cw, t_cw, pts)
     T_c_w = np.tile(np.eye(4), (n_kf, 1, 1))
