@@ -115,3 +115,15 @@ def test_window_culls_ended_short_tracks_and_keeps_fresh_landmarks():
     assert lm.alive[ids[110:]].all()  # seen by the newest keyframe only: kept
     assert lm.alive[ids[10:110]].mean() > 0.95
     assert not np.isin(ids[:10], win.keyframes[0].ids).any()
+
+
+def test_blas_threads_limits_and_restores():
+    import scipy.linalg  # noqa: F401  (scipy bundles its own OpenBLAS)
+
+    from vo.pipeline import _openblas_handles, blas_threads
+
+    handles = _openblas_handles()
+    before = [get() for _, get in handles]
+    with blas_threads(1):
+        assert all(get() == 1 for _, get in handles)
+    assert [get() for _, get in handles] == before

@@ -370,6 +370,67 @@ class Estimator:
         return T_c0_w @ T
 
 
+_BLAS_PREFIXES = ("scipy_openblas_", "openblas_")
+_BLAS_SUFFIXES = ("64_", "")
+
+
+def _openblas_handles() -> list:
+    """(set, get) thread-count functions of every OpenBLAS loaded in this process (numpy's and
+    scipy's each bundle one). Linux only (reads /proc/self/maps); elsewhere an empty list."""
+    import ctypes
+    import re
+
+    try:
+        maps = Path("/proc/self/maps").read_text()
+    except OSError:
+        return []
+    handles = []
+    for path in sorted(set(re.findall(r"(/\S+\.so[.\d]*)", maps))):
+        if "openblas" not in Path(path).name.lower():
+            continue
+        try:
+            lib = ctypes.CDLL(path)
+        except OSError:
+            continue
+        for prefix in _BLAS_PREFIXES:
+            for suffix in _BLAS_SUFFIXES:
+                set_fn = getattr(lib, f"{prefix}set_num_threads{suffix}", None)
+                get_fn = getattr(lib, f"{prefix}get_num_threads{suffix}", None)
+                if set_fn is not None and get_fn is not None:
+                    handles.append((set_fn, get_fn))
+                    break
+            else:
+                continue
+            break
+    return handles
+
+
+class blas_threads:
+    """Context manager: run with OpenBLAS limited to ``n`` threads, then restore.
+
+    The per-frame linear algebra is small (6x6 to 42x42 systems, einsums over a few thousand rows);
+    OpenBLAS's threads only add synchronisation, and on a busy 2-core machine they made the window BA
+    15x slower (64 ms instead of 4 ms per keyframe, measured with benchmarks/bench_vo.py).
+    """
+
+    def __init__(self, n: int | None = 1):
+        self.n = n
+        self.saved: list = []
+
+    def __enter__(self):
+        if self.n is not None:
+            for set_fn, get_fn in _openblas_handles():
+                self.saved.append((set_fn, int(get_fn())))
+                set_fn(int(self.n))
+        return self
+
+    def __exit__(self, *exc):
+        for set_fn, old in self.saved:
+            set_fn(old)
+        self.saved.clear()
+        return False
+
+
 def _load(dataset, index: int):
     """(frame, None, ms) or (None, message, ms) when the pair cannot be read."""
     t0 = time.perf_counter()
@@ -381,14 +442,26 @@ def _load(dataset, index: int):
 
 
 def run_sequence(
-    dataset, config: VOConfig, mode: str = "stereo", *, quiet: bool = True, prefetch: bool = True
+    dataset,
+    config: VOConfig,
+    mode: str = "stereo",
+    *,
+    quiet: bool = True,
+    prefetch: bool = True,
+    max_blas_threads: int | None = 1,
 ) -> VOResult:
     """Run VO over every frame of ``dataset`` (a ``vo.dataset.StereoSequence``).
 
     With ``prefetch`` the next stereo pair is read and decoded in a background thread while the
     current one is processed (OpenCV releases the GIL while decoding PNGs); the "load" stage then
     records the decoding time of that thread, and "total" only the time the estimator waited for it.
+    ``max_blas_threads``: OpenBLAS threads during the run (``blas_threads``; None leaves them alone).
     """
+    with blas_threads(max_blas_threads):
+        return _run_sequence(dataset, config, mode, quiet=quiet, prefetch=prefetch)
+
+
+def _run_sequence(dataset, config: VOConfig, mode: str, *, quiet: bool, prefetch: bool) -> VOResult:
     from concurrent.futures import ThreadPoolExecutor
 
     from vo.cliutil import progress
