@@ -191,7 +191,7 @@ class Estimator:
         gap = max(1, index - self.last_good) if self.last_good >= 0 else 0
         return self.T_w_last @ np.linalg.matrix_power(self.V, gap)
 
-    def _record(self, index: int, T_w_c: np.ndarray, stats: FrameStats) -> None:
+    def _record(self, T_w_c: np.ndarray, stats: FrameStats) -> None:
         if self.kf_index >= 0:
             self.ref.append(self.kf_index)
             self.T_ref_f.append(inv_T(self.window.final_poses[self.kf_index]) @ T_w_c)
@@ -204,7 +204,7 @@ class Estimator:
         T = T_pred if self.cfg.backend.lost_pose == "constant_velocity" else self.T_w_last
         timer.lap("total")
         log.info("frame %d lost: %s", index, reason)
-        self._record(index, T, FrameStats(index, t_s, tracked, 0, inl, True, False, reason, timer.ms))
+        self._record(T, FrameStats(index, t_s, tracked, 0, inl, True, False, reason, timer.ms))
 
     def _make_keyframe(self, index: int, T_w_c: np.ndarray, tracks: Tracks, new: Tracks, timer: _Timer):
         """Add landmarks for the new stereo points, push the keyframe, bundle-adjust the window."""
@@ -328,7 +328,7 @@ class Estimator:
             self._accept(index, view, T_w_c, cur)
             timer.lap("total")
             stats = FrameStats(index, t_s, n_tracked, n_new, est.n_inliers, False, is_kf, None, timer.ms)
-            self._record(index, T_w_c, stats)
+            self._record(T_w_c, stats)
             return stats
 
         # No pose from tracking: (re)initialise from this stereo pair.
@@ -358,7 +358,7 @@ class Estimator:
             log.info("frame %d: %s; tracking re-initialised", index, reason)
         why = None if first else reason
         stats = FrameStats(index, t_s, n_tracked, len(new), 0, lost, True, why, timer.ms)
-        self._record(index, T_init, stats)
+        self._record(T_init, stats)
         return stats
 
     def trajectory(self) -> np.ndarray:
