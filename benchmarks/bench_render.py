@@ -55,7 +55,7 @@ def bare_render_s(scene, world, trajectory, frames: list[int]) -> tuple[float, f
         return time.perf_counter() - t0, cpu_s() - c0
 
 
-def pipeline_s(scene, world, trajectory, workers: int, lidar_process) -> tuple[float, float, float, dict]:
+def pipeline_s(scene, world, trajectory, workers: int, helper_process) -> tuple[float, float, float, dict]:
     """(frame-loop seconds, whole-call seconds, CPU seconds, stage timings) of one full render into a
     temporary folder."""
     from synth.writer import render_sequence
@@ -63,7 +63,7 @@ def pipeline_s(scene, world, trajectory, workers: int, lidar_process) -> tuple[f
     with tempfile.TemporaryDirectory(prefix="synth-bench-") as tmp:
         t0, c0 = time.perf_counter(), cpu_s()
         timing = render_sequence(scene, tmp, "00", world=world, trajectory=trajectory, workers=workers,
-                                 quiet=True, lidar_process=lidar_process)
+                                 quiet=True, helper_process=helper_process)
         total, cpu = time.perf_counter() - t0, cpu_s() - c0
     stages = {k: getattr(timing, k) for k in ("render_s", "lidar_s", "effects_s", "encode_write_s", "loop_s")}
     loop = timing.loop_s if workers == 1 else total
@@ -80,8 +80,8 @@ def main(argv=None) -> int:
     ap.add_argument("--frames", type=int, default=20)
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--workers", type=int, default=1)
-    ap.add_argument("--lidar-process", choices=["auto", "on", "off"], default="auto",
-                    help="cast LIDAR scans in a helper process (default: synth's own choice)")
+    ap.add_argument("--helper-process", choices=["auto", "on", "off"], default="auto",
+                    help="effects, LIDAR, encoding and writing in a helper process (default: synth's choice)")
     ap.add_argument("--json", metavar="FILE", help="also write the figures as JSON")
     args = ap.parse_args(argv)
     logging.basicConfig(level=logging.WARNING)
@@ -94,13 +94,13 @@ def main(argv=None) -> int:
     print(f"scene {scene.name}: {scene.rig.width_px}x{scene.rig.height_px}, {len(frames)} frames, "
           f"LIDAR {'on' if scene.lidar else 'off'}; world built in {world_s:.2f} s", flush=True)
 
-    lidar_process = {"auto": None, "on": True, "off": False}[args.lidar_process]
+    helper_process = {"auto": None, "on": True, "off": False}[args.helper_process]
     bare, bare_cpu, loops, totals, cpus, stages = [], [], [], [], [], []
     for rep in range(args.repeats):  # interleaved, so both see the same machine load
         b_s, b_cpu = bare_render_s(scene, world, trajectory, frames)
         bare.append(b_s)
         bare_cpu.append(b_cpu)
-        loop, total, cpu, st = pipeline_s(scene, world, trajectory, args.workers, lidar_process)
+        loop, total, cpu, st = pipeline_s(scene, world, trajectory, args.workers, helper_process)
         loops.append(loop)
         totals.append(total)
         cpus.append(cpu)

@@ -56,7 +56,7 @@ def png_params(depth: bool) -> list[int]:
             cv2.IMWRITE_PNG_FILTER, cv2.IMWRITE_PNG_FILTER_SUB]
 
 FRAME_DIRS = ("image_0", "image_1", "depth_0", "velodyne")
-LIDAR_PROCESS_MIN_FRAMES = 16
+HELPER_PROCESS_MIN_FRAMES = 16
 MANIFEST = "manifest.json"
 
 
@@ -114,40 +114,93 @@ def build_world_and_trajectory(scene: Scene, *, validate: bool = True):
     return world, trajectory
 
 
-class FrameRenderer:
-    """Everything needed to render any frame of a scene: one persistent renderer, one LIDAR scanner."""
+class FrameFinisher:
+    """The non-OpenGL part of a frame: image effects, LIDAR scan, encoding, atomic writes. Lives in
+    the rendering process (run by a helper thread) or in a helper process (see FrameRenderer)."""
 
-    def __init__(self, scene: Scene, world, trajectory, *, lidar_process: bool = False):
+    def __init__(self, scene: Scene, collision_mesh, face_reflectance):
+        self.scene = scene
+        self.scanner = None
+        if scene.lidar is not None:
+            from synth.lidar import LidarScanner
+
+            self.scanner = LidarScanner(collision_mesh, face_reflectance, scene.lidar)
+        self.vignette = vignetting_map(scene.effects, scene.rig)
+        self.timing = Timing()
+
+    def finish(self, views: RenderedViews) -> FrameData:
+        """Image effects and the LIDAR scan of rendered views."""
+        scene, index, t_s, lefts, rights = self.scene, views.index, views.t_s, views.lefts, views.rights
+        t0 = time.perf_counter()
+        if any_image_effect(scene.effects):
+            left = finish_image(lefts, scene.effects, t_s, frame_rng(scene.seed, index, STREAM_NOISE_LEFT),
+                                self.vignette)
+            right = finish_image(rights, scene.effects, t_s, frame_rng(scene.seed, index, STREAM_NOISE_RIGHT),
+                                 self.vignette)
+        else:
+            left, right = lefts[0], rights[0]
+        t1 = time.perf_counter()
+        scan = None
+        if self.scanner is not None:
+            scan = self.scanner.scan(lidar_pose(scene.lidar, views.T_world_body),
+                                     frame_rng(scene.seed, index, STREAM_LIDAR))
+        t2 = time.perf_counter()
+        self.timing.effects_s += t1 - t0
+        self.timing.lidar_s += t2 - t1
+        self.timing.frames += 1
+        return FrameData(index, left, right, views.depth_m, scan)
+
+    def finish_and_write(self, views: RenderedViews, seq_dir: Path) -> tuple[int, Timing]:
+        """Finish frame ``views.index`` and write its files (image_0 last); returns the index and this
+        call's stage timings."""
+        before = Timing(**{k: getattr(self.timing, k) for k in ("effects_s", "lidar_s", "encode_write_s")})
+        frame = self.finish(views)
+        t0 = time.perf_counter()
+        write_frame(Path(seq_dir), encode_frame(frame))
+        self.timing.encode_write_s += time.perf_counter() - t0
+        spent = Timing(effects_s=self.timing.effects_s - before.effects_s,
+                       lidar_s=self.timing.lidar_s - before.lidar_s,
+                       encode_write_s=self.timing.encode_write_s - before.encode_write_s, frames=1)
+        return views.index, spent
+
+
+class FrameRenderer:
+    """Everything needed to render any frame of a scene: one persistent renderer, and a finisher
+    (effects, LIDAR, encoding, writing) in this process or, with ``helper_process``, in another."""
+
+    def __init__(self, scene: Scene, world, trajectory, *, helper_process: bool = False):
         from synth.render import Renderer
 
         self.scene = scene
         self.trajectory = trajectory
-        self.renderer = Renderer(world.render_meshes, scene.rig)
-        self.scanner = None
-        self.lidar_pool = None
-        if scene.lidar is not None and lidar_process:
-            # Embree holds the GIL: a helper process casts (and writes) the scans on the other core
+        self.timing = Timing()
+        self.pool = None
+        self.finisher = None
+        if helper_process:
+            # the finisher's work (Embree and numpy hold the GIL) runs on the other core, in a
+            # process started now, while the renderer starts here
             import multiprocessing as mp
             from concurrent.futures import ProcessPoolExecutor
 
-            self.lidar_pool = ProcessPoolExecutor(
-                max_workers=1, mp_context=mp.get_context("spawn"), initializer=_lidar_init,
-                initargs=(np.asarray(world.collision_mesh.vertices), np.asarray(world.collision_mesh.faces),
-                          np.asarray(world.face_reflectance), scene.lidar),
+            self.pool = ProcessPoolExecutor(
+                max_workers=1, mp_context=mp.get_context("spawn"), initializer=_finisher_init,
+                initargs=(scene, np.asarray(world.collision_mesh.vertices),
+                          np.asarray(world.collision_mesh.faces), np.asarray(world.face_reflectance)),
             )
-            self.lidar_pool.submit(int, 0)  # start the process now, while the renderer starts
-        elif scene.lidar is not None:
-            from synth.lidar import LidarScanner
+            self.pool.submit(int, 0)
+        else:
+            self.finisher = FrameFinisher(scene, world.collision_mesh, world.face_reflectance)
+        self.renderer = Renderer(world.render_meshes, scene.rig)
 
-            self.scanner = LidarScanner(world.collision_mesh, world.face_reflectance, scene.lidar)
-        self.vignette = vignetting_map(scene.effects, scene.rig)
-        self.timing = Timing()
+    @property
+    def scanner(self):
+        return None if self.finisher is None else self.finisher.scanner
 
     def close(self) -> None:
         self.renderer.close()
-        if self.lidar_pool is not None:
-            self.lidar_pool.shutdown(wait=True)
-            self.lidar_pool = None
+        if self.pool is not None:
+            self.pool.shutdown(wait=True)
+            self.pool = None
 
     def _render(self, T_world_cam: np.ndarray, depth: bool = True):
         t0 = time.perf_counter()
@@ -156,8 +209,10 @@ class FrameRenderer:
         return out
 
     def render_frame(self, index: int) -> FrameData:
-        """Everything of frame ``index``: rendered views, image effects, LIDAR scan."""
-        return self.finish(self.render_views(index))
+        """Everything of frame ``index``: rendered views, image effects, LIDAR scan (in this process)."""
+        if self.finisher is None:
+            raise RuntimeError("render_frame needs the in-process finisher (helper_process=False)")
+        return self.finisher.finish(self.render_views(index))
 
     def render_views(self, index: int) -> RenderedViews:
         """The OpenGL part of a frame (call from the thread that created the renderer)."""
@@ -184,74 +239,47 @@ class FrameRenderer:
                 depth = self._render(T_world_cam0)[1]
         return RenderedViews(index, t_s, T_world_body, lefts, rights, depth)
 
-    def finish(self, views: RenderedViews) -> FrameData:
-        """Image effects and the LIDAR scan of rendered views (no OpenGL: may run in another thread)."""
-        scene, index, t_s, lefts, rights = self.scene, views.index, views.t_s, views.lefts, views.rights
-        t0 = time.perf_counter()
-        if any_image_effect(scene.effects):
-            left = finish_image(lefts, scene.effects, t_s, frame_rng(scene.seed, index, STREAM_NOISE_LEFT),
-                                self.vignette)
-            right = finish_image(rights, scene.effects, t_s, frame_rng(scene.seed, index, STREAM_NOISE_RIGHT),
-                                 self.vignette)
-        else:
-            left, right = lefts[0], rights[0]
-        t1 = time.perf_counter()
-        scan = None
-        if self.scanner is not None:
-            scan = self.scanner.scan(lidar_pose(scene.lidar, views.T_world_body),
-                                     frame_rng(scene.seed, index, STREAM_LIDAR))
-        t2 = time.perf_counter()
-        self.timing.effects_s += t1 - t0
-        self.timing.lidar_s += t2 - t1
-        self.timing.frames += 1
-        return FrameData(index, left, right, views.depth_m, scan)
-
-    def submit_scan(self, index: int, seq_dir: Path):
-        """Start casting and writing frame ``index``'s scan in the LIDAR process (None without one)."""
-        if self.lidar_pool is None:
-            return None
-        T_world_body = self.trajectory.pose_at(index / float(self.scene.rate_hz))
-        T_world_lidar = lidar_pose(self.scene.lidar, T_world_body)
-        return self.lidar_pool.submit(_lidar_write, index, T_world_lidar, self.scene.seed, str(seq_dir))
-
-    def finish_and_write(self, views: RenderedViews, seq_dir: Path, scan_future=None) -> int:
-        frame = self.finish(views)
-        t0 = time.perf_counter()
-        files = encode_frame(frame)
-        if scan_future is not None:  # the scan is written by the LIDAR process; image_0 must come after it
-            last = f"image_0/{frame_name(views.index)}.png"
-            write_frame(seq_dir, {k: v for k, v in files.items() if k != last})
-            self.timing.encode_write_s += time.perf_counter() - t0
-            self.timing.lidar_s += scan_future.result()
-            t0 = time.perf_counter()
-            write_frame(seq_dir, {last: files[last]})
-        else:
-            write_frame(seq_dir, files)
-        self.timing.encode_write_s += time.perf_counter() - t0
-        return views.index
-
     def render_and_write(self, frames: list[int], seq_dir: Path, done: Callable[[int], None]) -> None:
         """Render ``frames`` into ``seq_dir``, calling ``done(i)`` as each frame becomes complete.
 
-        Pipelined: while OpenGL renders frame i+1 here, one helper thread applies the effects, casts
-        the LIDAR scan, encodes and writes frame i (OpenCV and the OpenGL calls release the GIL).
+        Pipelined: while OpenGL renders frame i+1 here, the finisher (a helper thread, or the helper
+        process) applies the effects, casts the LIDAR scan, encodes and writes frame i.
         """
         from collections import deque
         from concurrent.futures import ThreadPoolExecutor
 
         t_loop = time.perf_counter()
+        thread_pool = None
         try:
-            with ThreadPoolExecutor(max_workers=1, thread_name_prefix="synth-write") as pool:
-                queue: deque = deque()
-                for i in frames:
-                    scan = self.submit_scan(i, seq_dir)
-                    queue.append(pool.submit(self.finish_and_write, self.render_views(i), seq_dir, scan))
-                    while len(queue) > 1 or (queue and queue[0].done()):
-                        done(queue.popleft().result())
-                while queue:
-                    done(queue.popleft().result())
+            if self.pool is not None:
+                submit = lambda views: self.pool.submit(_finisher_run, views, str(seq_dir))  # noqa: E731
+            else:
+                thread_pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="synth-write")
+                submit = lambda views: thread_pool.submit(  # noqa: E731
+                    self.finisher.finish_and_write, views, seq_dir)
+            queue: deque = deque()
+
+            def collect() -> None:
+                index, spent = queue.popleft().result()
+                if self.pool is not None:  # the in-process finisher keeps its own totals
+                    for k in ("effects_s", "lidar_s", "encode_write_s"):
+                        setattr(self.timing, k, getattr(self.timing, k) + getattr(spent, k))
+                done(index)
+
+            for i in frames:
+                queue.append(submit(self.render_views(i)))
+                while len(queue) > 1 or (queue and queue[0].done()):
+                    collect()
+            while queue:
+                collect()
         finally:
+            if thread_pool is not None:
+                thread_pool.shutdown(wait=True)
             self.timing.loop_s += time.perf_counter() - t_loop
+            if self.finisher is not None:
+                for k in ("effects_s", "lidar_s", "encode_write_s"):
+                    setattr(self.timing, k, getattr(self.finisher.timing, k))
+            self.timing.frames = self.timing.frames + len(frames)
 
 
 def encode_png(img: np.ndarray) -> bytes:
@@ -410,15 +438,16 @@ def render_sequence(
     trajectory=None,
     max_new_frames: int | None = None,
     on_frame: Callable[[int], None] | None = None,
-    lidar_process: bool | None = None,
+    helper_process: bool | None = None,
 ) -> Timing:
     """Render ``scene`` into ``root/sequences/SEQUENCE`` (KITTI layout) and return stage timings.
 
     ``world``/``trajectory`` default to the scene's own (built and geometrically validated here).
     ``max_new_frames`` stops after that many newly rendered frames without writing poses or the
     manifest, exactly as an interrupted run would (for tests); ``--resume`` then finishes it.
-    ``lidar_process``: cast the scans in a helper process (one worker only; default: when at least
-    ``LIDAR_PROCESS_MIN_FRAMES`` frames are to be rendered). Output bytes do not depend on it.
+    ``helper_process``: effects, LIDAR, encoding and writing in a helper process, so that this one
+    only renders (one worker only; default: when at least ``HELPER_PROCESS_MIN_FRAMES`` frames are to
+    be rendered, which pays for the process start). Output bytes do not depend on it.
     """
     from vo.cliutil import progress
     from vo.eval.io import write_kitti_poses, write_text_atomic, write_tum_poses
@@ -457,10 +486,10 @@ def render_sequence(
     bar = progress(None, total=len(pending), desc=f"render {sequence}", quiet=quiet)
     try:
         if workers == 1 or len(pending) <= 1:
-            if lidar_process is None:  # worth a process start (~1 s) on longer renders only
-                lidar_process = len(pending) >= LIDAR_PROCESS_MIN_FRAMES
+            if helper_process is None:  # worth a process start (~1 s) on longer renders only
+                helper_process = len(pending) >= HELPER_PROCESS_MIN_FRAMES
             timing = _render_frames_here(scene, world, trajectory, seq_dir, pending, bar, on_frame,
-                                         lidar_process and scene.lidar is not None)
+                                         helper_process)
         else:
             _render_frames_in_workers(scene, world, trajectory, seq_dir, pending, workers, bar, on_frame)
     finally:
@@ -477,10 +506,10 @@ def render_sequence(
     return timing
 
 
-def _render_frames_here(scene, world, trajectory, seq_dir, frames, bar, on_frame, lidar_process) -> Timing:
+def _render_frames_here(scene, world, trajectory, seq_dir, frames, bar, on_frame, helper_process) -> Timing:
     if not frames:
         return Timing()
-    fr = FrameRenderer(scene, world, trajectory, lidar_process=lidar_process)
+    fr = FrameRenderer(scene, world, trajectory, helper_process=helper_process)
 
     def done(i: int) -> None:
         bar.update(1)
@@ -494,28 +523,20 @@ def _render_frames_here(scene, world, trajectory, seq_dir, frames, bar, on_frame
     return fr.timing
 
 
-# --- the LIDAR helper process of a single-process render ---------------------------------------------
+# --- the helper process of a single-process render ---------------------------------------------------
 
-_LIDAR: dict = {}
+_FINISHER: dict = {}
 
 
-def _lidar_init(vertices, faces, face_reflectance, spec) -> None:
+def _finisher_init(scene, vertices, faces, face_reflectance) -> None:
     import trimesh
 
-    from synth.lidar import LidarScanner
-
     mesh = trimesh.Trimesh(vertices, faces, process=False)
-    _LIDAR["scanner"] = LidarScanner(mesh, face_reflectance, spec)
+    _FINISHER["f"] = FrameFinisher(scene, mesh, face_reflectance)
 
 
-def _lidar_write(index: int, T_world_lidar: np.ndarray, seed: int, seq_dir: str) -> float:
-    """Cast frame ``index``'s scan and write its .bin atomically; returns the seconds it took."""
-    from synth.lidar import scan_bytes
-
-    t0 = time.perf_counter()
-    scan = _LIDAR["scanner"].scan(T_world_lidar, frame_rng(seed, index, STREAM_LIDAR))
-    write_bytes_atomic(Path(seq_dir) / "velodyne" / f"{frame_name(index)}.bin", scan_bytes(scan))
-    return time.perf_counter() - t0
+def _finisher_run(views: RenderedViews, seq_dir: str) -> tuple[int, Timing]:
+    return _FINISHER["f"].finish_and_write(views, Path(seq_dir))
 
 
 # --- worker processes (spawn): one renderer per process, created once -------------------------------

@@ -163,8 +163,8 @@ def test_frame_chunks_cover_every_frame_once():
     assert all(c == list(range(c[0], c[-1] + 1)) for c in chunks)  # contiguous ranges
 
 
-def test_lidar_helper_process_gives_the_same_bytes(tmp_path, reference, inputs):
-    _render(tmp_path / "lp", inputs, lidar_process=True)
+def test_helper_process_gives_the_same_bytes(tmp_path, reference, inputs):
+    _render(tmp_path / "lp", inputs, helper_process=True)
     assert tree_bytes(tmp_path / "lp") == tree_bytes(reference)
 
 
