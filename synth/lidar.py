@@ -33,11 +33,19 @@ def beam_directions(spec: LidarSpec) -> np.ndarray:
     return dirs.reshape(-1, 3)
 
 
-def rotate_rows(vectors: np.ndarray, R: np.ndarray) -> np.ndarray:
-    """``vectors @ R.T`` for (n, 3) rows, elementwise: a BLAS matmul of a tall (n, 3) by a 3x3 takes
-    50 ms instead of 1 ms when BLAS threads compete with the renderer's for the cores."""
+def rotate_rows(vectors: np.ndarray, R: np.ndarray, columns: tuple | None = None) -> np.ndarray:
+    """``vectors @ R.T`` for (n, 3) rows, elementwise on contiguous columns: a BLAS matmul of a tall
+    (n, 3) by a 3x3 takes 50 ms instead of 1 ms when BLAS threads compete with the renderer's for
+    the cores. ``columns``: the three columns of ``vectors`` as contiguous arrays, if at hand."""
+    x, y, z = columns if columns is not None else (np.ascontiguousarray(vectors[:, k]) for k in range(3))
     R = R.astype(vectors.dtype)
-    return vectors[:, 0:1] * R[:, 0] + vectors[:, 1:2] * R[:, 1] + vectors[:, 2:3] * R[:, 2]
+    out = np.empty_like(vectors)
+    for j in range(3):
+        col = x * R[j, 0]
+        col += y * R[j, 1]
+        col += z * R[j, 2]
+        out[:, j] = col
+    return out
 
 
 class FirstHitCaster:
@@ -82,12 +90,13 @@ class LidarScanner:
             n_refl = self.face_reflectance.shape[0]
             raise ValueError(f"face_reflectance has {n_refl} values for {n_faces} faces")
         self.dirs_lidar = beam_directions(spec).astype(np.float32)
+        self._dir_columns = tuple(np.ascontiguousarray(self.dirs_lidar[:, k]) for k in range(3))
         self.caster = FirstHitCaster(collision_mesh)
 
     def cast(self, T_world_lidar: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Noise-free first hits: ray indices (m,), ranges (m,) in metres, face indices (m,), by ray."""
         T = np.asarray(T_world_lidar, dtype=float)
-        return self.caster.cast(T[:3, 3], rotate_rows(self.dirs_lidar, T[:3, :3]))
+        return self.caster.cast(T[:3, 3], rotate_rows(self.dirs_lidar, T[:3, :3], self._dir_columns))
 
     def scan(self, T_world_lidar: np.ndarray, rng: np.random.Generator | None) -> np.ndarray:
         """One scan: (n, 4) float32 rows (x, y, z, reflectance) in the LIDAR frame."""
