@@ -80,8 +80,8 @@ def main(argv=None) -> int:
     ap.add_argument("--frames", type=int, default=20)
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--workers", type=int, default=1)
-    ap.add_argument("--helper-process", choices=["auto", "on", "off"], default="auto",
-                    help="effects, LIDAR, encoding and writing in a helper process (default: synth's choice)")
+    ap.add_argument("--helper-process", choices=["on", "off"], default="off",
+                    help="effects, LIDAR, encoding and writing in a helper process instead of a thread")
     ap.add_argument("--json", metavar="FILE", help="also write the figures as JSON")
     args = ap.parse_args(argv)
     logging.basicConfig(level=logging.WARNING)
@@ -94,7 +94,7 @@ def main(argv=None) -> int:
     print(f"scene {scene.name}: {scene.rig.width_px}x{scene.rig.height_px}, {len(frames)} frames, "
           f"LIDAR {'on' if scene.lidar else 'off'}; world built in {world_s:.2f} s", flush=True)
 
-    helper_process = {"auto": None, "on": True, "off": False}[args.helper_process]
+    helper_process = args.helper_process == "on"
     bare, bare_cpu, loops, totals, cpus, stages = [], [], [], [], [], []
     for rep in range(args.repeats):  # interleaved, so both see the same machine load
         b_s, b_cpu = bare_render_s(scene, world, trajectory, frames)

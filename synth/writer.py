@@ -56,7 +56,6 @@ def png_params(depth: bool) -> list[int]:
             cv2.IMWRITE_PNG_FILTER, cv2.IMWRITE_PNG_FILTER_SUB]
 
 FRAME_DIRS = ("image_0", "image_1", "depth_0", "velodyne")
-HELPER_PROCESS_MIN_FRAMES = 16
 MANIFEST = "manifest.json"
 
 
@@ -438,16 +437,17 @@ def render_sequence(
     trajectory=None,
     max_new_frames: int | None = None,
     on_frame: Callable[[int], None] | None = None,
-    helper_process: bool | None = None,
+    helper_process: bool = False,
 ) -> Timing:
     """Render ``scene`` into ``root/sequences/SEQUENCE`` (KITTI layout) and return stage timings.
 
     ``world``/``trajectory`` default to the scene's own (built and geometrically validated here).
     ``max_new_frames`` stops after that many newly rendered frames without writing poses or the
     manifest, exactly as an interrupted run would (for tests); ``--resume`` then finishes it.
-    ``helper_process``: effects, LIDAR, encoding and writing in a helper process, so that this one
-    only renders (one worker only; default: when at least ``HELPER_PROCESS_MIN_FRAMES`` frames are to
-    be rendered, which pays for the process start). Output bytes do not depend on it.
+    ``helper_process``: effects, LIDAR, encoding and writing in a helper process instead of a helper
+    thread, so that this one only renders (one worker only). Output bytes do not depend on it. Off by
+    default: on 2 cores the thread was faster (kitti_urban, 100 frames: +6 % vs +26 % over the bare
+    render calls), the process pays ~2 s of start-up and 3 MB of pickling per frame.
     """
     from vo.cliutil import progress
     from vo.eval.io import write_kitti_poses, write_text_atomic, write_tum_poses
@@ -486,8 +486,6 @@ def render_sequence(
     bar = progress(None, total=len(pending), desc=f"render {sequence}", quiet=quiet)
     try:
         if workers == 1 or len(pending) <= 1:
-            if helper_process is None:  # worth a process start (~1 s) on longer renders only
-                helper_process = len(pending) >= HELPER_PROCESS_MIN_FRAMES
             timing = _render_frames_here(scene, world, trajectory, seq_dir, pending, bar, on_frame,
                                          helper_process)
         else:
