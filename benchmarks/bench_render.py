@@ -1,7 +1,7 @@
 """Benchmark: the whole synth pipeline against the bare pyrender render calls, in one run.
 
-    .venv/bin/python benchmarks/bench_render.py [--scene scenes/kitti_urban.yaml] [--frames 20]
-        [--repeats 3] [--workers 1] [--start-frame 0]
+    .venv/bin/python benchmarks/bench_render.py [--scene scenes/kitti_urban.yaml] [--frames 60]
+        [--repeats 3] [--workers 1] [--helper-process off] [--json FILE]
 
 Renders ``--frames`` frames of the scene at its full resolution (kitti_urban: 1241x376) and reports
  - bare: pyrender's own render calls for the same frames (``OffscreenRenderer.render``, left and right
@@ -77,7 +77,7 @@ def main(argv=None) -> int:
 
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--scene", default=str(REPO / "scenes" / "kitti_urban.yaml"))
-    ap.add_argument("--frames", type=int, default=20)
+    ap.add_argument("--frames", type=int, default=60)
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--workers", type=int, default=1)
     ap.add_argument("--helper-process", choices=["on", "off"], default="off",
