@@ -9,6 +9,10 @@ Each file is written to a temporary name in its folder and renamed into place (`
 frame's ``image_0`` PNG is renamed last, so a frame is complete exactly when its ``image_0`` exists
 (``--resume`` relies on it). Every frame is a pure function of (scene, seed, frame index, version), so
 frames rendered alone, by any worker, in any order, give the same bytes.
+
+Within a process the work is pipelined: the OpenGL renders stay on the main thread, and one helper
+thread applies the effects, casts the LIDAR scan (Embree), encodes (OpenCV releases the GIL) and
+writes the previous frame. ``--workers N`` runs N such processes (spawn) on contiguous frame ranges.
 """
 
 from __future__ import annotations
@@ -20,7 +24,7 @@ import os
 import shutil
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -93,7 +97,6 @@ class Timing:
     loop_s: float = 0.0
     """Wall time of the frame loop (everything per frame, without the one-time set-up)."""
     frames: int = 0
-    extra: dict = field(default_factory=dict)
 
 
 def build_world_and_trajectory(scene: Scene, *, validate: bool = True):
