@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import os
 import shutil
 from dataclasses import replace
 from pathlib import Path
@@ -108,11 +107,10 @@ def test_skips_what_a_sequence_lacks(good, tmp_path):
     assert "stereo matching" in {r.name: r.note for r in results}["motion"]
 
 
-def test_real_kitti_snippet():
-    data = os.environ.get("SYNTHVO_REFDATA")
-    if not data or not (Path(data) / "kitti-snippet").is_dir():
-        pytest.skip("SYNTHVO_REFDATA is not set or has no kitti-snippet/ (real KITTI reference data)")
-    results = run_check(Path(data) / "kitti-snippet")
+def test_real_kitti_snippet(kitti_snippet):
+    """Real KITTI (no depth_0, no velodyne, no Tr): the motion check runs on stereo-matched depth and
+    passes; the others say why they are skipped."""
+    results = run_check(kitti_snippet)
     status = _status(results)
     assert status == {"motion": "pass", "stereo": "skipped", "lidar": "skipped"}, format_results(results)
     motion = {r.name: r.figures for r in results}["motion"]
