@@ -1,0 +1,69 @@
+"""The whole product on a short rendered sequence: ``synth render`` -> ``synth check`` -> ``vo run``
+-> ``vo eval``, through the command lines, with an ATE bound measured against the exact ground truth.
+
+Half of KITTI's resolution (intrinsics scaled with it) and about 45 m of street with one turn, so
+that the SE(3) alignment of the ATE is well posed and the test stays short.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from synth.cli import main as synth_main
+from vo.cli import main as vo_main
+from vo.eval.io import read_kitti_poses
+
+SCENES = Path(__file__).resolve().parents[1] / "scenes"
+
+# Half resolution: pixel centres stay put, so c' = (c + 0.5) / 2 - 0.5.
+HALF_KITTI = [
+    "rig.resolution_px=[620, 188]",
+    "rig.fx_px=359.428",
+    "rig.fy_px=359.428",
+    f"rig.cx_px={(607.19 + 0.5) / 2 - 0.5}",
+    f"rig.cy_px={(185.22 + 0.5) / 2 - 0.5}",
+    "lidar.azimuth_steps=500",
+    "trajectory.waypoints_m=[[0, 0], [25, 0], [25, 20]]",
+    "trajectory.stops=[]",
+    "trajectory.speed_profile=[{from_m: 0, speed_mps: 8.0}]",
+]
+
+
+@pytest.fixture(scope="module")
+def rendered(tmp_path_factory):
+    root = tmp_path_factory.mktemp("e2e") / "data"
+    argv = ["render", str(SCENES / "kitti_urban.yaml"), "--out", str(root), "--seed", "7", "--quiet"]
+    for s in HALF_KITTI:
+        argv += ["--set", s]
+    assert synth_main(argv) == 0
+    return root
+
+
+def test_rendered_sequence_passes_its_self_check(rendered):
+    assert synth_main(["check", str(rendered)]) == 0
+
+
+@pytest.mark.parametrize("mode, ate_bound_m", [("stereo", 0.05), ("descriptor", 0.10)])
+def test_vo_on_rendered_sequence_meets_ate_bound(rendered, tmp_path, mode, ate_bound_m):
+    gt = read_kitti_poses(rendered / "poses" / "00.txt")
+    out = tmp_path / mode
+    assert vo_main(["run", str(rendered), "--mode", mode, "--out", str(out), "--quiet"]) == 0
+    est = read_kitti_poses(out / "00.txt")
+    assert est.shape == gt.shape and len(gt) > 40
+    stats = json.loads((out / "00_stats.json").read_text())
+    assert stats["totals"]["lost_frames"] == 0
+
+    report = tmp_path / "eval.json"
+    rc = vo_main(["eval", "--gt", str(rendered / "poses" / "00.txt"), "--est", str(out / "00.txt"),
+                  "--align", "se3", "--json", str(report)])
+    assert rc == 0
+    metrics = json.loads(report.read_text())
+    assert metrics["n_poses"] == len(gt)
+    assert metrics["ate"]["rmse"] <= ate_bound_m, metrics["ate"]
+    # The estimate is metric (stereo): the end point is within 1 % of the path length.
+    end_err = float(np.linalg.norm(est[-1, :3, 3] - gt[-1, :3, 3]))
+    assert end_err <= 0.01 * metrics["length_m"], (end_err, metrics["length_m"])
