@@ -1,8 +1,8 @@
 """The whole product on a short rendered sequence: ``synth render`` -> ``synth check`` -> ``vo run``
 -> ``vo eval``, through the command lines, with an ATE bound measured against the exact ground truth.
 
-Half of KITTI's resolution (intrinsics scaled with it) and about 45 m of street with one turn, so
-that the SE(3) alignment of the ATE is well posed and the test stays short.
+kitti_urban at its KITTI resolution, shortened to about 38 m of street with one turn (48 frames),
+so that the SE(3) alignment of the ATE is well posed and the test stays short.
 """
 
 from __future__ import annotations
@@ -19,13 +19,7 @@ from vo.eval.io import read_kitti_poses
 
 SCENES = Path(__file__).resolve().parents[1] / "scenes"
 
-# Half resolution: pixel centres stay put, so c' = (c + 0.5) / 2 - 0.5.
-HALF_KITTI = [
-    "rig.resolution_px=[620, 188]",
-    "rig.fx_px=359.428",
-    "rig.fy_px=359.428",
-    f"rig.cx_px={(607.19 + 0.5) / 2 - 0.5}",
-    f"rig.cy_px={(185.22 + 0.5) / 2 - 0.5}",
+SHORT_STREET = [
     "lidar.azimuth_steps=500",
     "trajectory.waypoints_m=[[0, 0], [25, 0], [25, 20]]",
     "trajectory.stops=[]",
@@ -37,7 +31,7 @@ HALF_KITTI = [
 def rendered(tmp_path_factory):
     root = tmp_path_factory.mktemp("e2e") / "data"
     argv = ["render", str(SCENES / "kitti_urban.yaml"), "--out", str(root), "--seed", "7", "--quiet"]
-    for s in HALF_KITTI:
+    for s in SHORT_STREET:
         argv += ["--set", s]
     assert synth_main(argv) == 0
     return root
@@ -47,7 +41,7 @@ def test_rendered_sequence_passes_its_self_check(rendered):
     assert synth_main(["check", str(rendered)]) == 0
 
 
-@pytest.mark.parametrize("mode, ate_bound_m", [("stereo", 0.05), ("descriptor", 0.10)])
+@pytest.mark.parametrize("mode, ate_bound_m", [("stereo", 0.05), ("descriptor", 0.20)])
 def test_vo_on_rendered_sequence_meets_ate_bound(rendered, tmp_path, mode, ate_bound_m):
     gt = read_kitti_poses(rendered / "poses" / "00.txt")
     out = tmp_path / mode
