@@ -127,3 +127,29 @@ def test_blas_threads_limits_and_restores():
     with blas_threads(1):
         assert all(get() == 1 for _, get in handles)
     assert [get() for _, get in handles] == before
+
+
+def test_window_moves_single_view_landmarks_with_their_keyframe():
+    # The newest keyframe enters the window with a pose 8 cm off (as a PnP pose the BA corrects);
+    # its new landmarks were triangulated from that pose. After the BA they must sit where the
+    # corrected keyframe sees them, or the next frame inherits the correction as spurious motion.
+    rng = np.random.default_rng(8)
+    pts = scene(rng, 150)
+    lm = LandmarkMap()
+    true = [make_T(np.eye(3), [0.0, 0.0, 1.2 * k]) for k in range(3)]
+    shared = np.arange(100)
+    ids = lm.add(pts[shared])
+    win = SlidingWindow(size=3)
+    for k in range(2):
+        uv, ur = observe(true[k], pts[shared], rng)
+        win.add(Keyframe(k, true[k], ids, uv, ur))
+    T_off = true[2] @ make_T(so3_exp([0.0, 0.002, 0.0]), [0.01, 0.0, 0.08])
+    cam_new = transform_points(inv_T(true[2]), pts[100:])  # what the keyframe's stereo measures
+    new_ids = lm.add(transform_points(T_off, cam_new))  # placed from the erroneous pose
+    uv, ur = observe(true[2], pts, rng)
+    win.add(Keyframe(2, T_off, np.r_[ids, new_ids], uv, ur))
+    win.optimise(lm, CAM, huber_px=1.0, max_iters=10, min_observations=2, max_depth_m=100.0)
+    T_ba = win.keyframes[-1].T_w_c
+    assert np.linalg.norm(T_ba[:3, 3] - true[2][:3, 3]) < 1e-3  # the BA corrected the keyframe...
+    # ...and its single-view landmarks moved with it, back to their true positions.
+    assert np.abs(lm.points_w[new_ids] - pts[100:]).max() < 0.05

@@ -162,6 +162,18 @@ class SlidingWindow:
             T_new = res.T_w_c
             inlier[in_ba] = res.inlier
             cost0, cost1 = float(res.cost_initial), float(res.cost_final)
+        # A landmark seen by one keyframe only was triangulated in that keyframe's frame: it moves
+        # rigidly with the keyframe's correction. Left in place, the new landmarks of the newest
+        # keyframe stay anchored to its pre-BA (PnP) pose, and the next frame, localised against them,
+        # inherits the whole BA correction of the keyframe as a spurious motion (measured on the KITTI
+        # snippet: forward errors alternating +0.07 / -0.08 m between frames and keyframes).
+        single = np.flatnonzero(~in_ba)
+        if single.size:
+            k_s = obs_kf[single]
+            delta = T_new[k_s] @ inv_T(T[k_s])
+            ids_s = uniq[obs_pt[single]]
+            p = landmarks.points_w[ids_s]
+            landmarks.points_w[ids_s] = np.einsum("nij,nj->ni", delta[:, :3, :3], p) + delta[:, :3, 3]
         # Culling: behind or too far in a camera that sees it, no inlier observation left, or seen by
         # fewer than ``min_observations`` keyframes once its track has ended (not in the newest one).
         T_c_w = inv_T(T_new)
