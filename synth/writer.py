@@ -384,10 +384,19 @@ def write_manifest(root: Path, scene: Scene, sequence: str, seq_dir: Path) -> di
     return manifest
 
 
+def _pose_paths(root: Path, sequence: str) -> list[Path]:
+    return [root / "poses" / f"{sequence}.txt", root / "poses" / f"{sequence}_tum.txt"]
+
+
+def _sequence_exists(root: Path, seq_dir: Path, sequence: str) -> bool:
+    has_frames = seq_dir.exists() and any(seq_dir.iterdir())
+    return has_frames or any(p.exists() for p in _pose_paths(root, sequence))
+
+
 def _prepare_directory(root: Path, seq_dir: Path, sequence: str, scene: Scene, *, resume: bool,
                        force: bool) -> None:
-    poses = [root / "poses" / f"{sequence}.txt", root / "poses" / f"{sequence}_tum.txt"]
-    exists = (seq_dir.exists() and any(seq_dir.iterdir())) or any(p.exists() for p in poses)
+    poses = _pose_paths(root, sequence)
+    exists = _sequence_exists(root, seq_dir, sequence)
     if exists and resume:
         yaml_path = seq_dir / "scene.yaml"
         if not yaml_path.is_file():
@@ -460,11 +469,13 @@ def render_sequence(
         raise InputError(f"--workers {workers}: must be at least 1")
     if root.exists() and not root.is_dir():
         raise InputError(f"--out {root}: not a directory")
+    seq_dir = sequence_dir(root, sequence)
+    if not (resume or force) and _sequence_exists(root, seq_dir, sequence):  # before the costly world build
+        raise InputError(f"{seq_dir}: sequence exists; use --force to overwrite or --resume to continue")
     if world is None or trajectory is None:
         built_world, built_trajectory = build_world_and_trajectory(scene)
         world = built_world if world is None else world
         trajectory = built_trajectory if trajectory is None else trajectory
-    seq_dir = sequence_dir(root, sequence)
     _prepare_directory(root, seq_dir, sequence, scene, resume=resume, force=force)
     times_s = scene.frame_times_s()
     try:
