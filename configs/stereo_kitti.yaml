@@ -2,6 +2,7 @@
 # Use: vo run ROOT --mode stereo --config configs/stereo_kitti.yaml [--set KEY=VALUE ...] --out OUT
 frontend:
   grid_cell_px: 30
+  grid_min_cells: 400
   corners_per_cell: 1
   fast_threshold: 20
   fast_min_threshold: 7

@@ -8,7 +8,7 @@ import pytest
 
 from vo.backend.camera import project, stereo_camera, triangulate_rectified
 from vo.config import FrontendConfig, StereoConfig
-from vo.frontend.detect import detect_grid
+from vo.frontend.detect import detect_grid, grid_geometry
 from vo.frontend.stereo import match_stereo_lk
 from vo.frontend.track import build_pyramid, track_points
 
@@ -106,7 +106,9 @@ def fine_texture(rng: np.random.Generator) -> np.ndarray:
 def test_grid_detection_respects_cells_border_and_existing_tracks():
     rng = np.random.default_rng(7)
     (img,) = to_u8(fine_texture(rng))
-    cfg = FrontendConfig(grid_cell_px=30, corners_per_cell=1, border_px=12, min_track_distance_px=10.0)
+    cfg = FrontendConfig(
+        grid_cell_px=30, grid_min_cells=1, corners_per_cell=1, border_px=12, min_track_distance_px=10.0
+    )
     existing = np.array([[45.0, 45.0], [200.0, 100.0]])
     uv = detect_grid(img, existing, cfg)
     assert len(uv) > 40
@@ -117,10 +119,29 @@ def test_grid_detection_respects_cells_border_and_existing_tracks():
     d = np.linalg.norm(uv[:, None, :] - existing[None, :, :], axis=2)
     assert d.min() >= 10.0
     # Two corners per cell when asked.
-    uv2 = detect_grid(img, None, FrontendConfig(grid_cell_px=30, corners_per_cell=2))
+    uv2 = detect_grid(img, None, FrontendConfig(grid_cell_px=30, grid_min_cells=1, corners_per_cell=2))
     cells2 = (uv2[:, 1] // 30).astype(int) * 100 + (uv2[:, 0] // 30).astype(int)
     assert np.bincount(np.unique(cells2, return_inverse=True)[1]).max() == 2
     assert len(uv2) > len(uv)
+
+
+def test_grid_cells_shrink_on_small_images_only():
+    cfg = FrontendConfig()  # 30 px cells, at least 400 of them, 10 px from existing tracks
+    assert grid_geometry(1241, 376, cfg) == (30, 10.0)  # KITTI 00-02: 546 cells
+    assert grid_geometry(1226, 370, cfg) == (30, 10.0)  # KITTI 04-10: 533 cells
+    cell, dist = grid_geometry(620, 188, cfg)  # half resolution: 147 cells at 30 px
+    assert cell == 17 and -(-620 // cell) * -(-188 // cell) >= 400
+    assert dist == pytest.approx(10.0 * 17 / 30)
+    assert grid_geometry(620, 188, FrontendConfig(grid_min_cells=100)) == (30, 10.0)
+    # The detector follows: on a small textured image it fills the finer grid.
+    rng = np.random.default_rng(9)
+    (img,) = to_u8(fine_texture(rng))
+    fixed = detect_grid(img, None, FrontendConfig(grid_min_cells=1))
+    scaled = detect_grid(img, None, cfg)
+    cell, _ = grid_geometry(W, H, cfg)
+    assert cell < 30 and len(scaled) > 3 * len(fixed)
+    cells = (scaled[:, 1] // cell).astype(int) * 1000 + (scaled[:, 0] // cell).astype(int)
+    assert len(np.unique(cells)) == len(cells)
 
 
 def test_threshold_is_lowered_in_empty_cells():
@@ -129,8 +150,8 @@ def test_threshold_is_lowered_in_empty_cells():
     img = img.astype(np.float32)
     img[:, W // 2 :] = 128 + (img[:, W // 2 :] - 128) * 0.12  # a low-contrast right half
     img = img.round().astype(np.uint8)
-    strict = FrontendConfig(fast_threshold=25, fast_min_threshold=25)
-    lowered = FrontendConfig(fast_threshold=25, fast_min_threshold=3)
+    strict = FrontendConfig(fast_threshold=25, fast_min_threshold=25, grid_min_cells=1)
+    lowered = FrontendConfig(fast_threshold=25, fast_min_threshold=3, grid_min_cells=1)
     right_strict = (detect_grid(img, None, strict)[:, 0] >= W // 2 + 5).sum()
     uv = detect_grid(img, None, lowered)
     right_lowered = (uv[:, 0] >= W // 2 + 5).sum()

@@ -26,6 +26,7 @@ class FrontendConfig:
     """Corner selection and Lucas-Kanade tracking (``--mode stereo``)."""
 
     grid_cell_px: int = 30
+    grid_min_cells: int = 400
     corners_per_cell: int = 1
     fast_threshold: int = 20
     fast_min_threshold: int = 7
@@ -197,6 +198,7 @@ def _validate(cfg: VOConfig) -> None:
             raise InputError(f"key {key}: {what}")
 
     need(f.grid_cell_px >= 4, "frontend.grid_cell_px", "must be >= 4")
+    need(f.grid_min_cells >= 1, "frontend.grid_min_cells", "must be >= 1")
     need(f.corners_per_cell >= 1, "frontend.corners_per_cell", "must be >= 1")
     need(1 <= f.fast_min_threshold <= f.fast_threshold <= 255, "frontend.fast_min_threshold",
          "need 1 <= fast_min_threshold <= fast_threshold <= 255")

@@ -185,6 +185,9 @@ class Estimator:
         self.ref: list[int] = []  # per frame: reference keyframe index, or -1 (absolute pose)
         self.T_ref_f: list[np.ndarray] = []
         self.stats: list[FrameStats] = []
+        # Non-keyframes by reference keyframe: [(frame index, inlier tracks)], refined once more
+        # when their keyframe becomes the oldest of the window (``_refine_pending``).
+        self.pending: dict[int, list[tuple[int, Tracks]]] = {}
 
     # -- helpers -----------------------------------------------------------------------------
     def _predict(self, index: int) -> np.ndarray:
@@ -224,9 +227,44 @@ class Estimator:
             )
             T_w_c = _rigid(self.window.latest.T_w_c)
             allt = allt.subset(np.isin(allt.ids, self.window.latest.ids))
+            self._refine_pending(self.window.keyframes[0].frame_index)
         timer.lap("ba")
         self.kf_tracks = len(allt)
         return T_w_c, allt, len(new)
+
+    def _refine_pending(self, up_to_kf: int | None = None) -> None:
+        """Refine the poses of the non-keyframes whose reference keyframe is ``up_to_kf`` or older
+        (all with None) against the landmarks as the bundle adjustment has left them, then forget them.
+
+        A frame is localised against the map of its time (the reference keyframe's new landmarks
+        straight from one stereo triangulation) and stored relative to that keyframe. The BA then
+        moves keyframes and landmarks for as long as they stay in the window, and the frames between
+        two keyframes would keep their stale relative pose: measured on rendered half-resolution
+        data, every step into a keyframe carried a 5-9 cm or 0.1-0.15 deg jump. Once the reference
+        keyframe is the oldest (fixed) one of the window, its pose and most of its landmarks are
+        final: the frame is refined then (motion-only, about 1 ms; ``finish`` does the rest).
+        """
+        from vo.backend.ba import refine_pose
+
+        b = self.cfg.backend
+        alive = self.landmarks.alive
+        for ref in [r for r in self.pending if up_to_kf is None or r <= up_to_kf]:
+            T_kf = self.window.final_poses[ref]
+            for index, tr in self.pending.pop(ref):
+                sel = alive[tr.ids]
+                if sel.sum() < b.min_inliers:
+                    continue
+                T_new, inl = refine_pose(
+                    _rigid(T_kf @ self.T_ref_f[index]), self.landmarks.points_w[tr.ids[sel]],
+                    tr.uv[sel].astype(float), tr.u_right[sel], self.cam,
+                    huber_px=b.refine_huber_px, max_iters=b.refine_max_iters,
+                )
+                if inl.sum() >= b.min_inliers and np.all(np.isfinite(T_new)):
+                    self.T_ref_f[index] = inv_T(T_kf) @ _rigid(T_new)
+
+    def finish(self) -> None:
+        """End of the sequence: the last refinement of the frames still waiting for it."""
+        self._refine_pending()
 
     def _detect_stereo(self, view, tracks: Tracks, guess_px: np.ndarray | None, timer: _Timer):
         """New corners (away from ``tracks``) and one stereo matching for tracks and corners together.
@@ -329,6 +367,8 @@ class Estimator:
             timer.lap("total")
             stats = FrameStats(index, t_s, n_tracked, n_new, est.n_inliers, False, is_kf, None, timer.ms)
             self._record(T_w_c, stats)
+            if not is_kf and self.kf_index >= 0:
+                self.pending.setdefault(self.kf_index, []).append((index, cur))
             return stats
 
         # No pose from tracking: (re)initialise from this stereo pair.
@@ -341,6 +381,7 @@ class Estimator:
                        n_tracked, 0 if est is None else est.n_inliers)
             return self.stats[-1]
         # Re-initialise: forget the window and the map, anchor a new keyframe at the prediction.
+        self._refine_pending()
         self.landmarks.clear()
         self.window.clear()
         from vo.frontend.stereo import triangulate
@@ -487,6 +528,7 @@ def _run_sequence(dataset, config: VOConfig, mode: str, *, quiet: bool, prefetch
     finally:
         if pool:
             pool.shutdown(wait=True)
+    est.finish()
     stats = tuple(est.stats)
     times = np.asarray(dataset.times_s, dtype=float)
     return VOResult(est.trajectory(), times, stats, mode, config)

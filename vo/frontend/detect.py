@@ -1,6 +1,7 @@
 """FAST corners selected per grid cell, as Basalt's optical-flow front end does.
 
-The image is divided into square cells of ``grid_cell_px``; cells that already hold a tracked point
+The image is divided into square cells of ``grid_cell_px`` (smaller on small images, so that the
+grid keeps at least ``grid_min_cells`` cells: ``grid_geometry``); cells that already hold a tracked point
 are skipped; each empty cell receives its ``corners_per_cell`` strongest FAST corners: those above
 ``fast_threshold`` when it has some, else the best down to ``fast_min_threshold`` (the threshold
 lowered in empty cells). Corners closer than
@@ -34,6 +35,28 @@ def _cell_index(uv: np.ndarray, cell_px: int, n_cols: int) -> np.ndarray:
     return rows * n_cols + cols
 
 
+def grid_geometry(width: int, height: int, cfg: FrontendConfig) -> tuple[int, float]:
+    """Cell side (px) and minimum distance to existing tracks (px) used on a ``width`` x ``height`` image.
+
+    ``cfg.grid_cell_px`` when its grid has at least ``cfg.grid_min_cells`` cells, else the largest
+    side (>= 4 px) that gives that many, with ``min_track_distance_px`` scaled by the same ratio. The
+    number of points, which PnP, the keyframe rule (``keyframe_min_tracks``) and re-initialisation
+    count in absolute numbers, then depends on the field of view rather than on the resolution: at
+    half KITTI resolution (620x188) 30 px cells leave 147 cells, fewer than the 80 stereo points that
+    re-initialisation needs after losses; 17 px cells give 444, about KITTI's 533 at 30 px.
+    """
+
+    def n_cells(c: int) -> int:
+        return ((width + c - 1) // c) * ((height + c - 1) // c)
+
+    cell = int(cfg.grid_cell_px)
+    if n_cells(cell) < cfg.grid_min_cells:
+        cell = max(4, min(cell, int(np.sqrt(width * height / cfg.grid_min_cells))))
+        while cell > 4 and n_cells(cell) < cfg.grid_min_cells:
+            cell -= 1
+    return cell, cfg.min_track_distance_px * cell / cfg.grid_cell_px
+
+
 def detect_grid(
     image: np.ndarray, existing_uv: np.ndarray | None, cfg: FrontendConfig
 ) -> np.ndarray:
@@ -44,7 +67,7 @@ def detect_grid(
     away from them.
     """
     h, w = image.shape[:2]
-    cell = cfg.grid_cell_px
+    cell, min_dist_px = grid_geometry(w, h, cfg)
     n_cols = (w + cell - 1) // cell
     n_cells = n_cols * ((h + cell - 1) // cell)
     occupied = np.zeros(n_cells, dtype=np.int64)
@@ -66,10 +89,10 @@ def detect_grid(
     cells = _cell_index(pts, cell, n_cols)
     keep = free[cells]
     pts, resp, cells = pts[keep], resp[keep], cells[keep]
-    if existing.size and cfg.min_track_distance_px > 0 and pts.size:
+    if existing.size and min_dist_px > 0 and pts.size:
         from scipy.spatial import cKDTree
 
-        d, _ = cKDTree(existing).query(pts, k=1, distance_upper_bound=cfg.min_track_distance_px)
+        d, _ = cKDTree(existing).query(pts, k=1, distance_upper_bound=min_dist_px)
         keep = ~np.isfinite(d)
         pts, resp, cells = pts[keep], resp[keep], cells[keep]
     if pts.size == 0:
