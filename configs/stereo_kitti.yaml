@@ -19,6 +19,8 @@ stereo:
   min_depth_m: 1.0
   max_depth_m: 60.0
   max_stereo_depth_m: 10.0
+  estimate_disparity_offset: true
+  disparity_offset_min_samples: 100
 descriptor:
   orb_features: 1500
   orb_levels: 4
@@ -40,6 +42,7 @@ backend:
   keyframe_min_tracks: 80
   keyframe_max_interval_frames: 5
   window_keyframes: 7
+  window_fixed_keyframes: 2
   ba_enabled: true
   ba_huber_px: 1.0
   ba_max_iters: 10

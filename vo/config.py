@@ -48,6 +48,8 @@ class StereoConfig:
     min_depth_m: float = 1.0
     max_depth_m: float = 60.0
     max_stereo_depth_m: float = 10.0
+    estimate_disparity_offset: bool = True
+    disparity_offset_min_samples: int = 100
 
 
 @dataclass(frozen=True)
@@ -79,6 +81,7 @@ class BackendConfig:
     keyframe_min_tracks: int = 80
     keyframe_max_interval_frames: int = 5
     window_keyframes: int = 7
+    window_fixed_keyframes: int = 2
     ba_enabled: bool = True
     ba_huber_px: float = 1.0
     ba_max_iters: int = 10
@@ -213,6 +216,7 @@ def _validate(cfg: VOConfig) -> None:
     need(s.min_disparity_px > 0, "stereo.min_disparity_px", "must be > 0")
     need(0 < s.min_depth_m < s.max_depth_m, "stereo.max_depth_m", "need 0 < min_depth_m < max_depth_m")
     need(s.min_depth_m < s.max_stereo_depth_m, "stereo.max_stereo_depth_m", "must be > min_depth_m")
+    need(s.disparity_offset_min_samples >= 10, "stereo.disparity_offset_min_samples", "must be >= 10")
     need(0 <= d.stereo_sad_half_px <= 15, "descriptor.stereo_sad_half_px", "must be in 0..15 (0: off)")
     need(d.orb_features >= 10, "descriptor.orb_features", "must be >= 10")
     need(d.orb_levels >= 1, "descriptor.orb_levels", "must be >= 1")
@@ -232,6 +236,8 @@ def _validate(cfg: VOConfig) -> None:
     need(b.keyframe_min_tracks >= b.min_inliers, "backend.keyframe_min_tracks", "must be >= min_inliers")
     need(b.keyframe_max_interval_frames >= 1, "backend.keyframe_max_interval_frames", "must be >= 1")
     need(b.window_keyframes >= 2, "backend.window_keyframes", "must be >= 2")
+    need(1 <= b.window_fixed_keyframes < b.window_keyframes, "backend.window_fixed_keyframes",
+         "must be >= 1 and < window_keyframes")
     need(b.ba_huber_px > 0, "backend.ba_huber_px", "must be > 0")
     need(b.ba_max_iters >= 1, "backend.ba_max_iters", "must be >= 1")
     need(b.cull_min_observations >= 1, "backend.cull_min_observations", "must be >= 1")

@@ -188,6 +188,11 @@ class Estimator:
         # Non-keyframes by reference keyframe: [(frame index, inlier tracks)], refined once more
         # when their keyframe becomes the oldest of the window (``_refine_pending``).
         self.pending: dict[int, list[tuple[int, Tracks]]] = {}
+        # Disparity offset of the rig (``_update_disparity_offset``), subtracted from every right-image u.
+        self.disparity_offset_px = 0.0
+        self._offset_samples: list[np.ndarray] = []
+        self._offset_probe: Tracks | None = None  # the stereo matches of the keyframe being made
+        self._offset_probes: dict[int, Tracks] = {}  # keyframe index -> its matches, raw disparity
 
     # -- helpers -----------------------------------------------------------------------------
     def _predict(self, index: int) -> np.ndarray:
@@ -224,10 +229,12 @@ class Estimator:
             self.window.optimise(
                 self.landmarks, self.cam, huber_px=b.ba_huber_px, max_iters=b.ba_max_iters,
                 min_observations=b.cull_min_observations, max_depth_m=self.cfg.stereo.max_depth_m,
+                fixed_keyframes=b.window_fixed_keyframes,
             )
             T_w_c = _rigid(self.window.latest.T_w_c)
             allt = allt.subset(np.isin(allt.ids, self.window.latest.ids))
             self._refine_pending(self.window.keyframes[0].frame_index)
+            self._update_disparity_offset(index, self.window.keyframes[0].frame_index)
         timer.lap("ba")
         self.kf_tracks = len(allt)
         return T_w_c, allt, len(new)
@@ -266,6 +273,53 @@ class Estimator:
         """End of the sequence: the last refinement of the frames still waiting for it."""
         self._refine_pending()
 
+    def _stereo(self, view, tracks: Tracks, guess_px: np.ndarray | None) -> Tracks:
+        """The front end's right-image u of ``tracks``, corrected by the rig's disparity offset."""
+        out = self.frontend.stereo(view, tracks, guess_px)
+        if self.disparity_offset_px == 0.0:
+            return out
+        return Tracks(out.ids, out.uv, out.u_right - self.disparity_offset_px, out.desc)
+
+    def _update_disparity_offset(self, index: int, oldest_kf: int) -> None:
+        """Estimate a constant disparity offset of the stereo rig from the bundle-adjusted map.
+
+        Points beyond ``stereo.max_stereo_depth_m`` enter the BA as mono observations, so their depth
+        comes from the keyframe poses (whose scale the near stereo points fix), not from their own
+        disparity. When a keyframe has become the oldest of the window (its landmarks refined by up
+        to ``window_keyframes`` BAs; fresher ones still sit near their stereo initialisation), the
+        disparity their depth implies minus the one measured at that keyframe is a sample of the
+        rig's offset; the median of the last 2000 samples (once there are
+        ``disparity_offset_min_samples``) is subtracted from all right-image measurements from then
+        on. Real KITTI shows about +0.2 px (a rectification/calibration offset that SGBM and SAD see
+        too); rendered data, with exact calibration, 0.00 px
+        (``benchmarks/bench_vo_diagnostics.py --check disparity-offset``).
+        """
+        probe, self._offset_probe = self._offset_probe, None
+        s = self.cfg.stereo
+        if not s.estimate_disparity_offset:
+            return
+        if probe is not None and len(probe):
+            d_raw = probe.uv[:, 0] - probe.u_right + self.disparity_offset_px
+            ok = np.isfinite(d_raw) & (probe.ids >= 0)
+            self._offset_probes[index] = Tracks(probe.ids[ok], probe.uv[ok], d_raw[ok])
+        fb = self.cam.fx * self.cam.baseline_m
+        for kf in [k for k in self._offset_probes if k <= oldest_kf]:
+            pr = self._offset_probes.pop(kf)
+            if kf not in self.window.final_poses:
+                continue
+            ok = self.landmarks.alive[pr.ids]
+            T_c_w = inv_T(self.window.final_poses[kf])
+            z = transform_points(T_c_w, self.landmarks.points_w[pr.ids[ok]])[:, 2]
+            far = (z > s.max_stereo_depth_m) & (z < 0.66 * s.max_depth_m)
+            self._offset_samples.append(fb / z[far] - pr.u_right[ok][far])
+        if not self._offset_samples:
+            return
+        samples = np.concatenate(self._offset_samples)[-2000:]
+        self._offset_samples = [samples]
+        if samples.size >= s.disparity_offset_min_samples:
+            self.disparity_offset_px = float(np.median(samples))
+            log.debug("disparity offset %.3f px from %d samples", self.disparity_offset_px, samples.size)
+
     def _detect_stereo(self, view, tracks: Tracks, guess_px: np.ndarray | None, timer: _Timer):
         """New corners (away from ``tracks``) and one stereo matching for tracks and corners together.
 
@@ -276,9 +330,10 @@ class Estimator:
         guess = np.full(len(both), np.nan)
         if guess_px is not None:
             guess[: len(tracks)] = guess_px
-        both = self.frontend.stereo(view, both, guess)
+        both = self._stereo(view, both, guess)
         timer.lap("stereo")
         old = both.subset(slice(0, len(tracks)))
+        self._offset_probe = old
         new = both.subset(slice(len(tracks), len(both)))
         return self._trusted(old), new.subset(np.isfinite(new.u_right))
 
@@ -350,7 +405,7 @@ class Estimator:
                 if is_kf:
                     cur, new = self._detect_stereo(view, cur, self._disparity_guess(T_pred, cur), timer)
                 elif b.stereo_every_frame:
-                    cur = self._trusted(self.frontend.stereo(view, cur, self._disparity_guess(T_pred, cur)))
+                    cur = self._trusted(self._stereo(view, cur, self._disparity_guess(T_pred, cur)))
                     timer.lap("stereo")
                 est = estimate_pose(
                     self.landmarks.points_w[cur.ids], cur.uv, cur.u_right, self.cam, b, T_pred

@@ -3,7 +3,7 @@
 A landmark is created when a new track is matched in the right image of a keyframe; its id is the
 track's id for the whole life of the track. Each keyframe stores the observations of the landmarks
 it sees (left pixel, right-image u or NaN). The window keeps the last ``window_keyframes`` keyframes;
-its oldest keyframe is held fixed (gauge), the others and every landmark they see are refined. After
+its oldest keyframe(s) are held fixed (gauge), the others and every landmark they see are refined. After
 each optimisation the observations that fail the optimiser's chi-square test are removed, and
 landmarks are culled when they end up with fewer than ``cull_min_observations`` observations in the
 window, lie behind a camera that sees them, or beyond ``max_depth_m``.
@@ -115,8 +115,12 @@ class SlidingWindow:
         max_iters: int,
         min_observations: int,
         max_depth_m: float,
+        fixed_keyframes: int = 1,
     ) -> WindowStats | None:
-        """Bundle-adjust the window in place; returns statistics, or None with fewer than 2 keyframes."""
+        """Bundle-adjust the window in place; returns statistics, or None with fewer than 2 keyframes.
+
+        The ``fixed_keyframes`` oldest keyframes are held fixed (gauge; at least one, and the newest
+        is always free)."""
         from vo.backend.ba import bundle_adjust
 
         kfs = list(self.keyframes)
@@ -141,7 +145,7 @@ class SlidingWindow:
         remap[pt_ba] = np.arange(pt_ba.size)
         T = np.stack([kf.T_w_c for kf in kfs])
         fixed = np.zeros(len(kfs), bool)
-        fixed[0] = True
+        fixed[: max(1, min(fixed_keyframes, len(kfs) - 1))] = True
         inlier = np.ones(obs_kf.size, bool)
         T_new = T.copy()
         cost0 = cost1 = 0.0

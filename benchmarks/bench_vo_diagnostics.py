@@ -1,0 +1,144 @@
+"""Two diagnostics behind the VO's figures on real KITTI (docs/vo_config.md, "Real KITTI: what limits
+the figures"). Neither is used by the estimator.
+
+    .venv/bin/python benchmarks/bench_vo_diagnostics.py [--data ROOT] [--sequence SS] [--frames N]
+
+1. ``gt-rotation``: per-frame rotation of the ground truth against an estimate from the images alone
+   (SIFT, ratio test, five-point essential matrix with RANSAC, ``cv2.recoverPose``), separately for
+   the left and the right camera, with the yaw (rotation about the camera y axis) summed over the
+   stretch where the ground truth's per-frame rotation is constant (a constant rotation rate to 1e-3
+   deg is not something a car's GPS/IMU measures: it marks an interpolated stretch).
+2. ``disparity-offset``: the stereo VO is run, and at every keyframe the LK disparity of each far
+   point (beyond ``stereo.max_stereo_depth_m``, so its depth in the bundle adjustment comes from the
+   keyframe poses alone, not from stereo) is compared with the disparity its bundle-adjusted depth
+   implies. A constant offset between the two is a calibration/rectification offset of the rig (or a
+   matching bias); rendered data, whose calibration is exact, show none.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+from pathlib import Path
+
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+
+import numpy as np  # noqa: E402
+
+REPO = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(REPO))
+
+
+def five_point_rotations_deg(image_dir: Path, K: np.ndarray, n: int) -> np.ndarray:
+    """(n-1, 3) rotation vectors (deg) of R_i_i+1 from the images of ``image_dir`` alone."""
+    import cv2
+    from scipy.spatial.transform import Rotation
+
+    sift = cv2.SIFT_create(4000)
+    bf = cv2.BFMatcher()
+    feats = [sift.detectAndCompute(cv2.imread(str(image_dir / f"{i:06d}.png"), 0), None) for i in range(n)]
+    out = []
+    for (ka, da), (kb, db) in zip(feats[:-1], feats[1:], strict=True):
+        m = [x for x, y in bf.knnMatch(da, db, k=2) if x.distance < 0.7 * y.distance]
+        p0 = np.float32([ka[x.queryIdx].pt for x in m])
+        p1 = np.float32([kb[x.trainIdx].pt for x in m])
+        E, mask = cv2.findEssentialMat(p0, p1, K, cv2.RANSAC, 0.9999, 0.5)
+        _, R, _, _ = cv2.recoverPose(E, p0, p1, K, mask=mask)
+        out.append(Rotation.from_matrix(R.T).as_rotvec() * 180 / np.pi)  # R maps frame i to i+1
+    return np.array(out)
+
+
+def gt_rotation(root: Path, sequence: str, n: int | None) -> None:
+    from scipy.spatial.transform import Rotation
+
+    from vo.dataset import open_sequence
+    from vo.eval.io import read_kitti_poses
+    from vo.geometry import inv_T
+
+    ds = open_sequence(root, sequence)
+    gt = read_kitti_poses(root / "poses" / f"{sequence}.txt")
+    n = len(gt) if n is None else min(n, len(gt))
+    rel = np.array([Rotation.from_matrix((inv_T(gt[i]) @ gt[i + 1])[:3, :3]).as_rotvec()
+                    for i in range(n - 1)])
+    rel *= 180 / np.pi
+    const = np.r_[True, np.all(np.abs(np.diff(rel, axis=0)) < 1e-3, axis=1)]
+    end = int(np.argmin(const)) if not const.all() else len(const)  # first frame that breaks the run
+    print(f"ground truth: per-frame rotation constant to 1e-3 deg over steps 0..{end - 1} "
+          f"(yaw std there {rel[:end, 1].std():.5f} deg, afterwards {rel[end:, 1].std():.4f} deg)")
+    cam = ds.camera
+    K = np.array([[cam.fx, 0, cam.cx], [0, cam.fy, cam.cy], [0, 0, 1]])
+    seq = root / "sequences" / sequence
+    for image in ("image_0", "image_1"):
+        rv = five_point_rotations_deg(seq / image, K, n)
+        d = rv[:, 1] - rel[:, 1]
+        print(f"{image}: five-point yaw minus ground-truth yaw, summed over steps 0..{end - 1}: "
+              f"{d[:end].sum():+.3f} deg; per-step rms afterwards {np.sqrt(np.mean(d[end:] ** 2)):.3f} deg "
+              f"(sum {d[end:].sum():+.3f} deg over {len(d) - end} steps)")
+
+
+def disparity_offset(root: Path, sequence: str, sets: list[str]) -> None:
+    from vo.config import load_config
+    from vo.dataset import open_sequence
+    from vo.geometry import inv_T, transform_points
+    from vo.pipeline import Estimator
+
+    class Probe(Estimator):
+        """Keeps the raw LK disparities of the tracked points at each keyframe."""
+
+        raw: dict
+
+        def _detect_stereo(self, view, tracks, guess_px, timer):
+            guess = np.full(len(tracks), np.nan) if guess_px is None else guess_px
+            self.raw[self._index] = self.frontend.stereo(view, tracks, guess)
+            return super()._detect_stereo(view, tracks, guess_px, timer)
+
+    # The estimator's own offset correction off, unless asked: the raw rig is measured.
+    cfg = load_config(None, ["stereo.estimate_disparity_offset=false", *sets])
+    ds = open_sequence(root, sequence)
+    est = Probe(cfg, ds.camera, "stereo")
+    est.raw = {}
+    for i in range(len(ds)):
+        est._index = i
+        est.process(i, ds.load(i))
+    est.finish()
+    fb = ds.camera.fx * ds.camera.baseline_m
+    z_lo, z_hi = cfg.stereo.max_stereo_depth_m, 0.66 * cfg.stereo.max_depth_m
+    rows = []
+    for i, t in est.raw.items():
+        if i not in est.window.final_poses or not len(t):
+            continue
+        ok = est.landmarks.alive[t.ids] & np.isfinite(t.u_right)
+        z = transform_points(inv_T(est.window.final_poses[i]), est.landmarks.points_w[t.ids[ok]])[:, 2]
+        d = t.uv[ok, 0] - t.u_right[ok]
+        sel = (z > z_lo) & (z < z_hi)
+        rows.append(np.column_stack([z[sel], fb / z[sel] - d[sel]]))
+    r = np.vstack(rows)
+    print(f"far points ({z_lo:.0f}..{z_hi:.0f} m) at keyframes: {len(r)}; disparity implied by the "
+          f"bundle-adjusted depth minus LK disparity: median {np.median(r[:, 1]):+.3f} px")
+    edges = np.linspace(z_lo, z_hi, 4)
+    for lo, hi in zip(edges[:-1], edges[1:], strict=True):
+        s = (r[:, 0] >= lo) & (r[:, 0] < hi)
+        if s.any():
+            print(f"  {lo:4.0f}..{hi:4.0f} m: {int(s.sum()):4d} points, median {np.median(r[s, 1]):+.3f} px")
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    default = Path(os.environ.get("SYNTHVO_REFDATA", REPO.parent / "shared" / "data")) / "kitti-snippet"
+    ap.add_argument("--data", type=Path, default=default)
+    ap.add_argument("--sequence", default="00")
+    ap.add_argument("--frames", type=int, default=None, help="gt-rotation: first N frames only")
+    ap.add_argument("--check", nargs="+", default=["gt-rotation", "disparity-offset"],
+                    choices=["gt-rotation", "disparity-offset"])
+    ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
+    a = ap.parse_args()
+    if "gt-rotation" in a.check:
+        gt_rotation(a.data, a.sequence, a.frames)
+    if "disparity-offset" in a.check:
+        disparity_offset(a.data, a.sequence, a.set)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
