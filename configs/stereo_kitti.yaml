@@ -19,7 +19,7 @@ stereo:
   min_depth_m: 1.0
   max_depth_m: 60.0
   max_stereo_depth_m: 10.0
-  estimate_disparity_offset: true
+  estimate_disparity_offset: false
   disparity_offset_min_samples: 100
 descriptor:
   orb_features: 1500

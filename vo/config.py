@@ -48,7 +48,7 @@ class StereoConfig:
     min_depth_m: float = 1.0
     max_depth_m: float = 60.0
     max_stereo_depth_m: float = 10.0
-    estimate_disparity_offset: bool = True
+    estimate_disparity_offset: bool = False
     disparity_offset_min_samples: int = 100
 
 
