@@ -135,3 +135,24 @@ def test_black_and_corrupt_frames_are_flagged_lost_and_the_run_goes_on(kitti_sni
     good = np.setdiff1d(np.arange(n), lost)
     assert ate_se3_m(gt[good], est[good]) < 0.1
     assert ate_se3_m(gt, est) < 0.15
+
+
+def test_disparity_offset_of_the_real_rig_is_estimated(kitti_snippet):
+    """``stereo.estimate_disparity_offset``: far points' bundle-adjusted depths imply disparities
+    about 0.2 px above the LK ones on this real rig (rendered data: 0.00 px, docs/vo_config.md)."""
+    from vo.config import load_config
+    from vo.pipeline import Estimator
+
+    ds = open_sequence(kitti_snippet, "00")
+    est = Estimator(load_config(None, ["stereo.estimate_disparity_offset=true"]), ds.camera)
+    offsets = []
+    for i in range(len(ds)):
+        est.process(i, ds.load(i))
+        offsets.append(est.disparity_offset_px)
+    assert offsets[10] == 0.0  # not before the window has filled and enough samples exist
+    assert 0.08 <= offsets[-1] <= 0.3, offsets[-1]
+    assert sum(a.size for a in est._offset_samples) >= 100
+    off = Estimator(VOConfig(), ds.camera)
+    for i in range(20):
+        off.process(i, ds.load(i))
+    assert off.disparity_offset_px == 0.0  # off by default
