@@ -28,7 +28,7 @@ END_POINT_BOUND_M = 0.3
 
 END_POINT_FULL_BOUND_M = 0.55
 """End-point error over the whole snippet; we measure 0.51 m. Of it, ~0.45 m comes from a yaw of
-0.7 deg that the estimate gains against the ground truth over frames 0-10, where the ground truth is
+0.57 deg that the estimate gains against the ground truth over frames 0-10, where the ground truth is
 not a measurement: its per-frame rotation is constant to 1e-4 deg there (std 0.0001 deg against
 0.05 deg afterwards, ``test_ground_truth_is_interpolated_over_the_first_frames``), and five-point
 estimates from the images alone (SIFT, RANSAC; left and right camera separately) disagree with it
