@@ -6,7 +6,7 @@
 By default it runs on the real KITTI snippet (``$SYNTHVO_REFDATA/kitti-snippet``, 1226x370), resized
 to 1241x376 (the KITTI 00-02 size of the speed target) into a temporary copy with the calibration
 scaled to match. Frames per second are measured on wall time over the whole sequence, image loading
-(PNG decoding) included; each repeat is a fresh run; the best repeat is reported with its per-stage
+(PNG decoding) included; each repeat is a fresh run; the median repeat is reported with its per-stage
 medians (ms). With ground truth present, the ATE (SE3 alignment, as evo_ape -a) and the end-point error
 are printed too.
 """
@@ -86,21 +86,30 @@ def main() -> int:
         gt = read_kitti_poses(gt_path) if gt_path.is_file() else None
         print(f"data {args.data} -> {ds.image_size[0]}x{ds.image_size[1]}, {len(ds)} frames, "
               f"cv2 threads {cv2.getNumThreads()}, prefetch {not args.no_prefetch}")
+        # Baseline measured in the same run: reading and decoding every stereo pair, nothing else.
+        load_walls = []
+        for _ in range(args.repeat):
+            t0 = time.perf_counter()
+            for i in range(len(ds)):
+                ds.load(i)
+            load_walls.append(time.perf_counter() - t0)
+        load_wall = float(np.median(load_walls))
+        print(f"[load only] {len(ds) / load_wall:.1f} frames/s (wall, median of {args.repeat})")
         for mode in args.mode:
             run_sequence(ds, cfg, mode, prefetch=not args.no_prefetch)  # warm-up: imports, caches
-            best = None
+            runs = []
             for _ in range(args.repeat):
                 t0 = time.perf_counter()
                 res = run_sequence(ds, cfg, mode, prefetch=not args.no_prefetch)
-                wall = time.perf_counter() - t0
-                if best is None or wall < best[0]:
-                    best = (wall, res)
-            wall, res = best
+                runs.append((time.perf_counter() - t0, res))
+            runs.sort(key=lambda r: r[0])
+            wall, res = runs[len(runs) // 2]  # the median run
             tot = res.stats_dict()["totals"]
             med = tot["ms_median"]
             line = " ".join(f"{s}={med[s]:.2f}" for s in STAGES)
             fps = len(ds) / wall
-            print(f"[{mode}] {fps:.1f} frames/s (wall, best of {args.repeat}); keyframes {tot['keyframes']}, "
+            print(f"[{mode}] {fps:.1f} frames/s (wall, median of {args.repeat}; "
+                  f"{wall / load_wall:.1f}x the loading-only time); keyframes {tot['keyframes']}, "
                   f"lost {tot['lost_frames']}, tracked {tot['tracked_mean']:.0f}")
             print(f"[{mode}] median ms per stage: {line}")
             kf = [f for f in res.frames if f.keyframe]
