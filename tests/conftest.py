@@ -50,3 +50,45 @@ def trajectories(refdata: Path) -> Path:
     if not path.is_dir():
         pytest.skip(f"{path}: trajectories not found in SYNTHVO_REFDATA")
     return path
+
+
+# kitti_urban shortened to about 38 m of street with one turn (48 frames at 10 Hz): long enough for a
+# well-posed SE(3) alignment of the ATE, short enough for the test suite.
+SHORT_STREET = [
+    "lidar.azimuth_steps=500",
+    "trajectory.waypoints_m=[[0, 0], [25, 0], [25, 20]]",
+    "trajectory.stops=[]",
+    "trajectory.speed_profile=[{from_m: 0, speed_mps: 8.0}]",
+]
+
+# Half of KITTI's resolution; pixel centres stay put, so c' = (c + 0.5) / 2 - 0.5.
+HALF_KITTI = [
+    "rig.resolution_px=[620, 188]",
+    "rig.fx_px=359.428",
+    "rig.fy_px=359.428",
+    f"rig.cx_px={(607.19 + 0.5) / 2 - 0.5}",
+    f"rig.cy_px={(185.22 + 0.5) / 2 - 0.5}",
+]
+
+
+def _render_short_street(tmp_path_factory, name: str, extra: list[str]) -> Path:
+    from synth.cli import main as synth_main
+
+    root = tmp_path_factory.mktemp(name) / "data"
+    argv = ["render", str(SCENES / "kitti_urban.yaml"), "--out", str(root), "--seed", "7", "--quiet"]
+    for s in extra + SHORT_STREET:
+        argv += ["--set", s]
+    assert synth_main(argv) == 0
+    return root
+
+
+@pytest.fixture(scope="session")
+def short_street(tmp_path_factory) -> Path:
+    """Dataset root of the short kitti_urban street rendered at KITTI resolution (1241x376)."""
+    return _render_short_street(tmp_path_factory, "short_street", [])
+
+
+@pytest.fixture(scope="session")
+def short_street_half(tmp_path_factory) -> Path:
+    """The same street rendered at half KITTI resolution (620x188), intrinsics scaled with it."""
+    return _render_short_street(tmp_path_factory, "short_street_half", HALF_KITTI)

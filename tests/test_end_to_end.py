@@ -1,14 +1,14 @@
 """The whole product on a short rendered sequence: ``synth render`` -> ``synth check`` -> ``vo run``
 -> ``vo eval``, through the command lines, with an ATE bound measured against the exact ground truth.
 
-kitti_urban at its KITTI resolution, shortened to about 38 m of street with one turn (48 frames),
-so that the SE(3) alignment of the ATE is well posed and the test stays short.
+kitti_urban at its KITTI resolution, shortened to about 38 m of street with one turn (48 frames,
+the ``short_street`` fixture of conftest.py), so that the SE(3) alignment of the ATE is well posed
+and the test stays short.
 """
 
 from __future__ import annotations
 
 import json
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -17,32 +17,14 @@ from synth.cli import main as synth_main
 from vo.cli import main as vo_main
 from vo.eval.io import read_kitti_poses
 
-SCENES = Path(__file__).resolve().parents[1] / "scenes"
 
-SHORT_STREET = [
-    "lidar.azimuth_steps=500",
-    "trajectory.waypoints_m=[[0, 0], [25, 0], [25, 20]]",
-    "trajectory.stops=[]",
-    "trajectory.speed_profile=[{from_m: 0, speed_mps: 8.0}]",
-]
-
-
-@pytest.fixture(scope="module")
-def rendered(tmp_path_factory):
-    root = tmp_path_factory.mktemp("e2e") / "data"
-    argv = ["render", str(SCENES / "kitti_urban.yaml"), "--out", str(root), "--seed", "7", "--quiet"]
-    for s in SHORT_STREET:
-        argv += ["--set", s]
-    assert synth_main(argv) == 0
-    return root
-
-
-def test_rendered_sequence_passes_its_self_check(rendered):
-    assert synth_main(["check", str(rendered)]) == 0
+def test_rendered_sequence_passes_its_self_check(short_street):
+    assert synth_main(["check", str(short_street)]) == 0
 
 
 @pytest.mark.parametrize("mode, ate_bound_m", [("stereo", 0.05), ("descriptor", 0.20)])
-def test_vo_on_rendered_sequence_meets_ate_bound(rendered, tmp_path, mode, ate_bound_m):
+def test_vo_on_rendered_sequence_meets_ate_bound(short_street, tmp_path, mode, ate_bound_m):
+    rendered = short_street
     gt = read_kitti_poses(rendered / "poses" / "00.txt")
     out = tmp_path / mode
     assert vo_main(["run", str(rendered), "--mode", mode, "--out", str(out), "--quiet"]) == 0

@@ -4,12 +4,9 @@ no frame is lost and the ATE is as at full resolution (tests/test_end_to_end.py)
 
 from __future__ import annotations
 
-from pathlib import Path
-
 import numpy as np
 import pytest
 
-from synth.cli import main as synth_main
 from vo.config import VOConfig
 from vo.dataset import open_sequence
 from vo.eval.io import read_kitti_poses
@@ -17,33 +14,9 @@ from vo.eval.metrics import ate
 from vo.frontend.detect import grid_geometry
 from vo.pipeline import run_sequence
 
-SCENES = Path(__file__).resolve().parents[1] / "scenes"
 
-# Half resolution: pixel centres stay put, so c' = (c + 0.5) / 2 - 0.5.
-HALF_KITTI_SHORT_STREET = [
-    "rig.resolution_px=[620, 188]",
-    "rig.fx_px=359.428",
-    "rig.fy_px=359.428",
-    f"rig.cx_px={(607.19 + 0.5) / 2 - 0.5}",
-    f"rig.cy_px={(185.22 + 0.5) / 2 - 0.5}",
-    "lidar.azimuth_steps=500",
-    "trajectory.waypoints_m=[[0, 0], [25, 0], [25, 20]]",
-    "trajectory.stops=[]",
-    "trajectory.speed_profile=[{from_m: 0, speed_mps: 8.0}]",
-]
-
-
-@pytest.fixture(scope="module")
-def half_res(tmp_path_factory):
-    root = tmp_path_factory.mktemp("half") / "data"
-    argv = ["render", str(SCENES / "kitti_urban.yaml"), "--out", str(root), "--seed", "7", "--quiet"]
-    for s in HALF_KITTI_SHORT_STREET:
-        argv += ["--set", s]
-    assert synth_main(argv) == 0
-    return root
-
-
-def test_stereo_vo_at_half_resolution_loses_no_frame(half_res):
+def test_stereo_vo_at_half_resolution_loses_no_frame(short_street_half):
+    half_res = short_street_half
     ds = open_sequence(half_res, "00")
     assert ds.camera.fx == pytest.approx(359.428)
     cfg = VOConfig()
