@@ -44,6 +44,7 @@ from synth.rig import build_calib, camera_poses, ground_truth_poses, lidar_pose
 from synth.scene import Scene
 from vo import __version__
 from vo.errors import InputError
+from vo.eval.io import write_bytes_atomic, write_kitti_poses, write_text_atomic, write_tum_poses
 from vo.kitti_format import encode_depth, format_calib, format_times, frame_name, sequence_dir
 
 log = logging.getLogger(__name__)
@@ -308,14 +309,6 @@ def encode_frame(frame: FrameData) -> dict[str, bytes]:
     return files
 
 
-def write_bytes_atomic(path: Path, data: bytes) -> None:
-    """Write through ``.NAME.tmp`` in the same folder, then rename: readers never see a partial file."""
-    tmp = path.with_name(f".{path.name}.tmp")
-    with open(tmp, "wb") as f:
-        f.write(data)
-    os.replace(tmp, path)
-
-
 def write_frame(seq_dir: Path, files: dict[str, bytes]) -> None:
     for rel, data in files.items():  # dict order: image_0 last
         write_bytes_atomic(seq_dir / rel, data)
@@ -365,8 +358,6 @@ def _sequence_files(root: Path, seq_dir: Path, sequence: str) -> list[Path]:
 
 def write_manifest(root: Path, scene: Scene, sequence: str, seq_dir: Path) -> dict:
     """Merge this sequence's entry (seed, frames, SHA-256 of each of its files) into manifest.json."""
-    from vo.eval.io import write_text_atomic
-
     manifest = _read_manifest(root)
     entry = {
         "scene": scene.name,
@@ -422,8 +413,6 @@ def _prepare_directory(root: Path, seq_dir: Path, sequence: str, scene: Scene, *
 
 
 def _drop_manifest_entry(root: Path, sequence: str) -> None:
-    from vo.eval.io import write_text_atomic
-
     manifest = _read_manifest(root)
     sequences = dict(manifest.get("sequences", {}))
     if sequence not in sequences:
@@ -462,7 +451,6 @@ def render_sequence(
     render calls), the process pays ~2 s of start-up and 3 MB of pickling per frame.
     """
     from vo.cliutil import progress
-    from vo.eval.io import write_kitti_poses, write_text_atomic, write_tum_poses
 
     root = Path(root)
     if workers < 1:
