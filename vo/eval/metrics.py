@@ -17,6 +17,7 @@ from dataclasses import asdict, dataclass
 import numpy as np
 
 from vo.errors import InputError
+from vo.geometry import inv_T  # [R^T, -R^T t], as evo's se3_inverse (a transpose, not a general inverse)
 
 
 @dataclass(frozen=True)
@@ -48,13 +49,6 @@ class Stats:
 
     def as_dict(self) -> dict:
         return asdict(self)
-
-
-def _inv_rigid(T: np.ndarray) -> np.ndarray:
-    """``[R^T, -R^T t]`` of stacked transforms, evo's ``se3_inverse`` (transpose, not a general inverse)."""
-    from vo.geometry import inv_T
-
-    return inv_T(T)
 
 
 def nearest_rotation(M: np.ndarray) -> np.ndarray:
@@ -170,9 +164,9 @@ def rpe_errors(
 ) -> tuple[np.ndarray, np.ndarray, tuple[np.ndarray, np.ndarray]]:
     """RPE translation errors (m,) in metres, rotation errors (m,) in degrees and the pairs used."""
     i, j = rpe_pairs(T_est, delta, delta_unit)
-    Q_rel = _inv_rigid(T_ref[i]) @ T_ref[j]
-    P_rel = _inv_rigid(T_est[i]) @ T_est[j]
-    E = _inv_rigid(Q_rel) @ P_rel
+    Q_rel = inv_T(T_ref[i]) @ T_ref[j]
+    P_rel = inv_T(T_est[i]) @ T_est[j]
+    E = inv_T(Q_rel) @ P_rel
     trans_m = np.linalg.norm(E[:, :3, 3], axis=1)
     rot_deg = np.rad2deg(rotation_angles_rad(E[:, :3, :3]))
     return trans_m, rot_deg, (i, j)
