@@ -1,8 +1,8 @@
 # The VO defaults (vo/config.py), tuned on real KITTI stereo; every key is documented in docs/vo_config.md.
 # Use: vo run ROOT --mode stereo --config configs/stereo_kitti.yaml [--set KEY=VALUE ...] --out OUT
 frontend:
-  grid_cell_px: 30
-  grid_min_cells: 400
+  grid_cell_px: auto      # 30 px, smaller on small images (docs/vo_config.md)
+  grid_min_cells: auto    # 400 cells; only with an automatic grid_cell_px
   corners_per_cell: 1
   fast_threshold: 20
   fast_min_threshold: 7

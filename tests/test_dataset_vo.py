@@ -109,7 +109,7 @@ def test_corrupt_image_during_run_is_a_lost_frame_not_an_error(tmp_path):
 
 def test_config_defaults_yaml_and_overrides(tmp_path):
     default = VOConfig()
-    assert default.frontend.grid_cell_px == 30 and default.frontend.pyramid_levels == 4
+    assert default.frontend.grid_cell_px is None and default.frontend.pyramid_levels == 4  # None: auto
     assert default.frontend.fb_max_px == 0.2
     path = tmp_path / "c.yaml"
     path.write_text("frontend:\n  grid_cell_px: 40\nstereo:\n  max_depth_m: 50\n")

@@ -8,7 +8,7 @@ import pytest
 
 from vo.backend.camera import project, stereo_camera, triangulate_rectified
 from vo.config import FrontendConfig, StereoConfig
-from vo.frontend.detect import detect_grid, grid_geometry
+from vo.frontend.detect import detect_grid, grid_geometry, grid_summary
 from vo.frontend.stereo import match_stereo_lk
 from vo.frontend.track import build_pyramid, track_points
 
@@ -107,7 +107,7 @@ def test_grid_detection_respects_cells_border_and_existing_tracks():
     rng = np.random.default_rng(7)
     (img,) = to_u8(fine_texture(rng))
     cfg = FrontendConfig(
-        grid_cell_px=30, grid_min_cells=1, corners_per_cell=1, border_px=12, min_track_distance_px=10.0
+        grid_cell_px=30, corners_per_cell=1, border_px=12, min_track_distance_px=10.0
     )
     existing = np.array([[45.0, 45.0], [200.0, 100.0]])
     uv = detect_grid(img, existing, cfg)
@@ -119,20 +119,27 @@ def test_grid_detection_respects_cells_border_and_existing_tracks():
     d = np.linalg.norm(uv[:, None, :] - existing[None, :, :], axis=2)
     assert d.min() >= 10.0
     # Two corners per cell when asked.
-    uv2 = detect_grid(img, None, FrontendConfig(grid_cell_px=30, grid_min_cells=1, corners_per_cell=2))
+    uv2 = detect_grid(img, None, FrontendConfig(grid_cell_px=30, corners_per_cell=2))
     cells2 = (uv2[:, 1] // 30).astype(int) * 100 + (uv2[:, 0] // 30).astype(int)
     assert np.bincount(np.unique(cells2, return_inverse=True)[1]).max() == 2
     assert len(uv2) > len(uv)
 
 
 def test_grid_cells_shrink_on_small_images_only():
-    cfg = FrontendConfig()  # 30 px cells, at least 400 of them, 10 px from existing tracks
+    cfg = FrontendConfig()  # auto: 30 px cells, at least 400 of them, 10 px from existing tracks
     assert grid_geometry(1241, 376, cfg) == (30, 10.0)  # KITTI 00-02: 546 cells
     assert grid_geometry(1226, 370, cfg) == (30, 10.0)  # KITTI 04-10: 533 cells
     cell, dist = grid_geometry(620, 188, cfg)  # half resolution: 147 cells at 30 px
     assert cell == 17 and -(-620 // cell) * -(-188 // cell) >= 400
     assert dist == pytest.approx(10.0 * 17 / 30)
     assert grid_geometry(620, 188, FrontendConfig(grid_min_cells=100)) == (30, 10.0)
+    # An explicit cell side is the side that runs, on any image (issue 9: a sweep measures its values).
+    for side in (20, 30, 40, 50, 60):
+        assert grid_geometry(1241, 376, FrontendConfig(grid_cell_px=side)) == (side, 10.0)
+        assert grid_geometry(620, 188, FrontendConfig(grid_cell_px=side))[0] == side
+    summary = grid_summary(1241, 376, FrontendConfig(grid_cell_px=50))
+    assert summary["grid_cell_px"] == 50 and summary["grid_cells"] == 25 * 8
+    assert not summary["grid_cell_px_auto"] and grid_summary(620, 188, cfg)["grid_cell_px_auto"]
     # The detector follows: on a small textured image it fills the finer grid.
     rng = np.random.default_rng(9)
     (img,) = to_u8(fine_texture(rng))
@@ -142,6 +149,20 @@ def test_grid_cells_shrink_on_small_images_only():
     assert cell < 30 and len(scaled) > 3 * len(fixed)
     cells = (scaled[:, 1] // cell).astype(int) * 1000 + (scaled[:, 0] // cell).astype(int)
     assert len(np.unique(cells)) == len(cells)
+
+
+def test_an_explicit_cell_side_is_never_overridden():
+    from vo.config import config_from_dict, load_config
+    from vo.errors import InputError
+
+    assert load_config(None, ["frontend.grid_cell_px=40"]).frontend.grid_cell_px == 40
+    assert load_config(None, ["frontend.grid_cell_px=auto"]).frontend.grid_cell_px is None
+    assert load_config(None, ["frontend.grid_min_cells=600"]).frontend.grid_min_cells == 600
+    # A minimum cell count cannot shrink a side the user chose: asking for both is refused.
+    with pytest.raises(InputError, match="frontend.grid_min_cells"):
+        load_config(None, ["frontend.grid_cell_px=40", "frontend.grid_min_cells=400"])
+    with pytest.raises(InputError, match="expected an integer or auto"):
+        config_from_dict({"frontend": {"grid_cell_px": "big"}})
 
 
 def test_threshold_is_lowered_in_empty_cells():

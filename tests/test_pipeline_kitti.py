@@ -88,7 +88,9 @@ def test_stereo_outputs_follow_the_contract(kitti_snippet, stereo_run):
         assert key in f
     assert set(f["ms"]) >= {"load", "track", "pnp", "total"}
     assert stats["totals"]["lost_frames"] == 0 and stats["totals"]["keyframes"] >= 5
-    assert stats["config"]["frontend"]["grid_cell_px"] == 30
+    assert stats["config"]["frontend"]["grid_cell_px"] is None  # auto, and what ran:
+    assert stats["effective"]["frontend"]["grid_cell_px"] == 30
+    assert stats["effective"]["frontend"]["grid_cells"] == 41 * 13
     assert min(fr["inliers"] for fr in stats["frames"][1:]) >= 50
 
 

@@ -25,8 +25,8 @@ LOST_POSE_POLICIES = ("constant_velocity", "last")
 class FrontendConfig:
     """Corner selection and Lucas-Kanade tracking (``--mode stereo``)."""
 
-    grid_cell_px: int = 30
-    grid_min_cells: int = 400
+    grid_cell_px: int | None = None  # None: auto (``vo.frontend.detect.grid_geometry``)
+    grid_min_cells: int | None = None  # only with an auto grid_cell_px; None: 400
     corners_per_cell: int = 1
     fast_threshold: int = 20
     fast_min_threshold: int = 7
@@ -115,8 +115,18 @@ SECTIONS = {
 }
 
 
+OPTIONAL_INT_KEYS = ("frontend.grid_cell_px", "frontend.grid_min_cells")
+"""Integer keys whose default is None ("auto"); they accept an integer, null or the word auto."""
+
+
 def _coerce(source: str, key: str, value: Any, default: Any) -> Any:
     """Check ``value`` against the type of the default; ints are accepted for floats."""
+    if key in OPTIONAL_INT_KEYS:
+        if value is None or value == "auto":
+            return None
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise InputError(f"{source}: key {key}: expected an integer or auto, got {value!r}")
+        return value
     if isinstance(default, bool):
         if not isinstance(value, bool):
             raise InputError(f"{source}: key {key}: expected true or false, got {value!r}")
@@ -200,8 +210,10 @@ def _validate(cfg: VOConfig) -> None:
         if not ok:
             raise InputError(f"key {key}: {what}")
 
-    need(f.grid_cell_px >= 4, "frontend.grid_cell_px", "must be >= 4")
-    need(f.grid_min_cells >= 1, "frontend.grid_min_cells", "must be >= 1")
+    need(f.grid_cell_px is None or f.grid_cell_px >= 4, "frontend.grid_cell_px", "must be >= 4 or auto")
+    need(f.grid_min_cells is None or f.grid_min_cells >= 1, "frontend.grid_min_cells", "must be >= 1 or auto")
+    need(f.grid_cell_px is None or f.grid_min_cells is None, "frontend.grid_min_cells",
+         "applies only to an automatic frontend.grid_cell_px; set one of the two, not both")
     need(f.corners_per_cell >= 1, "frontend.corners_per_cell", "must be >= 1")
     need(1 <= f.fast_min_threshold <= f.fast_threshold <= 255, "frontend.fast_min_threshold",
          "need 1 <= fast_min_threshold <= fast_threshold <= 255")

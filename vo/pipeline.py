@@ -89,6 +89,7 @@ class VOResult:
     frames: tuple[FrameStats, ...]
     mode: str
     config: VOConfig
+    effective: dict[str, Any] = field(default_factory=dict)
 
     @property
     def lost(self) -> np.ndarray:
@@ -114,7 +115,24 @@ class VOResult:
                 "frames_per_s": round(len(self.frames) / total_s, 2) if total_s > 0 else None,
             },
             "config": self.config.to_dict(),
+            "effective": self.effective,
         }
+
+
+def effective_settings(mode: str, config: VOConfig, image_size: tuple[int, int]) -> dict[str, Any]:
+    """The values that run where the configuration leaves them to the data (``auto``), by section:
+    for the flow front end the grid (``vo.frontend.detect.grid_summary``) on ``image_size`` (w, h)."""
+    if mode != "stereo":
+        return {}
+    from vo.frontend.detect import grid_summary
+
+    grid = grid_summary(int(image_size[0]), int(image_size[1]), config.frontend)
+    log.info(
+        "grid: %d px cells (%s), %d cells on %dx%d",
+        grid["grid_cell_px"], "auto" if grid["grid_cell_px_auto"] else "as configured", grid["grid_cells"],
+        *grid["image_size_px"],
+    )
+    return {"frontend": grid}
 
 
 def make_frontend(mode: str, config: VOConfig, cam: StereoCamera):
@@ -563,6 +581,8 @@ def _run_sequence(dataset, config: VOConfig, mode: str, *, quiet: bool, prefetch
     from vo.cliutil import progress
 
     est = Estimator(config, dataset.camera, mode)
+    size = getattr(dataset, "image_size", None)
+    effective = effective_settings(mode, config, size) if size is not None else {}
     n = len(dataset)
     pool = ThreadPoolExecutor(max_workers=1) if prefetch and n > 1 else None
     try:
@@ -586,7 +606,7 @@ def _run_sequence(dataset, config: VOConfig, mode: str, *, quiet: bool, prefetch
     est.finish()
     stats = tuple(est.stats)
     times = np.asarray(dataset.times_s, dtype=float)
-    return VOResult(est.trajectory(), times, stats, mode, config)
+    return VOResult(est.trajectory(), times, stats, mode, config, effective)
 
 
 def write_outputs(result: VOResult, out_dir: str | Path, sequence: str) -> dict[str, Path]:

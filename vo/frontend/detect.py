@@ -1,10 +1,10 @@
 """FAST corners selected per grid cell, as Basalt's optical-flow front end does.
 
-The image is divided into square cells of ``grid_cell_px`` (smaller on small images, so that the
-grid keeps at least ``grid_min_cells`` cells: ``grid_geometry``); cells that already hold a tracked point
-are skipped; each empty cell receives its ``corners_per_cell`` strongest FAST corners: those above
-``fast_threshold`` when it has some, else the best down to ``fast_min_threshold`` (the threshold
-lowered in empty cells). Corners closer than
+The image is divided into square cells of ``grid_cell_px`` (when left automatic: 30 px, smaller on
+small images so that the grid keeps at least ``grid_min_cells`` cells: ``grid_geometry``); cells
+that already hold a tracked point are skipped; each empty cell receives its ``corners_per_cell``
+strongest FAST corners: those above ``fast_threshold`` when it has some, else the best down to
+``fast_min_threshold`` (the threshold lowered in empty cells). Corners closer than
 ``min_track_distance_px`` to an existing track or than ``border_px`` to the image edge are rejected.
 Everything is vectorised: one FAST call per image, no per-corner Python.
 """
@@ -35,26 +35,51 @@ def _cell_index(uv: np.ndarray, cell_px: int, n_cols: int) -> np.ndarray:
     return rows * n_cols + cols
 
 
+AUTO_CELL_PX = 30
+"""Cell side of the automatic grid on images big enough for it (Basalt's KITTI value)."""
+
+AUTO_MIN_CELLS = 400
+"""Cells the automatic grid keeps at least (``frontend.grid_min_cells`` when that is left auto)."""
+
+
 def grid_geometry(width: int, height: int, cfg: FrontendConfig) -> tuple[int, float]:
     """Cell side (px) and minimum distance to existing tracks (px) used on a ``width`` x ``height`` image.
 
-    ``cfg.grid_cell_px`` when its grid has at least ``cfg.grid_min_cells`` cells, else the largest
-    side (>= 4 px) that gives that many, with ``min_track_distance_px`` scaled by the same ratio. The
-    number of points, which PnP, the keyframe rule (``keyframe_min_tracks``) and re-initialisation
-    count in absolute numbers, then depends on the field of view rather than on the resolution: at
-    half KITTI resolution (620x188) 30 px cells leave 147 cells, fewer than the 80 stereo points that
-    re-initialisation needs after losses; 17 px cells give 444, about KITTI's 533 at 30 px.
+    An explicit ``cfg.grid_cell_px`` is used as given, with ``cfg.min_track_distance_px``. Left auto
+    (None), the side is ``AUTO_CELL_PX`` when its grid has at least ``cfg.grid_min_cells`` (auto:
+    ``AUTO_MIN_CELLS``) cells, else the largest side (>= 4 px) that gives that many, with
+    ``min_track_distance_px`` scaled by the same ratio. The number of points, which PnP, the keyframe
+    rule (``keyframe_min_tracks``) and re-initialisation count in absolute numbers, then depends on the
+    field of view rather than on the resolution: at half KITTI resolution (620x188) 30 px cells leave
+    147 cells, fewer than the 80 stereo points that re-initialisation needs after losses; 17 px cells
+    give 444, about KITTI's 533 at 30 px.
     """
+    if cfg.grid_cell_px is not None:
+        return int(cfg.grid_cell_px), float(cfg.min_track_distance_px)
+    min_cells = AUTO_MIN_CELLS if cfg.grid_min_cells is None else int(cfg.grid_min_cells)
 
     def n_cells(c: int) -> int:
         return ((width + c - 1) // c) * ((height + c - 1) // c)
 
-    cell = int(cfg.grid_cell_px)
-    if n_cells(cell) < cfg.grid_min_cells:
-        cell = max(4, min(cell, int(np.sqrt(width * height / cfg.grid_min_cells))))
-        while cell > 4 and n_cells(cell) < cfg.grid_min_cells:
+    cell = AUTO_CELL_PX
+    if n_cells(cell) < min_cells:
+        cell = max(4, min(cell, int(np.sqrt(width * height / min_cells))))
+        while cell > 4 and n_cells(cell) < min_cells:
             cell -= 1
-    return cell, cfg.min_track_distance_px * cell / cfg.grid_cell_px
+    return cell, cfg.min_track_distance_px * cell / AUTO_CELL_PX
+
+
+def grid_summary(width: int, height: int, cfg: FrontendConfig) -> dict:
+    """The grid that runs on a ``width`` x ``height`` image, for the stats file: the cell side and
+    count, the distance to existing tracks, and whether the side was chosen automatically."""
+    cell, dist = grid_geometry(width, height, cfg)
+    return {
+        "grid_cell_px": cell,
+        "grid_cells": ((width + cell - 1) // cell) * ((height + cell - 1) // cell),
+        "min_track_distance_px": round(float(dist), 4),
+        "grid_cell_px_auto": cfg.grid_cell_px is None,
+        "image_size_px": [int(width), int(height)],
+    }
 
 
 def detect_grid(
