@@ -32,3 +32,19 @@ def test_stereo_vo_at_half_resolution_loses_no_frame(short_street_half):
     assert e <= 0.06, f"ATE {e:.3f} m"  # measured 0.039-0.047 m; with 30 px cells: 8 frames lost, 1.2 m
     end = float(np.linalg.norm(res.T_c0_ci[-1, :3, 3] - gt[-1, :3, 3]))
     assert end <= 0.01 * 37.6, f"end-point error {end:.3f} m"  # 1 % of the 37.6 m path
+
+
+def test_the_vo_seed_draws_ransac_and_the_same_seed_gives_the_same_bytes(short_street_half):
+    from dataclasses import replace
+
+    from vo.eval.io import format_kitti_poses
+
+    ds = open_sequence(short_street_half, "00")
+    gt = read_kitti_poses(short_street_half / "poses" / "00.txt")
+    runs = {s: run_sequence(ds, replace(VOConfig(), seed=s), "stereo") for s in (0, 1)}
+    again = run_sequence(ds, replace(VOConfig(), seed=1), "stereo")
+    assert format_kitti_poses(again.T_c0_ci) == format_kitti_poses(runs[1].T_c0_ci)
+    # Another seed: other RANSAC samples, so another (valid) run; repeats of ``vo ablate`` rely on it.
+    assert np.abs(runs[0].T_c0_ci - runs[1].T_c0_ci).max() > 1e-6
+    for res in runs.values():
+        assert not res.lost.any() and ate(gt, res.T_c0_ci, align="se3").rmse <= 0.06

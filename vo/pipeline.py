@@ -184,13 +184,10 @@ class Estimator:
     """The per-frame state machine of the VO. Feed frames in order with ``process``."""
 
     def __init__(self, config: VOConfig, cam: StereoCamera, mode: str = "stereo"):
-        import cv2
-
         self.cfg = config
         self.cam = cam
         self.mode = mode
         self.frontend = make_frontend(mode, config, cam)
-        cv2.setRNGSeed(int(config.seed))  # solvePnPRansac's sampling
         self.landmarks = LandmarkMap()
         self.window = SlidingWindow(config.backend.window_keyframes)
         self.prev_view = None
@@ -213,6 +210,11 @@ class Estimator:
         self._offset_probes: dict[int, Tracks] = {}  # keyframe index -> its matches, raw disparity
 
     # -- helpers -----------------------------------------------------------------------------
+    def _rng(self, index: int) -> np.random.Generator:
+        """The random stream of frame ``index``: a function of (``seed``, index) only, so that a run
+        is reproducible byte for byte, and independent of what other estimators in the process do."""
+        return np.random.default_rng([int(self.cfg.seed), int(index)])
+
     def _predict(self, index: int) -> np.ndarray:
         gap = max(1, index - self.last_good) if self.last_good >= 0 else 0
         return self.T_w_last @ np.linalg.matrix_power(self.V, gap)
@@ -426,7 +428,8 @@ class Estimator:
                     cur = self._trusted(self._stereo(view, cur, self._disparity_guess(T_pred, cur)))
                     timer.lap("stereo")
                 est = estimate_pose(
-                    self.landmarks.points_w[cur.ids], cur.uv, cur.u_right, self.cam, b, T_pred
+                    self.landmarks.points_w[cur.ids], cur.uv, cur.u_right, self.cam, b, T_pred,
+                    rng=self._rng(index),
                 )
                 timer.lap("pnp")
 

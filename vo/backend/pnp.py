@@ -27,6 +27,10 @@ _PNP_FLAGS = {
 }
 
 
+MAX_REFINE_ROUNDS = 4
+"""Rounds of (refine, re-classify the inliers) after RANSAC; most frames settle in two."""
+
+
 @dataclass(frozen=True)
 class PoseEstimate:
     """The outcome of ``estimate_pose``.
@@ -61,11 +65,14 @@ def estimate_pose(
     cam: StereoCamera,
     cfg: BackendConfig,
     T_w_c_prior: np.ndarray,
+    rng: np.random.Generator | None = None,
 ) -> PoseEstimate:
     """Pose of a camera that sees landmarks ``points_w`` (n, 3) at left pixels ``uv`` (n, 2).
 
     ``u_right`` (n,) right-image u or NaN, or None. ``T_w_c_prior`` is returned when PnP fails.
-    Call ``cv2.setRNGSeed`` beforehand for reproducible RANSAC.
+    ``rng`` draws RANSAC's samples: OpenCV's RANSAC samples with a fixed internal seed (``RNG(-1)``
+    in ptsetreg.cpp; ``cv2.setRNGSeed`` does not reach it), so the matches are handed to it in an
+    order shuffled by ``rng``. Without ``rng`` the samples are a fixed function of the input order.
     """
     import cv2
 
@@ -81,10 +88,11 @@ def estimate_pose(
     # RANSAC in the prior camera's frame keeps coordinates small and well conditioned.
     T_c_w_prior = inv_T(T_w_c_prior)
     pts_prior = transform_points(T_c_w_prior, points_w)
+    order = np.arange(n) if rng is None else rng.permutation(n)
     try:
         ok, rvec, tvec, inl = cv2.solvePnPRansac(
-            pts_prior,
-            uv,
+            np.ascontiguousarray(pts_prior[order]),
+            np.ascontiguousarray(uv[order]),
             K,
             None,
             iterationsCount=cfg.pnp_ransac_iters,
@@ -100,19 +108,31 @@ def estimate_pose(
     T_c_prior = make_T(so3_exp(rvec.reshape(3)), tvec.reshape(3))  # maps prior-camera -> camera
     T_w_c = T_w_c_prior @ inv_T(T_c_prior)
     ransac_inl = np.zeros(n, bool)
-    ransac_inl[inl.reshape(-1)] = True
+    ransac_inl[order[inl.reshape(-1)]] = True
     ur = None if u_right is None else np.asarray(u_right, dtype=float).reshape(-1)
-    T_w_c, _ = refine_pose(
-        T_w_c,
-        points_w[ransac_inl],
-        uv[ransac_inl],
-        None if ur is None else ur[ransac_inl],
-        cam,
-        huber_px=cfg.refine_huber_px,
-        max_iters=cfg.refine_max_iters,
-    )
-    err = reprojection_errors_px(T_w_c, points_w, uv, ur, cam)
-    inlier = err <= cfg.pnp_ransac_reproj_px * (np.sqrt(1.5) if ur is not None else 1.0)
+    thr = cfg.pnp_ransac_reproj_px * (np.sqrt(1.5) if ur is not None else 1.0)
+    # Refine on RANSAC's inliers, then again on the inliers of the refined pose until that set no
+    # longer changes: the result is a fixed point of (refine, classify), not a function of which
+    # minimal sample RANSAC happened to keep (whose inlier set is tested on a noisier pose).
+    inlier = ransac_inl
+    for _ in range(MAX_REFINE_ROUNDS):
+        T_w_c, _ = refine_pose(
+            T_w_c,
+            points_w[inlier],
+            uv[inlier],
+            None if ur is None else ur[inlier],
+            cam,
+            huber_px=cfg.refine_huber_px,
+            max_iters=cfg.refine_max_iters,
+        )
+        new = reprojection_errors_px(T_w_c, points_w, uv, ur, cam) <= thr
+        if new.sum() < cfg.min_inliers:
+            inlier = new
+            break
+        done = np.array_equal(new, inlier)
+        inlier = new
+        if done:
+            break
     n_inl = int(inlier.sum())
     if n_inl < cfg.min_inliers or not np.all(np.isfinite(T_w_c)):
         return fail

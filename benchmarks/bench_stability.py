@@ -1,0 +1,189 @@
+"""Stability of the VO: the spread of its error under small perturbations of what it sees (issue 7).
+
+    .venv/bin/python benchmarks/bench_stability.py DATA [DATA ...] [--runs 10] [--kind noise seed]
+        [--amplitude 1] [--frames N] [--mode stereo] [--set KEY=VALUE ...] [--json FILE]
+
+For each dataset (a root in the KITTI layout with ground truth) the VO runs ``--runs`` times:
+``noise``: seeded integer noise of +-``amplitude`` gray levels (uniform on -a..a) added to every
+pixel of both images the estimator reads (``PerturbedSequence``, a dataset wrapper: the estimator is
+not touched), one noise seed per run, the VO's seed fixed; ``seed``: the unperturbed images, the VO's
+``seed`` (``VOConfig.seed``: RANSAC's samples) set to 1..runs. Reported per kind: mean, std, min,
+max and max/min of the ATE (SE3 alignment, as evo_ape -a) and of the drift (translation error over
+10..50 % of the path length, the rel protocol of ``vo eval``), and the lost frames. An estimator
+whose error depends on a pixel has a fragile decision somewhere; a max/min near 1 says it has none.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+import time
+from dataclasses import dataclass, replace
+from pathlib import Path
+
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+
+import numpy as np  # noqa: E402
+
+REPO = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(REPO))
+
+
+class PerturbedSequence:
+    """A ``StereoSequence`` whose images carry seeded integer noise of +-``amplitude`` gray levels.
+
+    The noise of frame i depends on (seed, i) only, so a run is reproducible and any frame can be
+    loaded in any order. Everything else (calibration, stamps, size) is the wrapped sequence's.
+    """
+
+    def __init__(self, base, seed: int, amplitude: int = 1, frames: int | None = None):
+        self.base = base
+        self.seed = int(seed)
+        self.amplitude = int(amplitude)
+        self.n = len(base) if frames is None else min(int(frames), len(base))
+        self.times_s = np.asarray(base.times_s)[: self.n]
+
+    def __len__(self) -> int:
+        return self.n
+
+    @property
+    def camera(self):
+        return self.base.camera
+
+    @property
+    def image_size(self):
+        return self.base.image_size
+
+    def _noisy(self, img: np.ndarray, stream: int, index: int) -> np.ndarray:
+        if self.amplitude == 0:
+            return img
+        rng = np.random.default_rng([self.seed, index, stream])
+        noise = rng.integers(-self.amplitude, self.amplitude + 1, size=img.shape, dtype=np.int16)
+        return np.clip(img.astype(np.int16) + noise, 0, 255).astype(np.uint8)
+
+    def load(self, index: int):
+        f = self.base.load(index)
+        return replace(f, left=self._noisy(f.left, 0, index), right=self._noisy(f.right, 1, index))
+
+
+@dataclass(frozen=True)
+class RunScore:
+    """One run's figures: ATE (m, SE3), drift (% and deg/100 m over 10..50 % of the path), fps."""
+
+    ate_m: float
+    drift_pct: float | None
+    rot_drift_deg_per_100m: float | None
+    lost: int
+    keyframes: int
+    frames_per_s: float
+    wall_s: float
+
+
+def score_run(dataset, gt: np.ndarray, config, mode: str = "stereo") -> tuple[RunScore, object]:
+    """Run the VO on ``dataset`` and score it against ``gt`` (n, 4, 4) as ``vo eval --align se3`` does."""
+    from vo.eval.evaluate import evaluate
+    from vo.pipeline import run_sequence
+
+    t0 = time.perf_counter()
+    res = run_sequence(dataset, config, mode)
+    wall = time.perf_counter() - t0
+    ev = evaluate(gt[: len(dataset)], res.T_c0_ci, "se3")
+    mean = ev.rel["mean"]
+    rot = mean["r_err_deg_per_m"]
+    tot = res.stats_dict()["totals"]
+    score = RunScore(
+        ate_m=float(ev.ate.rmse),
+        drift_pct=mean["t_err_pct"],
+        rot_drift_deg_per_100m=None if rot is None else 100.0 * rot,
+        lost=int(tot["lost_frames"]),
+        keyframes=int(tot["keyframes"]),
+        frames_per_s=len(dataset) / wall,
+        wall_s=wall,
+    )
+    return score, res
+
+
+def spread(values) -> dict:
+    """mean, std, min, max and max/min of ``values`` (Nones dropped)."""
+    v = np.array([x for x in values if x is not None], dtype=float)
+    if v.size == 0:
+        return {"n": 0}
+    return {
+        "n": int(v.size),
+        "mean": float(v.mean()),
+        "std": float(v.std(ddof=1)) if v.size > 1 else 0.0,
+        "min": float(v.min()),
+        "max": float(v.max()),
+        "max_over_min": float(v.max() / v.min()) if v.min() > 0 else float("inf"),
+    }
+
+
+def open_with_gt(root: Path, sequence: str):
+    from vo.dataset import open_sequence
+    from vo.eval.io import read_kitti_poses
+
+    ds = open_sequence(root, sequence)
+    gt_path = root / "poses" / f"{sequence}.txt"
+    if not gt_path.is_file():
+        raise SystemExit(f"{gt_path}: ground truth missing (the benchmark scores against it)")
+    return ds, read_kitti_poses(gt_path)
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("data", nargs="+", type=Path, help="dataset roots (KITTI layout with poses/)")
+    ap.add_argument("--sequence", default="00")
+    ap.add_argument("--runs", type=int, default=10)
+    ap.add_argument("--kind", nargs="+", default=["noise", "seed"], choices=["noise", "seed"])
+    ap.add_argument("--amplitude", type=int, default=1, help="noise amplitude, gray levels")
+    ap.add_argument("--frames", type=int, default=None, help="first N frames only")
+    ap.add_argument("--mode", default="stereo", choices=["stereo", "descriptor"])
+    ap.add_argument("--set", dest="assignments", action="append", default=[], metavar="KEY=VALUE")
+    ap.add_argument("--json", type=Path, help="write every run's figures here")
+    ap.add_argument("--verbose", action="store_true", help="one line per run")
+    args = ap.parse_args()
+
+    from vo.config import load_config
+
+    cfg = load_config(None, args.assignments)
+    report = {"overrides": args.assignments, "runs": args.runs, "amplitude": args.amplitude, "data": {}}
+    print(f"{'data':<22} {'kind':<6} {'ATE mean':>9} {'std':>7} {'min':>7} {'max':>7} {'max/min':>7} "
+          f"{'drift% mean':>11} {'max/min':>7} {'lost':>5}")
+    for root in args.data:
+        ds, gt = open_with_gt(root, args.sequence)
+        name = root.name
+        report["data"][name] = {}
+        for kind in args.kind:
+            scores = []
+            for r in range(args.runs):
+                if kind == "noise":
+                    run_ds = PerturbedSequence(ds, seed=r + 1, amplitude=args.amplitude, frames=args.frames)
+                    run_cfg = cfg
+                else:
+                    run_ds = PerturbedSequence(ds, seed=0, amplitude=0, frames=args.frames)
+                    run_cfg = replace(cfg, seed=r + 1)
+                s, _ = score_run(run_ds, gt, run_cfg, args.mode)
+                scores.append(s)
+                if args.verbose:
+                    print(f"  {name} {kind} run {r + 1}: ATE {s.ate_m:.4f} m, drift {s.drift_pct} %, "
+                          f"lost {s.lost}, keyframes {s.keyframes}, {s.frames_per_s:.1f} fps", flush=True)
+            a = spread([s.ate_m for s in scores])
+            d = spread([s.drift_pct for s in scores])
+            report["data"][name][kind] = {
+                "ate_m": a, "drift_pct": d,
+                "rot_drift_deg_per_100m": spread([s.rot_drift_deg_per_100m for s in scores]),
+                "runs": [s.__dict__ for s in scores],
+            }
+            lost = max(s.lost for s in scores)
+            print(f"{name:<22} {kind:<6} {a['mean']:9.4f} {a['std']:7.4f} {a['min']:7.4f} {a['max']:7.4f} "
+                  f"{a['max_over_min']:7.2f} {d.get('mean', float('nan')):11.3f} "
+                  f"{d.get('max_over_min', float('nan')):7.2f} {lost:5d}", flush=True)
+    if args.json:
+        args.json.write_text(json.dumps(report, indent=1) + "\n")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
