@@ -5,8 +5,9 @@ trajectory builders (``synth.world``, ``synth.trajectory``) and the sensor side 
 ``synth.render``, ``synth.lidar``, ``synth.effects``, ``synth.writer``).
 
 Frames: world z up; body (vehicle or hand-held device) x forward, y left, z up; camera OpenCV
-(x right, y down, z forward); LIDAR KITTI Velodyne (x forward, y left, z up). ``T_body_cam0`` and
-``T_body_lidar`` are the sensor mounts (``p_body = T_body_cam0 @ p_cam0``).
+(x right, y down, z forward); LIDAR KITTI Velodyne (x forward, y left, z up); IMU as mounted
+(the body's axes at zero angles). ``T_body_cam0``, ``T_body_lidar`` and ``T_body_imu`` are the
+sensor mounts (``p_body = T_body_cam0 @ p_cam0``).
 
 ``load_scene`` reads a YAML file, merges it onto the defaults below (``base: other.yaml`` first
 merges the file onto another scene), applies ``--set`` overrides, validates every key and returns
@@ -92,6 +93,38 @@ class EffectsSpec:
 
 
 @dataclass(frozen=True)
+class ImuSpec:
+    """The inertial sensor: its mount in the body frame, its rate, and its noise in Kalibr's units
+    (every noise term off by default). ``synth.imu`` turns the trajectory into its readings."""
+
+    T_body_imu: np.ndarray = field(default_factory=lambda: np.eye(4))
+    rate_hz: float = 200.0
+    gravity_mps2: float = 9.81
+    """Magnitude of gravity; the world is z up, gravity points along world -z."""
+    gyroscope_noise_density: float = 0.0
+    """White noise of the gyroscope, rad/s/sqrt(Hz) (continuous time, as Kalibr's imu.yaml)."""
+    gyroscope_random_walk: float = 0.0
+    """Gyroscope bias random walk, rad/s^2/sqrt(Hz)."""
+    accelerometer_noise_density: float = 0.0
+    """White noise of the accelerometer, m/s^2/sqrt(Hz)."""
+    accelerometer_random_walk: float = 0.0
+    """Accelerometer bias random walk, m/s^3/sqrt(Hz)."""
+    gyroscope_bias_rad_s: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    """Gyroscope bias at the first sample (the random walk starts from it)."""
+    accelerometer_bias_mps2: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    """Accelerometer bias at the first sample."""
+
+    @property
+    def noisy(self) -> bool:
+        return any(
+            v != 0.0
+            for v in (self.gyroscope_noise_density, self.gyroscope_random_walk,
+                      self.accelerometer_noise_density, self.accelerometer_random_walk,
+                      *self.gyroscope_bias_rad_s, *self.accelerometer_bias_mps2)
+        )
+
+
+@dataclass(frozen=True)
 class Scene:
     """A fully resolved scene. ``resolved`` is the complete YAML document (defaults filled in,
     overrides applied), written to ``scene.yaml`` next to the rendered sequence."""
@@ -107,6 +140,7 @@ class Scene:
     world: dict[str, Any] = field(default_factory=dict)
     trajectory: dict[str, Any] = field(default_factory=dict)
     resolved: dict[str, Any] = field(default_factory=dict)
+    imu: ImuSpec = field(default_factory=ImuSpec)
 
     def frame_times_s(self, frames: int | None = None) -> np.ndarray:
         n = self.frames if frames is None else frames
@@ -145,6 +179,17 @@ DEFAULTS: dict[str, Any] = {
         "min_range_m": 0.9,
         "max_range_m": 120.0,
         "range_noise_std_m": 0.0,
+    },
+    "imu": {
+        "rate_hz": 200.0,
+        "mount": {"xyz_m": [0.0, 0.0, 0.0], "rpy_deg": [0.0, 0.0, 0.0]},
+        "gravity_mps2": 9.81,
+        "gyroscope_noise_density": 0.0,
+        "gyroscope_random_walk": 0.0,
+        "accelerometer_noise_density": 0.0,
+        "accelerometer_random_walk": 0.0,
+        "gyroscope_bias_rad_s": [0.0, 0.0, 0.0],
+        "accelerometer_bias_mps2": [0.0, 0.0, 0.0],
     },
     "effects": {
         "noise_std_dn": 0.0,
@@ -539,6 +584,20 @@ def _check_effects(c: _Checker) -> dict[str, Any]:
     }
 
 
+def _check_imu(c: _Checker) -> dict[str, Any]:
+    out: dict[str, Any] = {
+        "rate_hz": c.num("imu.rate_hz", lo=0.0, lo_open=True, hi=100000.0),
+        "mount": _check_mount(c, "imu.mount"),
+        "gravity_mps2": c.num("imu.gravity_mps2", lo=0.0, hi=100.0),
+    }
+    for key in ("gyroscope_noise_density", "gyroscope_random_walk", "accelerometer_noise_density",
+                "accelerometer_random_walk"):
+        out[key] = c.num(f"imu.{key}", lo=0.0, hi=100.0)
+    out["gyroscope_bias_rad_s"] = c.vec("imu.gyroscope_bias_rad_s", 3, lo=-100.0, hi=100.0)
+    out["accelerometer_bias_mps2"] = c.vec("imu.accelerometer_bias_mps2", 3, lo=-1000.0, hi=1000.0)
+    return out
+
+
 def _check_world(c: _Checker) -> dict[str, Any]:
     kind = c.get("world.type")
     if kind == "urban":
@@ -690,6 +749,7 @@ def _validate(doc: Mapping[str, Any], source: str) -> dict[str, Any]:
         out["frames"] = c.integer("frames", lo=1, hi=10**7)
     out["rig"] = _check_rig(c)
     out["lidar"] = _check_lidar(c)
+    out["imu"] = _check_imu(c)
     out["effects"] = _check_effects(c)
     out["world"] = _check_world(c)
     out["trajectory"] = _check_trajectory(c)
@@ -764,10 +824,19 @@ def scene_from_resolved(resolved: dict[str, Any], source: str) -> Scene:
         rig=rig,
         lidar=lidar,
         effects=EffectsSpec(**resolved["effects"]),
+        imu=imu_spec_from_resolved(resolved["imu"]),
         world=copy.deepcopy(resolved["world"]),
         trajectory=copy.deepcopy(resolved["trajectory"]),
         resolved=resolved,
     )
+
+
+def imu_spec_from_resolved(imu: Mapping[str, Any]) -> ImuSpec:
+    """The typed ``ImuSpec`` of a validated ``imu`` section."""
+    rest = {k: v for k, v in imu.items() if k != "mount"}
+    for key in ("gyroscope_bias_rad_s", "accelerometer_bias_mps2"):
+        rest[key] = tuple(float(x) for x in rest[key])
+    return ImuSpec(T_body_imu=mount_transform(imu["mount"]["xyz_m"], imu["mount"]["rpy_deg"]), **rest)
 
 
 def load_scene(

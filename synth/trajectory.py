@@ -16,6 +16,13 @@ braking). Outside [0, length] the path continues straight along its end tangents
 Hand-held: every position axis and every roll/pitch/yaw angle is a sum of ``harmonics`` sines with
 seeded phases and incommensurate frequencies, so the motion is infinitely smooth and never repeats
 exactly within a sequence.
+
+Derivatives: ``kinematics_at(times_s)`` gives, besides the poses, the body's velocity and
+acceleration in the world and its angular velocity and angular acceleration in the body frame, all
+analytic (no finite differences): the vehicle's from the spline's derivatives in its parameter
+(curvature and its derivative along the arc length) and the speed profile's jerk and snap, the
+hand-held's from the sines' derivatives. ``Kinematics.at_mount`` moves them to a rigidly mounted
+sensor (the IMU, ``synth.imu``).
 """
 
 from __future__ import annotations
@@ -42,6 +49,69 @@ def _smootherstep_integral(x: np.ndarray) -> np.ndarray:
 
 def _smootherstep_derivative(x: np.ndarray) -> np.ndarray:
     return 30.0 * x * x * (x - 1.0) ** 2
+
+
+def _smootherstep_second_derivative(x: np.ndarray) -> np.ndarray:
+    return 60.0 * x * (x - 1.0) * (2.0 * x - 1.0)
+
+
+def _smootherstep_third_derivative(x: np.ndarray) -> np.ndarray:
+    return 60.0 * (6.0 * x * x - 6.0 * x + 1.0)
+
+
+def _zyx_body_rates(angles: np.ndarray, rates: np.ndarray, accels: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Body-frame angular velocity and its time derivative of ``R = Rz(yaw) Ry(pitch) Rx(roll)``.
+
+    ``angles``, ``rates``, ``accels``: (n, 3) roll, pitch, yaw and their first and second time
+    derivatives. ``omega_body`` is defined by ``R^T dR/dt = hat(omega_body)``:
+    ``(droll - dyaw sp, dpitch cr + dyaw sr cp, -dpitch sr + dyaw cr cp)``.
+    """
+    r, p = angles[:, 0], angles[:, 1]
+    dr, dp, dy = rates[:, 0], rates[:, 1], rates[:, 2]
+    ddr, ddp, ddy = accels[:, 0], accels[:, 1], accels[:, 2]
+    cr, sr, cp, sp = np.cos(r), np.sin(r), np.cos(p), np.sin(p)
+    omega = np.stack([dr - dy * sp, dp * cr + dy * sr * cp, -dp * sr + dy * cr * cp], axis=1)
+    omega_dot = np.stack([
+        ddr - ddy * sp - dy * cp * dp,
+        ddp * cr - dp * sr * dr + ddy * sr * cp + dy * (cr * dr * cp - sr * sp * dp),
+        -ddp * sr - dp * cr * dr + ddy * cr * cp - dy * (sr * dr * cp + cr * sp * dp),
+    ], axis=1)
+    return omega, omega_dot
+
+
+@dataclass(frozen=True)
+class Kinematics:
+    """Pose and its analytic derivatives of a rigid frame at ``n`` times.
+
+    ``T_world_frame`` (n, 4, 4); ``velocity_world_mps`` and ``accel_world_mps2`` (n, 3): the frame
+    origin's velocity and acceleration in world axes; ``omega_frame_rad_s`` and
+    ``omega_dot_frame_rad_s2`` (n, 3): angular velocity and its time derivative in the frame's own
+    axes (``R^T dR/dt = hat(omega)``).
+    """
+
+    times_s: np.ndarray
+    T_world_frame: np.ndarray
+    velocity_world_mps: np.ndarray
+    accel_world_mps2: np.ndarray
+    omega_frame_rad_s: np.ndarray
+    omega_dot_frame_rad_s2: np.ndarray
+
+    def at_mount(self, T_frame_sensor: np.ndarray) -> Kinematics:
+        """The kinematics of a sensor rigidly mounted at ``T_frame_sensor`` (4, 4) in this frame.
+
+        With lever arm ``l`` (the sensor origin in this frame) and ``R = R_world_frame``:
+        ``v_s = v + R (omega x l)``, ``a_s = a + R (omega_dot x l + omega x (omega x l))``,
+        ``omega_s = R_frame_sensor^T omega`` (and the same for ``omega_dot``).
+        """
+        T_fs = np.asarray(T_frame_sensor, dtype=float)
+        R_fs, lever = T_fs[:3, :3], T_fs[:3, 3]
+        R_wf = self.T_world_frame[:, :3, :3]
+        w, dw = self.omega_frame_rad_s, self.omega_dot_frame_rad_s2
+        w_x_l = np.cross(w, lever)
+        v = self.velocity_world_mps + np.einsum("nij,nj->ni", R_wf, w_x_l)
+        a_rel = np.cross(dw, lever) + np.cross(w, w_x_l)
+        a = self.accel_world_mps2 + np.einsum("nij,nj->ni", R_wf, a_rel)
+        return Kinematics(self.times_s, self.T_world_frame @ T_fs, v, a, w @ R_fs, dw @ R_fs)
 
 
 def _rot_zyx(yaw: np.ndarray, pitch: np.ndarray, roll: np.ndarray) -> np.ndarray:
@@ -76,6 +146,10 @@ class Trajectory:
 
     def positions_at(self, times_s: np.ndarray) -> np.ndarray:
         return self.poses_at(times_s)[:, :3, 3]
+
+    def kinematics_at(self, times_s: np.ndarray) -> Kinematics:  # pragma: no cover - abstract
+        """Poses of the body and their analytic derivatives at ``times_s`` (see ``Kinematics``)."""
+        raise NotImplementedError(f"{type(self).__name__} has no analytic derivatives")
 
 
 # --------------------------------------------------------------------------------------------------
@@ -139,6 +213,8 @@ class StreetPath:
         self._gauss = (xg, wg)
         self._u_of_s = CubicSpline(s_grid, u_grid)
         self._d1 = self._spline.derivative(1)
+        self._d2 = self._spline.derivative(2)
+        self._d3 = self._spline.derivative(3)
         p0, p1 = self._spline(0.0), self._spline(u_max)
         self._start, self._end = np.asarray(p0), np.asarray(p1)
         t0, t1 = self._d1(0.0), self._d1(u_max)
@@ -176,6 +252,31 @@ class StreetPath:
         d[after] = self._t_end
         return p, d
 
+    def geometry_at(self, s_m: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """(n, 2) positions, (n, 2) unit tangents, (n,) signed curvature (1/m, positive turning
+        left) and (n,) its derivative along the arc length (1/m^2) at arc lengths ``s_m``; the
+        straight continuations beyond the ends have zero curvature.
+
+        From the spline's derivatives d1, d2, d3 in its parameter u:
+        ``kappa = cross(d1, d2) / |d1|^3`` and ``dkappa/ds = (dkappa/du) / |d1|``, exact because
+        u(s) inverts the arc length to rounding (``_u_at``). d3 is constant within a knot span, so
+        ``dkappa/ds`` jumps at the knots while ``kappa`` is continuous (C2 path).
+        """
+        s = np.atleast_1d(np.asarray(s_m, dtype=float))
+        p, d = self.points_and_tangents(s)
+        u = self._u_at(np.clip(s, 0.0, self.length_m))
+        c1, c2, c3 = (np.asarray(f(u)) for f in (self._d1, self._d2, self._d3))
+        speed = np.linalg.norm(c1, axis=1)
+        cross12 = c1[:, 0] * c2[:, 1] - c1[:, 1] * c2[:, 0]
+        cross13 = c1[:, 0] * c3[:, 1] - c1[:, 1] * c3[:, 0]
+        kappa = cross12 / speed**3
+        dkappa_du = cross13 / speed**3 - 3.0 * cross12 * np.einsum("ij,ij->i", c1, c2) / speed**5
+        dkappa_ds = dkappa_du / speed
+        outside = (s < 0.0) | (s > self.length_m)
+        kappa[outside] = 0.0
+        dkappa_ds[outside] = 0.0
+        return p, d, kappa, dkappa_ds
+
 
 class VehicleTrajectory(Trajectory):
     """A ground vehicle along a ``StreetPath`` with a speed profile (see the module docstring)."""
@@ -197,6 +298,11 @@ class VehicleTrajectory(Trajectory):
 
     def distance_speed_accel(self, times_s: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Distance along the path (m), speed (m/s) and longitudinal acceleration (m/s^2) at ``times_s``."""
+        return self.distance_derivatives(times_s)[:3]
+
+    def distance_derivatives(self, times_s: np.ndarray) -> tuple[np.ndarray, ...]:
+        """Distance along the path (m) and its first four time derivatives: speed (m/s),
+        acceleration (m/s^2), jerk (m/s^3) and snap (m/s^4, which jumps at the ends of a ramp)."""
         t = np.asarray(times_s, dtype=float)
         idx = np.clip(np.searchsorted(self._t0, t, side="right") - 1, 0, len(self._ramps) - 1)
         t0 = self._t0[idx]
@@ -211,7 +317,10 @@ class VehicleTrajectory(Trajectory):
         s = np.where(x > 1.0, s0 + v0 * T + (v1 - v0) * T * 0.5 + v1 * (t - t0 - T), s)
         v = v0 + (v1 - v0) * _smootherstep(xc)
         a = (v1 - v0) / T * _smootherstep_derivative(xc)
-        return s, v, a
+        jerk = (v1 - v0) / T**2 * _smootherstep_second_derivative(xc)
+        inside = (x > 0.0) & (x < 1.0)
+        snap = np.where(inside, (v1 - v0) / T**3 * _smootherstep_third_derivative(xc), 0.0)
+        return s, v, a, jerk, snap
 
     def poses_at(self, times_s: np.ndarray) -> np.ndarray:
         t = np.atleast_1d(np.asarray(times_s, dtype=float))
@@ -224,6 +333,25 @@ class VehicleTrajectory(Trajectory):
         T[:, 0, 3] = p[:, 0]
         T[:, 1, 3] = p[:, 1]
         return T
+
+    def kinematics_at(self, times_s: np.ndarray) -> Kinematics:
+        """Analytic kinematics: heading rate ``kappa v`` and its derivative ``kappa' v^2 + kappa a``,
+        pitch ``-k a`` with rate ``-k jerk`` and acceleration ``-k snap``; the body origin moves with
+        ``v`` along the tangent and accelerates by ``a`` along it and ``kappa v^2`` to its left."""
+        t = np.atleast_1d(np.asarray(times_s, dtype=float))
+        s, v, a, jerk, snap = self.distance_derivatives(t)
+        _, d, kappa, dkappa = self.path.geometry_at(s)
+        k = self.pitch_per_accel_rad
+        zero = np.zeros_like(t)
+        angles = np.stack([zero, -k * a, np.arctan2(d[:, 1], d[:, 0])], axis=1)
+        rates = np.stack([zero, -k * jerk, kappa * v], axis=1)
+        accels = np.stack([zero, -k * snap, dkappa * v * v + kappa * a], axis=1)
+        omega, omega_dot = _zyx_body_rates(angles, rates, accels)
+        tangent = np.column_stack([d, zero])
+        normal = np.column_stack([-d[:, 1], d[:, 0], zero])
+        vel = v[:, None] * tangent
+        acc = a[:, None] * tangent + (kappa * v * v)[:, None] * normal
+        return Kinematics(t, self.poses_at(t), vel, acc, omega, omega_dot)
 
 
 def _ramp_length(v0: float, v1: float, accel: float) -> tuple[float, float]:
@@ -339,6 +467,14 @@ class HandheldTrajectory(Trajectory):
     def velocities_at(self, times_s: np.ndarray) -> np.ndarray:
         """(n, 3) linear velocity in the world frame, m/s (analytic)."""
         return self._channels(np.atleast_1d(np.asarray(times_s, dtype=float)), 1)[:, :3]
+
+    def kinematics_at(self, times_s: np.ndarray) -> Kinematics:
+        """Analytic kinematics from the sines' first and second derivatives."""
+        t = np.atleast_1d(np.asarray(times_s, dtype=float))
+        c0, c1, c2 = (self._channels(t, order) for order in (0, 1, 2))
+        angles = c0[:, 3:] + np.array([0.0, self._pitch0, self._yaw0])
+        omega, omega_dot = _zyx_body_rates(angles, c1[:, 3:], c2[:, 3:])
+        return Kinematics(t, self.poses_at(t), c1[:, :3], c2[:, :3], omega, omega_dot)
 
 
 # --------------------------------------------------------------------------------------------------
