@@ -3,6 +3,7 @@
     synth render SCENE.yaml --out ROOT [--sequence SS] [--frames N] [--seed S] [--set KEY=VALUE ...]
                  [--workers N] [--resume] [--force] [--quiet]
     synth check ROOT [--sequence SS]
+    synth export ROOT --format {euroc,tum_rgbd} --out DIR [--sequence SS] [--no-imu] [--force]
 
 Exit codes: 0 success, 1 a check failed, 2 bad input (one line naming the file, key or frame).
 """
@@ -15,6 +16,9 @@ import sys
 
 from vo import __version__
 from vo.cliutil import run_main, setup_logging
+
+EXPORT_FORMATS = ("euroc", "tum_rgbd")
+"""Layouts ``synth export`` writes (synth.export.FORMATS, without importing it)."""
 
 
 def _positive_int(text: str) -> int:
@@ -62,6 +66,9 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--resume", action="store_true", help="continue an interrupted render of the same scene")
     r.add_argument("--force", action="store_true", help="overwrite an existing sequence")
     r.add_argument("--quiet", action="store_true", help="no progress bar, warnings only")
+    r.add_argument("--format", action="append", choices=("kitti",) + EXPORT_FORMATS, dest="formats",
+                   help="also export the sequence to ROOT/FORMAT/SS (euroc, tum_rgbd; repeatable); the KITTI "
+                        "layout is always written")
     r.set_defaults(_run=run_render)
 
     c = sub.add_parser("check", help="geometric self-check of a dataset",
@@ -71,6 +78,19 @@ def build_parser() -> argparse.ArgumentParser:
     c.add_argument("--sequence", default="00", metavar="SS", help="two-digit sequence name (default 00)")
     c.add_argument("--quiet", action="store_true", help="print nothing when every check passes")
     c.set_defaults(_run=run_check)
+
+    e = sub.add_parser("export", help="export a sequence to the EuRoC (ASL) or TUM RGB-D layout",
+                       description="Export ROOT/sequences/SS to the EuRoC (ASL) layout, with an exact IMU "
+                                   "from the trajectory, or to the TUM RGB-D layout (see docs/export.md).")
+    e.add_argument("root", metavar="ROOT", help="dataset root (holds sequences/ and poses/)")
+    e.add_argument("--format", required=True, choices=EXPORT_FORMATS, help="layout to write")
+    e.add_argument("--out", required=True, metavar="DIR", help="folder to create")
+    e.add_argument("--sequence", default="00", metavar="SS", help="two-digit sequence name (default 00)")
+    e.add_argument("--no-imu", action="store_true",
+                   help="euroc: no imu0 (needed for a ROOT without scene.yaml, such as real KITTI)")
+    e.add_argument("--force", action="store_true", help="replace an existing DIR")
+    e.add_argument("--quiet", action="store_true", help="no progress bar, warnings only")
+    e.set_defaults(_run=run_export)
     return parser
 
 
@@ -84,8 +104,32 @@ def run_render(args) -> int:
     if args.resume and args.force:
         raise InputError("--resume and --force exclude each other")
     scene = load_scene(args.scene, args.overrides, frames=args.frames, seed=args.seed)
+    exports = render_export_dirs(args.out, args.sequence, args.formats)
+    for out in exports.values():  # before rendering, like an existing sequence
+        if out.exists() and not (args.force or args.resume):
+            raise InputError(f"{out}: export exists; use --force to overwrite it")
     render_sequence(scene, args.out, args.sequence, workers=args.workers, resume=args.resume,
                     force=args.force, quiet=args.quiet)
+    if exports:
+        from synth.export import export_sequence
+
+        for fmt, out in exports.items():
+            export_sequence(args.out, fmt, out, args.sequence, force=True, quiet=args.quiet)
+    return 0
+
+
+def render_export_dirs(root, sequence: str, formats) -> dict:
+    """``synth render --format F``: the export folder ``ROOT/F/SS`` of each non-KITTI format."""
+    from pathlib import Path
+
+    return {f: Path(root) / f / sequence for f in dict.fromkeys(formats or ()) if f != "kitti"}
+
+
+def run_export(args) -> int:
+    from synth.export import export_sequence
+
+    export_sequence(args.root, args.format, args.out, args.sequence, imu=not args.no_imu, force=args.force,
+                    quiet=args.quiet)
     return 0
 
 

@@ -59,7 +59,9 @@ def _smootherstep_third_derivative(x: np.ndarray) -> np.ndarray:
     return 60.0 * (6.0 * x * x - 6.0 * x + 1.0)
 
 
-def _zyx_body_rates(angles: np.ndarray, rates: np.ndarray, accels: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def _zyx_body_rates(
+    angles: np.ndarray, rates: np.ndarray, accels: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
     """Body-frame angular velocity and its time derivative of ``R = Rz(yaw) Ry(pitch) Rx(roll)``.
 
     ``angles``, ``rates``, ``accels``: (n, 3) roll, pitch, yaw and their first and second time
