@@ -31,7 +31,7 @@ import numpy as np
 
 from vo import __version__
 from vo.errors import InputError
-from vo.geometry import inv_T, quat_xyzw_from_R
+from vo.geometry import inv_T
 
 log = logging.getLogger(__name__)
 
@@ -56,6 +56,16 @@ EUROC_CAM_HEADER = "#timestamp [ns],filename"
 def stamps_ns(times_s: np.ndarray) -> np.ndarray:
     """Integer nanoseconds (int64) of times in seconds, rounded to nearest."""
     return np.rint(np.asarray(times_s, dtype=float) * 1e9).astype(np.int64)
+
+
+def quats_wxyz(R: np.ndarray) -> np.ndarray:
+    """(n, 4) unit quaternions (w, x, y, z), w >= 0, of rotations (n, 3, 3) (EuRoC's order; the same
+    quaternions as ``vo.geometry.quat_xyzw_from_R``, in one call)."""
+    from scipy.spatial.transform import Rotation
+
+    q_xyzw = Rotation.from_matrix(np.asarray(R, dtype=float)).as_quat()
+    q_xyzw[q_xyzw[:, 3] < 0] *= -1.0
+    return np.column_stack([q_xyzw[:, 3], q_xyzw[:, :3]])
 
 
 def _num(x: float) -> str:
@@ -284,8 +294,7 @@ def euroc_streams(source: Source, imu: bool = True) -> EurocStreams:
             log.warning("%s: no poses: the export has no ground truth", source.root / "poses")
             return EurocStreams(frame_ns, None, None, None, None)
         T = source.T_c0_ci
-        q = np.array([quat_xyzw_from_R(R) for R in T[:, :3, :3]])
-        gt = np.column_stack([T[:, :3, 3], q[:, 3], q[:, :3]])
+        gt = np.column_stack([T[:, :3, 3], quats_wxyz(T[:, :3, :3])])
         return EurocStreams(frame_ns, None, None, frame_ns, gt)
 
     from synth.imu import sample_times_s, simulate_imu
@@ -302,10 +311,9 @@ def euroc_streams(source: Source, imu: bool = True) -> EurocStreams:
     gt_t = np.array([by_ns[s] for s in gt_ns.tolist()])
     kin = source.trajectory.kinematics_at(gt_t).at_mount(spec.T_body_imu)
     T = kin.T_world_frame
-    q = np.array([quat_xyzw_from_R(R) for R in T[:, :3, :3]])
     b_g = np.column_stack([np.interp(gt_t, imu_t, readings.gyro_bias_rad_s[:, j]) for j in range(3)])
     b_a = np.column_stack([np.interp(gt_t, imu_t, readings.accel_bias_mps2[:, j]) for j in range(3)])
-    gt = np.column_stack([T[:, :3, 3], q[:, 3], q[:, :3], kin.velocity_world_mps, b_g, b_a])
+    gt = np.column_stack([T[:, :3, 3], quats_wxyz(T[:, :3, :3]), kin.velocity_world_mps, b_g, b_a])
     imu_values = np.column_stack([readings.gyro_rad_s, readings.accel_mps2]) if imu else None
     return EurocStreams(frame_ns, imu_ns if imu else None, imu_values, gt_ns, gt)
 
