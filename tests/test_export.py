@@ -395,3 +395,14 @@ def test_real_kitti_exports_cameras_and_ground_truth(kitti_snippet, tmp_path, ca
         _, gt = _csv(out / "mav0" / "state_groundtruth_estimate0" / "data.csv")
         kitti = read_kitti_poses(kitti_snippet / "poses" / "00.txt")
         assert np.abs(_gt_poses(gt)[:, :3, 3] - kitti[:, :3, 3]).max() < 1e-12
+
+
+def test_render_refuses_an_existing_export_before_rendering(tmp_path, capsys):
+    root = tmp_path / "data"
+    (root / "euroc" / "00").mkdir(parents=True)
+    argv = ["render", SCENES / "kitti_urban.yaml", "--out", root, "--format", "euroc", "--quiet"]
+    for s in STREET:
+        argv += ["--set", s]
+    code, err = run(argv, capsys)
+    assert code == 2 and str(root / "euroc" / "00") in err and "--force" in err
+    assert not (root / "sequences").exists()
