@@ -1,7 +1,7 @@
 """The ``synth`` command line: parse, load, call. The work lives in synth.writer and synth.check.
 
     synth render SCENE.yaml --out ROOT [--sequence SS] [--frames N] [--seed S] [--set KEY=VALUE ...]
-                 [--workers N] [--resume] [--force] [--quiet]
+                 [--workers N] [--resume] [--force] [--quiet] [--format {kitti,euroc,tum_rgbd} ...]
     synth check ROOT [--sequence SS]
     synth export ROOT --format {euroc,tum_rgbd} --out DIR [--sequence SS] [--no-imu] [--force]
 

@@ -370,6 +370,10 @@ def test_bad_sources_exit_2_naming_the_file_or_key(copy, tmp_path, capsys, damag
 
 
 def test_usage_errors_exit_2(street, tmp_path, capsys):
+    from synth.cli import EXPORT_FORMATS
+    from synth.export import FORMATS
+
+    assert EXPORT_FORMATS == FORMATS
     for argv in (["export", street, "--format", "kitti", "--out", tmp_path / "x"],
                  ["export", street, "--out", tmp_path / "x"],
                  ["export", street, "--format", "euroc", "--out", tmp_path / "x", "--sequence", "7"]):
