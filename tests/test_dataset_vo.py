@@ -19,18 +19,29 @@ def P(tx: float = 0.0) -> np.ndarray:
     return np.array([[FX, 0, CX, tx], [0, FX, CY, 0], [0, 0, 1, 0]], dtype=float)
 
 
-def make_sequence(root, n=3, size=(160, 120), right_size=None, calib=None, seed=0):
+def make_sequence(root, n=3, size=(160, 120), right_size=None, calib=None, seed=0, disparity_px=None):
+    """A sequence of ``n`` frames. Default: unrelated noise images (nothing can be tracked, every frame
+    is lost). With ``disparity_px``: a still camera in front of a textured fronto-parallel plane at
+    ``FX * B / disparity_px`` metres, the same pair at every frame (VO tracks it; the true poses are
+    the identity)."""
     import cv2
 
     rng = np.random.default_rng(seed)
     seq = root / "sequences" / "00"
     (seq / "image_0").mkdir(parents=True)
     (seq / "image_1").mkdir()
+    if disparity_px is not None:
+        w, h = size
+        plane = cv2.GaussianBlur(rng.uniform(0, 255, (h, w + disparity_px)).astype(np.float32), (0, 0), 1.5)
+        plane = cv2.normalize(plane, None, 0, 255, cv2.NORM_MINMAX).astype(np.uint8)
+        left, right = plane[:, :w], plane[:, disparity_px : disparity_px + w]  # u_right = u_left - d
     for i in range(n):
         w, h = size
-        cv2.imwrite(str(seq / "image_0" / f"{i:06d}.png"), rng.integers(0, 255, (h, w), dtype=np.uint8))
+        img = left if disparity_px is not None else rng.integers(0, 255, (h, w), dtype=np.uint8)
+        cv2.imwrite(str(seq / "image_0" / f"{i:06d}.png"), img)
         w, h = right_size or size
-        cv2.imwrite(str(seq / "image_1" / f"{i:06d}.png"), rng.integers(0, 255, (h, w), dtype=np.uint8))
+        img = right if disparity_px is not None else rng.integers(0, 255, (h, w), dtype=np.uint8)
+        cv2.imwrite(str(seq / "image_1" / f"{i:06d}.png"), img)
     (seq / "times.txt").write_text(format_times(np.arange(n) * 0.1))
     (seq / "calib.txt").write_text(calib if calib is not None else format_calib(Calib(P(), P(-FX * B))))
     return root
@@ -99,12 +110,33 @@ def test_bad_arguments_exit_2(tmp_path, capsys):
     assert not (tmp_path / "out").exists()
 
 
-def test_corrupt_image_during_run_is_a_lost_frame_not_an_error(tmp_path):
-    root = make_sequence(tmp_path / "data", n=4)
-    (root / "sequences/00/image_0/000002.png").write_bytes(b"\x89PNG\r\n\x1a\n garbage")
+def test_corrupt_image_during_run_is_a_lost_frame_not_an_error(tmp_path, capsys):
+    """A corrupt and a truncated image in the middle of a run: every pose is written, those two frames
+    are flagged lost and unreadable (per frame and in the totals), the others are tracked."""
+    import json
+
+    root = make_sequence(tmp_path / "data", n=6, size=(320, 240), disparity_px=25)
+    seq = root / "sequences/00"
+    (seq / "image_0/000002.png").write_bytes(b"\x89PNG\r\n\x1a\n garbage")
+    right = seq / "image_1/000003.png"
+    right.write_bytes(right.read_bytes()[:1000])  # truncated
     ds = open_sequence(root, "00")  # open-time checks only read headers of the first pair
     with pytest.raises(InputError, match="000002.png"):
         ds.load(2)
+    out = tmp_path / "out"
+    assert main(["run", str(root), "--mode", "stereo", "--out", str(out), "--quiet"]) == 0  # 2 of 6 lost
+    T = np.loadtxt(out / "00.txt")
+    assert T.shape == (6, 12) and np.isfinite(T).all()
+    assert len((out / "00_tum.txt").read_text().splitlines()) == 6
+    stats = json.loads((out / "00_stats.json").read_text())
+    frames = stats["frames"]
+    assert [f["unreadable"] for f in frames] == [False, False, True, True, False, False]
+    assert [f["lost"] for f in frames] == [False, False, True, True, False, False]
+    assert "000002.png" in frames[2]["reason"] and "000003.png" in frames[3]["reason"]
+    assert stats["totals"]["unreadable_frames"] == 2 and stats["totals"]["unreadable_indices"] == [2, 3]
+    assert stats["totals"]["lost_frames"] == 2
+    assert frames[4]["tracked"] > 100  # tracked across the gap from frame 1
+    assert np.abs(T[:, [3, 7, 11]]).max() < 0.01  # a still camera: every position within 1 cm of 0
 
 
 def test_config_defaults_yaml_and_overrides(tmp_path):

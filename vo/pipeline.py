@@ -32,7 +32,7 @@ from __future__ import annotations
 
 import logging
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -65,6 +65,8 @@ class FrameStats:
     keyframe: bool
     reason: str | None
     ms: dict[str, float]
+    unreadable: bool = False
+    """The frame's stereo pair could not be read (corrupt, truncated or mis-sized image); it is lost."""
 
     def to_dict(self) -> dict[str, Any]:
         return {
@@ -76,6 +78,7 @@ class FrameStats:
             "lost": self.lost,
             "keyframe": self.keyframe,
             "reason": self.reason,
+            "unreadable": self.unreadable,
             "ms": {k: round(v, 3) for k, v in self.ms.items()},
         }
 
@@ -104,6 +107,8 @@ class VOResult:
                 "frames": len(self.frames),
                 "lost_frames": int(self.lost.sum()),
                 "lost_indices": [f.index for f in self.frames if f.lost],
+                "unreadable_frames": int(sum(f.unreadable for f in self.frames)),
+                "unreadable_indices": [f.index for f in self.frames if f.unreadable],
                 "keyframes": int(sum(f.keyframe for f in self.frames)),
                 "tracked_mean": float(np.mean([f.tracked for f in self.frames])) if self.frames else 0.0,
                 "inliers_mean": float(np.mean([f.inliers for f in self.frames])) if self.frames else 0.0,
@@ -580,6 +585,8 @@ def _run_sequence(dataset, config: VOConfig, mode: str, *, quiet: bool, prefetch
             if err is not None:
                 log.warning("frame %d: %s (flagged lost)", i, err)
             est.process(i, frame, err, load_ms, float(dataset.times_s[i]), wait_ms=wait_ms)
+            if err is not None:  # the estimator has flagged it lost; record why
+                est.stats[-1] = replace(est.stats[-1], unreadable=True)
     finally:
         if pool:
             pool.shutdown(wait=True)

@@ -1,14 +1,23 @@
-"""``vo run ROOT --mode {stereo,mono_lidar,descriptor} --out OUT [--sequence SS] [--config FILE] [--set]``.
+"""``vo run ROOT --mode {stereo,mono_lidar,descriptor} --out OUT [--sequence SS] [--config FILE] [--set]
+[--force] [--max-lost-fraction F]``.
 
-Parses, loads, calls ``vo.pipeline.run_sequence``, saves OUT/SS.txt, OUT/SS_tum.txt, OUT/SS_stats.json.
+Parses, loads, calls ``vo.pipeline.run_sequence``, saves OUT/SS.txt, OUT/SS_tum.txt, OUT/SS_stats.json
+(docs/formats.md). A non-empty OUT is refused unless ``--force``; the three files are written as one
+set (``write_output_set``), so a failure leaves the folder as it was. Every frame gets a pose, but the
+run exits 1 when more than ``--max-lost-fraction`` of the frames are lost.
 """
 
 from __future__ import annotations
 
 import argparse
 import logging
+import os
+from pathlib import Path
 
 log = logging.getLogger(__name__)
+
+MAX_LOST_FRACTION = 0.5
+"""Default of ``--max-lost-fraction``: a run that lost more than half of its frames exits 1."""
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -29,29 +38,97 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         metavar="KEY=VALUE",
         help="override a configuration key, e.g. --set frontend.grid_cell_px=40 (repeatable)",
     )
-    parser.add_argument("--out", required=True, metavar="OUT", help="output folder")
+    parser.add_argument(
+        "--out", required=True, metavar="OUT", help="output folder: SS.txt, SS_tum.txt, SS_stats.json "
+        "(docs/formats.md); refused when it is not empty, unless --force"
+    )
+    parser.add_argument(
+        "--force", action="store_true", help="write into a non-empty OUT, replacing the sequence's outputs"
+    )
+    parser.add_argument(
+        "--max-lost-fraction",
+        type=float,
+        default=MAX_LOST_FRACTION,
+        metavar="F",
+        help="exit 1 when more than this fraction of the frames is lost, unreadable images included "
+        f"(0..1, default {MAX_LOST_FRACTION:g}); every pose is written either way",
+    )
     parser.add_argument("--quiet", action="store_true", help="no progress bar, warnings only")
     parser.add_argument("--verbose", action="store_true", help="debug logging")
+
+
+def check_output_folder(out: str | os.PathLike, force: bool) -> Path:
+    """``InputError`` unless ``out`` is absent, an empty folder, or (with ``force``) any folder."""
+    from vo.errors import InputError
+
+    out = Path(out)
+    if out.exists() and not out.is_dir():
+        raise InputError(f"{out}: --out exists and is not a folder")
+    if out.is_dir() and not force and any(out.iterdir()):
+        raise InputError(f"{out}: output folder is not empty; use --force to overwrite")
+    return out
+
+
+def write_output_set(result, out: str | os.PathLike, sequence: str) -> dict[str, Path]:
+    """Write OUT/SS.txt, OUT/SS_tum.txt and OUT/SS_stats.json as one set.
+
+    The files are written into a temporary folder inside OUT (``vo.pipeline.write_outputs``) and
+    moved into place only when all three are complete: a failure leaves OUT as it was (no new file,
+    and the previous outputs, under ``--force``, intact). ``InputError`` when OUT cannot be written.
+    """
+    import shutil
+    import tempfile
+
+    from vo.errors import InputError
+    from vo.pipeline import write_outputs
+
+    out = Path(out)
+    created = not out.exists()
+    staging = None
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+        staging = Path(tempfile.mkdtemp(prefix=f".{sequence}.vo-run.", dir=out))
+        staged = write_outputs(result, staging, sequence)
+        paths = {key: out / p.name for key, p in staged.items()}
+        for key in ("tum", "stats", "kitti"):  # the pose file, which `vo eval` reads, last
+            os.replace(staged[key], paths[key])
+    except OSError as e:
+        raise InputError(f"{out}: cannot write the outputs: {e.strerror or e}") from None
+    finally:
+        if staging is not None:
+            shutil.rmtree(staging, ignore_errors=True)
+        if created and out.is_dir() and not any(out.iterdir()):
+            out.rmdir()
+    return paths
 
 
 def run(args: argparse.Namespace) -> int:
     from vo.cliutil import setup_logging
     from vo.config import load_config
     from vo.dataset import open_sequence
-    from vo.errors import InputError
-    from vo.pipeline import run_sequence, write_outputs
+    from vo.errors import CheckFailed, InputError
+    from vo.pipeline import run_sequence
 
     setup_logging(quiet=args.quiet, verbose=args.verbose)
+    if not 0.0 <= args.max_lost_fraction <= 1.0:
+        raise InputError(f"--max-lost-fraction {args.max_lost_fraction:g}: expected a fraction in 0..1")
     config = load_config(args.config, args.assignments)
     if args.mode == "mono_lidar":
         raise InputError("mode mono_lidar is not implemented yet")
     dataset = open_sequence(args.root, args.sequence)
+    out = check_output_folder(args.out, args.force)
     result = run_sequence(dataset, config, args.mode, quiet=args.quiet)
-    paths = write_outputs(result, args.out, args.sequence)
+    paths = write_output_set(result, out, args.sequence)
     totals = result.stats_dict()["totals"]
+    n, lost, unreadable = totals["frames"], totals["lost_frames"], totals["unreadable_frames"]
+    if lost > args.max_lost_fraction * n:
+        raise CheckFailed(
+            f"{lost} of {n} frames lost ({100.0 * lost / n:.0f} % > --max-lost-fraction "
+            f"{args.max_lost_fraction:g}), {unreadable} unreadable images; every pose written to {out}"
+        )
     log.info(
-        "%d frames, %d lost, %d keyframes, %.1f frames/s; wrote %s",
-        totals["frames"], totals["lost_frames"], totals["keyframes"], totals["frames_per_s"] or 0.0,
+        "%d frames, %d lost, %d unreadable images, %d keyframes, %.1f frames/s; wrote %s",
+        n, lost, unreadable, totals["keyframes"], totals["frames_per_s"] or 0.0,
         ", ".join(str(p) for p in paths.values()),
     )
     return 0
