@@ -222,3 +222,29 @@ def test_runtime_from_stats_variants():
     assert runtime_s_from_stats({"totals": {"ms_total": {"detect": 100.0, "total": 1500.0}}}) == 1.5
     assert runtime_s_from_stats({"wall_ms": 250}) == 0.25
     assert runtime_s_from_stats({"totals": {"frames": 3}}) is None
+
+
+def straight(n: int = 12) -> np.ndarray:
+    """A short straight drive along the camera's z axis (positions on one line)."""
+    T = np.tile(np.eye(4), (n, 1, 1))
+    T[:, 2, 3] = np.linspace(0.0, 5.0, n)
+    return T
+
+
+@pytest.mark.parametrize("align", ["se3", "sim3"])
+def test_degenerate_alignment_says_what_to_do(tmp_path, capsys, align):
+    gt = straight()
+    est = noisy(gt, np.random.default_rng(3), 0.01)
+    write_kitti_poses(tmp_path / "gt.txt", gt)
+    write_kitti_poses(tmp_path / "est.txt", est)
+    args = ["--gt", tmp_path / "gt.txt", "--est", tmp_path / "est.txt", "--quiet"]
+    assert run_eval(*args, *(["--align", align] if align != "se3" else [])) == 2  # se3 is the default
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "alignment impossible" in err[0] and "degenerate" in err[0]
+    assert "--align none" in err[0] and "--align-origin" in err[0]
+    out = tmp_path / "m.json"
+    for fix in (["--align", "none"], ["--align-origin"]):  # what the line proposes works
+        assert run_eval(*args, *fix, "--json", out) == 0
+        d = json.loads(out.read_text())
+        assert d["align"]["type"] == ("none" if fix[0] == "--align" else "origin")
+        assert d["ate"]["rmse"] < 0.05  # noise 0.01 m per axis (and, with origin, on the first pose)

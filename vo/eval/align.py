@@ -103,5 +103,11 @@ def align(T_ref: np.ndarray, T_est: np.ndarray, kind: str = "se3", n_frames: int
     n = T_est.shape[0] if n_frames is None else int(n_frames)
     if n < 2 or n > T_est.shape[0]:
         raise InputError(f"--align-frames {n}: expected 2..{T_est.shape[0]} (the associated poses)")
-    R, t, c = umeyama(T_est[:n, :3, 3], T_ref[:n, :3, 3], with_scale=(kind == "sim3"))
+    try:
+        R, t, c = umeyama(T_est[:n, :3, 3], T_ref[:n, :3, 3], with_scale=(kind == "sim3"))
+    except InputError as e:  # valid input (a short straight drive): say what to do instead
+        raise InputError(
+            f"{e}; --align {kind} needs positions that span a plane (a path that turns): use --align none, "
+            "or --align-origin to make the first poses equal (evo_ape --align_origin)"
+        ) from None
     return Alignment(kind, R, t, c)
