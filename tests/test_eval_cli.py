@@ -174,7 +174,8 @@ def test_runs_table_mean_and_stddev(tmp_path, capsys):
     out = tmp_path / "runs.json"
     code = run_eval("--gt", tmp_path / "gt.txt", "--runs", tmp_path / "good", tmp_path / "bad", "--json", out)
     assert code == 0
-    table = capsys.readouterr().out.splitlines()
+    caption, *table = capsys.readouterr().out.splitlines()
+    assert "after SE(3) alignment (evo_ape -a)" in caption  # the table names its alignment
     assert table[0].split("|")[1:7] == [
         " Method ",
         " Runs ",
@@ -248,3 +249,150 @@ def test_degenerate_alignment_says_what_to_do(tmp_path, capsys, align):
         d = json.loads(out.read_text())
         assert d["align"]["type"] == ("none" if fix[0] == "--align" else "origin")
         assert d["ate"]["rmse"] < 0.05  # noise 0.01 m per axis (and, with origin, on the first pose)
+
+
+def make_runs(tmp_path, sigmas=(("good", 0.01), ("bad", 0.2)), n_runs=3, tum_offset_s=None):
+    """Method folders of ``vo run`` outputs (00.txt, 00_tum.txt) around ``make_gt()``; returns the GT
+    path (KITTI, or TUM when ``tum_offset_s`` is given: the runs' stamps are that much ahead)."""
+    gt = make_gt()
+    stamps = 10.0 + 0.1 * np.arange(gt.shape[0])
+    write_kitti_poses(tmp_path / "gt.txt", gt)
+    write_tum_poses(tmp_path / "gt_tum.txt", stamps, gt)
+    rng = np.random.default_rng(2)
+    for method, sigma in sigmas:
+        for k in range(n_runs):
+            run = tmp_path / method / f"run{k}"
+            run.mkdir(parents=True)
+            est = noisy(gt, rng, sigma)
+            write_kitti_poses(run / "00.txt", est)
+            write_tum_poses(run / "00_tum.txt", stamps + (tum_offset_s or 0.0), est)
+    return tmp_path / ("gt.txt" if tum_offset_s is None else "gt_tum.txt")
+
+
+def test_runs_threshold_is_checked_per_run_and_names_the_runs(tmp_path, capsys):
+    gt = make_runs(tmp_path)
+    runs = ["--runs", tmp_path / "good", tmp_path / "bad"]
+    assert run_eval("--gt", gt, *runs, "--max-ate-rmse-m", "0.1", "--quiet") == 1
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "3 of 6 runs past the thresholds" in err[0]
+    assert all(f"bad/run{k}: ATE RMSE" in err[0] for k in range(3)) and "good/" not in err[0]
+    assert run_eval("--gt", gt, *runs, "--max-ate-rmse-m", "1.0", "--quiet") == 0
+    assert run_eval("--gt", gt, *runs, "--max-t-err-pct", "1e-6", "--quiet") == 1  # rel mean t_err
+    assert "6 of 6 runs" in capsys.readouterr().err
+
+
+def test_runs_plot_is_a_box_plot_of_each_method(tmp_path, capsys):
+    from vo.eval.plots import runs_figure
+    from vo.eval.runs import summarise_runs
+
+    gt = make_runs(tmp_path)
+    png = tmp_path / "runs.png"
+    assert run_eval("--gt", gt, "--runs", tmp_path / "good", tmp_path / "bad", "--plot", png, "--quiet") == 0
+    assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    rows = summarise_runs([tmp_path / "good", tmp_path / "bad"], gt)
+    fig = runs_figure(rows)
+    ax = fig.axes[0]
+    assert [t.get_text() for t in ax.get_xticklabels()] == ["good\n(3 runs)", "bad\n(3 runs)"]
+    points = [ln for ln in ax.lines if ln.get_gid() == "runs"]
+    assert [sorted(ln.get_ydata()) for ln in points] == [sorted(r.ate_rmse_m) for r in rows]
+    medians = [ln for ln in ax.lines if ln.get_linestyle() != "None" and len(ln.get_xdata()) == 2]
+    assert any(np.allclose(ln.get_ydata(), np.median(rows[1].ate_rmse_m)) for ln in medians)  # a box
+
+
+def test_runs_alignment_and_association_options_are_honoured(tmp_path, capsys):
+    from vo.eval.evaluate import evaluate, load_pair
+
+    gt = make_runs(tmp_path, sigmas=(("m", 0.05),), n_runs=2, tum_offset_s=50.0)
+    out = tmp_path / "runs.json"
+    args = ["--gt", gt, "--runs", tmp_path / "m", "--json", out, "--quiet"]
+    assert run_eval(*args) == 2  # TUM ground truth: the runs' 00_tum.txt, 50 s ahead
+    assert "no matching timestamps" in capsys.readouterr().err
+    assert run_eval(*args, "--t-offset", "-50", "--align", "sim3", "--align-frames", "40") == 0
+    d = json.loads(out.read_text())
+    assert d["align"] == {"type": "sim3", "frames": 40} and d["format"] == "tum"
+    pair = load_pair(gt, tmp_path / "m/run1/00_tum.txt", "tum", t_offset_s=-50.0)
+    expected = evaluate(pair.T_ref, pair.T_est, "sim3", align_frames=40).ate.rmse
+    assert d["runs"][0]["ate_rmse_m"][1] == pytest.approx(expected, rel=1e-12)
+    assert expected != pytest.approx(evaluate(pair.T_ref, pair.T_est, "se3").ate.rmse, rel=1e-6)
+
+
+@pytest.mark.parametrize(
+    "extra, needle",
+    [
+        (["--rpe-delta", "2"], "--rpe-delta with --runs"),
+        (["--rpe-unit", "m"], "--rpe-unit with --runs"),
+        (["--t-offset", "1"], "--t-offset: KITTI pose files have no stamps"),
+        (["--keep-duplicate-stamps"], "--keep-duplicate-stamps: KITTI pose files have no stamps"),
+    ],
+)
+def test_options_that_do_not_apply_are_refused(tmp_path, capsys, extra, needle):
+    gt = make_runs(tmp_path, n_runs=1)
+    assert run_eval("--gt", gt, "--runs", tmp_path / "good", *extra, "--quiet") == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and needle in err[0]
+
+
+def test_single_estimate_refuses_stamp_and_runs_options(kitti_pair, capsys):
+    gt, est = kitti_pair
+    assert run_eval("--gt", gt, "--est", est, "--t-max-diff", "0.5") == 2
+    assert "--t-max-diff: KITTI pose files have no stamps" in capsys.readouterr().err
+    assert run_eval("--gt", gt, "--est", est, "--sequence", "01") == 2
+    assert "--sequence: only with --runs" in capsys.readouterr().err
+
+
+def _significant_digits(number: str) -> int:
+    digits = number.replace(".", "").lstrip("0").rstrip("0")
+    return len(digits)
+
+
+def test_plot_segments_top_view_and_round_legends():
+    import re
+
+    from vo.eval.evaluate import evaluate
+    from vo.eval.plots import evaluation_figure
+
+    # 101 m straight ahead (z) over a 2 m hill (y), x constant: a KITTI 100 m length has one segment;
+    # the world frame is turned and moved, as TUM ground truth is, so camera 0 is not the identity.
+    n = 102
+    T = np.tile(np.eye(4), (n, 1, 1))
+    T[:, 2, 3] = np.linspace(0.0, 101.0, n)
+    T[:, 1, 3] = -2.0 * np.sin(np.linspace(0.0, np.pi, n))
+    T_w_c0 = np.eye(4)
+    T_w_c0[:3, :3] = Rotation.from_rotvec([0.3, -1.0, 0.2]).as_matrix()
+    T_w_c0[:3, 3] = (4.0, -7.0, 2.0)
+    gt = T_w_c0 @ T
+    est = noisy(gt, np.random.default_rng(5), 0.03)
+    est[:, :3, 3] += np.linspace(0.0, 1.0, n)[:, None] * [0.0, 0.0, 1.0]  # some drift
+    result = evaluate(gt, est, "se3")
+    assert result.kitti["t_err_pct"] is not None
+    fig = evaluation_figure(result)
+    try:
+        top, _, drift = fig.axes
+        x, z = top.lines[0].get_data()  # the ground truth, in the ground plane of camera 0
+        np.testing.assert_allclose(x, T[:, 0, 3], atol=1e-9)
+        np.testing.assert_allclose(z, T[:, 2, 3], atol=1e-9)
+        assert top.get_xlabel().startswith("x of camera 0") and top.get_ylabel().startswith("z of camera 0")
+        one = [ln for ln in drift.lines if len(ln.get_xdata()) == 1]
+        assert one and all(ln.get_marker() == "o" for ln in one)  # a single segment is a visible point
+        assert drift.get_xlim()[0] <= 0.0 and drift.get_xlim()[1] >= 100.0  # the whole path
+        legends = [t.get_text() for ax in fig.axes for t in ax.get_legend().get_texts()]
+        numbers = [m for text in legends for m in re.findall(r"\d+(?:\.\d+)?", text) if m != "0"]
+        assert numbers and all(_significant_digits(m) <= 2 for m in numbers), legends
+    finally:
+        import matplotlib.pyplot as plt
+
+        plt.close(fig)
+
+
+def test_plot_euroc_top_view_is_the_plane_of_largest_extent():
+    from vo.eval.evaluate import evaluate
+    from vo.eval.plots import evaluation_figure
+
+    gt = make_gt()  # a loop in x-z with a small y wobble; the body frame is not a camera
+    fig = evaluation_figure(evaluate(gt, gt, "none"), top_view="extent")
+    x, z = fig.axes[0].lines[0].get_data()
+    np.testing.assert_allclose(x, gt[:, 0, 3])
+    np.testing.assert_allclose(z, gt[:, 2, 3])
+    import matplotlib.pyplot as plt
+
+    plt.close(fig)

@@ -1,7 +1,8 @@
 """``vo eval``: parse, load, evaluate, print a table, write ``--json`` / ``--plot``; or ``--runs``.
 
-Exit codes (CONTRACT.md): 0 ok, 2 bad input (one line naming the file and line), 1 when a
-``--max-*`` threshold is exceeded.
+Exit codes: 0 ok, 2 bad input (one line naming the file and line, or an option that does not apply),
+1 when a ``--max-*`` threshold is exceeded (with ``--runs``: by any run). The files and JSON keys are
+described in docs/formats.md.
 """
 
 from __future__ import annotations
@@ -44,26 +45,37 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--t-max-diff",
         type=float,
-        default=T_MAX_DIFF_S,
         metavar="S",
-        help=f"largest stamp difference for association, seconds (default {T_MAX_DIFF_S}, as evo)",
+        help=f"largest stamp difference for association, seconds (default {T_MAX_DIFF_S}, as evo; "
+        "tum and euroc only)",
     )
     p.add_argument(
-        "--t-offset", type=float, default=0.0, metavar="S", help="seconds added to the estimate's stamps"
+        "--t-offset", type=float, metavar="S", help="seconds added to the estimate's stamps (tum, euroc)"
     )
     p.add_argument(
         "--keep-duplicate-stamps",
         action="store_true",
         help="accept equal consecutive stamps (evo does; some public files have them) instead of failing",
     )
-    p.add_argument("--rpe-delta", type=float, default=1, metavar="D", help="RPE pair spacing (default 1)")
     p.add_argument(
-        "--rpe-unit", choices=("f", "m"), default="f", help="RPE delta unit: f frames, m metres of path"
+        "--rpe-delta", type=float, metavar="D", help="RPE pair spacing (default 1; not with --runs)"
     )
-    p.add_argument("--json", metavar="FILE", help="write every metric as JSON (CONTRACT.md keys)")
-    p.add_argument("--plot", metavar="FILE.png", help="top view, error along the path, segment drift")
     p.add_argument(
-        "--max-ate-rmse-m", type=float, metavar="X", help="exit 1 when the ATE RMSE exceeds X metres"
+        "--rpe-unit", choices=("f", "m"), help="RPE delta unit: f frames (default), m metres of path"
+    )
+    p.add_argument(
+        "--json", metavar="FILE", help="write every metric as JSON (keys and units: docs/formats.md)"
+    )
+    p.add_argument(
+        "--plot",
+        metavar="FILE.png",
+        help="top view, error along the path, segment drift; with --runs a box plot of each method's ATE",
+    )
+    p.add_argument(
+        "--max-ate-rmse-m",
+        type=float,
+        metavar="X",
+        help="exit 1 when the ATE RMSE exceeds X metres (with --runs: any run's)",
     )
     p.add_argument(
         "--max-t-err-pct",
@@ -78,7 +90,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         help="multi-run table instead of --est: each DIR is one method whose runs are its "
         "subfolders holding SS.txt (vo run --out); mean and stddev over runs",
     )
-    p.add_argument("--sequence", default="00", metavar="SS", help="sequence of the --runs folders (00)")
+    p.add_argument("--sequence", metavar="SS", help="sequence of the --runs folders (default 00)")
     p.add_argument("--quiet", action="store_true", help="no table on stdout, warnings only")
     p.add_argument("-v", "--verbose", action="store_true", help="debug logging")
 
@@ -134,9 +146,8 @@ def _json_text(d: dict) -> str:
     return json.dumps(clean(d), indent=2, allow_nan=False) + "\n"
 
 
-def _check_thresholds(d: dict, args) -> None:
-    from vo.errors import CheckFailed
-
+def threshold_failures(d: dict, args) -> list[str]:
+    """What in the evaluation dictionary ``d`` is past ``--max-ate-rmse-m`` / ``--max-t-err-pct``."""
     failed = []
     if args.max_ate_rmse_m is not None and d["ate"]["rmse"] > args.max_ate_rmse_m:
         failed.append(f"ATE RMSE {d['ate']['rmse']:.6g} m > {args.max_ate_rmse_m:g} m")
@@ -147,14 +158,81 @@ def _check_thresholds(d: dict, args) -> None:
             t, which = d["rel"]["mean"]["t_err_pct"], "rel mean t_err"
         if t is None or t > args.max_t_err_pct:
             failed.append(f"{which} {_fmt(t)} % > {args.max_t_err_pct:g} %")
+    return failed
+
+
+def _check_options(args, fmt: str) -> dict:
+    """Refuse what does not apply (exit 2); the association options for ``load_pair``."""
+    from vo.errors import InputError
+
+    stamps = {"--t-max-diff": args.t_max_diff, "--t-offset": args.t_offset}
+    if args.keep_duplicate_stamps:
+        stamps["--keep-duplicate-stamps"] = True
+    given = [k for k, v in stamps.items() if v is not None]
+    if fmt == "kitti" and given:
+        raise InputError(
+            f"{' and '.join(given)}: KITTI pose files have no stamps (give --format tum or euroc)"
+        )
+    if args.runs:
+        rpe_given = (("--rpe-delta", args.rpe_delta), ("--rpe-unit", args.rpe_unit))
+        rpe = [k for k, v in rpe_given if v is not None]
+        if rpe:
+            raise InputError(f"{' and '.join(rpe)} with --runs: the multi-run table has no RPE")
+    return {
+        "t_max_diff_s": T_MAX_DIFF_S if args.t_max_diff is None else args.t_max_diff,
+        "t_offset_s": args.t_offset or 0.0,
+        "keep_duplicate_stamps": args.keep_duplicate_stamps,
+    }
+
+
+def _run_multi(args, align_kind: str) -> int:
+    """``--runs DIR...``: the table (naming the alignment), ``--json``, ``--plot``, thresholds per run."""
+    from vo.errors import CheckFailed, InputError
+    from vo.eval.evaluate import detect_format
+    from vo.eval.io import write_text_atomic
+    from vo.eval.runs import align_label, format_runs_table, summarise_runs
+
+    if args.est:
+        raise InputError("--runs and --est: give one of them")
+    fmt = args.format or detect_format(args.gt)
+    options = _check_options(args, fmt)
+    sequence = args.sequence or "00"
+    rows = summarise_runs(
+        args.runs, args.gt, sequence=sequence, fmt=fmt, align_kind=align_kind,
+        align_frames=args.align_frames, **options,
+    )
+    label = align_label(align_kind, args.align_frames)
+    if not args.quiet:
+        print(format_runs_table(rows, label))
+        sys.stdout.flush()
+    if args.json:
+        doc = {"align": {"type": align_kind, "frames": args.align_frames}, "format": fmt,
+               "sequence": sequence, "runs": [r.as_dict() for r in rows]}
+        write_text_atomic(args.json, _json_text(doc))
+    if args.plot:
+        from vo.eval.plots import plot_runs
+
+        plot_runs(rows, args.plot, title=f"sequence {sequence} vs {args.gt}, {label}")
+    failed = [
+        (f"{row.method}/{name}", why)
+        for row in rows
+        for name, d in zip(row.runs, row.metrics, strict=True)
+        for why in threshold_failures(d, args)
+    ]
     if failed:
-        raise CheckFailed("; ".join(failed))
+        n_runs = sum(len(row.runs) for row in rows)
+        n_bad = len({run for run, _ in failed})
+        raise CheckFailed(
+            f"{n_bad} of {n_runs} runs past the thresholds: "
+            + "; ".join(f"{run}: {why}" for run, why in failed)
+        )
+    return 0
 
 
 def run(args: argparse.Namespace) -> int:
     from vo.cliutil import setup_logging
-    from vo.errors import InputError
-    from vo.eval.evaluate import evaluate, load_pair
+    from vo.errors import CheckFailed, InputError
+    from vo.eval.evaluate import detect_format, evaluate, load_pair
     from vo.eval.io import write_text_atomic
 
     setup_logging(quiet=args.quiet, verbose=args.verbose)
@@ -166,36 +244,20 @@ def run(args: argparse.Namespace) -> int:
         raise InputError(f"--align-origin with --align {args.align}: use one of them (as in evo)")
     align_kind = "origin" if args.align_origin else (args.align or "se3")
     if args.runs:
-        from vo.eval.runs import format_runs_table, summarise_runs
-
-        if args.est:
-            raise InputError("--runs and --est: give one of them")
-        rows = summarise_runs(
-            args.runs, args.gt, sequence=args.sequence, fmt=args.format, align_kind=align_kind
-        )
-        table = format_runs_table(rows)
-        if not args.quiet:
-            print(table)
-        if args.json:
-            write_text_atomic(args.json, _json_text({"runs": [r.as_dict() for r in rows]}))
-        return 0
+        return _run_multi(args, align_kind)
     if not args.est:
         raise InputError("--est: required (or --runs DIR...)")
-    pair = load_pair(
-        args.gt,
-        args.est,
-        args.format,
-        t_max_diff_s=args.t_max_diff,
-        t_offset_s=args.t_offset,
-        keep_duplicate_stamps=args.keep_duplicate_stamps,
-    )
+    if args.sequence is not None:
+        raise InputError("--sequence: only with --runs (the sequence of the run folders)")
+    fmt = args.format or detect_format(args.gt)
+    pair = load_pair(args.gt, args.est, fmt, **_check_options(args, fmt))
     result = evaluate(
         pair.T_ref,
         pair.T_est,
         align_kind,
         align_frames=args.align_frames,
-        rpe_delta=args.rpe_delta,
-        rpe_delta_unit=args.rpe_unit,
+        rpe_delta=1 if args.rpe_delta is None else args.rpe_delta,
+        rpe_delta_unit=args.rpe_unit or "f",
     )
     d = result.as_dict()
     d["format"] = pair.fmt
@@ -208,6 +270,9 @@ def run(args: argparse.Namespace) -> int:
     if args.plot:
         from vo.eval.plots import plot_evaluation
 
-        plot_evaluation(result, args.plot, title=f"{args.est} vs {args.gt}")
-    _check_thresholds(d, args)
+        view = "extent" if fmt == "euroc" else "camera0"  # EuRoC poses are of the body, not a camera
+        plot_evaluation(result, args.plot, title=f"{args.est} vs {args.gt}", top_view=view)
+    failed = threshold_failures(d, args)
+    if failed:
+        raise CheckFailed("; ".join(failed))
     return 0
