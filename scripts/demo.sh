@@ -12,7 +12,7 @@ out=out/demo
     --set 'trajectory.waypoints_m=[[0, 0], [60, 0], [60, 50]]' --set 'trajectory.stops=[]' \
     --set 'trajectory.speed_profile=[{from_m: 0, speed_mps: 8.0}]'
 .venv/bin/synth check "$out/data"
-.venv/bin/vo run "$out/data" --mode stereo --out "$out/vo"
+.venv/bin/vo run "$out/data" --mode stereo --out "$out/vo" --force
 .venv/bin/vo eval --gt "$out/data/poses/00.txt" --est "$out/vo/00.txt" --align se3 \
     --json "$out/eval.json" --plot "$out/eval.png"
 echo "demo: plot written to $out/eval.png"
