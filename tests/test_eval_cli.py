@@ -322,7 +322,6 @@ def test_runs_alignment_and_association_options_are_honoured(tmp_path, capsys):
         (["--rpe-delta", "2"], "--rpe-delta with --runs"),
         (["--rpe-unit", "m"], "--rpe-unit with --runs"),
         (["--t-offset", "1"], "--t-offset: KITTI pose files have no stamps"),
-        (["--keep-duplicate-stamps"], "--keep-duplicate-stamps: KITTI pose files have no stamps"),
     ],
 )
 def test_options_that_do_not_apply_are_refused(tmp_path, capsys, extra, needle):
@@ -396,3 +395,22 @@ def test_plot_euroc_top_view_is_the_plane_of_largest_extent():
     import matplotlib.pyplot as plt
 
     plt.close(fig)
+
+
+def test_every_metric_key_is_documented_in_formats_md_and_help_points_there(kitti_pair, tmp_path, capsys):
+    from test_run_cli import documented_names, json_keys
+
+    gt, est = kitti_pair
+    out = tmp_path / "m.json"
+    assert run_eval("--gt", gt, "--est", est, "--json", out, "--quiet") == 0
+    keys = json_keys(json.loads(out.read_text()))
+    (tmp_path / "r").mkdir()
+    gt_runs = make_runs(tmp_path / "r", n_runs=1)
+    assert run_eval("--gt", gt_runs, "--runs", tmp_path / "r/good", "--json", out, "--quiet") == 0
+    keys |= json_keys(json.loads(out.read_text()))
+    missing = keys - documented_names()
+    assert not missing, f"vo eval --json keys not in docs/formats.md: {sorted(missing)}"
+    with pytest.raises(SystemExit):
+        main(["eval", "--help"])
+    help_text = capsys.readouterr().out
+    assert "docs/formats.md" in help_text and "CONTRACT.md" not in help_text

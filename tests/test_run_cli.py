@@ -105,3 +105,32 @@ def test_every_frame_lost_without_unreadable_images_exit_1(tmp_path, capsys):
     assert "4 of 4 frames lost (100 %" in line and "0 unreadable images" in line
     assert np.loadtxt(out / "00.txt").shape == (4, 12)
     assert vo_run(root, out, "--force", "--max-lost-fraction", "1") == 0
+
+
+def documented_names() -> set[str]:
+    """Every identifier written in backticks in docs/formats.md (`totals.lost_frames` gives both)."""
+    import re
+    from pathlib import Path
+
+    doc = (Path(__file__).resolve().parents[1] / "docs" / "formats.md").read_text()
+    doc = re.sub(r"```.*?```", "", doc, flags=re.S)  # code blocks: the layouts, not key names
+    return {w for code in re.findall(r"`([^`]+)`", doc) for w in re.findall(r"[A-Za-z_][A-Za-z0-9_]*", code)}
+
+
+def json_keys(x, skip=()) -> set[str]:
+    if isinstance(x, dict):
+        return {k for k in x if k not in skip} | {
+            n for k, v in x.items() if k not in skip for n in json_keys(v, skip)
+        }
+    if isinstance(x, list):
+        return {n for v in x for n in json_keys(v, skip)}
+    return set()
+
+
+def test_every_stats_key_is_documented_in_formats_md(still, tmp_path, capsys):
+    out = tmp_path / "out"
+    assert vo_run(still, out) == 0
+    stats = json.loads((out / "00_stats.json").read_text())
+    keys = json_keys(stats, skip=("config",))  # the configuration: docs/vo_config.md
+    missing = keys - documented_names()
+    assert not missing, f"SS_stats.json keys not in docs/formats.md: {sorted(missing)}"

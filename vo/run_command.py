@@ -21,6 +21,11 @@ MAX_LOST_FRACTION = 0.5
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.epilog = (
+        "Exit codes: 0 ok; 1 more than --max-lost-fraction of the frames lost (every pose still written); "
+        "2 bad input. A corrupt or truncated image is a lost frame flagged unreadable, not an error. "
+        "The output files and SS_stats.json keys: docs/formats.md."
+    )
     parser.add_argument("root", metavar="ROOT", help="dataset root in the KITTI odometry layout")
     parser.add_argument("--sequence", default="00", metavar="SS", help="two-digit sequence (default 00)")
     parser.add_argument(

@@ -20,6 +20,10 @@ log = logging.getLogger(__name__)
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.epilog = (
+        "Exit codes: 0 ok, 1 a --max-* threshold exceeded, 2 bad input. The pose formats, the JSON keys "
+        "and their units: docs/formats.md."
+    )
     p.add_argument("--gt", required=True, metavar="GT", help="ground-truth pose file")
     p.add_argument("--est", metavar="EST", help="estimated pose file")
     p.add_argument(
@@ -165,9 +169,8 @@ def _check_options(args, fmt: str) -> dict:
     """Refuse what does not apply (exit 2); the association options for ``load_pair``."""
     from vo.errors import InputError
 
+    # (--keep-duplicate-stamps only permits; on stampless KITTI files it has nothing to permit)
     stamps = {"--t-max-diff": args.t_max_diff, "--t-offset": args.t_offset}
-    if args.keep_duplicate_stamps:
-        stamps["--keep-duplicate-stamps"] = True
     given = [k for k, v in stamps.items() if v is not None]
     if fmt == "kitti" and given:
         raise InputError(
