@@ -23,6 +23,8 @@ import numpy as np
 log = logging.getLogger(__name__)
 
 TOP_VIEWS = ("camera0", "extent")
+MAX_SEGMENT_MARKERS = 60
+"""A segment length with at most this many segments is drawn with a marker at each (else a line)."""
 
 
 def top_view_axes(positions_xyz: np.ndarray) -> tuple[int, int]:
@@ -101,11 +103,11 @@ def evaluation_figure(result, title: str = "", top_view: str = "camera0"):
         cmap = plt.get_cmap("viridis")
         for k, L in enumerate(lengths):
             sel = seg.length_m == L
-            if sel.any():  # points with the line: a length with a single segment is one point
+            if sel.any():  # points where they are few: a length with a single segment is one point
                 ax2.plot(
                     dist[seg.first[sel]],
                     100.0 * seg.t_err[sel],
-                    "o-",
+                    "o-" if sel.sum() <= MAX_SEGMENT_MARKERS else "-",
                     ms=3,
                     lw=0.9,
                     color=cmap(k / max(len(lengths) - 1, 1)),
