@@ -92,7 +92,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         nargs="+",
         metavar="DIR",
         help="multi-run table instead of --est: each DIR is one method whose runs are its "
-        "subfolders holding SS.txt (vo run --out); mean and stddev over runs",
+        "subfolders holding SS.txt (vo run --out; SS_tum.txt for TUM or EuRoC ground truth); mean "
+        "and stddev over runs; --max-* apply to each run",
     )
     p.add_argument("--sequence", metavar="SS", help="sequence of the --runs folders (default 00)")
     p.add_argument("--quiet", action="store_true", help="no table on stdout, warnings only")
