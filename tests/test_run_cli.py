@@ -54,21 +54,23 @@ def test_non_empty_out_is_refused_unless_force(still, tmp_path, capsys):
 
 @pytest.mark.parametrize("fresh", [True, False])
 def test_failed_write_leaves_no_half_written_set(still, tmp_path, capsys, monkeypatch, fresh):
+    from pathlib import Path
+
     import vo.eval.io
+    import vo.pipeline
 
     out = tmp_path / "out"
     if not fresh:  # a previous set, replaced with --force
         out.mkdir()
         for name in OUTPUTS:
             (out / name).write_text(f"old {name}\n")
-    real = vo.eval.io.write_text_atomic
 
-    def disk_full_at_stats(path, text):
-        if str(path).endswith("_stats.json"):
-            raise OSError(errno.ENOSPC, "No space left on device")
-        real(path, text)
+    def disk_full_after_the_pose_file(result, out_dir, sequence):  # the writer fails half-way
+        Path(out_dir).mkdir(parents=True, exist_ok=True)
+        vo.eval.io.write_kitti_poses(Path(out_dir) / f"{sequence}.txt", result.T_c0_ci)
+        raise OSError(errno.ENOSPC, "No space left on device")
 
-    monkeypatch.setattr(vo.eval.io, "write_text_atomic", disk_full_at_stats)
+    monkeypatch.setattr(vo.pipeline, "write_outputs", disk_full_after_the_pose_file)
     assert vo_run(still, out, *([] if fresh else ["--force"])) == 2
     line = one_line(capsys)
     assert str(out) in line and "No space left on device" in line
