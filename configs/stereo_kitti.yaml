@@ -1,4 +1,4 @@
-# The VO defaults (vo/config.py), tuned on real KITTI stereo; every key is documented in docs/vo_config.md.
+# The VO defaults (vo/config.py), one configuration for real and rendered rigs (docs/vo_config.md).
 # Use: vo run ROOT --mode stereo --config configs/stereo_kitti.yaml [--set KEY=VALUE ...] --out OUT
 frontend:
   grid_cell_px: auto      # 30 px, smaller on small images (docs/vo_config.md)
@@ -19,8 +19,9 @@ stereo:
   min_depth_m: 1.0
   max_depth_m: 60.0
   max_stereo_depth_m: 10.0
-  estimate_disparity_offset: false
+  estimate_disparity_offset: true
   disparity_offset_min_samples: 100
+  far_stereo_once_offset_known: true
 descriptor:
   orb_features: 1500
   orb_levels: 4

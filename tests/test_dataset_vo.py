@@ -171,10 +171,3 @@ def test_shipped_config_file_is_the_defaults_and_every_key_is_documented():
         keys = values.keys() if isinstance(values, dict) else [section]
         for key in keys:
             assert f"`{key}`" in doc, f"{section}.{key} is not documented in docs/vo_config.md"
-
-
-def test_synthetic_config_file_is_valid():
-    from pathlib import Path
-
-    cfg = load_config(Path(__file__).resolve().parents[1] / "configs" / "stereo_synthetic.yaml")
-    assert cfg.stereo.max_stereo_depth_m == 30.0 and cfg.frontend == VOConfig().frontend

@@ -48,8 +48,9 @@ class StereoConfig:
     min_depth_m: float = 1.0
     max_depth_m: float = 60.0
     max_stereo_depth_m: float = 10.0
-    estimate_disparity_offset: bool = False
+    estimate_disparity_offset: bool = True
     disparity_offset_min_samples: int = 100
+    far_stereo_once_offset_known: bool = True
 
 
 @dataclass(frozen=True)

@@ -210,6 +210,7 @@ class Estimator:
         self.pending: dict[int, list[tuple[int, Tracks]]] = {}
         # Disparity offset of the rig (``_update_disparity_offset``), subtracted from every right-image u.
         self.disparity_offset_px = 0.0
+        self.offset_known = False  # the estimate has its samples: far stereo can be trusted
         self._offset_samples: list[np.ndarray] = []
         self._offset_probe: Tracks | None = None  # the stereo matches of the keyframe being made
         self._offset_probes: dict[int, Tracks] = {}  # keyframe index -> its matches, raw disparity
@@ -343,6 +344,7 @@ class Estimator:
         self._offset_samples = [samples]
         if samples.size >= s.disparity_offset_min_samples:
             self.disparity_offset_px = float(np.median(samples))
+            self.offset_known = True
             log.debug("disparity offset %.3f px from %d samples", self.disparity_offset_px, samples.size)
 
     def _detect_stereo(self, view, tracks: Tracks, guess_px: np.ndarray | None, timer: _Timer):
@@ -363,8 +365,12 @@ class Estimator:
         return self._trusted(old), new.subset(np.isfinite(new.u_right))
 
     def _trusted(self, tracks: Tracks) -> Tracks:
-        """Tracks whose right-image u is dropped (NaN: mono observation) beyond ``max_stereo_depth_m``."""
-        d_min = self.cam.fx * self.cam.baseline_m / self.cfg.stereo.max_stereo_depth_m
+        """Tracks whose right-image u is dropped (NaN: mono observation) beyond ``max_stereo_depth_m``
+        (while the rig's disparity offset is unknown, with ``far_stereo_once_offset_known``)."""
+        s = self.cfg.stereo
+        if self.offset_known and s.far_stereo_once_offset_known:
+            return tracks
+        d_min = self.cam.fx * self.cam.baseline_m / s.max_stereo_depth_m
         with np.errstate(invalid="ignore"):
             far = ~(tracks.uv[:, 0] - tracks.u_right >= d_min)
         if not far.any():
