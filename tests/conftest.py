@@ -1,11 +1,15 @@
-"""Shared test fixtures.
+"""Shared test fixtures, and what a CI run must have.
 
-Real reference data (../shared/data) is found through SYNTHVO_REFDATA; tests that need it skip with a
-reason when it is absent, so a fresh clone without it still passes.
+Real reference data (../shared/data) is found through SYNTHVO_REFDATA. On a developer's machine,
+tests that need something absent (the reference data, a test extra such as evo, gtsam or pyceres,
+a shipped scene file) skip with a reason, so a partial set-up still runs the rest. Under CI
+(``CI=true``, set by .ci/run) nothing may be absent: the run stops before the first test with one
+line per missing piece, and a skip that happens anyway fails the run (no green by skipping).
 """
 
 from __future__ import annotations
 
+import importlib
 import os
 from pathlib import Path
 
@@ -16,31 +20,112 @@ os.environ.setdefault("PYOPENGL_PLATFORM", "osmesa")  # before anything imports 
 REPO = Path(__file__).resolve().parents[1]
 SCENES = REPO / "scenes"
 
+SHIPPED_SCENES = ("kitti_urban", "indoor_handheld", "low_texture", "exposure_change", "fast_rotation_blur")
+"""The scene files scenes/README.md lists as shipped (tests/test_vo_scenes.py checks the two agree)."""
 
-def _refdata() -> Path | None:
+TEST_EXTRAS = ("evo", "gtsam", "pyceres")
+"""The packages of pyproject's ``[test]`` extra that tests import (the references they compare with)."""
+
+KITTI_SNIPPET_CALIB = Path("kitti-snippet", "sequences", "00", "calib.txt")
+
+
+def in_ci() -> bool:
+    """True under CI (``CI=true``, as .ci/run and most CI services set it)."""
+    return os.environ.get("CI", "").strip().lower() in {"1", "true", "yes"}
+
+
+def absent(reason: str) -> None:
+    """Skip the test for ``reason`` on a developer's machine; fail it under CI."""
+    if in_ci():
+        pytest.fail(f"CI=true: {reason}", pytrace=False)
+    pytest.skip(reason)
+
+
+def _refdata() -> tuple[Path | None, str]:
+    """The reference data folder, or None and why not."""
     value = os.environ.get("SYNTHVO_REFDATA")
     if not value:
-        return None
+        return None, "SYNTHVO_REFDATA is not set (scripts/test.sh sets it to ../shared/data when that exists)"
     path = Path(value)
-    return path if path.is_dir() else None
+    if not path.is_dir():
+        return None, f"SYNTHVO_REFDATA={value}: no such folder (the reference data, ../shared/data)"
+    return path, ""
+
+
+def missing_for_ci() -> list[str]:
+    """One line per piece a full run needs and does not find: reference data, test extras, scenes."""
+    missing = []
+    path, why = _refdata()
+    if path is None:
+        missing.append(why)
+    else:
+        if not (path / KITTI_SNIPPET_CALIB).is_file():
+            missing.append(f"{path / KITTI_SNIPPET_CALIB}: the KITTI snippet is not in SYNTHVO_REFDATA")
+        if not (path / "trajectories").is_dir():
+            missing.append(f"{path / 'trajectories'}: evo's test trajectories are not in SYNTHVO_REFDATA")
+    for name in TEST_EXTRAS:
+        try:
+            importlib.import_module(name)
+        except ImportError as e:
+            missing.append(f"test extra {name!r} cannot be imported ({e}): pip install -e '.[test]'")
+    for name in SHIPPED_SCENES:
+        if not (SCENES / f"{name}.yaml").is_file():
+            missing.append(f"{SCENES / name}.yaml: shipped scene file missing")
+    return missing
+
+
+def pytest_configure(config: pytest.Config) -> None:
+    if in_ci():
+        missing = missing_for_ci()
+        if missing:
+            raise pytest.UsageError("\n".join(f"CI=true, missing: {m}" for m in missing))
+
+
+_skipped: list[str] = []
+
+
+def _note_skip(report) -> None:
+    if report.skipped and not hasattr(report, "wasxfail"):
+        reason = report.longrepr[2] if isinstance(report.longrepr, tuple) else str(report.longrepr)
+        _skipped.append(f"{report.nodeid}: {reason}")
+
+
+def pytest_runtest_logreport(report) -> None:
+    _note_skip(report)
+
+
+def pytest_collectreport(report) -> None:
+    _note_skip(report)
+
+
+def pytest_sessionfinish(session: pytest.Session, exitstatus: int) -> None:
+    if in_ci() and _skipped and exitstatus == pytest.ExitCode.OK:
+        session.exitstatus = pytest.ExitCode.TESTS_FAILED
+
+
+def pytest_terminal_summary(terminalreporter, exitstatus: int, config: pytest.Config) -> None:
+    if in_ci() and _skipped:
+        n = len(_skipped)
+        terminalreporter.write_line(f"CI=true: {n} skipped, and under CI a skip fails the run:", red=True)
+        for line in _skipped:
+            terminalreporter.write_line(f"  {line}", red=True)
 
 
 @pytest.fixture(scope="session")
 def refdata() -> Path:
-    """The reference data folder (SYNTHVO_REFDATA), or skip."""
-    path = _refdata()
+    """The reference data folder (SYNTHVO_REFDATA), or skip (fail under CI)."""
+    path, why = _refdata()
     if path is None:
-        pytest.skip("SYNTHVO_REFDATA is not set to the reference data folder (../shared/data)")
+        absent(why)
     return path
 
 
 @pytest.fixture(scope="session")
 def kitti_snippet(refdata: Path) -> Path:
     """Root of the real 51-frame KITTI stereo snippet (KITTI odometry layout)."""
-    path = refdata / "kitti-snippet"
-    if not (path / "sequences" / "00" / "calib.txt").is_file():
-        pytest.skip(f"{path}: KITTI snippet not found in SYNTHVO_REFDATA")
-    return path
+    if not (refdata / KITTI_SNIPPET_CALIB).is_file():
+        absent(f"{refdata / KITTI_SNIPPET_CALIB}: KITTI snippet not found in SYNTHVO_REFDATA")
+    return refdata / "kitti-snippet"
 
 
 @pytest.fixture(scope="session")
@@ -48,7 +133,7 @@ def trajectories(refdata: Path) -> Path:
     """evo's real test trajectories (KITTI, TUM, EuRoC)."""
     path = refdata / "trajectories"
     if not path.is_dir():
-        pytest.skip(f"{path}: trajectories not found in SYNTHVO_REFDATA")
+        absent(f"{path}: trajectories not found in SYNTHVO_REFDATA")
     return path
 
 
