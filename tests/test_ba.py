@@ -15,7 +15,7 @@ from vo.backend.ba import (
 )
 from vo.backend.ba_synth import make_window, perturb_pose, pose_errors
 from vo.errors import InputError
-from vo.geometry import inv_T, so3_exp
+from vo.geometry import inv_T, make_T, so3_exp
 
 
 def _run(w, **kw):
@@ -192,18 +192,24 @@ def test_projection_model_matches_the_rig():
 
 
 def test_camera_frame_convention_T_w_c():
-    """A pose given as camera -> world: a landmark straight ahead of the camera projects to (cx, cy)."""
-    cam = StereoCamera(fx=700.0, fy=700.0, cx=600.0, cy=180.0, baseline_m=0.5)
-    T_w_c = np.eye(4)
-    T_w_c[:3, :3] = so3_exp([0.0, 0.5, 0.0])
-    T_w_c[:3, 3] = [3.0, -1.0, 2.0]
-    p_w = (T_w_c @ np.array([0.0, 0.0, 8.0, 1.0]))[:3]
-    T, inl = refine_pose(
-        T_w_c, p_w[None].repeat(1, 0), np.array([[600.0, 180.0]]), np.array([600.0 - 350.0 / 8.0]), cam
-    )
-    assert inl[0]
-    T_c_w = inv_T(T_w_c)
-    assert np.allclose(T_c_w[:3, :3] @ p_w + T_c_w[:3, 3], [0.0, 0.0, 8.0])
+    """A pose is camera -> world (``p_w = T_w_c @ p_c``): points placed in the camera frame and projected
+    by hand (the pinhole and the right camera at +b along x) pin ``refine_pose`` to that pose."""
+    fx, cx, cy, b = 700.0, 600.0, 180.0, 0.5
+    cam = StereoCamera(fx=fx, fy=fx, cx=cx, cy=cy, baseline_m=b)
+    T_w_c = make_T(so3_exp([0.1, 0.5, -0.2]), [3.0, -1.0, 2.0])
+    rng = np.random.default_rng(14)
+    p_c = np.column_stack([rng.uniform(-4, 4, 40), rng.uniform(-2, 2, 40), rng.uniform(4, 30, 40)])
+    p_c[0] = [0.0, 0.0, 8.0]  # straight ahead: at (cx, cy), right u = cx - fx b / 8
+    uv = np.column_stack([cx + fx * p_c[:, 0] / p_c[:, 2], cy + fx * p_c[:, 1] / p_c[:, 2]])
+    u_right = cx + fx * (p_c[:, 0] - b) / p_c[:, 2]
+    assert uv[0] == pytest.approx([cx, cy]) and u_right[0] == pytest.approx(cx - fx * b / 8.0)
+    p_w = p_c @ T_w_c[:3, :3].T + T_w_c[:3, 3]
+    T0 = T_w_c @ make_T(so3_exp([0.02, -0.03, 0.01]), [0.1, -0.05, 0.2])  # 23 cm, 2 deg off
+    T, inl = refine_pose(T0, p_w, uv, u_right, cam)
+    assert inl.all()
+    t_err, r_err = pose_errors(T[None], T_w_c[None])
+    # Noise-free observations: what is left is the solver's convergence, far below a micrometre.
+    assert t_err[0] < 1e-6 and r_err[0] < 1e-7, (t_err[0], r_err[0])
 
 
 @pytest.mark.parametrize(

@@ -30,16 +30,21 @@ def test_pnp_recovers_pose_with_outliers_and_noise():
     T_true = make_T(so3_exp([0.02, -0.05, 0.01]), [0.3, -0.05, 1.2])
     uv, u_right = observe(T_true, pts, rng, noise_px=0.3)
     outliers = rng.choice(300, 90, replace=False)
-    uv[outliers] += rng.uniform(-60, 60, (90, 2))
+    shift_px = rng.uniform(-60, 60, (90, 2))
+    uv[outliers] += shift_px
     est = estimate_pose(pts, uv, u_right, CAM, BackendConfig(), np.eye(4))
     assert est.ok
     assert np.linalg.norm(est.T_w_c[:3, 3] - T_true[:3, 3]) < 0.02
     assert np.degrees(rotation_angle(est.T_w_c[:3, :3].T @ T_true[:3, :3])) < 0.05
     inl = np.ones(300, bool)
     inl[outliers] = False
-    big = np.linalg.norm(rng.uniform(-60, 60, (1, 2))) > 0  # outliers moved by up to 85 px
-    assert big and est.inlier[inl].mean() > 0.97
+    assert est.inlier[inl].mean() > 0.97
     assert est.inlier[outliers].mean() < 0.1
+    # Every outlier moved well past the inlier threshold (stereo: 2 px * sqrt(1.5)) is rejected; the
+    # few moved less than that may fit as well as an inlier does.
+    far = np.linalg.norm(shift_px, axis=1) > 2 * BackendConfig().pnp_ransac_reproj_px * np.sqrt(1.5)
+    assert far.sum() >= 85
+    assert not est.inlier[outliers[far]].any(), np.flatnonzero(est.inlier[outliers[far]])
 
 
 def test_pnp_exact_without_noise_for_each_solver():
