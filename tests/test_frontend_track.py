@@ -65,6 +65,29 @@ def test_lk_recovers_known_shift_to_subpixel_accuracy(dx, dy):
     assert np.abs(err).max() < 0.15
 
 
+def test_lk_mean_error_on_exact_shifts_is_below_a_hundredth_of_a_pixel():
+    """The claim of docs/vo_config.md, as stated: LK is unbiased to < 0.01 px on exact shifts.
+
+    The mean error per axis of 280 tracks, at every quarter-pixel fraction of the shift in x and y
+    (16 shifts) on three textures. Measured: at most 0.0095 px, a slight pull toward whole pixels at
+    the quarter fractions (+-0.007 px) and none at whole and half pixels.
+    """
+    cfg = FrontendConfig()
+    uv = grid_points(step=12)
+    bias = {}
+    for seed in (4, 5, 6):
+        base = texture(np.random.default_rng(seed))
+        for fx in (0.0, 0.25, 0.5, 0.75):
+            for fy in (0.0, 0.25, 0.5, 0.75):
+                shift = np.array([3.0 + fx, -2.0 + fy])
+                a, b = to_u8(base, shifted(base, *shift))
+                out, ok = track_points(build_pyramid(a, cfg), build_pyramid(b, cfg), uv, cfg)
+                assert ok.mean() > 0.95
+                bias[seed, fx, fy] = np.abs((out[ok] - (uv[ok] + shift)).mean(axis=0)).max()
+    worst = max(bias, key=bias.get)
+    assert bias[worst] < 0.01, (worst, bias[worst])
+
+
 def test_lk_initial_guess_reaches_large_motion():
     """A 60 px shift is beyond 4 pyramid levels with an 11 px window; a prediction brings it in."""
     rng = np.random.default_rng(5)
@@ -179,6 +202,26 @@ def test_stereo_lk_recovers_disparity_and_triangulates():
     assert np.allclose(np.median(pts[:, 2]), CAM.fx * CAM.baseline_m / disparity, rtol=2e-3)
 
 
+def test_stereo_lk_mean_disparity_error_is_below_a_hundredth_of_a_pixel():
+    """The same claim for the stereo match (``match_stereo_lk``): the mean disparity error of 280
+    matches at every eighth-pixel fraction of the disparity on three textures is < 0.01 px
+    (measured: at most 0.0072 px)."""
+    fcfg, scfg = FrontendConfig(), StereoConfig(min_depth_m=1.0, max_depth_m=60.0)
+    uv = grid_points(step=12)
+    bias = {}
+    for seed in (4, 9, 12):
+        base = texture(np.random.default_rng(seed))
+        for disparity in 12.0 + np.arange(8) / 8:
+            left, right = to_u8(base, shifted(base, -disparity, 0.0))
+            pyr_left, pyr_right = build_pyramid(left, fcfg), build_pyramid(right, fcfg)
+            u_right = match_stereo_lk(pyr_left, pyr_right, uv, CAM, fcfg, scfg)
+            ok = np.isfinite(u_right)
+            assert ok.mean() > 0.9
+            bias[seed, disparity] = abs(float(np.mean(uv[ok, 0] - u_right[ok] - disparity)))
+    worst = max(bias, key=bias.get)
+    assert bias[worst] < 0.01, (worst, bias[worst])
+
+
 def test_stereo_rejects_vertical_offset_and_wrong_sign():
     rng = np.random.default_rng(10)
     base = texture(rng)
@@ -201,19 +244,23 @@ def test_triangulation_inverts_projection():
     assert np.all(np.isnan(bad))
 
 
-@pytest.mark.parametrize("disparity", [12.0, 12.25, 12.5, 12.75, 30.4])
+@pytest.mark.parametrize("disparity", [*(12.0 + np.arange(8) / 8), 30.4])
 def test_sad_subpixel_disparity_is_unbiased(disparity):
-    """The equiangular SAD fit used for descriptor stereo matches: |bias| < 0.02 px at any fraction
-    (a parabola fit would be off by up to 0.09 px at quarter pixels)."""
+    """The equiangular SAD fit used for descriptor stereo matches: its mean error is < 0.01 px at any
+    fraction (vo/frontend/stereo.py), on three textures, for whole and fractional left positions
+    (measured: at most 0.0064 px; a parabola fit would be off by up to 0.09 px at quarter pixels)."""
     from vo.frontend.stereo import refine_disparity_sad
 
-    rng = np.random.default_rng(12)
-    base = texture(rng)
-    left, right = to_u8(base, shifted(base, -disparity, 0.0))
-    uv = grid_points(step=12) + np.float32(0.3)  # sub-pixel left positions
-    start = uv[:, 0] - np.round(disparity) + rng.integers(-1, 2, len(uv))  # integer-ish descriptor match
-    u_right = refine_disparity_sad(left, right, uv, start)
-    ok = np.isfinite(u_right)
-    assert ok.mean() > 0.75  # minima on the +-2 px search border are rejected
-    err = (uv[ok, 0] - u_right[ok]) - disparity
-    assert abs(err.mean()) < 0.02 and np.median(np.abs(err)) < 0.05
+    for seed in (4, 9, 12):
+        base = texture(np.random.default_rng(seed))
+        left, right = to_u8(base, shifted(base, -disparity, 0.0))
+        for left_fraction_px in (0.0, 0.3, 0.45):
+            rng = np.random.default_rng(12)
+            uv = grid_points(step=12) + np.float32(left_fraction_px)  # sub-pixel left positions
+            start = uv[:, 0] - np.round(disparity) + rng.integers(-1, 2, len(uv))  # integer-ish match
+            u_right = refine_disparity_sad(left, right, uv, start)
+            ok = np.isfinite(u_right)
+            assert ok.mean() > 0.75  # minima on the +-2 px search border are rejected
+            err = (uv[ok, 0] - u_right[ok]) - disparity
+            assert abs(err.mean()) < 0.01, (seed, left_fraction_px, err.mean())
+            assert np.median(np.abs(err)) < 0.05
