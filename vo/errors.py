@@ -14,4 +14,5 @@ class InputError(SynthVOError):
 
 
 class CheckFailed(SynthVOError):
-    """A check or a threshold failed (``synth check``, ``vo validate``). Exit code 1."""
+    """A check or a threshold failed: ``synth check``, the thresholds of ``vo eval`` (``--max-ate-rmse-m``,
+    ``--max-t-err-pct``). Exit code 1."""
