@@ -1,5 +1,6 @@
 """The whole product on a short rendered sequence: ``synth render`` -> ``synth check`` -> ``vo run``
--> ``vo eval``, through the command lines, with an ATE bound measured against the exact ground truth.
+-> ``vo eval``, through the command lines, with ATE and end-point bounds (measured value + a stated
+margin) against the exact ground truth.
 
 kitti_urban at its KITTI resolution, shortened to about 38 m of street with one turn (48 frames,
 the ``short_street`` fixture of conftest.py), so that the SE(3) alignment of the ATE is well posed
@@ -22,8 +23,24 @@ def test_rendered_sequence_passes_its_self_check(short_street):
     assert synth_main(["check", str(short_street)]) == 0
 
 
-@pytest.mark.parametrize("mode, ate_bound_m", [("stereo", 0.05), ("descriptor", 0.20)])
-def test_vo_on_rendered_sequence_meets_ate_bound(short_street, tmp_path, mode, ate_bound_m):
+MEASURED = {"stereo": {"ate_m": 0.0268, "end_m": 0.0903}, "descriptor": {"ate_m": 0.0367, "end_m": 0.0620}}
+"""The worst ATE (SE(3)-aligned RMSE) and end-point error measured over equally valid inputs: this
+rendering (seed 7, 37.6 m: stereo 0.0173 / 0.068 m, descriptor 0.0359 / 0.060 m), six copies with one
+pixel changed by 48 DN in 15 % of the images (stereo 0.015-0.023 / 0.057-0.081 m, descriptor
+0.034-0.037 / 0.056-0.062 m) and a render under another PYTHONHASHSEED (stereo 0.0268 / 0.090 m).
+The last two are what different runs of the same render give: synth's output depends on the hash
+seed by single pixels (13 of these 96 images), and the stereo VO's figures move that much with them.
+Render seeds 8 and 9 (other streets): stereo 0.016-0.019 / 0.058-0.068 m, descriptor 0.015-0.016 /
+0.026-0.045 m."""
+
+MARGIN = 1.3
+"""Bound = the worst measured x 1.3: room for estimator changes that move the figures without being
+regressions (a trade of a little here for more elsewhere, another OpenCV or BLAS build). A change
+that costs more than that shows here. Re-measure when the estimator changes."""
+
+
+@pytest.mark.parametrize("mode", sorted(MEASURED))
+def test_vo_on_rendered_sequence_meets_ate_bound(short_street, tmp_path, mode):
     rendered = short_street
     gt = read_kitti_poses(rendered / "poses" / "00.txt")
     out = tmp_path / mode
@@ -39,7 +56,8 @@ def test_vo_on_rendered_sequence_meets_ate_bound(short_street, tmp_path, mode, a
     assert rc == 0
     metrics = json.loads(report.read_text())
     assert metrics["n_poses"] == len(gt)
-    assert metrics["ate"]["rmse"] <= ate_bound_m, metrics["ate"]
-    # The estimate is metric (stereo): the end point is within 1 % of the path length.
+    measured = MEASURED[mode]
+    assert metrics["ate"]["rmse"] <= MARGIN * measured["ate_m"], (metrics["ate"], measured)
+    # The estimate is metric (stereo): the end point, without any alignment.
     end_err = float(np.linalg.norm(est[-1, :3, 3] - gt[-1, :3, 3]))
-    assert end_err <= 0.01 * metrics["length_m"], (end_err, metrics["length_m"])
+    assert end_err <= MARGIN * measured["end_m"], (end_err, measured)

@@ -27,6 +27,9 @@ def test_stereo_vo_at_half_resolution_loses_no_frame(short_street_half):
     assert not res.lost.any(), [f.index for f in res.frames if f.lost]
     assert min(f.inliers for f in res.frames[1:]) >= 50
     e = ate(gt, res.T_c0_ci, align="se3").rmse
-    assert e <= 0.06, f"ATE {e:.3f} m"  # measured 0.039-0.047 m; with 30 px cells: 8 frames lost, 1.2 m
+    # Bounds: the worst measured x 1.3, as in tests/test_end_to_end.py (and for its reasons). Measured
+    # ATE 0.0456 m on this rendering and on a render under another PYTHONHASHSEED (0.039-0.047 m in
+    # earlier builds; with 30 px cells: 8 frames lost, 1.2 m); end point 0.116 and 0.123 m of 37.6 m.
+    assert e <= 1.3 * 0.0456, f"ATE {e:.4f} m"
     end = float(np.linalg.norm(res.T_c0_ci[-1, :3, 3] - gt[-1, :3, 3]))
-    assert end <= 0.01 * 37.6, f"end-point error {end:.3f} m"  # 1 % of the 37.6 m path
+    assert end <= 1.3 * 0.123, f"end-point error {end:.3f} m"
