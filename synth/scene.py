@@ -155,7 +155,22 @@ DEFAULTS: dict[str, Any] = {
         "motion_blur_subframes": 8,
         "vignetting_strength": 0.0,
     },
+    # What `vo validate` runs on this scene and the thresholds it must pass (null: no threshold).
+    # Not used by the renderer; `per_mode` maps a mode to thresholds replacing these for that mode.
+    "validate": {
+        "modes": ["stereo"],
+        "align": "se3",
+        "max_ate_m": None,
+        "max_drift_pct": None,
+        "max_lost": None,
+        "per_mode": {},
+    },
 }
+
+VALIDATE_MODES = ("stereo", "descriptor", "mono_lidar")
+"""The modes `vo run` knows (``vo.pipeline.MODES``; tests/test_validate.py checks that they agree)."""
+VALIDATE_ALIGN = ("se3", "sim3", "none")
+VALIDATE_THRESHOLDS = ("max_ate_m", "max_drift_pct", "max_lost")
 
 REFLECTANCE: dict[str, float] = {
     "road": 0.15,
@@ -539,6 +554,40 @@ def _check_effects(c: _Checker) -> dict[str, Any]:
     }
 
 
+def _check_thresholds(c: _Checker, key: str, node: Mapping[str, Any]) -> dict[str, Any]:
+    out: dict[str, Any] = {}
+    for name in VALIDATE_THRESHOLDS:
+        v = node.get(name)
+        out[name] = None if v is None else c.num(
+            f"{key}.{name}", value=v, lo=0.0, integer=name == "max_lost"
+        )
+    return out
+
+
+def _check_validate(c: _Checker) -> dict[str, Any]:
+    """The `validate:` section: modes, alignment and thresholds of `vo validate` (see scenes/README.md)."""
+    modes = c.get("validate.modes")
+    if not isinstance(modes, list) or not modes or any(m not in VALIDATE_MODES for m in modes):
+        known = ", ".join(VALIDATE_MODES)
+        raise c.fail("validate.modes", f"expected a non-empty list of {known}, got {modes!r}")
+    align = c.get("validate.align")
+    if align not in VALIDATE_ALIGN:
+        raise c.fail("validate.align", f"expected one of {', '.join(VALIDATE_ALIGN)}, got {align!r}")
+    per_mode = c.get("validate.per_mode")
+    if not isinstance(per_mode, Mapping):
+        raise c.fail("validate.per_mode", f"expected a mapping of mode -> thresholds, got {per_mode!r}")
+    out: dict[str, Any] = {"modes": list(dict.fromkeys(modes)), "align": align}
+    out.update(_check_thresholds(c, "validate", c.get("validate")))
+    out["per_mode"] = {}
+    for mode, node in per_mode.items():
+        if mode not in VALIDATE_MODES:
+            known = ", ".join(VALIDATE_MODES)
+            raise c.fail(f"validate.per_mode.{mode}", f"unknown mode (expected one of {known})")
+        filled = _fill(dict.fromkeys(VALIDATE_THRESHOLDS), node, c.source, f"validate.per_mode.{mode}")
+        out["per_mode"][mode] = _check_thresholds(c, f"validate.per_mode.{mode}", filled)
+    return out
+
+
 def _check_world(c: _Checker) -> dict[str, Any]:
     kind = c.get("world.type")
     if kind == "urban":
@@ -693,6 +742,7 @@ def _validate(doc: Mapping[str, Any], source: str) -> dict[str, Any]:
     out["effects"] = _check_effects(c)
     out["world"] = _check_world(c)
     out["trajectory"] = _check_trajectory(c)
+    out["validate"] = _check_validate(c)
     return out
 
 
