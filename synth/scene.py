@@ -163,6 +163,7 @@ DEFAULTS: dict[str, Any] = {
         "max_ate_m": None,
         "max_drift_pct": None,
         "max_lost": None,
+        "min_inlier_pct": None,
         "per_mode": {},
     },
 }
@@ -170,7 +171,7 @@ DEFAULTS: dict[str, Any] = {
 VALIDATE_MODES = ("stereo", "descriptor", "mono_lidar")
 """The modes `vo run` knows (``vo.pipeline.MODES``; tests/test_validate.py checks that they agree)."""
 VALIDATE_ALIGN = ("se3", "sim3", "none")
-VALIDATE_THRESHOLDS = ("max_ate_m", "max_drift_pct", "max_lost")
+VALIDATE_THRESHOLDS = ("max_ate_m", "max_drift_pct", "max_lost", "min_inlier_pct")
 
 REFLECTANCE: dict[str, float] = {
     "road": 0.15,
@@ -559,7 +560,8 @@ def _check_thresholds(c: _Checker, key: str, node: Mapping[str, Any]) -> dict[st
     for name in VALIDATE_THRESHOLDS:
         v = node.get(name)
         out[name] = None if v is None else c.num(
-            f"{key}.{name}", value=v, lo=0.0, integer=name == "max_lost"
+            f"{key}.{name}", value=v, lo=0.0, hi=100.0 if name == "min_inlier_pct" else None,
+            integer=name == "max_lost",
         )
     return out
 
