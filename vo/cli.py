@@ -26,6 +26,8 @@ os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 SUBCOMMANDS = {
     "run": ("vo.run_command", "run visual odometry on a sequence in the KITTI layout"),
     "eval": ("vo.eval.command", "evaluate an estimated trajectory against ground truth"),
+    "validate": ("vo.validate_command", "render (cached), run, evaluate and fail past the thresholds"),
+    "ablate": ("vo.ablate_command", "parameter sweeps over scenes, seeds, modes and repeats on Dask"),
 }
 
 

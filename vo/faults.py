@@ -1,0 +1,185 @@
+"""Known faults and seeded input perturbations, injected into what the estimator sees.
+
+``PerturbedSequence(dataset, faults)`` wraps a sequence (``vo.dataset.StereoSequence`` or anything
+with the same interface) and changes only what the estimator reads from it: the calibration, the
+images, the LIDAR scans. The estimator's code is never touched, so a validation that passes on the
+good build and fails on each of these shows that the validation can see that kind of breakage.
+Faults that live in the configuration (the forward-backward check switched off) are ``--set``
+assignments carried by the same ``Faults`` value (``config_assignments``).
+
+``FAULTS`` names the faults of issue 9; ``vo validate --inject NAME`` applies one of them:
+
+- ``baseline_5pct``: the stereo baseline in the calibration the VO reads is 5 % too long
+  (P1[0, 3] scaled by 1.05), so every stereo depth is 5 % too large;
+- ``right_late_1_frame``: the right image of frame i is that of frame i - 1 (frame 0 keeps its own),
+  a stereo pair out of sync by one frame;
+- ``no_fb_check``: the forward-backward check of the LK tracker switched off
+  (``frontend.fb_max_px`` beyond any image);
+- ``tr_rotated_1deg``: ``Tr`` (LIDAR -> camera 0) rotated by 1 degree about camera 0's y axis
+  (down), so every LIDAR point lands about 1 degree off horizontally;
+- ``lidar_ranges_2pct``: every LIDAR range 2 % too long (points scaled about the LIDAR origin).
+
+``Faults.input_noise_std_dn`` (with ``noise_seed``) is not a fault but the seeded perturbation that
+makes the repeats of ``vo ablate`` differ: zero-mean Gaussian noise of that standard deviation in
+gray levels, rounded, added to both images, drawn from ``default_rng([noise_seed, frame, camera])``
+so that a frame's noise does not depend on the order frames are read in.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from vo.errors import InputError
+
+FB_CHECK_OFF_PX = 1.0e6
+"""``frontend.fb_max_px`` that lets every forward-backward residual through (larger than any image)."""
+
+
+@dataclass(frozen=True)
+class Faults:
+    """What to change in the estimator's view of a sequence. The defaults change nothing."""
+
+    baseline_scale: float = 1.0
+    right_delay_frames: int = 0
+    tr_rotation_deg: float = 0.0
+    tr_rotation_axis_c0: tuple[float, float, float] = (0.0, 1.0, 0.0)
+    lidar_range_scale: float = 1.0
+    input_noise_std_dn: float = 0.0
+    noise_seed: int = 0
+    config_assignments: tuple[str, ...] = ()
+
+    def __post_init__(self) -> None:
+        if not (self.baseline_scale > 0 and self.lidar_range_scale > 0):
+            raise InputError("faults: baseline_scale and lidar_range_scale must be > 0")
+        if self.right_delay_frames < 0:
+            raise InputError("faults: right_delay_frames must be >= 0")
+        if self.input_noise_std_dn < 0:
+            raise InputError("faults: input_noise_std_dn must be >= 0")
+        if self.noise_seed < 0:
+            raise InputError("faults: noise_seed must be >= 0")
+        if not np.linalg.norm(self.tr_rotation_axis_c0) > 0:
+            raise InputError("faults: tr_rotation_axis_c0 must not be zero")
+
+    @property
+    def touches_data(self) -> bool:
+        """True when the dataset has to be wrapped (anything beyond configuration assignments)."""
+        return any(
+            getattr(self, f.name) != f.default
+            for f in dataclasses.fields(self)
+            if f.name not in ("config_assignments", "noise_seed", "tr_rotation_axis_c0")
+        )
+
+    def as_dict(self) -> dict[str, Any]:
+        d = dataclasses.asdict(self)
+        d["tr_rotation_axis_c0"] = list(self.tr_rotation_axis_c0)
+        d["config_assignments"] = list(self.config_assignments)
+        return d
+
+
+FAULTS: dict[str, Faults] = {
+    "baseline_5pct": Faults(baseline_scale=1.05),
+    "right_late_1_frame": Faults(right_delay_frames=1),
+    "no_fb_check": Faults(config_assignments=(f"frontend.fb_max_px={FB_CHECK_OFF_PX!r}",)),
+    "tr_rotated_1deg": Faults(tr_rotation_deg=1.0),
+    "lidar_ranges_2pct": Faults(lidar_range_scale=1.02),
+}
+
+
+def fault(name: str) -> Faults:
+    """The named fault of ``FAULTS``; ``InputError`` naming the known ones otherwise."""
+    try:
+        return FAULTS[name]
+    except KeyError:
+        raise InputError(f"--inject {name!r}: unknown fault (known: {', '.join(FAULTS)})") from None
+
+
+def rotation_about(axis: tuple[float, float, float], angle_rad: float) -> np.ndarray:
+    """3x3 rotation by ``angle_rad`` about ``axis`` (Rodrigues)."""
+    k = np.asarray(axis, dtype=float)
+    k = k / np.linalg.norm(k)
+    K = np.array([[0.0, -k[2], k[1]], [k[2], 0.0, -k[0]], [-k[1], k[0], 0.0]])
+    return np.eye(3) + np.sin(angle_rad) * K + (1.0 - np.cos(angle_rad)) * (K @ K)
+
+
+def faulty_calib(calib, faults: Faults):
+    """``calib`` (``vo.kitti_format.Calib``) as the faults present it: baseline scaled, Tr rotated."""
+    P1 = np.array(calib.P1, dtype=float, copy=True)
+    P1[0, 3] = calib.P0[0, 3] + (calib.P1[0, 3] - calib.P0[0, 3]) * faults.baseline_scale
+    T = calib.T_c0_lidar
+    if T is not None and faults.tr_rotation_deg != 0.0:
+        R = np.eye(4)
+        R[:3, :3] = rotation_about(faults.tr_rotation_axis_c0, np.deg2rad(faults.tr_rotation_deg))
+        T = R @ T
+    return dataclasses.replace(calib, P1=P1, T_c0_lidar=T)
+
+
+def scale_ranges(points_xyzr: np.ndarray, scale: float) -> np.ndarray:
+    """A scan (n, 4) float32 (x, y, z, reflectance) with every range scaled about the LIDAR origin."""
+    out = np.array(points_xyzr, dtype=np.float32, copy=True)
+    out[:, :3] *= np.float32(scale)
+    return out
+
+
+def add_noise(image: np.ndarray, std_dn: float, rng: np.random.Generator) -> np.ndarray:
+    """``image`` (8-bit) plus rounded zero-mean Gaussian noise of ``std_dn`` gray levels, clipped."""
+    noise = np.rint(rng.normal(0.0, std_dn, size=image.shape))
+    return np.clip(image.astype(np.int16) + noise.astype(np.int16), 0, 255).astype(np.uint8)
+
+
+class PerturbedSequence:
+    """A sequence as the faults present it to the estimator; everything else is the wrapped one's.
+
+    Overrides ``calib``, ``camera`` and ``load``, and wraps the LIDAR scan reader when the wrapped
+    sequence has one (``load_scan``); every other attribute is read through from the wrapped sequence.
+    """
+
+    def __init__(self, base, faults: Faults):
+        self.base = base
+        self.faults = faults
+        self.calib = faulty_calib(base.calib, faults)
+
+    def __getattr__(self, name: str):
+        if name == "base":  # not set yet (unpickling): never recurse
+            raise AttributeError(name)
+        attr = getattr(self.base, name)
+        if name == "load_scan" and self.faults.lidar_range_scale != 1.0:
+            scale = self.faults.lidar_range_scale
+            return lambda *a, **kw: scale_ranges(attr(*a, **kw), scale)
+        return attr
+
+    def __len__(self) -> int:
+        return len(self.base)
+
+    @property
+    def camera(self):
+        """The rectified stereo camera of the (faulty) calibration."""
+        from vo.backend.camera import stereo_camera
+
+        P0 = self.calib.P0
+        return stereo_camera(P0[0, 0], P0[1, 1], P0[0, 2], P0[1, 2], self.calib.baseline_m)
+
+    def load(self, index: int):
+        f = self.faults
+        frame = self.base.load(index)
+        left, right = frame.left, frame.right
+        if f.right_delay_frames:
+            late = max(0, index - f.right_delay_frames)
+            if late != index:
+                right = self.base.load(late).right
+        if f.input_noise_std_dn > 0:
+            left = add_noise(left, f.input_noise_std_dn, np.random.default_rng([f.noise_seed, index, 0]))
+            right = add_noise(right, f.input_noise_std_dn, np.random.default_rng([f.noise_seed, index, 1]))
+        if left is frame.left and right is frame.right:
+            return frame
+        return dataclasses.replace(frame, left=left, right=right)
+
+
+def apply_faults(dataset, faults: Faults | None):
+    """``dataset`` wrapped by ``PerturbedSequence`` when ``faults`` change the data, else itself."""
+    if faults is None or not faults.touches_data:
+        return dataset
+    return PerturbedSequence(dataset, faults)
