@@ -162,6 +162,7 @@ DEFAULTS: dict[str, Any] = {
         "align": "se3",
         "max_ate_m": None,
         "max_drift_pct": None,
+        "max_scale_err_pct": None,
         "max_lost": None,
         "min_inlier_pct": None,
         "per_mode": {},
@@ -171,7 +172,7 @@ DEFAULTS: dict[str, Any] = {
 VALIDATE_MODES = ("stereo", "descriptor", "mono_lidar")
 """The modes `vo run` knows (``vo.pipeline.MODES``; tests/test_validate.py checks that they agree)."""
 VALIDATE_ALIGN = ("se3", "sim3", "none")
-VALIDATE_THRESHOLDS = ("max_ate_m", "max_drift_pct", "max_lost", "min_inlier_pct")
+VALIDATE_THRESHOLDS = ("max_ate_m", "max_drift_pct", "max_scale_err_pct", "max_lost", "min_inlier_pct")
 
 REFLECTANCE: dict[str, float] = {
     "road": 0.15,

@@ -117,10 +117,10 @@ def faulty_calib(calib, faults: Faults):
     return dataclasses.replace(calib, P1=P1, T_c0_lidar=T)
 
 
-def scale_ranges(points_xyzr: np.ndarray, scale: float) -> np.ndarray:
-    """A scan (n, 4) float32 (x, y, z, reflectance) with every range scaled about the LIDAR origin."""
-    out = np.array(points_xyzr, dtype=np.float32, copy=True)
-    out[:, :3] *= np.float32(scale)
+def scale_ranges(points: np.ndarray, scale: float) -> np.ndarray:
+    """A scan (n, 3) or (n, 4) (x, y, z[, reflectance]) with every range scaled about the LIDAR origin."""
+    out = np.array(points, copy=True)
+    out[:, :3] *= out.dtype.type(scale)
     return out
 
 
@@ -133,9 +133,12 @@ def add_noise(image: np.ndarray, std_dn: float, rng: np.random.Generator) -> np.
 class PerturbedSequence:
     """A sequence as the faults present it to the estimator; everything else is the wrapped one's.
 
-    Overrides ``calib``, ``camera`` and ``load``, and wraps the LIDAR scan reader when the wrapped
-    sequence has one (``load_scan``); every other attribute is read through from the wrapped sequence.
+    Works for the stereo reader (frames with ``left``/``right``) and the mono + LIDAR reader (frames
+    with ``image`` and ``scan_xyz``; ``P0`` and ``T_c0_lidar`` read from the calibration). Overrides
+    ``calib``, ``camera``, ``P0``, ``T_c0_lidar`` and ``load``; every other attribute is read through.
     """
+
+    IMAGE_FIELDS = {"left": 0, "right": 1, "image": 0}  # frame field -> camera index (noise stream)
 
     def __init__(self, base, faults: Faults):
         self.base = base
@@ -145,11 +148,7 @@ class PerturbedSequence:
     def __getattr__(self, name: str):
         if name == "base":  # not set yet (unpickling): never recurse
             raise AttributeError(name)
-        attr = getattr(self.base, name)
-        if name == "load_scan" and self.faults.lidar_range_scale != 1.0:
-            scale = self.faults.lidar_range_scale
-            return lambda *a, **kw: scale_ranges(attr(*a, **kw), scale)
-        return attr
+        return getattr(self.base, name)
 
     def __len__(self) -> int:
         return len(self.base)
@@ -162,20 +161,31 @@ class PerturbedSequence:
         P0 = self.calib.P0
         return stereo_camera(P0[0, 0], P0[1, 1], P0[0, 2], P0[1, 2], self.calib.baseline_m)
 
+    @property
+    def P0(self) -> np.ndarray:
+        return self.calib.P0
+
+    @property
+    def T_c0_lidar(self) -> np.ndarray | None:
+        return self.calib.T_c0_lidar
+
     def load(self, index: int):
         f = self.faults
         frame = self.base.load(index)
-        left, right = frame.left, frame.right
-        if f.right_delay_frames:
+        changes: dict[str, Any] = {}
+        if f.right_delay_frames and hasattr(frame, "right"):
             late = max(0, index - f.right_delay_frames)
             if late != index:
-                right = self.base.load(late).right
+                changes["right"] = self.base.load(late).right
         if f.input_noise_std_dn > 0:
-            left = add_noise(left, f.input_noise_std_dn, np.random.default_rng([f.noise_seed, index, 0]))
-            right = add_noise(right, f.input_noise_std_dn, np.random.default_rng([f.noise_seed, index, 1]))
-        if left is frame.left and right is frame.right:
-            return frame
-        return dataclasses.replace(frame, left=left, right=right)
+            for name, cam in self.IMAGE_FIELDS.items():
+                if getattr(frame, name, None) is not None:
+                    rng = np.random.default_rng([f.noise_seed, index, cam])
+                    img = changes.get(name, getattr(frame, name))
+                    changes[name] = add_noise(img, f.input_noise_std_dn, rng)
+        if f.lidar_range_scale != 1.0 and getattr(frame, "scan_xyz", None) is not None:
+            changes["scan_xyz"] = scale_ranges(frame.scan_xyz, f.lidar_range_scale)
+        return dataclasses.replace(frame, **changes) if changes else frame
 
 
 def apply_faults(dataset, faults: Faults | None):

@@ -10,8 +10,10 @@ fails with.
 
 Columns: ATE (m) is the RMS of the aligned position errors; drift (%) the mean translation error over
 segments of 10..50 % of the path length (the KITTI devkit protocol scaled to the path, ``rel.mean``
-of ``vo eval --json``); lost the frames flagged lost; inliers (%) the mean over tracked frames of the
-share of tracked features the pose estimate kept; fps the frames per second of the VO alone
+of ``vo eval --json``); scale (%) the scale error of the estimate, ``100 (1 / s - 1)`` with ``s`` the
+scale of its Sim(3) alignment to the ground truth (+5: the estimate is 5 % too large); lost the
+frames flagged lost; inliers (%) the mean over tracked frames of the share of tracked features the
+pose estimate kept; fps the frames per second of the VO alone
 (``SS_stats.json``'s ``totals.frames_per_s``).
 
 Thresholds come from the scene file's ``validate:`` section (see scenes/README.md) and from the
@@ -42,7 +44,7 @@ from vo.errors import InputError
 
 log = logging.getLogger(__name__)
 
-THRESHOLD_KEYS = ("max_ate_m", "max_drift_pct", "max_lost", "min_inlier_pct")
+THRESHOLD_KEYS = ("max_ate_m", "max_drift_pct", "max_scale_err_pct", "max_lost", "min_inlier_pct")
 
 
 # --------------------------------------------------------------------------------------------------
@@ -55,6 +57,7 @@ class Thresholds:
 
     max_ate_m: float | None = None
     max_drift_pct: float | None = None
+    max_scale_err_pct: float | None = None
     max_lost: int | None = None
     min_inlier_pct: float | None = None
 
@@ -91,6 +94,8 @@ class Thresholds:
                 out.append(f"drift unknown (path too short) with max {self.max_drift_pct:g} %")
             elif not m.drift_pct <= self.max_drift_pct:
                 out.append(f"drift {m.drift_pct:.3f} % > {self.max_drift_pct:g} %")
+        if self.max_scale_err_pct is not None and not (abs(m.scale_err_pct) <= self.max_scale_err_pct):
+            out.append(f"scale error {m.scale_err_pct:+.2f} % beyond +/-{self.max_scale_err_pct:g} %")
         if self.max_lost is not None and m.lost > self.max_lost:
             out.append(f"lost {m.lost} > {self.max_lost}")
         if self.min_inlier_pct is not None and not (m.inlier_pct >= self.min_inlier_pct):
@@ -234,6 +239,7 @@ class RunMetrics:
 
     ate_m: float
     drift_pct: float | None
+    scale_err_pct: float
     lost: int
     frames: int
     inlier_pct: float
@@ -256,6 +262,7 @@ def run_and_evaluate(
     ``ROOT/poses/SS.txt``. ``config``: a ``VOConfig`` (the faults' configuration assignments are the
     caller's business: ``effective_config``)."""
     from vo.dataset import open_sequence
+    from vo.eval.align import align as align_poses
     from vo.eval.evaluate import evaluate
     from vo.eval.io import read_kitti_poses
     from vo.faults import apply_faults
@@ -273,10 +280,12 @@ def run_and_evaluate(
     wall_s = time.perf_counter() - t0
     stats = result.stats_dict()
     ev = evaluate(T_gt, result.T_c0_ci, align)
+    sim3 = align_poses(T_gt, result.T_c0_ci, "sim3")
     totals = stats["totals"]
     return RunMetrics(
         ate_m=float(ev.ate.rmse),
         drift_pct=ev.rel["mean"]["t_err_pct"],
+        scale_err_pct=100.0 * (1.0 / sim3.scale - 1.0),
         lost=int(totals["lost_frames"]),
         frames=int(totals["frames"]),
         inlier_pct=inlier_pct(stats),
@@ -339,7 +348,8 @@ class Report:
         return all(r.passed for r in self.results)
 
     def table(self) -> str:
-        header = ("scene", "seq", "mode", "ATE (m)", "drift (%)", "lost", "inliers (%)", "fps", "result")
+        header = ("scene", "seq", "mode", "ATE (m)", "drift (%)", "scale (%)", "lost", "inliers (%)", "fps",
+                  "result")
         rows = []
         for r in self.results:
             m = r.metrics
@@ -352,6 +362,7 @@ class Report:
             rows.append((
                 r.scene, r.sequence, r.mode,
                 _fmt(m and m.ate_m, ".4f"), _fmt(m and m.drift_pct, ".3f"),
+                _fmt(m and m.scale_err_pct, "+.2f"),
                 "-" if m is None else f"{m.lost}/{m.frames}",
                 _fmt(m and m.inlier_pct, ".1f"), _fmt(m and m.fps, ".1f"), verdict,
             ))

@@ -31,6 +31,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="fail when the RMS ATE is above X metres")
     parser.add_argument("--max-drift-pct", type=float, metavar="Y",
                         help="fail when the drift (mean over 10..50 %% of the path) is above Y %%")
+    parser.add_argument("--max-scale-err-pct", type=float, metavar="S",
+                        help="fail when the estimate's scale (Sim(3) alignment) is off by more than S %%")
     parser.add_argument("--max-lost", type=int, metavar="N", help="fail when more than N frames are lost")
     parser.add_argument("--min-inlier-pct", type=float, metavar="P",
                         help="fail when the mean share of tracked features kept as inliers is below P %%")
@@ -58,7 +60,8 @@ def run(args: argparse.Namespace) -> int:
         raise InputError("--sequence goes with --dataset (a scene renders sequence 00)")
     if args.dataset and args.cache:
         raise InputError("--cache goes with scene files (--dataset renders nothing)")
-    thresholds = Thresholds(args.max_ate_m, args.max_drift_pct, args.max_lost, args.min_inlier_pct)
+    thresholds = Thresholds(args.max_ate_m, args.max_drift_pct, args.max_scale_err_pct, args.max_lost,
+                            args.min_inlier_pct)
     faults = fault(args.inject) if args.inject else None
     if args.dataset:
         report = validate_dataset(

@@ -1,0 +1,698 @@
+"""``vo ablate``: parameter sweeps over scenes, scene seeds, modes and repeats, on Dask distributed.
+
+A spec (YAML, docs/validate.md) names scenes, scene seeds, modes, repeats and a grid of VO
+configuration keys. ``plan_sweep`` checks all of it (every scene, every configuration of the grid)
+before anything runs and expands it into ``Run``s; ``run_sweep`` renders each (scene, seed) once as
+a task on the cluster (into a render cache that every worker sees, ``vo.validate.render_cached``),
+runs every ``Run`` as a task that depends on its render, and records each result as it arrives:
+
+- ``DIR/runs.jsonl``: the journal, one JSON line per finished run, appended and fsync'd as it
+  arrives (so Ctrl-C or a crash loses nothing finished); a re-run skips the runs it holds without
+  an error and runs the others again;
+- ``DIR/runs.csv``: the journal as a table (one row per run, the latest row of a run), rewritten
+  atomically after every run;
+- ``DIR/summary.md``: per scene, mean and sample standard deviation per parameter set in the
+  literature's layout (Method, RMS ATE (m), RMS ATE stddev, Runtime (s), Runtime stddev);
+- ``DIR/plots/``: ATE against each swept parameter (mean and standard deviation over the runs), and a
+  heat map of the mean ATE for two-parameter grids.
+
+Repeats differ in the VO's seed (``seed`` = the repeat index) and, with ``input_noise_dn > 0`` (the
+default, 1 gray level), in seeded sensor noise added to the images (``vo.faults``): today's estimator
+is deterministic on a fixed input whatever its seed, so without the noise the repeats would be
+identical and their spread zero.
+
+The swept columns hold the values that ran: the effective value the run's ``SS_stats.json``
+records (its ``effective`` section, e.g. the grid cell side that ran), else the configured one; the
+requested value is kept beside it (``KEY.requested``).
+"""
+
+from __future__ import annotations
+
+import csv
+import hashlib
+import io
+import itertools
+import json
+import logging
+import math
+import os
+import time
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from vo.errors import InputError
+
+log = logging.getLogger(__name__)
+
+SPEC_KEYS = ("name", "scenes", "seeds", "modes", "repeats", "config", "set", "grid", "align",
+             "input_noise_dn", "sequence")
+SCENE_KEYS = ("path", "name", "set")
+MODES = ("stereo", "descriptor", "mono_lidar")
+METRIC_COLUMNS = ("ate_rmse_m", "drift_pct", "scale_err_pct", "lost_frames", "frames", "inlier_pct",
+                  "runtime_s", "error")
+
+
+# --------------------------------------------------------------------------------------------------
+# The spec
+
+
+@dataclass(frozen=True)
+class SceneEntry:
+    label: str
+    path: str
+    overrides: tuple[str, ...]
+
+
+@dataclass(frozen=True)
+class Run:
+    """One VO run of the sweep; ``run_id`` names it in the journal."""
+
+    run_id: str
+    scene: str
+    seed: int
+    mode: str
+    params: tuple[tuple[str, Any], ...]
+    repeat: int
+
+    @property
+    def method(self) -> str:
+        """The parameter set as the summary names it: the mode and the swept values."""
+        return " ".join([self.mode, *(f"{k.rsplit('.', 1)[-1]}={_text(v)}" for k, v in self.params)])
+
+
+@dataclass(frozen=True)
+class Sweep:
+    """A checked, expanded spec."""
+
+    name: str
+    spec_path: Path
+    scenes: tuple[SceneEntry, ...]
+    seeds: dict[str, tuple[int, ...]]
+    modes: tuple[str, ...]
+    repeats: int
+    config_path: str | None
+    assignments: tuple[str, ...]
+    grid: tuple[tuple[str, tuple[Any, ...]], ...]
+    align: str
+    input_noise_dn: float
+    sequence: str
+    scene_objects: dict[tuple[str, int], Any] = field(repr=False, compare=False, default_factory=dict)
+    runs: tuple[Run, ...] = ()
+
+    @property
+    def grid_keys(self) -> tuple[str, ...]:
+        return tuple(k for k, _ in self.grid)
+
+    def fingerprint(self) -> dict[str, Any]:
+        """What a results folder belongs to (spec.json): everything that changes a run's result."""
+        from vo.validate import scene_cache_key
+
+        return {
+            "name": self.name,
+            "scenes": {f"{label}/seed={seed}": scene_cache_key(sc, self._overrides(label))
+                       for (label, seed), sc in sorted(self.scene_objects.items())},
+            "modes": list(self.modes),
+            "repeats": self.repeats,
+            "config": self.base_config_dict(),
+            "grid": [[k, list(v)] for k, v in self.grid],
+            "align": self.align,
+            "input_noise_dn": self.input_noise_dn,
+            "sequence": self.sequence,
+        }
+
+    def _overrides(self, label: str) -> tuple[str, ...]:
+        return next(s.overrides for s in self.scenes if s.label == label)
+
+    def base_config_dict(self) -> dict[str, Any]:
+        from vo.config import load_config
+
+        return load_config(self.config_path, list(self.assignments)).to_dict()
+
+    def run_assignments(self, run: Run) -> list[str]:
+        """The ``--set`` assignments of one run: the spec's, the grid point's, the repeat's VO seed."""
+        return [*self.assignments, *(f"{k}={_yaml_value(v)}" for k, v in run.params), f"seed={run.repeat}"]
+
+
+def _text(v: Any) -> str:
+    return json.dumps(v) if not isinstance(v, str) else v
+
+
+def _yaml_value(v: Any) -> str:
+    """A value as ``--set`` parses it back (YAML flow style)."""
+    import yaml
+
+    return yaml.safe_dump(v, default_flow_style=True, width=10**6).strip().removesuffix("...").strip()
+
+
+def _need(cond: bool, source: str, key: str, what: str) -> None:
+    if not cond:
+        raise InputError(f"{source}: {key}: {what}")
+
+
+def load_spec(path: str | os.PathLike) -> Sweep:
+    """Read and check an ablation spec; every scene is loaded (with each seed) and every
+    configuration of the grid built, so that a bad key fails now (exit 2), not mid-sweep."""
+    import yaml
+
+    from synth.scene import load_scene
+    from vo.config import load_config
+    from vo.validate import split_assignments
+
+    p = Path(path)
+    src = str(p)
+    try:
+        doc = yaml.safe_load(p.read_text())
+    except OSError as e:
+        raise InputError(f"{p}: cannot read the spec: {e.strerror}") from None
+    except yaml.YAMLError as e:
+        raise InputError(f"{p}: not valid YAML: {' '.join(str(e).split())}") from None
+    _need(isinstance(doc, dict), src, "(top level)", "expected a mapping")
+    for k in doc:
+        _need(k in SPEC_KEYS, src, str(k), f"unknown key (known: {', '.join(SPEC_KEYS)})")
+    _need(isinstance(doc.get("scenes"), list) and doc["scenes"], src, "scenes", "expected a non-empty list")
+
+    def rel(x: str) -> str:
+        q = Path(x).expanduser()
+        return str(q if q.is_absolute() else p.parent / q)
+
+    scenes: list[SceneEntry] = []
+    for i, item in enumerate(doc["scenes"]):
+        key = f"scenes[{i}]"
+        if isinstance(item, str):
+            item = {"path": item}
+        _need(isinstance(item, dict) and isinstance(item.get("path"), str), src, key,
+              "expected a scene file or {path, name, set}")
+        for k in item:
+            _need(k in SCENE_KEYS, src, f"{key}.{k}", f"unknown key (known: {', '.join(SCENE_KEYS)})")
+        sets = item.get("set", [])
+        _need(isinstance(sets, list) and all(isinstance(s, str) for s in sets), src, f"{key}.set",
+              "expected a list of KEY=VALUE strings")
+        scenes.append(SceneEntry(str(item.get("name") or ""), rel(item["path"]), tuple(sets)))
+
+    seeds_doc = doc.get("seeds")
+    if seeds_doc is not None:
+        _need(isinstance(seeds_doc, list) and seeds_doc and all(
+            isinstance(s, int) and not isinstance(s, bool) and s >= 0 for s in seeds_doc),
+            src, "seeds", "expected a non-empty list of integers >= 0")
+        _need(len(set(seeds_doc)) == len(seeds_doc), src, "seeds", "a seed is listed twice")
+    modes = doc.get("modes", ["stereo"])
+    _need(isinstance(modes, list) and modes and all(m in MODES for m in modes), src, "modes",
+          f"expected a non-empty list of {', '.join(MODES)}")
+    repeats = doc.get("repeats", 5)
+    _need(isinstance(repeats, int) and not isinstance(repeats, bool) and repeats >= 1, src, "repeats",
+          "expected an integer >= 1")
+    noise = doc.get("input_noise_dn", 1.0)
+    _need(isinstance(noise, int | float) and not isinstance(noise, bool) and 0 <= noise <= 64, src,
+          "input_noise_dn", "expected a number in 0..64 (gray levels)")
+    align = doc.get("align", "se3")
+    _need(align in ("se3", "sim3", "none"), src, "align", "expected se3, sim3 or none")
+    sequence = str(doc.get("sequence", "00"))
+    config_path = rel(doc["config"]) if doc.get("config") is not None else None
+    assignments = doc.get("set", [])
+    _need(isinstance(assignments, list) and all(isinstance(s, str) for s in assignments), src, "set",
+          "expected a list of KEY=VALUE strings (VO configuration)")
+    grid_doc = doc.get("grid") or {}
+    _need(isinstance(grid_doc, dict), src, "grid", "expected a mapping of VO key -> list of values")
+    grid = []
+    for k, values in grid_doc.items():
+        _need(isinstance(values, list) and values, src, f"grid.{k}", "expected a non-empty list of values")
+        grid.append((str(k), tuple(values)))
+    # VO side: every point of the grid must give a valid configuration.
+    split_assignments(list(assignments), scenes=False)
+    for point in itertools.product(*(v for _, v in grid)):
+        extra = [f"{k}={_yaml_value(v)}" for (k, _), v in zip(grid, point, strict=True)]
+        try:
+            load_config(config_path, [*assignments, *extra])
+        except InputError as e:
+            raise InputError(f"{src}: grid point {', '.join(extra) or '(none)'}: {e}") from None
+
+    # Scene side: each (scene, seed) loaded and validated now.
+    scene_objects: dict[tuple[str, int], Any] = {}
+    seeds: dict[str, tuple[int, ...]] = {}
+    labelled: list[SceneEntry] = []
+    for entry in scenes:
+        first = load_scene(entry.path, list(entry.overrides))
+        label = entry.label or first.name
+        _need(label not in seeds, src, "scenes", f"two scenes are labelled {label!r}; give them names")
+        entry = SceneEntry(label, entry.path, entry.overrides)
+        labelled.append(entry)
+        seeds[label] = tuple(seeds_doc) if seeds_doc is not None else (first.seed,)
+        for s in seeds[label]:
+            scene_objects[(label, s)] = first if s == first.seed else load_scene(
+                entry.path, list(entry.overrides), seed=s)
+
+    sweep = Sweep(
+        name=str(doc.get("name") or p.stem), spec_path=p, scenes=tuple(labelled), seeds=seeds,
+        modes=tuple(dict.fromkeys(modes)), repeats=repeats, config_path=config_path,
+        assignments=tuple(assignments), grid=tuple(grid), align=align, input_noise_dn=float(noise),
+        sequence=sequence, scene_objects=scene_objects,
+    )
+    runs = []
+    for entry in sweep.scenes:
+        for seed in sweep.seeds[entry.label]:
+            for mode in sweep.modes:
+                for point in itertools.product(*(v for _, v in grid)):
+                    params = tuple((k, v) for (k, _), v in zip(grid, point, strict=True))
+                    for r in range(repeats):
+                        pstr = ",".join(f"{k}={_text(v)}" for k, v in params)
+                        rid = f"{entry.label}/seed={seed}/{mode}/{pstr or '-'}/r{r}"
+                        runs.append(Run(rid, entry.label, seed, mode, params, r))
+    return _with_runs(sweep, tuple(runs))
+
+
+def _with_runs(sweep: Sweep, runs: tuple[Run, ...]) -> Sweep:
+    import dataclasses
+
+    return dataclasses.replace(sweep, runs=runs)
+
+
+# --------------------------------------------------------------------------------------------------
+# Tasks (run on the workers)
+
+
+def render_task(scene, overrides: Sequence[str], cache_dir: str, sequence: str) -> str:
+    """Render one (scene, seed) into the shared cache (nothing when it is there); its root."""
+    from vo.validate import render_cached
+
+    return str(render_cached(scene, cache_dir, overrides, sequence=sequence, quiet=True).root)
+
+
+def lookup(doc: Mapping[str, Any], dotted: str) -> Any:
+    node: Any = doc
+    for part in dotted.split("."):
+        if not isinstance(node, Mapping) or part not in node:
+            return None
+        node = node[part]
+    return node
+
+
+def effective_value(stats: Mapping[str, Any], key: str) -> Any:
+    """The value of a dotted configuration key that ran: the stats' ``effective`` section when it
+    records the key, else the resolved configuration."""
+    v = lookup(stats.get("effective") or {}, key)
+    return v if v is not None else lookup(stats.get("config") or {}, key)
+
+
+def run_task(run: Run, root: str, assignments: Sequence[str], config_path: str | None, align: str,
+             input_noise_dn: float, sequence: str, cv_threads: int | None = 1) -> dict[str, Any]:
+    """One run: configuration, seeded input noise, VO, evaluation. Never raises: a failure is a row
+    with its error. ``cv_threads``: OpenCV threads in this process (1 on a worker: the parallelism
+    is the workers'; None leaves OpenCV's default)."""
+    import dataclasses
+
+    row: dict[str, Any] = {"run_id": run.run_id, "scene": run.scene, "seed": run.seed, "mode": run.mode,
+                           "repeat": run.repeat, "vo_seed": run.repeat, "input_noise_dn": input_noise_dn,
+                           "noise_seed": run.repeat}
+    for k, v in run.params:
+        row[k] = v
+        row[f"{k}.requested"] = v
+    t0 = time.perf_counter()
+    try:
+        if cv_threads is not None:
+            import cv2
+
+            cv2.setNumThreads(int(cv_threads))
+        from vo.config import load_config
+        from vo.faults import Faults
+        from vo.validate import run_and_evaluate
+
+        config = load_config(config_path, list(assignments))
+        faults = dataclasses.replace(Faults(), input_noise_std_dn=input_noise_dn, noise_seed=run.repeat)
+        m = run_and_evaluate(root, sequence, run.mode, config, faults=faults, align=align)
+        for k, _ in run.params:
+            row[k] = effective_value(m.stats, k)
+        row.update(ate_rmse_m=m.ate_m, drift_pct=m.drift_pct, scale_err_pct=m.scale_err_pct,
+                   lost_frames=m.lost, frames=m.frames, inlier_pct=m.inlier_pct, runtime_s=m.runtime_s,
+                   error=None)
+    except Exception as e:  # noqa: BLE001 - recorded in the row; the sweep goes on
+        log.warning("%s failed: %s: %s", run.run_id, type(e).__name__, e)
+        row.update({c: None for c in METRIC_COLUMNS})
+        row["error"] = f"{type(e).__name__}: {e}"
+        row["runtime_s"] = time.perf_counter() - t0
+    return row
+
+
+# --------------------------------------------------------------------------------------------------
+# Journal and outputs
+
+
+def read_journal(path: Path) -> dict[str, dict[str, Any]]:
+    """run_id -> its latest row. A last line cut short (a crash while writing it) is ignored."""
+    rows: dict[str, dict[str, Any]] = {}
+    if not path.is_file():
+        return rows
+    with open(path, encoding="utf-8") as f:
+        for lineno, line in enumerate(f, 1):
+            if not line.strip():
+                continue
+            try:
+                row = json.loads(line)
+            except json.JSONDecodeError:
+                log.warning("%s:%d: incomplete record ignored", path, lineno)
+                continue
+            if isinstance(row, dict) and "run_id" in row:
+                rows[row["run_id"]] = row
+    return rows
+
+
+class Journal:
+    """Append-only record of finished runs (``runs.jsonl``), each line flushed and fsync'd."""
+
+    def __init__(self, path: Path):
+        self.path = path
+        self.f = open(path, "a", encoding="utf-8")  # noqa: SIM115 - closed by close()
+
+    def append(self, row: Mapping[str, Any]) -> None:
+        self.f.write(json.dumps(row, sort_keys=False, default=str) + "\n")
+        self.f.flush()
+        os.fsync(self.f.fileno())
+
+    def close(self) -> None:
+        self.f.close()
+
+
+def csv_columns(sweep: Sweep) -> list[str]:
+    cols = ["run_id", "scene", "seed", "mode", "repeat", "vo_seed", "input_noise_dn", "noise_seed"]
+    for k in sweep.grid_keys:
+        cols += [k, f"{k}.requested"]
+    return cols + list(METRIC_COLUMNS)
+
+
+def ordered_rows(sweep: Sweep, rows: Mapping[str, Mapping[str, Any]]) -> list[Mapping[str, Any]]:
+    """The rows of this sweep's runs, in the plan's order."""
+    return [rows[r.run_id] for r in sweep.runs if r.run_id in rows]
+
+
+def format_csv(sweep: Sweep, rows: Sequence[Mapping[str, Any]]) -> str:
+    buf = io.StringIO()
+    w = csv.DictWriter(buf, fieldnames=csv_columns(sweep), extrasaction="ignore", lineterminator="\n")
+    w.writeheader()
+    for row in rows:
+        w.writerow({k: ("" if v is None else v) for k, v in row.items()})
+    return buf.getvalue()
+
+
+def _mean_std(x: Sequence[float]) -> tuple[float | None, float | None]:
+    import numpy as np
+
+    if not x:
+        return None, None
+    a = np.asarray(x, dtype=float)
+    return float(a.mean()), (float(a.std(ddof=1)) if a.size > 1 else 0.0)
+
+
+def _method_of(sweep: Sweep, row: Mapping[str, Any]) -> str:
+    """The parameter set of a row, named by its effective values."""
+    return " ".join([row["mode"], *(f"{k.rsplit('.', 1)[-1]}={_text(row.get(k))}" for k in sweep.grid_keys)])
+
+
+def summary_tables(sweep: Sweep, rows: Sequence[Mapping[str, Any]]) -> dict[str, list[tuple]]:
+    """scene -> [(method, runs, failed, ate mean, ate std, runtime mean, runtime std)] in plan order."""
+    out: dict[str, list[tuple]] = {}
+    groups: dict[tuple[str, str], list[Mapping[str, Any]]] = {}
+    for row in rows:
+        groups.setdefault((row["scene"], _method_of(sweep, row)), []).append(row)
+    for (scene, method), g in groups.items():
+        ok = [r for r in g if not r.get("error")]
+        am, asd = _mean_std([r["ate_rmse_m"] for r in ok])
+        rm, rsd = _mean_std([r["runtime_s"] for r in ok])
+        out.setdefault(scene, []).append((method, len(g), len(g) - len(ok), am, asd, rm, rsd))
+    return out
+
+
+def format_summary(sweep: Sweep, rows: Sequence[Mapping[str, Any]], *, total: int) -> str:
+    from vo.validate import markdown_table
+
+    def f(x):
+        return "-" if x is None else f"{x:.4f}"
+
+    seeds = ", ".join(f"{k}: {list(v)}" for k, v in sweep.seeds.items())
+    lines = [
+        f"# Ablation {sweep.name}",
+        "",
+        f"{len(rows)} of {total} runs recorded; scene seeds {seeds}; {sweep.repeats} repeats per "
+        f"parameter set and seed (VO seed = repeat; input noise {sweep.input_noise_dn:g} gray levels, "
+        f"seeded by the repeat); alignment {sweep.align}. Mean and sample standard deviation over "
+        "seeds and repeats; failed runs are counted, not averaged. Parameters are the values that ran.",
+        "",
+    ]
+    for scene, table in summary_tables(sweep, rows).items():
+        lines += [f"## {scene}", ""]
+        body = [(m, str(n), str(nf), f(am), f(asd), f(rm), f(rsd)) for m, n, nf, am, asd, rm, rsd in table]
+        lines += [markdown_table(("Method", "Runs", "Failed", "RMS ATE (m)", "RMS ATE stddev", "Runtime (s)",
+                                  "Runtime stddev"), body), ""]
+    failed = [r for r in rows if r.get("error")]
+    if failed:
+        lines += ["## Failed runs", ""] + [f"- `{r['run_id']}`: {r['error']}" for r in failed] + [""]
+    return "\n".join(lines)
+
+
+def _numeric(values: Sequence[Any]) -> bool:
+    return all(isinstance(v, int | float) and not isinstance(v, bool) for v in values)
+
+
+def _distinct(values) -> list[Any]:
+    """The distinct values, sorted (numerically when all are numbers, else by their text)."""
+    out = [json.loads(x) for x in {json.dumps(v) for v in values}]
+    return sorted(out) if _numeric(out) else sorted(out, key=_text)
+
+
+def _savefig_atomic(fig, path: Path) -> None:
+    from vo.eval.io import write_bytes_atomic
+
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=110)
+    write_bytes_atomic(path, buf.getvalue())
+
+
+def write_plots(sweep: Sweep, rows: Sequence[Mapping[str, Any]], out_dir: Path) -> list[Path]:
+    """ATE against each swept parameter (one line per scene and mode, mean +/- std over the runs,
+    the other parameters pooled), and a heat map of the mean ATE per scene and mode for a
+    two-parameter grid."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    import numpy as np
+
+    ok = [r for r in rows if not r.get("error") and r.get("ate_rmse_m") is not None]
+    written: list[Path] = []
+    if not ok or not sweep.grid:
+        return written
+    out_dir.mkdir(parents=True, exist_ok=True)
+    lines = sorted({(r["scene"], r["mode"]) for r in ok})
+    for key in sweep.grid_keys:
+        values = _distinct(r.get(key) for r in ok)
+        numeric = _numeric(values)
+        fig, ax = plt.subplots(figsize=(6.4, 4.0))
+        for scene, mode in lines:
+            xs, means, stds = [], [], []
+            for i, v in enumerate(values):
+                a = [r["ate_rmse_m"] for r in ok
+                     if (r["scene"], r["mode"]) == (scene, mode) and r.get(key) == v]
+                if a:
+                    m, s = _mean_std(a)
+                    xs.append(v if numeric else i)
+                    means.append(m)
+                    stds.append(s)
+            ax.errorbar(xs, means, yerr=stds, marker="o", capsize=4, label=f"{scene} {mode}")
+        if not numeric:
+            ax.set_xticks(range(len(values)), [_text(v) for v in values])
+        ax.set_xlabel(f"{key} (value that ran)")
+        ax.set_ylabel("RMS ATE (m), mean +/- std")
+        ax.set_title(f"{sweep.name}: ATE vs {key}")
+        ax.grid(True, alpha=0.3)
+        ax.legend(fontsize=8)
+        fig.tight_layout()
+        path = out_dir / f"ate_vs_{key.replace('.', '_')}.png"
+        _savefig_atomic(fig, path)
+        plt.close(fig)
+        written.append(path)
+    if len(sweep.grid) == 2:
+        k1, k2 = sweep.grid_keys
+        for scene, mode in lines:
+            sel = [r for r in ok if (r["scene"], r["mode"]) == (scene, mode)]
+            v1 = _distinct(r.get(k1) for r in sel)
+            v2 = _distinct(r.get(k2) for r in sel)
+            grid = np.full((len(v2), len(v1)), np.nan)
+            for i, b in enumerate(v2):
+                for j, a in enumerate(v1):
+                    x = [r["ate_rmse_m"] for r in sel if r.get(k1) == a and r.get(k2) == b]
+                    if x:
+                        grid[i, j] = float(np.mean(x))
+            fig, ax = plt.subplots(figsize=(6.4, 4.8))
+            im = ax.imshow(grid, origin="lower", cmap="viridis", aspect="auto")
+            ax.set_xticks(range(len(v1)), [_text(v) for v in v1])
+            ax.set_yticks(range(len(v2)), [_text(v) for v in v2])
+            for i in range(len(v2)):
+                for j in range(len(v1)):
+                    if math.isfinite(grid[i, j]):
+                        ax.text(j, i, f"{grid[i, j]:.3f}", ha="center", va="center", color="w", fontsize=8)
+            ax.set_xlabel(k1)
+            ax.set_ylabel(k2)
+            ax.set_title(f"{scene} {mode}: mean RMS ATE (m)")
+            fig.colorbar(im, ax=ax)
+            fig.tight_layout()
+            path = out_dir / f"heatmap_{scene}_{mode}.png"
+            _savefig_atomic(fig, path)
+            plt.close(fig)
+            written.append(path)
+    return written
+
+
+def write_outputs(sweep: Sweep, out_dir: Path, rows_by_id: Mapping[str, Mapping[str, Any]]) -> None:
+    """runs.csv, summary.md and the plots from the recorded rows (each file atomically)."""
+    from vo.eval.io import write_text_atomic
+
+    rows = ordered_rows(sweep, rows_by_id)
+    write_text_atomic(out_dir / "runs.csv", format_csv(sweep, rows))
+    write_text_atomic(out_dir / "summary.md", format_summary(sweep, rows, total=len(sweep.runs)))
+    write_plots(sweep, rows, out_dir / "plots")
+
+
+# --------------------------------------------------------------------------------------------------
+# The sweep
+
+
+def prepare_out_dir(sweep: Sweep, out_dir: str | os.PathLike, *, force: bool = False) -> Path:
+    """Create DIR and its spec.json; refuse a DIR holding another spec's results (unless ``force``,
+    which starts it afresh)."""
+    from vo.eval.io import write_text_atomic
+
+    out = Path(out_dir)
+    if out.exists() and not out.is_dir():
+        raise InputError(f"--out {out}: not a folder")
+    fp = json.dumps(sweep.fingerprint(), sort_keys=True, indent=1, default=str) + "\n"
+    spec_file = out / "spec.json"
+    if spec_file.is_file() and spec_file.read_text() != fp:
+        if not force:
+            raise InputError(
+                f"--out {out}: holds the results of another spec (spec.json differs); use another --out "
+                "or --force to start afresh"
+            )
+        for name in ("runs.jsonl", "runs.csv", "summary.md"):
+            (out / name).unlink(missing_ok=True)
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+        write_text_atomic(spec_file, fp)
+    except OSError as e:
+        raise InputError(f"--out {out}: cannot write: {e.strerror}") from None
+    return out
+
+
+@dataclass
+class SweepResult:
+    out_dir: Path
+    total: int
+    skipped: int
+    ran: int
+    failed: int
+    dashboard: str | None
+
+
+def _client(scheduler: str | None, workers: int | None):
+    """A Dask client: to the scheduler at ``scheduler``, or to a new local cluster of ``workers``
+    single-threaded worker processes (default: the CPU count). Returns (client, cluster or None)."""
+    from distributed import Client, LocalCluster
+
+    if scheduler:
+        try:
+            return Client(scheduler, timeout="20s"), None
+        except (OSError, TimeoutError) as e:
+            raise InputError(f"--scheduler {scheduler}: cannot connect: {e}") from None
+    n = workers or (len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1)
+    cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True, dashboard_address=":0",
+                           silence_logs=logging.ERROR)
+    return Client(cluster), cluster
+
+
+def run_sweep(
+    sweep: Sweep,
+    out_dir: str | os.PathLike,
+    *,
+    scheduler: str | None = None,
+    workers: int | None = None,
+    cache_dir: str | os.PathLike | None = None,
+    force: bool = False,
+    quiet: bool = True,
+    on_dashboard=None,
+) -> SweepResult:
+    """Run every run of ``sweep`` not yet recorded in ``out_dir`` on Dask and write the outputs.
+
+    Renders go to ``cache_dir`` (default ``DIR/renders``), which must be visible to every worker.
+    ``on_dashboard(link)`` is called with the dashboard address when there is one.
+    """
+    from distributed import as_completed
+
+    from vo.cliutil import progress
+
+    out = prepare_out_dir(sweep, out_dir, force=force)
+    cache = str(Path(cache_dir).resolve() if cache_dir is not None else (out / "renders").resolve())
+    journal_path = out / "runs.jsonl"
+    rows = read_journal(journal_path)
+    done = {r.run_id for r in sweep.runs if r.run_id in rows and not rows[r.run_id].get("error")}
+    pending = [r for r in sweep.runs if r.run_id not in done]
+    result = SweepResult(out, len(sweep.runs), len(done), 0, 0, None)
+    if done:
+        log.info("%d of %d runs already recorded in %s; running the other %d", len(done), len(sweep.runs),
+                 journal_path, len(pending))
+    if not pending:
+        write_outputs(sweep, out, rows)
+        return result
+    client, cluster = _client(scheduler, workers)
+    journal = Journal(journal_path)
+    try:
+        result.dashboard = getattr(client, "dashboard_link", None)
+        if on_dashboard is not None and result.dashboard:
+            on_dashboard(result.dashboard)
+        token = hashlib.sha256(f"{out.resolve()}{time.time_ns()}".encode()).hexdigest()[:8]
+        renders = {}
+        for run in pending:
+            k = (run.scene, run.seed)
+            if k not in renders:
+                scene = sweep.scene_objects[k]
+                renders[k] = client.submit(
+                    render_task, scene, sweep._overrides(run.scene), cache, sweep.sequence,
+                    key=f"render-{run.scene}-{run.seed}-{token}", pure=False,
+                )
+        futures = {}
+        for i, run in enumerate(pending):
+            fut = client.submit(
+                run_task, run, renders[(run.scene, run.seed)], sweep.run_assignments(run), sweep.config_path,
+                sweep.align, sweep.input_noise_dn, sweep.sequence, key=f"run-{i}-{token}", pure=False,
+            )
+            futures[fut.key] = (fut, run)
+        bar = progress(None, total=len(pending), desc=f"ablate {sweep.name}", quiet=quiet)
+        try:
+            for fut in as_completed([f for f, _ in futures.values()]):
+                run = futures[fut.key][1]
+                if fut.status == "finished":
+                    row = fut.result()
+                else:  # the render it depends on failed (or the task was lost for good)
+                    exc = fut.exception()
+                    row = {"run_id": run.run_id, "scene": run.scene, "seed": run.seed, "mode": run.mode,
+                           "repeat": run.repeat, **{c: None for c in METRIC_COLUMNS},
+                           "error": f"{type(exc).__name__}: {exc}"}
+                if row["run_id"] in rows and not rows[row["run_id"]].get("error") and row["run_id"] in done:
+                    continue  # recorded already (never expected: each run is submitted once)
+                rows[row["run_id"]] = row
+                journal.append(row)
+                result.ran += 1
+                result.failed += bool(row.get("error"))
+                from vo.eval.io import write_text_atomic
+
+                write_text_atomic(out / "runs.csv", format_csv(sweep, ordered_rows(sweep, rows)))
+                bar.update(1)
+        finally:
+            bar.close()
+    finally:
+        journal.close()
+        try:
+            client.close()
+            if cluster is not None:
+                cluster.close()
+        finally:
+            write_outputs(sweep, out, rows)
+    return result
