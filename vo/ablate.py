@@ -362,6 +362,11 @@ class Journal:
 
     def __init__(self, path: Path):
         self.path = path
+        if path.is_file():  # drop a last line cut short by a crash, so the next record starts clean
+            data = path.read_bytes()
+            if data and not data.endswith(b"\n"):
+                with open(path, "r+b") as f:
+                    f.truncate(data.rfind(b"\n") + 1)
         self.f = open(path, "a", encoding="utf-8")  # noqa: SIM115 - closed by close()
 
     def append(self, row: Mapping[str, Any]) -> None:

@@ -1,0 +1,203 @@
+"""vo ablate: the spec is checked before anything runs; a sweep through a real Dask scheduler with
+two workers, one killed mid-sweep, records every run exactly once and gives the same table as the
+default local cluster; re-runs skip what is recorded; failures are rows, not crashes."""
+
+from __future__ import annotations
+
+import csv
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+import yaml
+
+from tests.conftest import HALF_KITTI, REPO, SCENES, SHORT_STREET
+from vo.cli import main as vo_main
+
+BIN = Path(sys.executable).parent
+
+
+def _spec(tmp_path: Path, **extra) -> Path:
+    sets = ["frames=20", "lidar.enabled=false", *[s for s in SHORT_STREET if not s.startswith("lidar.")],
+            *HALF_KITTI]
+    doc = {
+        "name": "tiny",
+        "scenes": [{"path": str(SCENES / "kitti_urban.yaml"), "name": "street", "set": sets}],
+        "seeds": [7],
+        "modes": ["stereo"],
+        "repeats": 3,
+        "grid": {"backend.keyframe_max_interval_frames": [3, 5]},
+    }
+    doc.update(extra)
+    path = tmp_path / "spec.yaml"
+    path.write_text(yaml.safe_dump(doc))
+    return path
+
+
+def _env() -> dict[str, str]:
+    env = dict(os.environ)
+    env["PYTHONPATH"] = os.pathsep.join([str(REPO), *([env["PYTHONPATH"]] if env.get("PYTHONPATH") else [])])
+    env.setdefault("PYOPENGL_PLATFORM", "osmesa")
+    env["OPENBLAS_NUM_THREADS"] = "1"
+    return env
+
+
+def _rows(out: Path) -> list[dict[str, str]]:
+    with open(out / "runs.csv", newline="") as f:
+        return list(csv.DictReader(f))
+
+
+def test_spec_errors_exit_2_before_anything_runs(tmp_path, capsys):
+    spec = _spec(tmp_path, grid={"frontend.no_such_key": [1, 2]})
+    assert vo_main(["ablate", str(spec), "--out", str(tmp_path / "o")]) == 2
+    assert "frontend.no_such_key" in capsys.readouterr().err
+    spec = _spec(tmp_path, repeat=3)
+    assert vo_main(["ablate", str(spec), "--out", str(tmp_path / "o")]) == 2
+    assert "repeat: unknown key" in capsys.readouterr().err
+    spec = _spec(tmp_path, scenes=[{"path": str(SCENES / "kitti_urban.yaml"), "set": ["rig.nope=1"]}])
+    assert vo_main(["ablate", str(spec), "--out", str(tmp_path / "o")]) == 2
+    assert "rig.nope" in capsys.readouterr().err
+    spec = _spec(tmp_path, grid={"backend.min_inliers": [2]})
+    assert vo_main(["ablate", str(spec), "--out", str(tmp_path / "o")]) == 2
+    assert "backend.min_inliers" in capsys.readouterr().err
+    assert not (tmp_path / "o" / "runs.csv").exists()
+
+
+def test_the_plan_names_every_run_once(tmp_path):
+    from vo.ablate import load_spec
+
+    sweep = load_spec(_spec(tmp_path, seeds=[7, 8], modes=["stereo", "descriptor"]))
+    assert len(sweep.runs) == 2 * 2 * 2 * 3
+    assert len({r.run_id for r in sweep.runs}) == len(sweep.runs)
+    r = sweep.runs[0]
+    assert sweep.run_assignments(r)[-2:] == ["backend.keyframe_max_interval_frames=3", "seed=0"]
+
+
+@pytest.fixture(scope="module")
+def dask_cluster(tmp_path_factory):
+    """A real `dask scheduler` and two `dask worker` processes on 127.0.0.1; stopped at the end."""
+    d = tmp_path_factory.mktemp("dask")
+    sched_file = d / "scheduler.json"
+    env = _env()
+    procs = []
+
+    def start(args):
+        p = subprocess.Popen([str(BIN / "dask"), *args], cwd=d, env=env, stdout=subprocess.DEVNULL,
+                             stderr=open(d / f"log{len(procs)}.txt", "w"), start_new_session=True)
+        procs.append(p)
+        return p
+
+    try:
+        start(["scheduler", "--host", "127.0.0.1", "--port", "0", "--no-dashboard",
+               "--scheduler-file", str(sched_file)])
+        deadline = time.monotonic() + 60
+        while not sched_file.is_file() and time.monotonic() < deadline:
+            time.sleep(0.2)
+        assert sched_file.is_file(), (d / "log0.txt").read_text()
+        address = json.loads(sched_file.read_text())["address"]
+        workers = [start(["worker", address, "--nthreads", "1", "--nworkers", "1", "--no-dashboard",
+                          "--name", f"w{i}", "--host", "127.0.0.1"]) for i in range(2)]
+        from distributed import Client
+
+        with Client(address, timeout="30s") as c:
+            c.wait_for_workers(2, timeout=60)
+        yield address, workers
+    finally:
+        for p in procs:
+            if p.poll() is None:
+                os.killpg(p.pid, signal.SIGTERM)
+        for p in procs:
+            try:
+                p.wait(timeout=20)
+            except subprocess.TimeoutExpired:
+                os.killpg(p.pid, signal.SIGKILL)
+                p.wait()
+
+
+@pytest.fixture(scope="module")
+def cache(tmp_path_factory) -> Path:
+    """One render cache for the module: each test's sweep renders the same (scene, seed)."""
+    return tmp_path_factory.mktemp("renders")
+
+
+def _lines(path: Path) -> int:
+    return sum(1 for line in path.read_text().splitlines() if line.strip()) if path.is_file() else 0
+
+
+@pytest.mark.slow
+def test_sweep_survives_a_killed_worker_and_matches_the_local_cluster(tmp_path, dask_cluster, cache):
+    address, workers = dask_cluster
+    spec = _spec(tmp_path)  # both sweeps share the render cache: the same rendered bytes
+    out1, out2 = tmp_path / "remote", tmp_path / "local"
+    proc = subprocess.Popen(
+        [str(BIN / "vo"), "ablate", str(spec), "--out", str(out1), "--scheduler", address,
+         "--cache", str(cache), "--quiet"],
+        env=_env(), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+    )
+    total = 6
+    killed_at = None
+    deadline = time.monotonic() + 600
+    while proc.poll() is None and time.monotonic() < deadline:
+        n = _lines(out1 / "runs.jsonl")
+        if killed_at is None and n >= 1:
+            os.killpg(workers[0].pid, signal.SIGKILL)  # mid-sweep: runs in flight on it are lost
+            killed_at = n
+        time.sleep(0.1)
+    out, err = proc.communicate(timeout=60)
+    assert proc.returncode == 0, out + err
+    assert killed_at is not None and killed_at < total, f"killed after {killed_at} of {total} runs"
+    rows = _rows(out1)
+    assert len(rows) == total and len({r["run_id"] for r in rows}) == total
+    assert _lines(out1 / "runs.jsonl") == total  # each run recorded exactly once
+    assert all(not r["error"] for r in rows), rows
+    # repeats differ (seeded input noise and VO seed), so the spread is not zero
+    for k in ("3", "5"):
+        ates = {r["ate_rmse_m"] for r in rows if r["backend.keyframe_max_interval_frames"] == k}
+        assert len(ates) == 3, ates
+
+    # The same sweep on the default local cluster: the same table, runtime aside.
+    local_args = ["ablate", str(spec), "--out", str(out2), "--cache", str(cache), "--quiet", "--workers", "2"]
+    assert vo_main(local_args) == 0
+    local = _rows(out2)
+    drop = ("runtime_s",)
+    assert [{k: v for k, v in r.items() if k not in drop} for r in local] == [
+        {k: v for k, v in r.items() if k not in drop} for r in rows
+    ]
+    summary = (out1 / "summary.md").read_text()
+    assert "| Method" in summary and "RMS ATE stddev" in summary
+    assert "stereo keyframe_max_interval_frames=3" in summary
+    assert (out1 / "plots" / "ate_vs_backend_keyframe_max_interval_frames.png").stat().st_size > 1000
+
+    # Re-running skips everything recorded; a lost (cut) journal line is run again.
+    journal = (out2 / "runs.jsonl").read_text().splitlines(keepends=True)
+    (out2 / "runs.jsonl").write_text("".join(journal[:-1]) + journal[-1][: len(journal[-1]) // 2])
+    from vo.ablate import load_spec, run_sweep
+
+    res = run_sweep(load_spec(spec), out2, workers=1, cache_dir=cache)
+    assert (res.skipped, res.ran, res.failed) == (total - 1, 1, 0)
+    assert _rows(out2) == local or [r["run_id"] for r in _rows(out2)] == [r["run_id"] for r in local]
+    res = run_sweep(load_spec(spec), out2, workers=1, cache_dir=cache)
+    assert (res.skipped, res.ran) == (total, 0)
+
+
+def test_a_failing_run_is_recorded_and_the_sweep_goes_on(tmp_path, capsys, cache):
+    # mono_lidar on a scene rendered without LIDAR fails at run time (bad input for that run);
+    # the stereo runs of the same sweep finish.
+    spec = _spec(tmp_path, modes=["stereo", "mono_lidar"], repeats=1, grid={})
+    out = tmp_path / "o"
+    args = ["ablate", str(spec), "--out", str(out), "--quiet", "--workers", "1", "--cache", str(cache)]
+    assert vo_main(args) == 1
+    rows = _rows(out)
+    assert [r["mode"] for r in rows] == ["stereo", "mono_lidar"]
+    assert not rows[0]["error"] and float(rows[0]["ate_rmse_m"]) > 0
+    assert rows[1]["error"] and not rows[1]["ate_rmse_m"]
+    assert "Failed runs" in (out / "summary.md").read_text()
+    assert "1 failed" in capsys.readouterr().out
+    # another spec into the same folder is refused
+    spec2 = _spec(tmp_path, modes=["stereo"], repeats=2, grid={})
+    assert vo_main(["ablate", str(spec2), "--out", str(out), "--quiet", "--cache", str(cache)]) == 2
