@@ -154,21 +154,13 @@ def _need(cond: bool, source: str, key: str, what: str) -> None:
 def load_spec(path: str | os.PathLike) -> Sweep:
     """Read and check an ablation spec; every scene is loaded (with each seed) and every
     configuration of the grid built, so that a bad key fails now (exit 2), not mid-sweep."""
-    import yaml
-
-    from synth.scene import load_scene
+    from synth.scene import _read_yaml, load_scene  # the scene files' strict reader (no key twice)
     from vo.config import load_config
     from vo.validate import split_assignments
 
     p = Path(path)
     src = str(p)
-    try:
-        doc = yaml.safe_load(p.read_text())
-    except OSError as e:
-        raise InputError(f"{p}: cannot read the spec: {e.strerror}") from None
-    except yaml.YAMLError as e:
-        raise InputError(f"{p}: not valid YAML: {' '.join(str(e).split())}") from None
-    _need(isinstance(doc, dict), src, "(top level)", "expected a mapping")
+    doc = _read_yaml(p, "", src)
     for k in doc:
         _need(k in SPEC_KEYS, src, str(k), f"unknown key (known: {', '.join(SPEC_KEYS)})")
     _need(isinstance(doc.get("scenes"), list) and doc["scenes"], src, "scenes", "expected a non-empty list")

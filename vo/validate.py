@@ -155,23 +155,17 @@ def default_cache_dir() -> Path:
     return (root if os.environ.get("SYNTHVO_CACHE") else root / "synthvo") / "validate"
 
 
-def _file_sha256(path: Path) -> str:
-    h = hashlib.sha256()
-    with open(path, "rb") as f:
-        for chunk in iter(lambda: f.read(1 << 20), b""):
-            h.update(chunk)
-    return h.hexdigest()
-
-
 def scene_cache_key(scene, overrides: Sequence[str] = ()) -> str:
     """Content hash of what a render depends on: the resolved scene (without its ``validate:``
     section, which the renderer does not read), the bytes of every texture file it names, the
     ``--set`` overrides and the project version. 16 hex digits of SHA-256."""
+    from synth.writer import sha256_file
+
     resolved = {k: v for k, v in scene.resolved.items() if k != "validate"}
     textures = {}
     for name, path in sorted((resolved.get("world", {}).get("texture_files") or {}).items()):
         p = Path(path).expanduser()
-        textures[name] = _file_sha256(p) if p.is_file() else f"missing:{p}"
+        textures[name] = sha256_file(p) if p.is_file() else f"missing:{p}"
     doc = {"scene": resolved, "textures": textures, "overrides": list(overrides), "version": __version__}
     text = json.dumps(doc, sort_keys=True, default=str, separators=(",", ":"))
     return hashlib.sha256(text.encode("utf-8")).hexdigest()[:16]
