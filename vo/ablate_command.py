@@ -32,7 +32,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     from vo.ablate import load_spec, run_sweep
     from vo.cliutil import setup_logging
-    from vo.errors import InputError
+    from vo.errors import CheckFailed, InputError
 
     setup_logging(quiet=args.quiet, verbose=args.verbose)
     if not args.verbose:  # Dask's own INFO lines (workers starting, stopping) are noise here
@@ -49,5 +49,7 @@ def run(args: argparse.Namespace) -> int:
     res = run_sweep(sweep, args.out, scheduler=args.scheduler, workers=args.workers, cache_dir=args.cache,
                     force=args.force, quiet=args.quiet, on_dashboard=dashboard)
     print(f"vo ablate: {res.total} runs: {res.skipped} already recorded, {res.ran} run now, "
-          f"{res.failed} failed; results in {res.out_dir}/runs.csv, summary.md, plots/")
-    return 1 if res.failed else 0
+          f"{res.failed} failed; results in {res.out_dir}/runs.csv, summary.md, plots/", flush=True)
+    if res.failed:
+        raise CheckFailed(f"{res.failed} run(s) failed; their errors are in {res.out_dir}/runs.csv")  # exit 1
+    return 0

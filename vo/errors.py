@@ -14,4 +14,5 @@ class InputError(SynthVOError):
 
 
 class CheckFailed(SynthVOError):
-    """A check or a threshold failed (``synth check``, ``vo validate``). Exit code 1."""
+    """A check or a threshold failed (``synth check``, ``vo validate``), or runs of ``vo ablate``
+    failed. Exit code 1."""

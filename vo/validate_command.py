@@ -49,7 +49,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from vo.cliutil import setup_logging
-    from vo.errors import InputError
+    from vo.errors import CheckFailed, InputError
     from vo.faults import fault
     from vo.validate import Thresholds, validate_dataset, validate_scenes
 
@@ -75,5 +75,8 @@ def run(args: argparse.Namespace) -> int:
             thresholds=thresholds, cache_dir=args.cache, faults=faults, align=args.align, quiet=args.quiet,
         )
     print(report.table())
-    print(report.summary_line() + (f" (fault injected: {args.inject})" if args.inject else ""))
-    return 0 if report.passed else 1
+    line = report.summary_line() + (f" (fault injected: {args.inject})" if args.inject else "")
+    print(line, flush=True)
+    if not report.passed:
+        raise CheckFailed(line)  # exit 1
+    return 0
