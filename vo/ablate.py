@@ -594,6 +594,8 @@ def _client(scheduler: str | None, workers: int | None):
     single-threaded worker processes (default: the CPU count). Returns (client, cluster or None)."""
     from distributed import Client, LocalCluster
 
+    if log.getEffectiveLevel() > logging.DEBUG:  # Dask's INFO lines (workers starting, ...) unless --verbose
+        logging.getLogger("distributed").setLevel(logging.WARNING)
     if scheduler:
         try:
             return Client(scheduler, timeout="20s"), None

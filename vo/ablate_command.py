@@ -35,8 +35,6 @@ def run(args: argparse.Namespace) -> int:
     from vo.errors import CheckFailed, InputError
 
     setup_logging(quiet=args.quiet, verbose=args.verbose)
-    if not args.verbose:  # Dask's own INFO lines (workers starting, stopping) are noise here
-        logging.getLogger("distributed").setLevel(logging.WARNING)
     if args.workers is not None and args.workers < 1:
         raise InputError(f"--workers {args.workers}: must be at least 1")
     if args.scheduler and args.workers is not None:
