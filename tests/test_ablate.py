@@ -201,3 +201,27 @@ def test_a_failing_run_is_recorded_and_the_sweep_goes_on(tmp_path, capsys, cache
     # another spec into the same folder is refused
     spec2 = _spec(tmp_path, modes=["stereo"], repeats=2, grid={})
     assert vo_main(["ablate", str(spec2), "--out", str(out), "--quiet", "--cache", str(cache)]) == 2
+
+
+@pytest.mark.slow
+def test_ctrl_c_loses_nothing_finished(tmp_path, cache):
+    spec = _spec(tmp_path, repeats=2)
+    out = tmp_path / "o"
+    proc = subprocess.Popen(
+        [str(BIN / "vo"), "ablate", str(spec), "--out", str(out), "--workers", "1", "--cache", str(cache),
+         "--quiet"], env=_env(), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+    )
+    deadline = time.monotonic() + 600
+    while proc.poll() is None and _lines(out / "runs.jsonl") < 1 and time.monotonic() < deadline:
+        time.sleep(0.1)
+    proc.send_signal(signal.SIGINT)
+    _, err = proc.communicate(timeout=120)
+    done = _lines(out / "runs.jsonl")
+    assert proc.returncode == 130 and "interrupted" in err, err
+    assert 1 <= done < 4
+    assert len(_rows(out)) == done  # runs.csv holds every finished run
+    from vo.ablate import load_spec, run_sweep
+
+    res = run_sweep(load_spec(spec), out, workers=1, cache_dir=cache)
+    assert (res.skipped, res.ran, res.failed) == (done, 4 - done, 0)
+    assert len(_rows(out)) == 4
