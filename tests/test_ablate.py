@@ -197,6 +197,11 @@ def test_a_failing_run_is_recorded_and_the_sweep_goes_on(tmp_path, capsys, cache
     assert not rows[0]["error"] and float(rows[0]["ate_rmse_m"]) > 0
     assert rows[1]["error"] and not rows[1]["ate_rmse_m"]
     assert "Failed runs" in (out / "summary.md").read_text()
+    import pandas  # installed with the test tools (evo needs it): runs.csv is what pandas reads
+
+    df = pandas.read_csv(out / "runs.csv")
+    assert list(df["mode"]) == ["stereo", "mono_lidar"] and df["ate_rmse_m"].dtype == float
+    assert df["ate_rmse_m"].isna().tolist() == [False, True] and df["error"].isna().tolist() == [True, False]
     assert "1 failed" in capsys.readouterr().out
     # another spec into the same folder is refused
     spec2 = _spec(tmp_path, modes=["stereo"], repeats=2, grid={})
