@@ -32,7 +32,7 @@ def main() -> None:
     for name in args.faults:
         base = FAULTS.get(name, Faults())
         for seed in range(args.seeds + 1):
-            f = dataclasses.replace(base, input_noise_std_dn=1.0 if seed else 0.0, noise_seed=seed)
+            f = dataclasses.replace(base, input_noise_dn=1 if seed else 0, noise_seed=seed)
             try:
                 m = run_and_evaluate(args.root, "00", args.mode, effective_config(None, [], f), faults=f)
             except Exception as e:  # noqa: BLE001 - report and go on

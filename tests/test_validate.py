@@ -112,11 +112,11 @@ def test_faults_change_only_what_they_name(short_street_half):
     # seeded input noise: the same seed gives the same image, another seed another one
     from vo.faults import Faults
 
-    a = PerturbedSequence(base, Faults(input_noise_std_dn=1.0, noise_seed=1)).load(3)
-    b = PerturbedSequence(base, Faults(input_noise_std_dn=1.0, noise_seed=1)).load(3)
-    c = PerturbedSequence(base, Faults(input_noise_std_dn=1.0, noise_seed=2)).load(3)
+    a = PerturbedSequence(base, Faults(input_noise_dn=1, noise_seed=1)).load(3)
+    b = PerturbedSequence(base, Faults(input_noise_dn=1, noise_seed=1)).load(3)
+    c = PerturbedSequence(base, Faults(input_noise_dn=1, noise_seed=2)).load(3)
     assert (a.left == b.left).all() and (a.left != c.left).any()
-    assert np.abs(a.left.astype(int) - base.load(3).left).max() <= 6
+    assert np.abs(a.left.astype(int) - base.load(3).left).max() == 1
 
 
 @pytest.fixture(scope="module")

@@ -17,9 +17,9 @@ runs every ``Run`` as a task that depends on its render, and records each result
   heat map of the mean ATE for two-parameter grids.
 
 Repeats differ in the VO's seed (``seed`` = the repeat index) and, with ``input_noise_dn > 0`` (the
-default, 1 gray level), in seeded sensor noise added to the images (``vo.faults``): today's estimator
-is deterministic on a fixed input whatever its seed, so without the noise the repeats would be
-identical and their spread zero.
+default, +-1 gray level), in seeded integer noise added to the images (``vo.faults``, the
+perturbation of the stability benchmark), so that the spread of the repeats says how much the result
+depends on a pixel. With ``input_noise_dn: 0`` only the VO seed differs.
 
 The swept columns hold the values that ran: the effective value the run's ``SS_stats.json``
 records (its ``effective`` section, e.g. the grid cell side that ran), else the configured one; the
@@ -96,7 +96,7 @@ class Sweep:
     assignments: tuple[str, ...]
     grid: tuple[tuple[str, tuple[Any, ...]], ...]
     align: str
-    input_noise_dn: float
+    input_noise_dn: int
     sequence: str
     scene_objects: dict[tuple[str, int], Any] = field(repr=False, compare=False, default_factory=dict)
     runs: tuple[Run, ...] = ()
@@ -195,9 +195,9 @@ def load_spec(path: str | os.PathLike) -> Sweep:
     repeats = doc.get("repeats", 5)
     _need(isinstance(repeats, int) and not isinstance(repeats, bool) and repeats >= 1, src, "repeats",
           "expected an integer >= 1")
-    noise = doc.get("input_noise_dn", 1.0)
-    _need(isinstance(noise, int | float) and not isinstance(noise, bool) and 0 <= noise <= 64, src,
-          "input_noise_dn", "expected a number in 0..64 (gray levels)")
+    noise = doc.get("input_noise_dn", 1)
+    _need(isinstance(noise, int) and not isinstance(noise, bool) and 0 <= noise <= 64, src,
+          "input_noise_dn", "expected an integer in 0..64 (gray levels)")
     align = doc.get("align", "se3")
     _need(align in ("se3", "sim3", "none"), src, "align", "expected se3, sim3 or none")
     sequence = str(doc.get("sequence", "00"))
@@ -238,7 +238,7 @@ def load_spec(path: str | os.PathLike) -> Sweep:
     sweep = Sweep(
         name=str(doc.get("name") or p.stem), spec_path=p, scenes=tuple(labelled), seeds=seeds,
         modes=tuple(dict.fromkeys(modes)), repeats=repeats, config_path=config_path,
-        assignments=tuple(assignments), grid=tuple(grid), align=align, input_noise_dn=float(noise),
+        assignments=tuple(assignments), grid=tuple(grid), align=align, input_noise_dn=int(noise),
         sequence=sequence, scene_objects=scene_objects,
     )
     runs = []
@@ -288,7 +288,7 @@ def effective_value(stats: Mapping[str, Any], key: str) -> Any:
 
 
 def run_task(run: Run, root: str, assignments: Sequence[str], config_path: str | None, align: str,
-             input_noise_dn: float, sequence: str, cv_threads: int | None = 1) -> dict[str, Any]:
+             input_noise_dn: int, sequence: str, cv_threads: int | None = 1) -> dict[str, Any]:
     """One run: configuration, seeded input noise, VO, evaluation. Never raises: a failure is a row
     with its error. ``cv_threads``: OpenCV threads in this process (1 on a worker: the parallelism
     is the workers'; None leaves OpenCV's default)."""
@@ -311,7 +311,7 @@ def run_task(run: Run, root: str, assignments: Sequence[str], config_path: str |
         from vo.validate import run_and_evaluate
 
         config = load_config(config_path, list(assignments))
-        faults = dataclasses.replace(Faults(), input_noise_std_dn=input_noise_dn, noise_seed=run.repeat)
+        faults = dataclasses.replace(Faults(), input_noise_dn=input_noise_dn, noise_seed=run.repeat)
         m = run_and_evaluate(root, sequence, run.mode, config, faults=faults, align=align)
         for k, _ in run.params:
             row[k] = effective_value(m.stats, k)
@@ -430,7 +430,7 @@ def format_summary(sweep: Sweep, rows: Sequence[Mapping[str, Any]], *, total: in
         f"# Ablation {sweep.name}",
         "",
         f"{len(rows)} of {total} runs recorded; scene seeds {seeds}; {sweep.repeats} repeats per "
-        f"parameter set and seed (VO seed = repeat; input noise {sweep.input_noise_dn:g} gray levels, "
+        f"parameter set and seed (VO seed = repeat; input noise +-{sweep.input_noise_dn} gray levels, "
         f"seeded by the repeat); alignment {sweep.align}. Mean and sample standard deviation over "
         "seeds and repeats; failed runs are counted, not averaged. Parameters are the values that ran.",
         "",

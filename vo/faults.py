@@ -19,10 +19,11 @@ assignments carried by the same ``Faults`` value (``config_assignments``).
   (down), so every LIDAR point lands about 1 degree off horizontally;
 - ``lidar_ranges_2pct``: every LIDAR range 2 % too long (points scaled about the LIDAR origin).
 
-``Faults.input_noise_std_dn`` (with ``noise_seed``) is not a fault but the seeded perturbation that
-makes the repeats of ``vo ablate`` differ: zero-mean Gaussian noise of that standard deviation in
-gray levels, rounded, added to both images, drawn from ``default_rng([noise_seed, frame, camera])``
-so that a frame's noise does not depend on the order frames are read in.
+``Faults.input_noise_dn`` (with ``noise_seed``) is not a fault but the seeded perturbation that
+makes the repeats of ``vo ablate`` differ, the one of the stability benchmark (issue 7): integer
+noise uniform on -a..a gray levels added to every pixel of every image the estimator reads, drawn
+from ``default_rng([noise_seed, frame, camera])`` so that a frame's noise does not depend on the
+order frames are read in.
 """
 
 from __future__ import annotations
@@ -48,7 +49,7 @@ class Faults:
     tr_rotation_deg: float = 0.0
     tr_rotation_axis_c0: tuple[float, float, float] = (0.0, 1.0, 0.0)
     lidar_range_scale: float = 1.0
-    input_noise_std_dn: float = 0.0
+    input_noise_dn: int = 0
     noise_seed: int = 0
     config_assignments: tuple[str, ...] = ()
 
@@ -57,8 +58,9 @@ class Faults:
             raise InputError("faults: baseline_scale and lidar_range_scale must be > 0")
         if self.right_delay_frames < 0:
             raise InputError("faults: right_delay_frames must be >= 0")
-        if self.input_noise_std_dn < 0:
-            raise InputError("faults: input_noise_std_dn must be >= 0")
+        if not (isinstance(self.input_noise_dn, int) and 0 <= self.input_noise_dn <= 64):
+            got = self.input_noise_dn
+            raise InputError(f"faults: input_noise_dn: expected an integer in 0..64, got {got!r}")
         if self.noise_seed < 0:
             raise InputError("faults: noise_seed must be >= 0")
         if not np.linalg.norm(self.tr_rotation_axis_c0) > 0:
@@ -124,10 +126,10 @@ def scale_ranges(points: np.ndarray, scale: float) -> np.ndarray:
     return out
 
 
-def add_noise(image: np.ndarray, std_dn: float, rng: np.random.Generator) -> np.ndarray:
-    """``image`` (8-bit) plus rounded zero-mean Gaussian noise of ``std_dn`` gray levels, clipped."""
-    noise = np.rint(rng.normal(0.0, std_dn, size=image.shape))
-    return np.clip(image.astype(np.int16) + noise.astype(np.int16), 0, 255).astype(np.uint8)
+def add_noise(image: np.ndarray, amplitude_dn: int, rng: np.random.Generator) -> np.ndarray:
+    """``image`` (8-bit) plus integer noise uniform on -amplitude_dn..amplitude_dn, clipped to 0..255."""
+    noise = rng.integers(-amplitude_dn, amplitude_dn + 1, size=image.shape, dtype=np.int16)
+    return np.clip(image.astype(np.int16) + noise, 0, 255).astype(np.uint8)
 
 
 class PerturbedSequence:
@@ -177,12 +179,12 @@ class PerturbedSequence:
             late = max(0, index - f.right_delay_frames)
             if late != index:
                 changes["right"] = self.base.load(late).right
-        if f.input_noise_std_dn > 0:
+        if f.input_noise_dn > 0:
             for name, cam in self.IMAGE_FIELDS.items():
                 if getattr(frame, name, None) is not None:
                     rng = np.random.default_rng([f.noise_seed, index, cam])
                     img = changes.get(name, getattr(frame, name))
-                    changes[name] = add_noise(img, f.input_noise_std_dn, rng)
+                    changes[name] = add_noise(img, f.input_noise_dn, rng)
         if f.lidar_range_scale != 1.0 and getattr(frame, "scan_xyz", None) is not None:
             changes["scan_xyz"] = scale_ranges(frame.scan_xyz, f.lidar_range_scale)
         return dataclasses.replace(frame, **changes) if changes else frame

@@ -155,10 +155,24 @@ def default_cache_dir() -> Path:
     return (root if os.environ.get("SYNTHVO_CACHE") else root / "synthvo") / "validate"
 
 
+def renderer_code_hash() -> str:
+    """SHA-256 of the renderer's source (``synth/*.py`` and the KITTI writers in
+    ``vo/kitti_format.py``): a render cached by an older renderer of the same version is not reused."""
+    import synth
+    import vo.kitti_format
+
+    h = hashlib.sha256()
+    files = sorted(Path(synth.__file__).parent.glob("*.py")) + [Path(vo.kitti_format.__file__)]
+    for p in files:
+        h.update(p.name.encode() + b"\0" + p.read_bytes() + b"\0")
+    return h.hexdigest()
+
+
 def scene_cache_key(scene, overrides: Sequence[str] = ()) -> str:
     """Content hash of what a render depends on: the resolved scene (without its ``validate:``
     section, which the renderer does not read), the bytes of every texture file it names, the
-    ``--set`` overrides and the project version. 16 hex digits of SHA-256."""
+    ``--set`` overrides, the project version and the renderer's source (``renderer_code_hash``).
+    16 hex digits of SHA-256."""
     from synth.writer import sha256_file
 
     resolved = {k: v for k, v in scene.resolved.items() if k != "validate"}
@@ -166,7 +180,8 @@ def scene_cache_key(scene, overrides: Sequence[str] = ()) -> str:
     for name, path in sorted((resolved.get("world", {}).get("texture_files") or {}).items()):
         p = Path(path).expanduser()
         textures[name] = sha256_file(p) if p.is_file() else f"missing:{p}"
-    doc = {"scene": resolved, "textures": textures, "overrides": list(overrides), "version": __version__}
+    doc = {"scene": resolved, "textures": textures, "overrides": list(overrides), "version": __version__,
+           "renderer": renderer_code_hash()}
     text = json.dumps(doc, sort_keys=True, default=str, separators=(",", ":"))
     return hashlib.sha256(text.encode("utf-8")).hexdigest()[:16]
 

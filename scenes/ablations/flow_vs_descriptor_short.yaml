@@ -11,4 +11,4 @@ seeds: [2012]
 modes: [stereo, descriptor]
 repeats: 5
 align: se3
-input_noise_dn: 1.0
+input_noise_dn: 1
