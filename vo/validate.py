@@ -270,22 +270,36 @@ def run_and_evaluate(
     """Run ``mode`` on ``ROOT/sequences/SS`` (through ``faults``, if any) and evaluate against
     ``ROOT/poses/SS.txt``. ``config``: a ``VOConfig`` (the faults' configuration assignments are the
     caller's business: ``effective_config``)."""
-    from vo.dataset import open_sequence
     from vo.eval.align import align as align_poses
     from vo.eval.evaluate import evaluate
     from vo.eval.io import read_kitti_poses
     from vo.faults import apply_faults
-    from vo.pipeline import run_sequence
 
     gt_path = Path(root) / "poses" / f"{sequence}.txt"
     if not gt_path.is_file():
         raise InputError(f"{gt_path}: no ground truth (vo validate needs poses/{sequence}.txt)")
     T_gt = read_kitti_poses(gt_path)
-    dataset = apply_faults(open_sequence(root, sequence), faults)
+    # The estimator each mode runs, as `vo run` chooses it; it reads the dataset, never poses/.
+    if mode == "mono_lidar":
+        from vo.dataset import open_mono_lidar
+        from vo.estimators.mono_lidar import run_mono_lidar
+
+        dataset = apply_faults(open_mono_lidar(root, sequence), faults)
+
+        def run(ds):
+            return run_mono_lidar(ds, config, quiet=quiet)
+    else:
+        from vo.dataset import open_sequence
+        from vo.pipeline import run_sequence
+
+        dataset = apply_faults(open_sequence(root, sequence), faults)
+
+        def run(ds):
+            return run_sequence(ds, config, mode, quiet=quiet)
     if len(T_gt) != len(dataset):
         raise InputError(f"{gt_path}: {len(T_gt)} poses for {len(dataset)} frames")
     t0 = time.perf_counter()
-    result = run_sequence(dataset, config, mode, quiet=quiet)
+    result = run(dataset)
     wall_s = time.perf_counter() - t0
     stats = result.stats_dict()
     ev = evaluate(T_gt, result.T_c0_ci, align)
