@@ -15,8 +15,11 @@ assignments carried by the same ``Faults`` value (``config_assignments``).
   a stereo pair out of sync by one frame;
 - ``no_fb_check``: the forward-backward check of the LK tracker switched off
   (``frontend.fb_max_px`` beyond any image);
-- ``tr_rotated_1deg``: ``Tr`` (LIDAR -> camera 0) rotated by 1 degree about camera 0's y axis
-  (down), so every LIDAR point lands about 1 degree off horizontally;
+- ``tr_rotated_1deg``: ``Tr`` (LIDAR -> camera 0) rotated by 1 degree about camera 0's x axis (a
+  pitch error of the LIDAR mount): every LIDAR point lands about 1 degree off vertically, where the
+  depth of a street scene changes fastest (the road);
+- ``tr_yawed_1deg``: the same about camera 0's y axis (yaw): the points land 1 degree off
+  horizontally, along facades whose depth changes slowly, so the error it causes is small;
 - ``lidar_ranges_2pct``: every LIDAR range 2 % too long (points scaled about the LIDAR origin).
 
 ``Faults.input_noise_dn`` (with ``noise_seed``) is not a fault but the seeded perturbation that
@@ -47,7 +50,7 @@ class Faults:
     baseline_scale: float = 1.0
     right_delay_frames: int = 0
     tr_rotation_deg: float = 0.0
-    tr_rotation_axis_c0: tuple[float, float, float] = (0.0, 1.0, 0.0)
+    tr_rotation_axis_c0: tuple[float, float, float] = (1.0, 0.0, 0.0)
     lidar_range_scale: float = 1.0
     input_noise_dn: int = 0
     noise_seed: int = 0
@@ -87,6 +90,7 @@ FAULTS: dict[str, Faults] = {
     "right_late_1_frame": Faults(right_delay_frames=1),
     "no_fb_check": Faults(config_assignments=(f"frontend.fb_max_px={FB_CHECK_OFF_PX!r}",)),
     "tr_rotated_1deg": Faults(tr_rotation_deg=1.0),
+    "tr_yawed_1deg": Faults(tr_rotation_deg=1.0, tr_rotation_axis_c0=(0.0, 1.0, 0.0)),
     "lidar_ranges_2pct": Faults(lidar_range_scale=1.02),
 }
 

@@ -42,7 +42,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="render cache (default $SYNTHVO_CACHE, else ~/.cache/synthvo/validate)")
     parser.add_argument("--inject", metavar="FAULT",
                         help="inject a known fault to check that the thresholds catch it: baseline_5pct, "
-                             "right_late_1_frame, no_fb_check, tr_rotated_1deg, lidar_ranges_2pct")
+                             "right_late_1_frame, no_fb_check, tr_rotated_1deg, tr_yawed_1deg, "
+                             "lidar_ranges_2pct (docs/validate.md)")
     parser.add_argument("--quiet", action="store_true", help="no progress bars, warnings only")
     parser.add_argument("--verbose", action="store_true", help="debug logging")
 
