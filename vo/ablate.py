@@ -265,10 +265,44 @@ def _with_runs(sweep: Sweep, runs: tuple[Run, ...]) -> Sweep:
 
 
 def render_task(scene, overrides: Sequence[str], cache_dir: str, sequence: str) -> str:
-    """Render one (scene, seed) into the shared cache (nothing when it is there); its root."""
+    """Render one (scene, seed) into the shared cache (nothing when it is there); its root.
+
+    The render runs in a child process (``python -m vo.ablate render``): OpenGL rendering holds the
+    GIL for long stretches, and a worker whose event loop cannot answer the scheduler's heartbeats
+    for 5 minutes is restarted, its render lost (seen with 150 full-resolution frames on a loaded
+    machine). The child reads the resolved scene (``scene.yaml``), which gives the same scene.
+    """
+    import subprocess
+    import sys
+    import tempfile
+
+    from synth.scene import dump_resolved
+    from vo.validate import cached_root
+
+    root = cached_root(cache_dir, scene, overrides)
+    if (root / "manifest.json").is_file():
+        return str(root)
+    with tempfile.TemporaryDirectory(prefix="vo_ablate_render_") as tmp:
+        path = Path(tmp) / "scene.yaml"
+        path.write_text(dump_resolved(scene))
+        cmd = [sys.executable, "-m", "vo.ablate", "render", str(path), cache_dir, json.dumps(list(overrides)),
+               sequence]
+        proc = subprocess.run(cmd, capture_output=True, text=True)
+    if proc.returncode != 0 or not (root / "manifest.json").is_file():
+        lines = (proc.stderr or proc.stdout or "").strip().splitlines()
+        why = lines[-1] if lines else f"exit code {proc.returncode}"
+        raise RuntimeError(f"rendering {scene.name} (seed {scene.seed}) failed: {why}")
+    return str(root)
+
+
+def _render_main(argv: Sequence[str]) -> int:
+    """``python -m vo.ablate render SCENE.yaml CACHE OVERRIDES_JSON SEQUENCE`` (``render_task``'s child)."""
+    from synth.scene import load_scene
     from vo.validate import render_cached
 
-    return str(render_cached(scene, cache_dir, overrides, sequence=sequence, quiet=True).root)
+    scene_path, cache_dir, overrides, sequence = argv
+    render_cached(load_scene(scene_path), cache_dir, json.loads(overrides), sequence=sequence, quiet=True)
+    return 0
 
 
 def lookup(doc: Mapping[str, Any], dotted: str) -> Any:
@@ -695,3 +729,13 @@ def run_sweep(
         finally:
             write_outputs(sweep, out, rows)
     return result
+
+
+if __name__ == "__main__":
+    import sys
+
+    if sys.argv[1:2] != ["render"] or len(sys.argv) != 6:
+        sys.exit("usage: python -m vo.ablate render SCENE.yaml CACHE OVERRIDES_JSON SEQUENCE")
+    from vo.cliutil import run_main
+
+    sys.exit(run_main("vo ablate render", lambda: _render_main(sys.argv[2:])))

@@ -1,12 +1,12 @@
-# A short version of flow_vs_descriptor.yaml that runs in minutes on 2 cores: the first 150 frames
-# of kitti_urban (about 150 m with the left turn), one world, 5 runs per mode.
+# A short version of flow_vs_descriptor.yaml that runs in minutes on 2 cores: the first 100 frames
+# of kitti_urban (about 95 m), one world, 5 runs per mode.
 #
 #   vo ablate scenes/ablations/flow_vs_descriptor_short.yaml --out out/flow_vs_descriptor_short
 name: flow_vs_descriptor_short
 scenes:
   - path: ../kitti_urban.yaml
-    name: kitti_urban_150
-    set: ["frames=150", "lidar.enabled=false"]
+    name: kitti_urban_100
+    set: ["frames=100", "lidar.enabled=false"]
 seeds: [2012]
 modes: [stereo, descriptor]
 repeats: 5
