@@ -230,3 +230,11 @@ def test_ctrl_c_loses_nothing_finished(tmp_path, cache):
     res = run_sweep(load_spec(spec), out, workers=1, cache_dir=cache)
     assert (res.skipped, res.ran, res.failed) == (done, 4 - done, 0)
     assert len(_rows(out)) == 4
+
+
+@pytest.mark.parametrize("spec", sorted((SCENES / "ablations").glob("*.yaml")), ids=lambda p: p.stem)
+def test_shipped_specs_are_valid(spec):
+    from vo.ablate import load_spec
+
+    sweep = load_spec(spec)  # every scene, seed and grid point checked
+    assert sweep.runs and len({r.run_id for r in sweep.runs}) == len(sweep.runs)

@@ -239,3 +239,25 @@ def test_pytest_fixture_reports_the_table(pytester, short_street_half):
     result = pytester.runpytest_inprocess("-q", "-p", "no:cacheprovider")
     result.assert_outcomes(passed=1, failed=1)
     result.stdout.fnmatch_lines(["*FAIL: ATE * m > 0.0001 m*"])
+
+
+# mono_lidar on the same street (benchmarks/validate_margins.py ROOT --mode mono_lidar): good scale
+# error +0.14..+0.37 %, ATE 0.037..0.045 m over the clean input and two noise seeds. Tr pitched by
+# 1 degree: scale -2.48..-3.09 %, ATE 0.26..0.33 m; LIDAR ranges 2 % long: scale +2.16..+2.48 %,
+# ATE 0.22..0.25 m. Thresholds: scale error 1.2 % (the good maximum plus 0.83), ATE 0.15 m (3x).
+# (A 1-degree yaw of Tr, tr_yawed_1deg, moves the drift from 0.44..0.66 % to 0.79..0.87 % only: not
+# tested, too close to the good build's spread on this short street.)
+MONO_GOOD = {"max_scale_err_pct": 1.2, "max_ate_m": 0.15, "max_lost": 0}
+
+
+def test_mono_lidar_good_build_passes(short_street_half):
+    report = validate_dataset(short_street_half, modes=("mono_lidar",), thresholds=Thresholds(**MONO_GOOD))
+    assert report.passed, report.table()
+
+
+@pytest.mark.parametrize("name", ["tr_rotated_1deg", "lidar_ranges_2pct"])
+def test_each_mono_lidar_fault_fails_validation(short_street_half, name):
+    from vo.testing import assert_vo
+
+    with pytest.raises(AssertionError, match="FAIL: .*scale error"):
+        assert_vo(short_street_half, "mono_lidar", faults=FAULTS[name], **MONO_GOOD)
