@@ -224,7 +224,7 @@ def test_assert_vo_fails_with_the_table(short_street_half):
     with pytest.raises(AssertionError) as e:
         assert_vo(short_street_half, "stereo", faults=FAULTS["baseline_5pct"], **GOOD)
     msg = str(e.value)
-    assert "| scene" in msg and "FAIL: scale error" in msg and "1 of 1 failed" in msg
+    assert "| scene" in msg and "FAIL: " in msg and "scale error +" in msg and "1 of 1 failed" in msg
 
 
 def test_pytest_fixture_reports_the_table(pytester, short_street_half):
@@ -259,5 +259,5 @@ def test_mono_lidar_good_build_passes(short_street_half):
 def test_each_mono_lidar_fault_fails_validation(short_street_half, name):
     from vo.testing import assert_vo
 
-    with pytest.raises(AssertionError, match="FAIL: .*scale error"):
+    with pytest.raises(AssertionError, match="FAIL: .*scale error"):  # (the ATE may fail too)
         assert_vo(short_street_half, "mono_lidar", faults=FAULTS[name], **MONO_GOOD)
