@@ -14,5 +14,5 @@ class InputError(SynthVOError):
 
 
 class CheckFailed(SynthVOError):
-    """A check or a threshold failed (``synth check``, ``vo validate``), or runs of ``vo ablate``
-    failed. Exit code 1."""
+    """A check or a threshold failed: ``synth check``, the thresholds of ``vo eval`` (``--max-ate-rmse-m``,
+    ``--max-t-err-pct``) and of ``vo validate``; runs of ``vo ablate`` that failed. Exit code 1."""
