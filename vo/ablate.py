@@ -6,9 +6,10 @@ before anything runs and expands it into ``Run``s; ``run_sweep`` renders each (s
 a task on the cluster (into a render cache that every worker sees, ``vo.validate.render_cached``),
 runs every ``Run`` as a task that depends on its render, and records each result as it arrives:
 
-- ``DIR/runs.jsonl``: the journal, one JSON line per finished run, appended and fsync'd as it
-  arrives (so Ctrl-C or a crash loses nothing finished); a re-run skips the runs it holds without
-  an error and runs the others again;
+- ``DIR/runs.jsonl``: the journal, one JSON line per finished run, appended and flushed to the
+  operating system as it arrives (so Ctrl-C, a crash or a kill of the process loses nothing
+  finished; not fsync'd: on a busy disk each fsync cost up to a second, more than a short run); a
+  re-run skips the runs it holds without an error and runs the others again;
 - ``DIR/runs.csv``: the journal as a table (one row per run, the latest row of a run), rewritten
   atomically after every run;
 - ``DIR/summary.md``: per scene, mean and sample standard deviation per parameter set in the
@@ -384,7 +385,7 @@ def read_journal(path: Path) -> dict[str, dict[str, Any]]:
 
 
 class Journal:
-    """Append-only record of finished runs (``runs.jsonl``), each line flushed and fsync'd."""
+    """Append-only record of finished runs (``runs.jsonl``), each line flushed to the OS."""
 
     def __init__(self, path: Path):
         self.path = path
@@ -398,7 +399,6 @@ class Journal:
     def append(self, row: Mapping[str, Any]) -> None:
         self.f.write(json.dumps(row, sort_keys=False, default=str) + "\n")
         self.f.flush()
-        os.fsync(self.f.fileno())
 
     def close(self) -> None:
         self.f.close()
