@@ -20,8 +20,10 @@ def test_stereo_vo_at_half_resolution_loses_no_frame(short_street_half):
     ds = open_sequence(half_res, "00")
     assert ds.camera.fx == pytest.approx(359.428)
     cfg = VOConfig()
-    assert grid_geometry(620, 188, cfg.frontend)[0] < cfg.frontend.grid_cell_px  # the finer grid is used
+    assert grid_geometry(620, 188, cfg.frontend)[0] < 30  # the finer grid is used
     res = run_sequence(ds, cfg, "stereo")
+    grid = res.stats_dict()["effective"]["frontend"]  # and recorded as what ran
+    assert grid["grid_cell_px"] == 17 and grid["grid_cells"] >= 400 and grid["grid_cell_px_auto"]
     gt = read_kitti_poses(half_res / "poses" / "00.txt")
     assert res.T_c0_ci.shape == gt.shape and len(gt) > 40
     assert not res.lost.any(), [f.index for f in res.frames if f.lost]
@@ -33,3 +35,19 @@ def test_stereo_vo_at_half_resolution_loses_no_frame(short_street_half):
     assert e <= 1.3 * 0.0456, f"ATE {e:.4f} m"
     end = float(np.linalg.norm(res.T_c0_ci[-1, :3, 3] - gt[-1, :3, 3]))
     assert end <= 1.3 * 0.123, f"end-point error {end:.3f} m"
+
+
+def test_the_vo_seed_draws_ransac_and_the_same_seed_gives_the_same_bytes(short_street_half):
+    from dataclasses import replace
+
+    from vo.eval.io import format_kitti_poses
+
+    ds = open_sequence(short_street_half, "00")
+    gt = read_kitti_poses(short_street_half / "poses" / "00.txt")
+    runs = {s: run_sequence(ds, replace(VOConfig(), seed=s), "stereo") for s in (0, 1)}
+    again = run_sequence(ds, replace(VOConfig(), seed=1), "stereo")
+    assert format_kitti_poses(again.T_c0_ci) == format_kitti_poses(runs[1].T_c0_ci)
+    # Another seed: other RANSAC samples, so another (valid) run; repeats of ``vo ablate`` rely on it.
+    assert np.abs(runs[0].T_c0_ci - runs[1].T_c0_ci).max() > 1e-6
+    for res in runs.values():
+        assert not res.lost.any() and ate(gt, res.T_c0_ci, align="se3").rmse <= 0.06
