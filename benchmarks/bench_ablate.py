@@ -1,7 +1,7 @@
 """vo ablate's speed-up: a sweep of many short runs on the local Dask cluster against the same runs
 one after the other in one process, measured in the same run (target: ratio <= 0.65 with 2 cores).
 
-    PYTHONPATH=. python benchmarks/bench_ablate.py [--runs 32] [--frames 40] [--repeats 3] [--workers 2]
+    PYTHONPATH=. python benchmarks/bench_ablate.py [--runs 64] [--frames 40] [--repeats 3] [--workers 2]
 
 The dataset (the short street at half KITTI resolution, 40 frames, no LIDAR) is rendered once
 beforehand into a cache that both sides read, so both time the VO runs alone. The sweep's time
@@ -10,7 +10,7 @@ the same run function (``vo.ablate.run_task``) in a loop, with OpenCV's default 
 ``vo run`` in a loop would have, minus the interpreter start-up per run); a second baseline gives
 OpenCV one thread, as on a worker. Median of ``--repeats`` alternating measurements. The cluster's
 fixed cost (starting the workers, importing the VO in each, the summary and plots at the end) is
-a few seconds, so the sweep must be long enough to amortise it: that is why the default is 32 runs.
+a few seconds, so the sweep must be long enough to amortise it: that is why the default is 64 runs.
 """
 
 from __future__ import annotations
@@ -54,7 +54,7 @@ def main() -> None:
     from vo.ablate import load_spec, render_task, run_sweep, run_task
 
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--runs", type=int, default=32)
+    ap.add_argument("--runs", type=int, default=64)
     ap.add_argument("--frames", type=int, default=40)
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--workers", type=int, default=2)
