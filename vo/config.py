@@ -90,6 +90,47 @@ class BackendConfig:
 
 
 @dataclass(frozen=True)
+class MonoLidarConfig:
+    """One camera + LIDAR (``--mode mono_lidar``): the aged feature set, LIDAR depth, motion.
+
+    Corner detection and LK use the ``frontend`` section; PnP, keyframe window and BA the ``backend``
+    section (``min_inliers``, ``pnp_*``, ``refine_*``, ``window_*``, ``ba_*``, ``lost_pose``).
+    Every mechanism has an ``*_enabled`` switch for ablation. docs/vo_config.md has the measurements.
+    """
+
+    aging_enabled: bool = True
+    overlap_check_enabled: bool = True
+    overlap_radius_px: float = 3.0
+    overlap_age_bonus: float = 1.0
+    reappearance_enabled: bool = True
+    reappear_radius_px: float = 3.0
+    reappear_max_frames: int = 5
+    max_features: int = 2000
+    aged_sample_fraction: float = 0.5
+    flow_filter_enabled: bool = True
+    flow_filter_k_std: float = 1.0
+    stop_detection_enabled: bool = True
+    stop_max_mean_flow_mrad: float = 0.25
+    keyframe_min_flow_mrad: float = 15.0
+    keyframe_max_interval_frames: int = 10
+    keyframe_min_tracked_fraction: float = 0.6
+    essential_ransac_px: float = 1.0
+    essential_confidence: float = 0.999
+    triangulate_enabled: bool = True
+    triangulate_min_parallax_deg: float = 1.0
+    lidar_depth_method: str = "plane"
+    lidar_neighbours: int = 10
+    lidar_min_neighbours: int = 5
+    lidar_max_neighbour_mrad: float = 30.0
+    lidar_plane_max_rms_m: float = 0.05
+    lidar_plane_max_rms_rel: float = 0.005
+    lidar_min_depth_m: float = 0.5
+    lidar_max_depth_m: float = 80.0
+    lidar_every_frame: bool = True
+    lidar_virtual_baseline_m: float = 0.5
+
+
+@dataclass(frozen=True)
 class VOConfig:
     """The whole estimator's configuration."""
 
@@ -97,6 +138,7 @@ class VOConfig:
     stereo: StereoConfig = field(default_factory=StereoConfig)
     descriptor: DescriptorConfig = field(default_factory=DescriptorConfig)
     backend: BackendConfig = field(default_factory=BackendConfig)
+    mono_lidar: MonoLidarConfig = field(default_factory=MonoLidarConfig)
     seed: int = 0
 
     def to_dict(self) -> dict[str, Any]:
@@ -112,6 +154,7 @@ SECTIONS = {
     "stereo": StereoConfig,
     "descriptor": DescriptorConfig,
     "backend": BackendConfig,
+    "mono_lidar": MonoLidarConfig,
 }
 
 
@@ -244,3 +287,35 @@ def _validate(cfg: VOConfig) -> None:
     need(b.lost_pose in LOST_POSE_POLICIES, "backend.lost_pose",
          f"must be one of {', '.join(LOST_POSE_POLICIES)}")
     need(cfg.seed >= 0, "seed", "must be >= 0")
+    _validate_mono_lidar(cfg.mono_lidar)
+
+
+LIDAR_DEPTH_METHODS = ("plane", "nearest")
+
+
+def _validate_mono_lidar(m: MonoLidarConfig) -> None:
+    def need(ok: bool, key: str, what: str) -> None:
+        if not ok:
+            raise InputError(f"key mono_lidar.{key}: {what}")
+
+    for key in ("overlap_radius_px", "reappear_radius_px", "stop_max_mean_flow_mrad",
+                "keyframe_min_flow_mrad", "essential_ransac_px", "lidar_max_neighbour_mrad",
+                "lidar_min_depth_m", "lidar_virtual_baseline_m"):
+        need(getattr(m, key) > 0, key, "must be > 0")
+    need(m.overlap_age_bonus >= 0, "overlap_age_bonus", "must be >= 0")
+    need(m.reappear_max_frames >= 1, "reappear_max_frames", "must be >= 1")
+    need(m.max_features >= 10, "max_features", "must be >= 10")
+    need(0 < m.aged_sample_fraction <= 1, "aged_sample_fraction", "must be in (0, 1]")
+    need(m.flow_filter_k_std > 0, "flow_filter_k_std", "must be > 0")
+    need(m.keyframe_max_interval_frames >= 1, "keyframe_max_interval_frames", "must be >= 1")
+    need(0 < m.keyframe_min_tracked_fraction <= 1, "keyframe_min_tracked_fraction", "must be in (0, 1]")
+    need(0 < m.essential_confidence < 1, "essential_confidence", "must be in (0, 1)")
+    need(m.triangulate_min_parallax_deg >= 0, "triangulate_min_parallax_deg", "must be >= 0")
+    need(m.lidar_depth_method in LIDAR_DEPTH_METHODS, "lidar_depth_method",
+         f"must be one of {', '.join(LIDAR_DEPTH_METHODS)}")
+    need(m.lidar_neighbours >= 1, "lidar_neighbours", "must be >= 1")
+    need(3 <= m.lidar_min_neighbours <= m.lidar_neighbours, "lidar_min_neighbours",
+         "must be >= 3 and <= lidar_neighbours")
+    need(m.lidar_plane_max_rms_m >= 0 and m.lidar_plane_max_rms_rel >= 0, "lidar_plane_max_rms_m",
+         "tolerances must be >= 0")
+    need(m.lidar_max_depth_m > m.lidar_min_depth_m, "lidar_max_depth_m", "must be > lidar_min_depth_m")

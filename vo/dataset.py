@@ -133,3 +133,111 @@ class StereoSequence:
 def open_sequence(root: str | os.PathLike, sequence: str = "00") -> StereoSequence:
     """Open ``ROOT/sequences/SS`` for VO; ``InputError`` (exit 2) on a bad layout or calibration."""
     return StereoSequence(root, sequence)
+
+
+# ------------------------------------------------------------------------------------------------
+# One camera + LIDAR (``--mode mono_lidar``): image_0, velodyne/ and calib.txt (P0, Tr) only.
+# ------------------------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class MonoLidarFrame:
+    """One left image and its LIDAR scan.
+
+    image : (h, w) uint8. scan_xyz : (m, 3) float32 points in the LIDAR frame, or None when the scan
+    could not be read (``scan_error`` says why); the frame is then estimated without LIDAR.
+    """
+
+    index: int
+    t_s: float
+    image: np.ndarray
+    scan_xyz: np.ndarray | None
+    scan_error: str | None = None
+
+
+class MonoLidarSequence:
+    """One sequence ``ROOT/sequences/SS`` read for mono + LIDAR VO, images and scans loaded lazily.
+
+    Opening checks what the mode needs: calib.txt with P0 and Tr (LIDAR -> camera 0), times.txt,
+    image_0/ with one image per timestamp, velodyne/ with one scan per image. image_1/, depth_0/ and
+    poses/ are never opened (ground truth stays out of reach of the estimator).
+    """
+
+    def __init__(self, root: str | os.PathLike, sequence: str = "00"):
+        check_sequence_name(sequence)
+        self.root = Path(root)
+        self.sequence = sequence
+        self.dir = sequence_dir(root, sequence)
+        if not self.dir.is_dir():
+            raise InputError(f"{self.dir}: sequence folder not found")
+        calib_path = self.dir / "calib.txt"
+        self.calib = read_calib(calib_path)
+        if self.calib.T_c0_lidar is None:
+            raise InputError(
+                f"{calib_path}: missing key Tr (LIDAR -> camera 0), needed by --mode mono_lidar"
+            )
+        P0 = self.calib.P0
+        if not (P0[0, 0] > 0 and P0[1, 1] > 0 and P0[2, 2] == 1.0 and not P0[2, :2].any()):
+            raise InputError(f"{calib_path}: key P0: expected fx > 0, fy > 0 and third row (0, 0, 1, *)")
+        self.times_s = read_times(self.dir / "times.txt")
+        n = len(self.times_s)
+        if n == 0:
+            raise InputError(f"{self.dir / 'times.txt'}: no timestamps")
+        self.image_paths = [self.dir / "image_0" / f"{frame_name(i)}.png" for i in range(n)]
+        missing = [p for p in self.image_paths if not p.is_file()]
+        if missing:
+            raise InputError(
+                f"{missing[0]}: image missing ({len(missing)} of {n} frames listed in times.txt)"
+            )
+        velo = self.dir / "velodyne"
+        if not velo.is_dir():
+            raise InputError(f"{velo}: LIDAR folder not found; --mode mono_lidar needs one scan per image")
+        n_scans = sum(1 for p in velo.iterdir() if p.suffix == ".bin")
+        self.scan_paths = [velo / f"{frame_name(i)}.bin" for i in range(n)]
+        absent = [p for p in self.scan_paths if not p.is_file()]
+        if absent or n_scans != n:
+            first = f"; first missing {absent[0]}" if absent else ""
+            raise InputError(f"{velo}: {n_scans} scans for {n} images{first}")
+        self.image_size = _image_size(self.image_paths[0])
+
+    def __len__(self) -> int:
+        return len(self.times_s)
+
+    @property
+    def K(self) -> np.ndarray:
+        return self.calib.K
+
+    @property
+    def P0(self) -> np.ndarray:
+        return self.calib.P0
+
+    @property
+    def T_c0_lidar(self) -> np.ndarray:
+        return self.calib.T_c0_lidar
+
+    def load(self, index: int) -> MonoLidarFrame:
+        """Read image and scan ``index``. A corrupt image raises ``InputError`` (the frame is lost);
+        a truncated or unreadable scan gives ``scan_xyz=None`` and ``scan_error`` (no LIDAR there)."""
+        from vo.kitti_format import read_velodyne
+
+        image = read_gray(self.image_paths[index])
+        w, h = self.image_size
+        if image.shape != (h, w):
+            raise InputError(
+                f"{self.image_paths[index]}: size {image.shape[1]}x{image.shape[0]} differs from the"
+                f" sequence's {w}x{h}"
+            )
+        scan, err = None, None
+        try:
+            pts = read_velodyne(self.scan_paths[index])
+        except InputError as e:
+            err = str(e)
+        else:
+            xyz = pts[:, :3]
+            scan = xyz[np.isfinite(xyz).all(axis=1)]
+        return MonoLidarFrame(index, float(self.times_s[index]), image, scan, err)
+
+
+def open_mono_lidar(root: str | os.PathLike, sequence: str = "00") -> MonoLidarSequence:
+    """Open ``ROOT/sequences/SS`` for ``--mode mono_lidar``; ``InputError`` (exit 2) names what is missing."""
+    return MonoLidarSequence(root, sequence)

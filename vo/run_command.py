@@ -18,7 +18,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--mode",
         required=True,
         choices=("stereo", "mono_lidar", "descriptor"),
-        help="stereo: optical-flow front end; descriptor: ORB matched by descriptor; mono_lidar: not yet",
+        help="stereo: optical-flow front end; descriptor: ORB by descriptor; mono_lidar: camera + LIDAR",
     )
     parser.add_argument("--config", metavar="FILE", help="VO configuration YAML (see docs/vo_config.md)")
     parser.add_argument(
@@ -38,15 +38,17 @@ def run(args: argparse.Namespace) -> int:
     from vo.cliutil import setup_logging
     from vo.config import load_config
     from vo.dataset import open_sequence
-    from vo.errors import InputError
     from vo.pipeline import run_sequence, write_outputs
 
     setup_logging(quiet=args.quiet, verbose=args.verbose)
     config = load_config(args.config, args.assignments)
     if args.mode == "mono_lidar":
-        raise InputError("mode mono_lidar is not implemented yet")
-    dataset = open_sequence(args.root, args.sequence)
-    result = run_sequence(dataset, config, args.mode, quiet=args.quiet)
+        from vo.dataset import open_mono_lidar
+        from vo.estimators.mono_lidar import run_mono_lidar
+
+        result = run_mono_lidar(open_mono_lidar(args.root, args.sequence), config, quiet=args.quiet)
+    else:
+        result = run_sequence(open_sequence(args.root, args.sequence), config, args.mode, quiet=args.quiet)
     paths = write_outputs(result, args.out, args.sequence)
     totals = result.stats_dict()["totals"]
     log.info(
