@@ -88,6 +88,12 @@ class MonoLidarFrameStats(FrameStats):
     lidar_features: int = 0
     method: str = "pnp"
 
+    def __post_init__(self) -> None:
+        for name in ("lost", "keyframe", "stopped", "lidar"):  # numpy bools are not JSON
+            object.__setattr__(self, name, bool(getattr(self, name)))
+        for name in ("tracked", "new", "inliers", "lidar_features"):
+            object.__setattr__(self, name, int(getattr(self, name)))
+
     def to_dict(self) -> dict[str, Any]:
         d = super().to_dict()
         d.update(stopped=self.stopped, lidar=self.lidar, lidar_features=self.lidar_features)
