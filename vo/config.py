@@ -111,7 +111,7 @@ class MonoLidarConfig:
     flow_filter_k_std: float = 1.0
     stop_detection_enabled: bool = True
     stop_max_mean_flow_mrad: float = 0.25
-    keyframe_min_flow_mrad: float = 15.0
+    keyframe_min_flow_mrad: float = 40.0
     keyframe_max_interval_frames: int = 10
     keyframe_min_tracked_fraction: float = 0.6
     essential_ransac_px: float = 1.0

@@ -254,6 +254,7 @@ class MonoLidarEstimator:
         self.ref: list[int] = []
         self.T_ref_f: list[np.ndarray] = []
         self.stats: list[MonoLidarFrameStats] = []
+        self._depth_cache: tuple[np.ndarray, np.ndarray] = (np.empty(0, np.int64), np.empty(0))
 
     # -- helpers -------------------------------------------------------------------------------
     def _predict(self, index: int) -> np.ndarray:
@@ -380,6 +381,7 @@ class MonoLidarEstimator:
         depth = np.full(len(fs), np.nan)
         if scan is not None and act.any() and (m.lidar_every_frame or not stopped):
             depth[act] = feature_depth(scan, fs.uv[act], self.K, self.depth_params)
+        self._depth_cache = (fs.ids[act], depth[act])  # reused by a keyframe made at this frame
         timer.lap("lidar")
 
         # 4. motion
@@ -493,11 +495,7 @@ class MonoLidarEstimator:
         if is_kf:
             T_w_c = self._keyframe(index, T_w_c, scan, timer)
         timer.lap("ba")
-        if stopped:
-            self.V = np.eye(4)
-            self.prev_pyr = pyr
-        else:
-            self._accept(index, pyr, T_w_c)
+        self._accept(index, pyr, T_w_c)  # a held pose makes the velocity zero
         timer.lap("total")
         st = MonoLidarFrameStats(
             index, t_s, n_tracked, n_new, n_inl, False, is_kf, reason or ("stopped" if stopped else None),
@@ -539,7 +537,17 @@ class MonoLidarEstimator:
         act = fs.active
         depth = np.full(len(fs), np.nan)
         if scan is not None and act.any():
-            depth[act] = feature_depth(scan, fs.uv[act], self.K, self.depth_params)
+            # Features whose depth this frame already computed keep it; the new ones get theirs.
+            ids_done, z_done = self._depth_cache
+            order = np.argsort(ids_done)
+            pos = np.clip(np.searchsorted(ids_done[order], fs.ids), 0, max(len(ids_done) - 1, 0))
+            done = np.zeros(len(fs), bool)
+            if len(ids_done):
+                done = ids_done[order][pos] == fs.ids
+                depth[done] = z_done[order][pos[done]]
+            todo = act & ~done
+            if todo.any():
+                depth[todo] = feature_depth(scan, fs.uv[todo], self.K, self.depth_params)
         lmk = fs.landmark.copy()
         has = lmk >= 0
         has[has] = self.landmarks.alive[lmk[has]]
