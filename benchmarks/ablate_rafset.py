@@ -1,0 +1,158 @@
+"""What each RAFset mechanism buys: aging, overlap check, reappearance, flow outlier filter and stop
+detection, each switched off in turn, on two scenes with three scene seeds.
+
+    .venv/bin/python benchmarks/ablate_rafset.py [--out out/ablate] [--seeds 1 2 3]
+        [--street-frames 150] [--indoor-frames 200]
+
+Scenes (rendered once per seed into OUT/renders, reused by every variant and by later calls):
+``street`` = scenes/kitti_urban.yaml on a 120 m L-shaped path with a 3 s stop at 30 m (1241x376,
+64-beam LIDAR), its first ``--street-frames`` frames; ``indoor`` = scenes/indoor_handheld.yaml
+(752x480, 16-beam LIDAR), its first ``--indoor-frames`` frames. The seed changes the world, its
+textures and the LIDAR noise. Every run writes a row (variant, scene, seed, ATE RMSE with SE3
+alignment as evo_ape -a, Sim3 scale, relative drift over 10..50 % of the path (mean of the five
+lengths, all segments, Sim3-aligned as ``vo eval --align sim3``), lost and stopped frames, runtime) to
+OUT/runs.csv; OUT/summary.md has the mean and population std per variant and scene. This
+``vo ablate`` stand-in is to be replaced by it when it lands.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import os
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+REPO = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(REPO))
+
+VARIANTS = {
+    "all on": [],
+    "aging off": ["mono_lidar.aging_enabled=false"],
+    "overlap check off": ["mono_lidar.overlap_check_enabled=false"],
+    "reappearance off": ["mono_lidar.reappearance_enabled=false"],
+    "outlier filter off": ["mono_lidar.flow_filter_enabled=false"],
+    "stop detection off": ["mono_lidar.stop_detection_enabled=false"],
+}
+
+SCENES = {
+    "street": (
+        "kitti_urban.yaml",
+        [
+            "trajectory.waypoints_m=[[0, 0], [80, 0], [80, 40]]",
+            "trajectory.stops=[{at_m: 30, duration_s: 3.0}]",
+            "trajectory.speed_profile=[{from_m: 0, speed_mps: 8.0}]",
+        ],
+    ),
+    "indoor": ("indoor_handheld.yaml", []),
+}
+
+
+def render(scene: str, seed: int, frames: int, out: Path) -> Path:
+    from synth.cli import main as synth_main
+
+    root = out / "renders" / f"{scene}_s{seed}"
+    if (root / "manifest.json").is_file():
+        return root
+    yaml_name, sets = SCENES[scene]
+    argv = ["render", str(REPO / "scenes" / yaml_name), "--out", str(root), "--seed", str(seed),
+            "--frames", str(frames), "--quiet", "--force"]
+    for s in sets:
+        argv += ["--set", s]
+    if synth_main(argv) != 0:
+        raise SystemExit(f"render of {scene} seed {seed} failed")
+    return root
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--out", type=Path, default=REPO / "out" / "ablate")
+    ap.add_argument("--seeds", type=int, nargs="+", default=[1, 2, 3])
+    ap.add_argument("--street-frames", type=int, default=150)
+    ap.add_argument("--indoor-frames", type=int, default=200)
+    ap.add_argument("--variants", nargs="+", default=list(VARIANTS), choices=list(VARIANTS))
+    args = ap.parse_args()
+    os.environ.setdefault("PYOPENGL_PLATFORM", "osmesa")
+
+    from vo.config import load_config
+    from vo.dataset import open_mono_lidar
+    from vo.estimators.mono_lidar import run_mono_lidar
+    from vo.eval.evaluate import evaluate
+    from vo.eval.io import read_kitti_poses
+
+    args.out.mkdir(parents=True, exist_ok=True)
+    frames = {"street": args.street_frames, "indoor": args.indoor_frames}
+    csv_path = args.out / "runs.csv"
+    done = set()
+    if csv_path.is_file():
+        with open(csv_path) as fh:
+            done = {(r["variant"], r["scene"], int(r["seed"])) for r in csv.DictReader(fh)}
+    fields = ["variant", "scene", "seed", "ate_se3_m", "sim3_scale", "rel_t_err_pct", "lost", "stopped",
+              "runtime_s"]
+    new_file = not csv_path.is_file()
+    with open(csv_path, "a", newline="") as fh:
+        w = csv.DictWriter(fh, fieldnames=fields)
+        if new_file:
+            w.writeheader()
+        for scene in SCENES:
+            for seed in args.seeds:
+                root = render(scene, seed, frames[scene], args.out)
+                gt = read_kitti_poses(root / "poses" / "00.txt")
+                ds = open_mono_lidar(root)
+                for variant in args.variants:
+                    if (variant, scene, seed) in done:
+                        continue
+                    cfg = load_config(None, VARIANTS[variant])
+                    t0 = time.perf_counter()
+                    res = run_mono_lidar(ds, cfg)
+                    runtime = time.perf_counter() - t0
+                    se3 = evaluate(gt, res.T_c0_ci, "se3")
+                    sim3 = evaluate(gt, res.T_c0_ci, "sim3")
+                    rel = sim3.rel["mean"]["t_err_pct"]
+                    tot = res.stats_dict()["totals"]
+                    row = {
+                        "variant": variant, "scene": scene, "seed": seed,
+                        "ate_se3_m": f"{float(np.sqrt(np.mean(se3.ate_errors_m ** 2))):.5f}",
+                        "sim3_scale": f"{sim3.alignment.scale:.5f}",
+                        "rel_t_err_pct": f"{rel:.4f}" if rel is not None else "",
+                        "lost": tot["lost_frames"], "stopped": tot["stopped_frames"],
+                        "runtime_s": f"{runtime:.2f}",
+                    }
+                    w.writerow(row)
+                    fh.flush()
+                    print(" ".join(f"{k}={v}" for k, v in row.items()), flush=True)
+    write_summary(csv_path, args.out / "summary.md")
+    print((args.out / "summary.md").read_text())
+    return 0
+
+
+def write_summary(csv_path: Path, md_path: Path) -> None:
+    with open(csv_path) as fh:
+        rows = list(csv.DictReader(fh))
+    lines = ["| Variant | Scene | runs | RMS ATE (m) | RMS ATE std | rel. drift (%) | drift std | Sim3 scale "
+             "| lost | Runtime (s) | Runtime std |", "|" + "---|" * 11]
+    for variant in VARIANTS:
+        for scene in SCENES:
+            sel = [r for r in rows if r["variant"] == variant and r["scene"] == scene]
+            if not sel:
+                continue
+            ate = np.array([float(r["ate_se3_m"]) for r in sel])
+            drift = np.array([float(r["rel_t_err_pct"]) for r in sel if r["rel_t_err_pct"]])
+            scale = np.array([float(r["sim3_scale"]) for r in sel])
+            rt = np.array([float(r["runtime_s"]) for r in sel])
+            lost = sum(int(r["lost"]) for r in sel)
+            lines.append(
+                f"| {variant} | {scene} | {len(sel)} | {ate.mean():.4f} | {ate.std():.4f} | "
+                f"{drift.mean():.3f} | {drift.std():.3f} | {scale.mean():.4f} | {lost} | "
+                f"{rt.mean():.1f} | {rt.std():.1f} |"
+            )
+    from vo.eval.io import write_text_atomic
+
+    write_text_atomic(md_path, "\n".join(lines) + "\n")
+
+
+if __name__ == "__main__":
+    sys.exit(main())
