@@ -340,7 +340,7 @@ class MonoLidarEstimator:
             T = T_pred if b.lost_pose == "constant_velocity" else self.T_w_last
             timer.lap("total")
             st = MonoLidarFrameStats(index, t_s, 0, 0, 0, True, False, load_error or "unreadable image",
-                                     timer.ms, lidar=False, method="lost")
+                                     timer.ms, unreadable=True, lidar=False, method="lost")
             self._record(T, st)
             return st
         pyr = build_pyramid(frame.image, self.cfg.frontend)
