@@ -219,6 +219,34 @@ def test_estimator_never_reads_ground_truth(stop_street, stop_out, tmp_path):
         assert (tmp_path / "out" / name).read_bytes() == (stop_out / name).read_bytes()
 
 
+def test_essential_matrix_and_triangulation_recover_a_known_motion():
+    from vo.estimators.mono_lidar import essential_motion, triangulate_two_view
+    from vo.geometry import inv_T, make_T, so3_exp, transform_points
+
+    rng = np.random.default_rng(3)
+    K = np.array([[700.0, 0, 600], [0, 700, 180], [0, 0, 1]])
+    p_w = rng.uniform([-15, -3, 6], [15, 3, 50], (300, 3))
+    T_w_a = np.eye(4)
+    T_w_b = make_T(so3_exp([0.01, -0.05, 0.004]), [0.3, -0.05, 1.5])
+
+    def pix(T_w_c):
+        p = transform_points(inv_T(T_w_c), p_w)
+        return (p[:, :2] / p[:, 2:]) * [700, 700] + [600, 180]
+
+    uv_a, uv_b = pix(T_w_a), pix(T_w_b)
+    uv_b[:30] += rng.uniform(-40, 40, (30, 2))  # 10 % gross outliers
+    T_b_a, inl = essential_motion(K, uv_a, uv_b, 1.0, 0.999)
+    T_b_a_true = inv_T(T_w_b)
+    assert np.abs(T_b_a[:3, :3] - T_b_a_true[:3, :3]).max() < 1e-4
+    t_true = T_b_a_true[:3, 3] / np.linalg.norm(T_b_a_true[:3, 3])
+    assert np.linalg.norm(T_b_a[:3, 3] - t_true) < 1e-4 and abs(np.linalg.norm(T_b_a[:3, 3]) - 1) < 1e-9
+    # An outlier displaced along its epipolar line cannot be seen by an essential matrix: a few stay.
+    assert inl[:30].sum() <= 3 and inl[30:].mean() > 0.95
+    p_tri, parallax = triangulate_two_view(K, T_w_a, T_w_b, uv_a[30:], uv_b[30:])
+    assert np.abs(p_tri - p_w[30:]).max() < 1e-6 and (parallax > 0).all()
+    assert essential_motion(K, uv_a[:5], uv_b[:5], 1.0, 0.999) is None
+
+
 # -- bad input -------------------------------------------------------------------------------------
 
 

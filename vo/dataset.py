@@ -235,6 +235,8 @@ class MonoLidarSequence:
         else:
             xyz = pts[:, :3]
             scan = xyz[np.isfinite(xyz).all(axis=1)]
+            if len(scan) == 0:
+                scan, err = None, f"{self.scan_paths[index]}: LIDAR scan holds no finite point"
         return MonoLidarFrame(index, float(self.times_s[index]), image, scan, err)
 
 
