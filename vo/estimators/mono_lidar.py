@@ -274,9 +274,8 @@ class MonoLidarEstimator:
         with np.errstate(divide="ignore", invalid="ignore"):
             return np.where(np.isfinite(z) & (z > 0), uv[:, 0] - self.fb_virtual / z, np.nan)
 
-    def _landmark_prediction(self, T_w_c: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    def _landmark_prediction(self, fs: FeatureSet, T_w_c: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Projection of every feature's landmark under ``T_w_c`` (n, 2) and a validity mask."""
-        fs = self.fs
         lm = fs.landmark
         has = lm >= 0
         has[has] = self.landmarks.alive[lm[has]]
@@ -354,7 +353,7 @@ class MonoLidarEstimator:
         if self.prev_pyr is not None and fs.active.any():
             act = np.flatnonzero(fs.active)
             guess = (fs.uv + fs.flow)[act]
-            lm_uv, lm_ok = self._landmark_prediction(T_pred)
+            lm_uv, lm_ok = self._landmark_prediction(fs, T_pred)
             guess = np.where(lm_ok[act, None], lm_uv[act], guess)
             uv_t, ok_t = track_points(self.prev_pyr, pyr, fs.uv[act], self.cfg.frontend, guess)
             uv_all = fs.uv.copy()
@@ -423,16 +422,13 @@ class MonoLidarEstimator:
         timer.lap("pnp")
 
         # 5. refill and thin
-        n_new = 0
-        if True:
-            T_for_pred = T_w_c if T_w_c is not None else T_pred
-            lm_uv, lm_ok = self._landmark_prediction_for(fs, T_for_pred)
-            pred = np.where(lm_ok[:, None], lm_uv, predicted_uv(fs))
-            det = detect_grid(frame.image, None, self.cfg.frontend)
-            fs, counts = refill(fs, det, index, self.params, self.cell_px, self.cfg.frontend.corners_per_cell,
-                                self.width, lost_prediction=pred)
-            fs = thin(fs, self.params)
-            n_new = counts["new"]
+        lm_uv, lm_ok = self._landmark_prediction(fs, T_w_c if T_w_c is not None else T_pred)
+        pred = np.where(lm_ok[:, None], lm_uv, predicted_uv(fs))
+        det = detect_grid(frame.image, None, self.cfg.frontend)
+        fs, counts = refill(fs, det, index, self.params, self.cell_px, self.cfg.frontend.corners_per_cell,
+                            self.width, lost_prediction=pred)
+        fs = thin(fs, self.params)
+        n_new = counts["new"]
         timer.lap("detect")
         self.fs = fs
 
@@ -498,19 +494,12 @@ class MonoLidarEstimator:
         self._accept(index, pyr, T_w_c)  # a held pose makes the velocity zero
         timer.lap("total")
         st = MonoLidarFrameStats(
-            index, t_s, n_tracked, n_new, n_inl, False, is_kf, reason or ("stopped" if stopped else None),
+            index, t_s, n_tracked, n_new, n_inl, False, is_kf, reason,
             timer.ms, stopped=bool(stopped), lidar=scan is not None,
             lidar_features=int(np.isfinite(depth).sum()), method=method,
         )
         self._record(T_w_c, st)
         return st
-
-    def _landmark_prediction_for(self, fs: FeatureSet, T_w_c: np.ndarray):
-        saved, self.fs = self.fs, fs
-        try:
-            return self._landmark_prediction(T_w_c)
-        finally:
-            self.fs = saved
 
     def _essential(self, fs: FeatureSet, T_pred: np.ndarray) -> np.ndarray | None:
         """Pose from the essential matrix against the reference keyframe, scale carried over."""
