@@ -9,9 +9,10 @@ Scenes (rendered once per seed into OUT/renders, reused by every variant and by 
 64-beam LIDAR), its first ``--street-frames`` frames; ``indoor`` = scenes/indoor_handheld.yaml
 (752x480, 16-beam LIDAR), its first ``--indoor-frames`` frames. The seed changes the world, its
 textures and the LIDAR noise. Every run writes a row (variant, scene, seed, ATE RMSE with SE3
-alignment as evo_ape -a, Sim3 scale, relative drift over 10..50 % of the path (mean of the five
-lengths, all segments, Sim3-aligned as ``vo eval --align sim3``), lost and stopped frames, runtime) to
-OUT/runs.csv; OUT/summary.md has the mean and population std per variant and scene. This
+alignment as evo_ape -a, Sim3 scale, relative drift over 10..50 % of the path (all segments of the
+five lengths, Sim3-aligned as ``vo eval --align sim3``), the largest estimated position change while
+the ground truth stands still, lost and stopped frames, runtime) to OUT/runs.csv; OUT/summary.md has
+the mean and population std per variant and scene. This
 ``vo ablate`` stand-in is to be replaced by it when it lands.
 """
 
@@ -90,8 +91,8 @@ def main() -> int:
     if csv_path.is_file():
         with open(csv_path) as fh:
             done = {(r["variant"], r["scene"], int(r["seed"])) for r in csv.DictReader(fh)}
-    fields = ["variant", "scene", "seed", "ate_se3_m", "sim3_scale", "rel_t_err_pct", "lost", "stopped",
-              "runtime_s"]
+    fields = ["variant", "scene", "seed", "ate_se3_m", "sim3_scale", "rel_t_err_pct", "stop_motion_cm",
+              "lost", "stopped", "runtime_s"]
     new_file = not csv_path.is_file()
     with open(csv_path, "a", newline="") as fh:
         w = csv.DictWriter(fh, fieldnames=fields)
@@ -118,6 +119,7 @@ def main() -> int:
                         "ate_se3_m": f"{float(np.sqrt(np.mean(se3.ate_errors_m ** 2))):.5f}",
                         "sim3_scale": f"{sim3.alignment.scale:.5f}",
                         "rel_t_err_pct": f"{rel:.4f}" if rel is not None else "",
+                        "stop_motion_cm": f"{stop_motion_m(gt, res.T_c0_ci) * 100:.3f}",
                         "lost": tot["lost_frames"], "stopped": tot["stopped_frames"],
                         "runtime_s": f"{runtime:.2f}",
                     }
@@ -129,11 +131,23 @@ def main() -> int:
     return 0
 
 
+def stop_motion_m(gt: np.ndarray, est: np.ndarray) -> float:
+    """Largest estimated position change over the frames where the ground truth stands still
+    (NaN when it never does)."""
+    step = np.linalg.norm(np.diff(gt[:, :3, 3], axis=0), axis=1)
+    still = np.flatnonzero(step < 1e-6)
+    if still.size == 0:
+        return float("nan")
+    frames = np.r_[still, still + 1]
+    runs = np.split(np.unique(frames), np.flatnonzero(np.diff(np.unique(frames)) > 1) + 1)
+    return max(float(np.linalg.norm(est[r, :3, 3] - est[r[0], :3, 3], axis=1).max()) for r in runs)
+
+
 def write_summary(csv_path: Path, md_path: Path) -> None:
     with open(csv_path) as fh:
         rows = list(csv.DictReader(fh))
     lines = ["| Variant | Scene | runs | RMS ATE (m) | RMS ATE std | rel. drift (%) | drift std | Sim3 scale "
-             "| lost | Runtime (s) | Runtime std |", "|" + "---|" * 11]
+             "| stop motion (cm) | lost | Runtime (s) | Runtime std |", "|" + "---|" * 12]
     for variant in VARIANTS:
         for scene in SCENES:
             sel = [r for r in rows if r["variant"] == variant and r["scene"] == scene]
@@ -144,9 +158,11 @@ def write_summary(csv_path: Path, md_path: Path) -> None:
             scale = np.array([float(r["sim3_scale"]) for r in sel])
             rt = np.array([float(r["runtime_s"]) for r in sel])
             lost = sum(int(r["lost"]) for r in sel)
+            stop = np.array([float(r["stop_motion_cm"]) for r in sel])
+            stop_txt = f"{np.nanmax(stop):.2f}" if np.isfinite(stop).any() else "-"
             lines.append(
                 f"| {variant} | {scene} | {len(sel)} | {ate.mean():.4f} | {ate.std():.4f} | "
-                f"{drift.mean():.3f} | {drift.std():.3f} | {scale.mean():.4f} | {lost} | "
+                f"{drift.mean():.3f} | {drift.std():.3f} | {scale.mean():.4f} | {stop_txt} | {lost} | "
                 f"{rt.mean():.1f} | {rt.std():.1f} |"
             )
     from vo.eval.io import write_text_atomic
