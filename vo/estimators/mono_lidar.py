@@ -378,9 +378,10 @@ class MonoLidarEstimator:
         # 3. LIDAR depth of the tracked features
         act = fs.active
         depth = np.full(len(fs), np.nan)
-        if scan is not None and act.any() and (m.lidar_every_frame or not stopped):
+        self._depth_cache = (np.empty(0, np.int64), np.empty(0))
+        if scan is not None and act.any() and m.lidar_every_frame and not stopped:
             depth[act] = feature_depth(scan, fs.uv[act], self.K, self.depth_params)
-        self._depth_cache = (fs.ids[act], depth[act])  # reused by a keyframe made at this frame
+            self._depth_cache = (fs.ids[act], depth[act])  # reused by a keyframe made at this frame
         timer.lap("lidar")
 
         # 4. motion
