@@ -7,7 +7,8 @@ detection, each switched off in turn, on two scenes with three scene seeds.
 Scenes (rendered once per seed into OUT/renders, reused by every variant and by later calls):
 ``street`` = scenes/kitti_urban.yaml on a 120 m L-shaped path with a 3 s stop at 30 m (1241x376,
 64-beam LIDAR), its first ``--street-frames`` frames; ``indoor`` = scenes/indoor_handheld.yaml
-(752x480, 16-beam LIDAR), its first ``--indoor-frames`` frames. The seed changes the world, its
+(752x480, 16-beam LIDAR), its first ``--indoor-frames`` frames; ``street_noise`` (``--scenes``) is the
+street with 2 gray levels of sensor noise. The seed changes the world, its
 textures and the LIDAR noise. Every run writes a row (variant, scene, seed, ATE RMSE with SE3
 alignment as evo_ape -a, Sim3 scale, relative drift over 10..50 % of the path (all segments of the
 five lengths, Sim3-aligned as ``vo eval --align sim3``), the largest estimated position change while
@@ -49,7 +50,18 @@ SCENES = {
         ],
     ),
     "indoor": ("indoor_handheld.yaml", []),
+    # The street with sensor noise (2 gray levels): a standing camera no longer sees identical images.
+    "street_noise": (
+        "kitti_urban.yaml",
+        [
+            "trajectory.waypoints_m=[[0, 0], [80, 0], [80, 40]]",
+            "trajectory.stops=[{at_m: 30, duration_s: 3.0}]",
+            "trajectory.speed_profile=[{from_m: 0, speed_mps: 8.0}]",
+            "effects.noise_std_dn=2.0",
+        ],
+    ),
 }
+DEFAULT_SCENES = ("street", "indoor")
 
 
 def render(scene: str, seed: int, frames: int, out: Path) -> Path:
@@ -75,6 +87,7 @@ def main() -> int:
     ap.add_argument("--street-frames", type=int, default=150)
     ap.add_argument("--indoor-frames", type=int, default=200)
     ap.add_argument("--variants", nargs="+", default=list(VARIANTS), choices=list(VARIANTS))
+    ap.add_argument("--scenes", nargs="+", default=list(DEFAULT_SCENES), choices=list(SCENES))
     args = ap.parse_args()
     os.environ.setdefault("PYOPENGL_PLATFORM", "osmesa")
 
@@ -85,7 +98,7 @@ def main() -> int:
     from vo.eval.io import read_kitti_poses
 
     args.out.mkdir(parents=True, exist_ok=True)
-    frames = {"street": args.street_frames, "indoor": args.indoor_frames}
+    frames = {"street": args.street_frames, "indoor": args.indoor_frames, "street_noise": args.street_frames}
     csv_path = args.out / "runs.csv"
     done = set()
     if csv_path.is_file():
@@ -98,7 +111,7 @@ def main() -> int:
         w = csv.DictWriter(fh, fieldnames=fields)
         if new_file:
             w.writeheader()
-        for scene in SCENES:
+        for scene in args.scenes:
             for seed in args.seeds:
                 root = render(scene, seed, frames[scene], args.out)
                 gt = read_kitti_poses(root / "poses" / "00.txt")
