@@ -70,7 +70,7 @@ from vo.frontend.rafset import (
 from vo.frontend.track import build_pyramid, in_image, track_points
 from vo.geometry import inv_T, make_T, transform_points
 from vo.lidar_depth import DepthParams, ProjectedScan, feature_depth, project_scan
-from vo.pipeline import FrameStats, VOResult, blas_threads
+from vo.pipeline import FrameStats, VOResult, _rigid, _Timer, blas_threads
 
 log = logging.getLogger(__name__)
 
@@ -117,32 +117,6 @@ class MonoLidarResult(VOResult):
         t["no_lidar_indices"] = no_lidar
         t["essential_frames"] = int(sum(getattr(f, "method", "") == "essential" for f in self.frames))
         return d
-
-
-def _rigid(T: np.ndarray) -> np.ndarray:
-    U, _, Vt = np.linalg.svd(T[:3, :3])
-    R = U @ Vt
-    if np.linalg.det(R) < 0:
-        R = U @ np.diag([1.0, 1.0, -1.0]) @ Vt
-    out = np.array(T, dtype=float, copy=True)
-    out[:3, :3] = R
-    out[3] = (0.0, 0.0, 0.0, 1.0)
-    return out
-
-
-class _Timer:
-    def __init__(self, wait_ms: float):
-        self.ms: dict[str, float] = {}
-        self._t = self._start = time.perf_counter()
-        self.wait_ms = wait_ms
-
-    def lap(self, stage: str) -> None:
-        now = time.perf_counter()
-        if stage == "total":
-            self.ms["total"] = self.wait_ms + (now - self._start) * 1e3
-        else:
-            self.ms[stage] = self.ms.get(stage, 0.0) + (now - self._t) * 1e3
-        self._t = now
 
 
 def rafset_params(config: VOConfig) -> RafsetParams:
@@ -329,7 +303,7 @@ class MonoLidarEstimator:
     ) -> MonoLidarFrameStats:
         """Process frame ``index``: ``frame`` a ``MonoLidarFrame`` (None with ``load_error`` when its
         image is unreadable), ``scan`` its projected scan (None with ``scan_error`` when unreadable)."""
-        timer = _Timer(load_ms if wait_ms is None else wait_ms)
+        timer = _Timer(wait_ms=load_ms if wait_ms is None else wait_ms)
         timer.ms["load"] = load_ms
         b = self.cfg.backend
         m = self.m
