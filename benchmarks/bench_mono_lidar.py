@@ -7,9 +7,10 @@ ROOT is a dataset with image_0/, velodyne/ and calib.txt (P0, Tr), for example a
 scenes/kitti_urban.yaml (1241x376, the size of the speed target). Frames per second are measured on
 wall time over the first N frames, image and scan loading included (the scan is projected in the
 loading thread); each repeat is a fresh run and the median repeat is reported with its per-stage
-medians (ms). The baselines, measured in the same run: reading and decoding the images alone, and
-the images plus the scans (read and projected). With ground truth present the Sim3-aligned ATE and
-scale are printed too.
+medians (ms); one more run without prefetch measures each stage's CPU time on one thread (the
+figure that does not depend on what else the machine runs). The baselines, measured in the same
+run: reading and decoding the images alone, and the images plus the scans (read and projected).
+With ground truth present the Sim3-aligned ATE is printed too.
 """
 
 from __future__ import annotations
@@ -100,6 +101,26 @@ def main() -> int:
     if kf:
         print("[mono_lidar] keyframes only:      "
               + " ".join(f"{s}={np.median([f.ms.get(s, 0.0) for f in kf]):.2f}" for s in STAGES))
+    # CPU per stage on one thread: one more run without prefetch, the stage clock switched to this
+    # thread's CPU time (load average independent, unlike the wall figures on a shared machine).
+    wall_clock = time.perf_counter
+    time.perf_counter = time.thread_time
+    try:
+        cpu_res = run_mono_lidar(ds, cfg, prefetch=False)
+    finally:
+        time.perf_counter = wall_clock
+    # Each stage's lap is a difference of the same (CPU) clock; "prepare" (its first lap starts from
+    # the timer's wall-clock creation time) and "total" mix the two clocks and are left out.
+    work = [s for s in STAGES if s not in ("load", "prepare", "total")]
+    ms = {s: np.array([f.ms.get(s, 0.0) for f in cpu_res.frames]) for s in ["load", *work]}
+    est_ms = sum(ms[s] for s in work)
+    ms["total"] = est_ms + ms["load"]
+    print("[mono_lidar] CPU ms per frame, mean (median) per stage: "
+          + " ".join(f"{s}={ms[s].mean():.2f}({np.median(ms[s]):.2f})" for s in ["load", *work]))
+    two_cores = 1e3 / max(est_ms.mean(), ms["load"].mean())
+    print(f"[mono_lidar] CPU: estimator thread {est_ms.mean():.1f} ms per frame, loading (prefetch thread)"
+          f" {ms['load'].mean():.1f} ms: {two_cores:.1f} frames/s on two free cores,"
+          f" {1e3 / ms['total'].mean():.1f} on one")
     if gt is not None:
         a = ate(gt, res.T_c0_ci, align="sim3")
         print(f"[mono_lidar] ATE (Sim3) {a.rmse:.4f} m")
