@@ -13,8 +13,8 @@ import pytest
 
 from vo.cli import main as vo_main
 
-MODES = ["stereo", "descriptor"]
-"""Every mode ``vo run`` has. When mono_lidar lands, append it here: it keeps ``velodyne/``."""
+MODES = ["stereo", "descriptor", "mono_lidar"]
+"""Every mode ``vo run`` has; mono_lidar keeps ``velodyne/``."""
 
 LIDAR_INPUT_MODES = {"mono_lidar"}
 """Modes whose input includes the LIDAR scans."""
