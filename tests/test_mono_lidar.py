@@ -296,3 +296,20 @@ def test_bad_input_exits_2_naming_what_is_missing(tiny, tmp_path, capsys, case, 
 def test_tiny_sequence_runs(tiny, tmp_path):
     T, stats = run_vo(tiny, tmp_path / "out")
     assert len(T) == 3 and stats["totals"]["frames"] == 3
+
+
+def test_non_finite_scan_rows_are_dropped_and_an_empty_scan_is_no_lidar(tiny, tmp_path):
+    from vo.kitti_format import read_velodyne, velodyne_bytes
+
+    root = tmp_path / "data"
+    shutil.copytree(tiny, root)
+    velo = root / "sequences" / "00" / "velodyne"
+    pts = read_velodyne(velo / "000001.bin")
+    pts[[3, 10], 0] = np.nan
+    pts[20, 2] = np.inf
+    (velo / "000001.bin").write_bytes(velodyne_bytes(pts))
+    (velo / "000002.bin").write_bytes(b"")
+    ds = open_mono_lidar(root)
+    f1, f2 = ds.load(1), ds.load(2)
+    assert len(f1.scan_xyz) == len(pts) - 3 and np.isfinite(f1.scan_xyz).all()
+    assert f2.scan_xyz is None and "000002.bin" in f2.scan_error

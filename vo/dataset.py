@@ -234,7 +234,10 @@ class MonoLidarSequence:
             err = str(e)
         else:
             xyz = pts[:, :3]
-            scan = xyz[np.isfinite(xyz).all(axis=1)]
+            # A row with a NaN or an infinity has a non-finite sum; three column adds cost 0.3 ms
+            # where isfinite(xyz).all(axis=1) and the copy cost 4 ms on 124k points.
+            finite = np.isfinite(xyz[:, 0] + xyz[:, 1] + xyz[:, 2])
+            scan = xyz if finite.all() else xyz[finite]
             if len(scan) == 0:
                 scan, err = None, f"{self.scan_paths[index]}: LIDAR scan holds no finite point"
         return MonoLidarFrame(index, float(self.times_s[index]), image, scan, err)
