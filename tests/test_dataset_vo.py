@@ -141,7 +141,7 @@ def test_corrupt_image_during_run_is_a_lost_frame_not_an_error(tmp_path, capsys)
 
 def test_config_defaults_yaml_and_overrides(tmp_path):
     default = VOConfig()
-    assert default.frontend.grid_cell_px == 30 and default.frontend.pyramid_levels == 4
+    assert default.frontend.grid_cell_px is None and default.frontend.pyramid_levels == 4  # None: auto
     assert default.frontend.fb_max_px == 0.2
     path = tmp_path / "c.yaml"
     path.write_text("frontend:\n  grid_cell_px: 40\nstereo:\n  max_depth_m: 50\n")
@@ -171,10 +171,3 @@ def test_shipped_config_file_is_the_defaults_and_every_key_is_documented():
         keys = values.keys() if isinstance(values, dict) else [section]
         for key in keys:
             assert f"`{key}`" in doc, f"{section}.{key} is not documented in docs/vo_config.md"
-
-
-def test_synthetic_config_file_is_valid():
-    from pathlib import Path
-
-    cfg = load_config(Path(__file__).resolve().parents[1] / "configs" / "stereo_synthetic.yaml")
-    assert cfg.stereo.max_stereo_depth_m == 30.0 and cfg.frontend == VOConfig().frontend

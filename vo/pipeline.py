@@ -92,6 +92,7 @@ class VOResult:
     frames: tuple[FrameStats, ...]
     mode: str
     config: VOConfig
+    effective: dict[str, Any] = field(default_factory=dict)
 
     @property
     def lost(self) -> np.ndarray:
@@ -119,7 +120,24 @@ class VOResult:
                 "frames_per_s": round(len(self.frames) / total_s, 2) if total_s > 0 else None,
             },
             "config": self.config.to_dict(),
+            "effective": self.effective,
         }
+
+
+def effective_settings(mode: str, config: VOConfig, image_size: tuple[int, int]) -> dict[str, Any]:
+    """The values that run where the configuration leaves them to the data (``auto``), by section:
+    for the flow front end the grid (``vo.frontend.detect.grid_summary``) on ``image_size`` (w, h)."""
+    if mode != "stereo":
+        return {}
+    from vo.frontend.detect import grid_summary
+
+    grid = grid_summary(int(image_size[0]), int(image_size[1]), config.frontend)
+    log.info(
+        "grid: %d px cells (%s), %d cells on %dx%d",
+        grid["grid_cell_px"], "auto" if grid["grid_cell_px_auto"] else "as configured", grid["grid_cells"],
+        *grid["image_size_px"],
+    )
+    return {"frontend": grid}
 
 
 def make_frontend(mode: str, config: VOConfig, cam: StereoCamera):
@@ -171,13 +189,10 @@ class Estimator:
     """The per-frame state machine of the VO. Feed frames in order with ``process``."""
 
     def __init__(self, config: VOConfig, cam: StereoCamera, mode: str = "stereo"):
-        import cv2
-
         self.cfg = config
         self.cam = cam
         self.mode = mode
         self.frontend = make_frontend(mode, config, cam)
-        cv2.setRNGSeed(int(config.seed))  # solvePnPRansac's sampling
         self.landmarks = LandmarkMap()
         self.window = SlidingWindow(config.backend.window_keyframes)
         self.prev_view = None
@@ -195,11 +210,17 @@ class Estimator:
         self.pending: dict[int, list[tuple[int, Tracks]]] = {}
         # Disparity offset of the rig (``_update_disparity_offset``), subtracted from every right-image u.
         self.disparity_offset_px = 0.0
+        self.offset_known = False  # the estimate has its samples: far stereo can be trusted
         self._offset_samples: list[np.ndarray] = []
         self._offset_probe: Tracks | None = None  # the stereo matches of the keyframe being made
         self._offset_probes: dict[int, Tracks] = {}  # keyframe index -> its matches, raw disparity
 
     # -- helpers -----------------------------------------------------------------------------
+    def _rng(self, index: int) -> np.random.Generator:
+        """The random stream of frame ``index``: a function of (``seed``, index) only, so that a run
+        is reproducible byte for byte, and independent of what other estimators in the process do."""
+        return np.random.default_rng([int(self.cfg.seed), int(index)])
+
     def _predict(self, index: int) -> np.ndarray:
         gap = max(1, index - self.last_good) if self.last_good >= 0 else 0
         return self.T_w_last @ np.linalg.matrix_power(self.V, gap)
@@ -323,6 +344,7 @@ class Estimator:
         self._offset_samples = [samples]
         if samples.size >= s.disparity_offset_min_samples:
             self.disparity_offset_px = float(np.median(samples))
+            self.offset_known = True
             log.debug("disparity offset %.3f px from %d samples", self.disparity_offset_px, samples.size)
 
     def _detect_stereo(self, view, tracks: Tracks, guess_px: np.ndarray | None, timer: _Timer):
@@ -343,8 +365,12 @@ class Estimator:
         return self._trusted(old), new.subset(np.isfinite(new.u_right))
 
     def _trusted(self, tracks: Tracks) -> Tracks:
-        """Tracks whose right-image u is dropped (NaN: mono observation) beyond ``max_stereo_depth_m``."""
-        d_min = self.cam.fx * self.cam.baseline_m / self.cfg.stereo.max_stereo_depth_m
+        """Tracks whose right-image u is dropped (NaN: mono observation) beyond ``max_stereo_depth_m``
+        (while the rig's disparity offset is unknown, with ``far_stereo_once_offset_known``)."""
+        s = self.cfg.stereo
+        if self.offset_known and s.far_stereo_once_offset_known:
+            return tracks
+        d_min = self.cam.fx * self.cam.baseline_m / s.max_stereo_depth_m
         with np.errstate(invalid="ignore"):
             far = ~(tracks.uv[:, 0] - tracks.u_right >= d_min)
         if not far.any():
@@ -413,7 +439,8 @@ class Estimator:
                     cur = self._trusted(self._stereo(view, cur, self._disparity_guess(T_pred, cur)))
                     timer.lap("stereo")
                 est = estimate_pose(
-                    self.landmarks.points_w[cur.ids], cur.uv, cur.u_right, self.cam, b, T_pred
+                    self.landmarks.points_w[cur.ids], cur.uv, cur.u_right, self.cam, b, T_pred,
+                    rng=self._rng(index),
                 )
                 timer.lap("pnp")
 
@@ -568,6 +595,8 @@ def _run_sequence(dataset, config: VOConfig, mode: str, *, quiet: bool, prefetch
     from vo.cliutil import progress
 
     est = Estimator(config, dataset.camera, mode)
+    size = getattr(dataset, "image_size", None)
+    effective = effective_settings(mode, config, size) if size is not None else {}
     n = len(dataset)
     pool = ThreadPoolExecutor(max_workers=1) if prefetch and n > 1 else None
     try:
@@ -593,7 +622,7 @@ def _run_sequence(dataset, config: VOConfig, mode: str, *, quiet: bool, prefetch
     est.finish()
     stats = tuple(est.stats)
     times = np.asarray(dataset.times_s, dtype=float)
-    return VOResult(est.trajectory(), times, stats, mode, config)
+    return VOResult(est.trajectory(), times, stats, mode, config, effective)
 
 
 def write_outputs(result: VOResult, out_dir: str | Path, sequence: str) -> dict[str, Path]:
