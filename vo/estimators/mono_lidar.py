@@ -643,4 +643,9 @@ def _run(dataset, config: VOConfig, *, quiet: bool, prefetch: bool) -> MonoLidar
         if pool:
             pool.shutdown(wait=True)
     times = np.asarray(dataset.times_s, dtype=float)
-    return MonoLidarResult(est.trajectory(), times, tuple(est.stats), "mono_lidar", config)
+    from vo.frontend.detect import grid_summary
+
+    # The grid that ran (the frontend section's auto cell size resolved on this image size).
+    w, h = (int(v) for v in dataset.image_size)
+    effective = {"frontend": grid_summary(w, h, config.frontend)}
+    return MonoLidarResult(est.trajectory(), times, tuple(est.stats), "mono_lidar", config, effective)
