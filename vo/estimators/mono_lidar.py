@@ -216,6 +216,9 @@ class MonoLidarEstimator:
         self.depth_params = depth_params(config, fx)
         self.cell_px, _ = grid_geometry(self.width, self.height, config.frontend)
         cv2.setRNGSeed(int(config.seed))
+        # RANSAC's samples (vo.backend.pnp.estimate_pose shuffles the matches with it): the seed is
+        # what makes repeats of a run differ, and the same seed gives the same bytes.
+        self.rng = np.random.default_rng(int(config.seed))
         self.fs = FeatureSet.empty()
         self.landmarks = LandmarkMap()
         self.window = SlidingWindow(config.backend.window_keyframes)
@@ -268,16 +271,16 @@ class MonoLidarEstimator:
         n = len(uv)
         n_old = int(np.ceil(self.m.aged_sample_fraction * n))
         if not self.m.aging_enabled or n_old >= n or n_old < max(3 * b.min_inliers, 30):
-            return estimate_pose(pts_w, uv, u_right, self.cam, b, T_prior)
+            return estimate_pose(pts_w, uv, u_right, self.cam, b, T_prior, rng=self.rng)
         order = np.lexsort((np.arange(n), -age))
         old = order[:n_old]
-        est = estimate_pose(pts_w[old], uv[old], u_right[old], self.cam, b, T_prior)
+        est = estimate_pose(pts_w[old], uv[old], u_right[old], self.cam, b, T_prior, rng=self.rng)
         if not est.ok:
-            return estimate_pose(pts_w, uv, u_right, self.cam, b, T_prior)
+            return estimate_pose(pts_w, uv, u_right, self.cam, b, T_prior, rng=self.rng)
         err = reprojection_errors_px(est.T_w_c, pts_w, uv, u_right, self.cam)
         inl = err <= b.pnp_ransac_reproj_px * np.sqrt(1.5)
         if inl.sum() < b.min_inliers:
-            return estimate_pose(pts_w, uv, u_right, self.cam, b, T_prior)
+            return estimate_pose(pts_w, uv, u_right, self.cam, b, T_prior, rng=self.rng)
         T, _ = refine_pose(
             est.T_w_c, pts_w[inl], uv[inl], u_right[inl], self.cam,
             huber_px=b.refine_huber_px, max_iters=b.refine_max_iters,
