@@ -8,6 +8,13 @@ where no surface (or beyond ``zfar_m``). OSMesa's depth buffer has 24 bits, so d
 ``z^2 / (znear_m * 2^24)``: with znear 0.1 m, 0.06 mm at 10 m, 1.5 mm at 50 m, 6 mm at 100 m (the
 depth PNG's own step is 3.9 mm); a larger znear_m buys precision far away.
 No anti-aliasing: OSMesa renders single-sampled; textures are mip-mapped (trilinear).
+
+Draw order is ours and fixed: the meshes are drawn in the order given (``draw_order``, by default the
+list order), not in pyrender's (which sorts by the distance of each node's origin, here all at the
+world origin, and so falls back on the order of a set of objects, which changes from process to
+process). The world is built so that the image does not depend on that order either: no two meshes
+meet where the depth buffer cannot tell them apart (``synth.world``: objects stand ``contact_gap_m``
+above what carries them; ``draw_order_differences`` measures it).
 """
 
 from __future__ import annotations
@@ -21,6 +28,16 @@ from synth.rig import T_world_camgl_from_camcv, pyrender_intrinsics
 from synth.scene import CameraRig
 
 log = logging.getLogger(__name__)
+
+DEPTH_BUFFER_BITS = 24
+"""OSMesa's depth buffer (``GL_DEPTH_BITS``): window depth steps of 2**-24."""
+
+
+def depth_step_m(z_m, znear_m: float, zfar_m: float):
+    """The depth buffer's resolution at planar depth ``z_m``: the change of z that moves the window
+    depth ``d = f (z - n) / (z (f - n))`` by one step of 2**-24, ``z^2 (f - n) / (n f 2^24)``."""
+    z = np.asarray(z_m, dtype=float)
+    return z * z * (zfar_m - znear_m) / (znear_m * zfar_m * 2.0**DEPTH_BUFFER_BITS)
 
 
 def import_pyrender():
@@ -70,17 +87,18 @@ def _face_gray(mesh) -> float:
     return 0.5
 
 
-def pyrender_mesh(mesh):
+def pyrender_mesh(mesh, double_sided: bool = True):
     """One pyrender mesh (one draw call) for a trimesh mesh, unlit-ready.
 
-    The material's base colour factor is 1 (trimesh's default material would scale textures by 0.4)
-    and faces are double-sided, so the rendered gray level is exactly the texture value.
+    The material's base colour factor is 1 (trimesh's default material would scale textures by 0.4),
+    so the rendered gray level is exactly the texture value. Faces are double-sided unless
+    ``double_sided`` is False: then back faces (clockwise as seen) are culled.
     """
     pyrender = import_pyrender()
     texture = _texture_of(mesh, pyrender)
     if texture is not None:
         material = pyrender.MetallicRoughnessMaterial(
-            baseColorFactor=[1.0, 1.0, 1.0, 1.0], baseColorTexture=texture, doubleSided=True,
+            baseColorFactor=[1.0, 1.0, 1.0, 1.0], baseColorTexture=texture, doubleSided=double_sided,
             metallicFactor=0.0, roughnessFactor=1.0,
         )
         uv = np.asarray(mesh.visual.uv, dtype=np.float32)
@@ -93,7 +111,7 @@ def pyrender_mesh(mesh):
     else:
         g = _face_gray(mesh)
         material = pyrender.MetallicRoughnessMaterial(
-            baseColorFactor=[g, g, g, 1.0], doubleSided=True, metallicFactor=0.0, roughnessFactor=1.0
+            baseColorFactor=[g, g, g, 1.0], doubleSided=double_sided, metallicFactor=0.0, roughnessFactor=1.0
         )
         primitive = pyrender.Primitive(
             positions=np.asarray(mesh.vertices, dtype=np.float32),
@@ -107,18 +125,22 @@ class Renderer:
     """A persistent off-screen renderer of ``meshes`` (trimesh, world frame) seen through ``rig``.
 
     ``render(T_world_cam)`` takes an OpenCV-axes camera pose and returns ``(gray, depth_m)``:
-    (H, W) uint8 and (H, W) float32 planar depth in metres (0 = no surface).
+    (H, W) uint8 and (H, W) float32 planar depth in metres (0 = no surface). The meshes are drawn in
+    the order of ``draw_order`` (indices into ``meshes``; default: their list order), every frame.
+    ``cull_back_faces``: draw only the front of each face (counter-clockwise as seen), for meshes
+    whose faces all face the free space (``synth.world``): a face seen from behind is then hidden
+    behind a front face anyway, and leaving it out keeps it from tying in depth with that face at
+    their common edge (a roof seen from below, by the top of its wall).
     """
 
-    def __init__(self, meshes, rig: CameraRig):
+    def __init__(self, meshes, rig: CameraRig, draw_order=None, *, cull_back_faces: bool = False):
         pyrender = import_pyrender()
         self._pyrender = pyrender
         self.rig = rig
         self.width_px = int(rig.width_px)
         self.height_px = int(rig.height_px)
         self.scene = pyrender.Scene(bg_color=[0.0, 0.0, 0.0, 1.0], ambient_light=[0.0, 0.0, 0.0])
-        for mesh in meshes:
-            self.scene.add(pyrender_mesh(mesh))
+        nodes = [self.scene.add(pyrender_mesh(mesh, double_sided=not cull_back_faces)) for mesh in meshes]
         fx, fy, cx, cy = pyrender_intrinsics(rig)
         camera = pyrender.IntrinsicsCamera(fx, fy, cx, cy, znear=float(rig.znear_m), zfar=float(rig.zfar_m))
         self.camera_node = self.scene.add(camera, pose=np.eye(4))
@@ -127,6 +149,7 @@ class Renderer:
         self._gray_textures = all(_is_gray(m) for m in meshes)
         self._platform = self._renderer._platform
         self._inner = self._renderer._renderer
+        self.set_draw_order(range(len(nodes)) if draw_order is None else draw_order, nodes)
         # OSMesa renders into its own buffer, which render() reads directly; other platforms (EGL)
         # render into pyrender's framebuffer objects and go through pyrender's own read-back
         self._osmesa = not self._platform.supports_framebuffers()
@@ -134,6 +157,21 @@ class Renderer:
             log.warning("pyrender platform %s: using pyrender's read-back (slower; tested on OSMesa only)",
                         type(self._platform).__name__)
         log.debug("renderer: %d meshes, %dx%d", len(meshes), self.width_px, self.height_px)
+
+    def set_draw_order(self, order, nodes=None) -> None:
+        """Draw the meshes in ``order`` (a permutation of their indices) from the next frame on.
+
+        Replaces pyrender's ``Renderer._sorted_mesh_nodes`` (distance of each node's origin from the
+        camera, ties in the order of a set) on this renderer's instance: every pass (colour, depth)
+        draws the same fixed list."""
+        if nodes is None:
+            nodes = self._nodes
+        order = [int(i) for i in order]
+        if sorted(order) != list(range(len(nodes))):
+            raise ValueError(f"draw order {order} is not a permutation of 0..{len(nodes) - 1}")
+        self._nodes = list(nodes)
+        drawn = [self._nodes[i] for i in order]
+        self._inner._sorted_mesh_nodes = lambda scene: drawn
 
     def render(self, T_world_cam: np.ndarray, *, depth: bool = True) -> tuple[np.ndarray, np.ndarray | None]:
         """Gray image (H, W) uint8 and planar depth (H, W) float32 metres (0 = no surface; None when
@@ -217,3 +255,22 @@ def rgb_to_gray(color: np.ndarray) -> np.ndarray:
     import cv2
 
     return cv2.cvtColor(np.ascontiguousarray(color), cv2.COLOR_RGB2GRAY)
+
+
+def draw_order_differences(meshes, rig: CameraRig, T_world_cams, *,
+                           cull_back_faces: bool = True) -> np.ndarray:
+    """Pixels that change when the meshes are drawn in the opposite order, per camera pose: (n,) int.
+
+    Reversing the order swaps every pair of meshes, so a pixel where any two of them tie in the
+    depth buffer (whichever is drawn first wins it) differs between the two renders; 0 everywhere
+    means the images do not depend on the draw order."""
+    out = []
+    with Renderer(meshes, rig, cull_back_faces=cull_back_faces) as r:
+        forward, backward = list(range(len(meshes))), list(range(len(meshes)))[::-1]
+        for T in T_world_cams:
+            r.set_draw_order(forward)
+            a, _ = r.render(T, depth=False)
+            r.set_draw_order(backward)
+            b, _ = r.render(T, depth=False)
+            out.append(int(np.count_nonzero(a != b)))
+    return np.array(out, dtype=int)

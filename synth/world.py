@@ -13,6 +13,13 @@
 
 Geometry is merged per material into at most 8 meshes (one pyrender draw call each); the collision
 mesh holds the same triangles, in the same order, for ray casting, with one reflectance per face.
+
+Nothing touches where the depth buffer could not say which surface is in front (else the image
+would depend on the order of drawing): an object standing on a surface (a car on the road, a pole on
+the sidewalk, a box on the floor, a table or on another box, a cabin on a car body) stands
+``contact_gap_m`` above it, a lamp arm ends that far from its pole, a shelf board that far from the
+panels; a roof is one face (no box top under it); edges shared by two meshes (road and curb, walls
+and floor) have the same vertices, so each pixel belongs to exactly one of them.
 Every surface faces the free space (box faces outward, room walls inward), so a point whose nearest
 surfaces are seen from behind is inside geometry (``synth.scene_check`` relies on this). World frame
 z up; the ground/road surface is z = 0. Deterministic for a seed: geometry and textures come from
@@ -28,6 +35,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from synth import textures as tex
+from synth.render import depth_step_m
 from synth.scene import REFLECTANCE
 from vo.errors import InputError
 
@@ -35,6 +43,23 @@ log = logging.getLogger(__name__)
 
 _SEED_STREAM_GEOMETRY = 1
 _SEED_STREAM_TEXTURES = 3
+
+CONTACT_MARGIN_STEPS = 8.0
+"""How many depth-buffer steps apart (at every depth out to zfar) two surfaces of a contact are."""
+
+
+def contact_gap_m(rig, camera_height_m: float) -> float:
+    """The gap between an object and the surface that carries it, so that the depth buffer always
+    tells them apart by ``CONTACT_MARGIN_STEPS`` steps.
+
+    A ray from a camera ``h`` above the carrying surface that meets the object's side just above the
+    gap ``g`` reaches the surface ``g z / h`` further in planar depth (whatever the camera's
+    orientation); the buffer's step at depth ``z`` grows as ``z^2`` (``synth.render.depth_step_m``),
+    so the worst case is at ``zfar``: ``g = margin * h * step(zfar) / zfar``. kitti_urban (camera
+    2.15 m above the road at most, znear 0.1 m, zfar 250 m): 2.6 mm; indoor_handheld (3 m room,
+    znear 0.05 m, zfar 40 m): 1.1 mm; both well below a pixel at any distance these are seen."""
+    step = float(depth_step_m(rig.zfar_m, rig.znear_m, rig.zfar_m))
+    return CONTACT_MARGIN_STEPS * float(camera_height_m) * step / float(rig.zfar_m)
 
 
 @dataclass(frozen=True)
@@ -129,6 +154,7 @@ def _box(
     z1: float,
     face_uv,
     top_uv=None,
+    top: bool = True,
 ) -> None:
     """A closed box (all faces outward), axes ``a`` (yaw direction, length) and ``b`` (left, width).
 
@@ -136,7 +162,8 @@ def _box(
     (0: +a end, 1: +b side, 2: -a end, 3: -b side; ``u_start_m`` runs around the box), ``top_uv``
     the (4, 2) UVs of the top face (corners -a-b, +a-b, +a+b, -a+b; side 0's rectangle when None).
     The bottom repeats the top's UVs; it keeps the box closed, so the inside test of
-    ``synth.scene_check`` holds from every direction."""
+    ``synth.scene_check`` holds from every direction. ``top=False`` leaves the top out (for a roof
+    of another material that closes the box instead: two faces in one place would tie in depth)."""
     a, b = _axes(yaw)
     c = np.asarray(center_xy, float)
     hl, hw = 0.5 * length, 0.5 * width
@@ -155,7 +182,8 @@ def _box(
         u0, v0, u1, v1 = face_uv(0, width, 0.0)
         top_uv = np.array([[u0, v0], [u1, v0], [u1, v1], [u0, v1]])
     footprint = [corner(-1, -1), corner(1, -1), corner(1, 1), corner(-1, 1)]
-    part.flat(footprint, z1, top_uv)
+    if top:
+        part.flat(footprint, z1, top_uv)
     part.flat(footprint, z0, top_uv, up=False)
 
 
@@ -297,6 +325,9 @@ class _Street:
         self.hi_xy = self.p.max(axis=0) + self.w["ground_margin_m"] + 40.0
         self.occ = _Occupancy(self.lo_xy, self.hi_xy, 0.5)
         self.building_occ = _Occupancy(self.lo_xy, self.hi_xy, 0.5)
+        # the vehicle's body stands on the road (z = 0); its pitch moves a camera by < 0.5 m
+        mounts_z = [scene.rig.T_body_cam0[2, 3], (scene.rig.T_body_cam0 @ [scene.rig.baseline_m, 0, 0, 1])[2]]
+        self.gap = contact_gap_m(scene.rig, max(abs(z) for z in mounts_z) + 0.5)
 
     def _check_path(self, tangents: np.ndarray) -> None:
         from scipy.spatial import cKDTree
@@ -406,8 +437,9 @@ class _Street:
                         lambda i, wm, um, uo=uo, vo=vo, h=height: (
                             uo + um / _FACADE_U_M, vo, uo + (um + wm) / _FACADE_U_M, vo + h / _FACADE_V_M
                         ),
+                        top=False,
                     )  # fmt: skip
-                    self.parts["props"].flat(fp, height, _ROOF_UV)
+                    self.parts["props"].flat(fp, height, _ROOF_UV)  # the roof closes the box
                     n_built += 1
                 cur += width + rng.uniform(*w["building_gap_m"])
         self.building_occ.grid = self.occ.grid.copy()  # building footprints only, for tree crowns
@@ -436,14 +468,14 @@ class _Street:
                         body_h = 0.58 * ch
                         roof_uv = np.array([[0.76, v0], [0.99, v0], [0.99, v1], [0.76, v1]])
                         _box(
-                            self.parts["cars"], center, yaw_car, length, cw, 0.0, body_h,
+                            self.parts["cars"], center, yaw_car, length, cw, self.gap, body_h,
                             lambda i, wm, um, v0=v0, vs=v_split: (regions[i][0], v0, regions[i][1], vs),
                             top_uv=roof_uv,
                         )  # fmt: skip
                         a_car = np.array([math.cos(yaw_car), math.sin(yaw_car)])
                         _box(
                             self.parts["cars"], center - 0.08 * length * a_car, yaw_car, 0.58 * length,
-                            cw - 0.12, body_h, ch,
+                            cw - 0.12, body_h + self.gap, ch,
                             lambda i, wm, um, vs=v_split, v1=v1: (regions[i][0], vs, regions[i][1], v1),
                             top_uv=roof_uv,
                         )  # fmt: skip
@@ -463,7 +495,8 @@ class _Street:
             fp = _footprint(center, yaw, 0.16, 0.16)
             if self.clear_of_path(fp, 0.5 * self.W + 0.2) and self.occ.free(fp):
                 self.occ.add(fp)
-                _box(props, center, yaw, 0.14, 0.14, curb, curb + height, _pole_uv, top_uv=_POLE_TOP_UV)
+                _box(props, center, yaw, 0.14, 0.14, curb + self.gap, curb + height, _pole_uv,
+                     top_uv=_POLE_TOP_UV)
                 if rng.uniform() < 0.5:  # a sign facing the traffic
                     z = curb + rng.uniform(2.1, min(2.9, height - 0.4))
                     _box(
@@ -472,9 +505,9 @@ class _Street:
                         lambda i, wm, um: (0.26, 0.01, 0.49, 0.99) if i % 2 == 0 else (0.01, 0.0, 0.05, 0.1),
                         top_uv=np.array([[0.01, 0.0], [0.05, 0.0], [0.05, 0.05], [0.01, 0.05]]),
                     )  # fmt: skip
-                else:  # a lamp arm over the road
+                else:  # a lamp arm over the road, from the pole's face (and a gap) on
                     _box(
-                        props, center - nm * side * 0.8, yaw + math.pi / 2, 1.6, 0.1,
+                        props, center - nm * side * (0.07 + self.gap + 0.8), yaw + math.pi / 2, 1.6, 0.1,
                         curb + height - 0.12, curb + height, _pole_uv, top_uv=_POLE_TOP_UV,
                     )  # fmt: skip
                 n_built += 1
@@ -511,13 +544,37 @@ class _Street:
                 and self.building_occ.free(crown)
             ):
                 self.occ.add(fp)
-                _box(self.parts["props"], center, yaw, 0.3, 0.3, self.curb, self.curb + trunk, _pole_uv)
                 zc = self.curb + trunk + 0.7 * radius
                 verts = sv * [radius, radius, 0.8 * radius] + [center[0], center[1], zc]
+                # the trunk ends a gap below the crown (a trunk through the crown would tie in depth
+                # along the lines where they cross)
+                top = _lowest_under(verts, sf, center, yaw, 0.15) - self.gap
+                _box(self.parts["props"], center, yaw, 0.3, 0.3, self.curb + self.gap, top, _pole_uv)
                 self.parts["props"].mesh_part(verts, sf, crown_uv)
                 n_built += 1
             cur += w["tree_spacing_m"] * rng.uniform(0.6, 1.4)
         return n_built
+
+
+def _lowest_under(vertices: np.ndarray, faces: np.ndarray, center_xy, yaw: float, half_m: float) -> float:
+    """The lowest point of a convex mesh's underside above a square (half side ``half_m``, axes
+    along ``yaw``) at ``center_xy``: the underside is the maximum of the planes of the downward
+    faces, its minimum over the square a linear programme in (alpha, beta, z)."""
+    from scipy.optimize import linprog
+
+    tri = vertices[faces]
+    normals = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+    down = normals[:, 2] < -1e-12 * np.linalg.norm(normals, axis=1)
+    n, v0 = normals[down], tri[down, 0]
+    a, b = _axes(yaw)
+    # the plane of face k above p = c + alpha a + beta b: z_k = v0_z - n_xy . (p - v0_xy) / n_z <= z
+    g = -np.column_stack([n[:, :2] @ a, n[:, :2] @ b]) / n[:, 2:3]
+    h = v0[:, 2] - np.einsum("ij,ij->i", n[:, :2], np.asarray(center_xy) - v0[:, :2]) / n[:, 2]
+    res = linprog([0.0, 0.0, 1.0], A_ub=np.column_stack([g, -np.ones(len(g))]), b_ub=-h,
+                  bounds=[(-half_m, half_m), (-half_m, half_m), (None, None)], method="highs")
+    if not res.success:  # pragma: no cover - the square always lies under the crown
+        raise RuntimeError(f"no underside above the trunk: {res.message}")
+    return float(res.x[2])
 
 
 def _urban_parts(scene) -> dict[str, _Part]:
@@ -607,6 +664,7 @@ class _Room:
         times = np.linspace(-1.0, trajectory.duration_s + 1.0, int(trajectory.duration_s * 20) + 41)
         self.path_xy = trajectory.positions_at(times)[:, :2]
         self.occ = _Occupancy((-self.hx - 1, -self.hy - 1), (self.hx + 1, self.hy + 1), 0.05)
+        self.gap = contact_gap_m(scene.rig, self.Z)  # the cameras are inside the room
 
     def shell(self) -> None:
         """Walls facing in (u runs once around the room), the floor facing up, the ceiling down."""
@@ -682,13 +740,15 @@ class _Room:
                 continue
             c, yaw = spot
             a, b = _axes(yaw)
+            g = self.gap
             for sgn in (-1, 1):  # side panels
-                self.wood_box(c + sgn * (0.5 * length - 0.015) * a, yaw, 0.03, depth, 0.0, height)
-            self.wood_box(c - b * (0.5 * depth - 0.01), yaw, length - 0.06, 0.02, 0.0, height)  # back
+                self.wood_box(c + sgn * (0.5 * length - 0.015) * a, yaw, 0.03, depth, g, height)
+            self.wood_box(c - b * (0.5 * depth - 0.01), yaw, length - 0.06 - 2 * g, 0.02, g, height)  # back
             n_boards = int(rng.integers(3, 6))
-            for k in range(n_boards + 1):
+            for k in range(n_boards + 1):  # boards between the panels, a gap from each
                 z = 0.05 + k * (height - 0.08) / n_boards
-                self.wood_box(c + 0.01 * b, yaw, length - 0.06, depth - 0.02, z, z + 0.025)
+                self.wood_box(c + (0.01 + 0.5 * g) * b, yaw, length - 0.06 - 2 * g, depth - 0.02 - g, z,
+                              z + 0.025)
                 if k == n_boards:
                     continue
                 x = -0.5 * length + 0.06
@@ -697,7 +757,7 @@ class _Room:
                     if rng.uniform() < 0.6 and x + bl < 0.5 * length - 0.04:
                         bh = min(rng.uniform(0.1, 0.3), (height - 0.08) / n_boards - 0.06)
                         size = (bl, depth - 0.1, bh)
-                        self.card_box(c + (x + 0.5 * bl) * a + 0.02 * b, yaw, size, z + 0.025)
+                        self.card_box(c + (x + 0.5 * bl) * a + 0.02 * b, yaw, size, z + 0.025 + g)
                     x += bl + rng.uniform(0.02, 0.15)
 
     def tables(self) -> None:
@@ -714,10 +774,11 @@ class _Room:
             for sa in (-1, 1):
                 for sb in (-1, 1):
                     leg = c + sa * (0.5 * length - 0.06) * a + sb * (0.5 * width - 0.06) * b
-                    self.wood_box(leg, yaw, 0.05, 0.05, 0.0, height - 0.04)
+                    self.wood_box(leg, yaw, 0.05, 0.05, self.gap, height - 0.04 - self.gap)
             if rng.uniform() < 0.8:
                 size = (rng.uniform(0.25, 0.5), rng.uniform(0.2, 0.4), rng.uniform(0.15, 0.35))
-                self.card_box(c + rng.uniform(-0.2, 0.2) * a, yaw + rng.uniform(-0.5, 0.5), size, height)
+                self.card_box(c + rng.uniform(-0.2, 0.2) * a, yaw + rng.uniform(-0.5, 0.5), size,
+                              height + self.gap)
 
     def boxes(self) -> None:
         """Cardboard boxes on the floor, some against a wall, some with a smaller box on top."""
@@ -728,10 +789,10 @@ class _Room:
             if spot is None:
                 continue
             c, yaw = spot
-            self.card_box(c, yaw, size, 0.0)
+            self.card_box(c, yaw, size, self.gap)
             if rng.uniform() < 0.4:
                 top = (size[0] * 0.7, size[1] * 0.7, rng.uniform(0.2, 0.4))
-                self.card_box(c, yaw + rng.uniform(-0.3, 0.3), top, size[2])
+                self.card_box(c, yaw + rng.uniform(-0.3, 0.3), top, size[2] + 2 * self.gap)
 
 
 def build_indoor(scene, trajectory) -> World:

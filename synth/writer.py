@@ -193,7 +193,7 @@ class FrameRenderer:
             self.pool.submit(int, 0)
         else:
             self.finisher = FrameFinisher(scene, world.collision_mesh, world.face_reflectance)
-        self.renderer = Renderer(world.render_meshes, scene.rig)
+        self.renderer = Renderer(world.render_meshes, scene.rig, cull_back_faces=True)
 
     @property
     def scanner(self):

@@ -6,6 +6,8 @@ poses (rotated about all three axes, translated), compared with K [R | t] and wi
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 import trimesh
@@ -191,3 +193,43 @@ def test_flat_rendering_is_view_independent():
     with Renderer([box], rig) as r:
         gray, depth = r.render(T_world_cam0)
     assert set(np.unique(gray[depth > 0]).tolist()) == {137}
+
+
+def test_draw_order_is_ours_and_fixed():
+    """Two meshes in the same place: the one drawn first wins every tied pixel, in the order we give
+    (pyrender's own order falls back on a set, which changes from process to process)."""
+    rig = make_rig()
+    T_world_cam0, _ = camera_poses(rig, T_WORLD_BODY)
+
+    def square(gray: int) -> trimesh.Trimesh:
+        m = trimesh.creation.box(extents=[3, 3, 0.01], transform=T_world_cam0 @ make_T(np.eye(3), [0, 0, 6]))
+        m.visual.face_colors = [gray, gray, gray, 255]
+        return m
+
+    meshes = [square(60), square(200)]
+    with Renderer(meshes, rig) as r:
+        first, _ = r.render(T_world_cam0)
+        r.set_draw_order([1, 0])
+        second, _ = r.render(T_world_cam0)
+        with pytest.raises(ValueError, match="permutation"):
+            r.set_draw_order([0, 0])
+    covered = first > 0
+    assert covered.mean() > 0.1
+    assert np.all(first[covered] == 60) and np.all(second[covered] == 200)
+
+
+@pytest.mark.parametrize("name", ["kitti_urban", "indoor_handheld"])
+def test_shipped_scenes_do_not_depend_on_the_draw_order(name):
+    """Every pair of meshes drawn both ways round (forward, then backward) gives the same images at full
+    resolution over the whole path: no two meshes tie in the depth buffer where they are seen."""
+    from synth.render import draw_order_differences
+    from synth.scene import load_scene
+    from synth.writer import build_world_and_trajectory
+
+    scene = load_scene(Path(__file__).resolve().parents[1] / "scenes" / f"{name}.yaml")
+    world, trajectory = build_world_and_trajectory(scene)
+    assert len(world.render_meshes) <= 8
+    times_s = scene.frame_times_s()[np.linspace(0, scene.frames - 1, 16).round().astype(int)]
+    T0, T1 = camera_poses(scene.rig, trajectory.poses_at(times_s))
+    diff = draw_order_differences(world.render_meshes, scene.rig, np.concatenate([T0, T1]))
+    assert diff.sum() == 0, f"{diff.sum()} pixels in {np.count_nonzero(diff)} of {diff.size} images differ"
