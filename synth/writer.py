@@ -6,9 +6,11 @@ that a resumed run can check it continues the same scene), poses/SS.txt, poses/S
 manifest.json (SHA-256 of every file) last, when every frame is there.
 
 Each file is written to a temporary name in its folder and renamed into place (``os.replace``); a
-frame's ``image_0`` PNG is renamed last, so a frame is complete exactly when its ``image_0`` exists
-(``--resume`` relies on it). Every frame is a pure function of (scene, seed, frame index, version), so
-frames rendered alone, by any worker, in any order, give the same bytes.
+frame's ``image_0`` PNG is renamed last, then its record ``.progress/NNNNNN.sha256`` (the SHA-256 of
+each of its files). ``--resume`` keeps a frame only when its record is there and every file still
+has the recorded hash (a file truncated, damaged or missing since: the frame is rendered again); the
+records go when the manifest is written. Every frame is a pure function of (scene, seed, frame
+index, version), so frames rendered alone, by any worker, in any order, give the same bytes.
 
 Within a process the work is pipelined: the OpenGL renders stay on the main thread, and one helper
 thread applies the effects, casts the LIDAR scan (Embree), encodes (OpenCV releases the GIL) and
@@ -62,6 +64,8 @@ def png_params(depth: bool) -> list[int]:
 
 FRAME_DIRS = ("image_0", "image_1", "depth_0", "velodyne")
 MANIFEST = "manifest.json"
+PROGRESS_DIR = ".progress"
+"""In the sequence folder while a render is unfinished: one record per complete frame."""
 
 
 @dataclass
@@ -159,7 +163,7 @@ class FrameFinisher:
         before = Timing(**{k: getattr(self.timing, k) for k in ("effects_s", "lidar_s", "encode_write_s")})
         frame = self.finish(views)
         t0 = time.perf_counter()
-        write_frame(Path(seq_dir), encode_frame(frame))
+        write_frame(Path(seq_dir), encode_frame(frame), frame.index)
         self.timing.encode_write_s += time.perf_counter() - t0
         spent = Timing(effects_s=self.timing.effects_s - before.effects_s,
                        lidar_s=self.timing.lidar_s - before.lidar_s,
@@ -309,19 +313,46 @@ def encode_frame(frame: FrameData) -> dict[str, bytes]:
     return files
 
 
-def write_frame(seq_dir: Path, files: dict[str, bytes]) -> None:
-    for rel, data in files.items():  # dict order: image_0 last
+def write_frame(seq_dir: Path, files: dict[str, bytes], index: int) -> None:
+    """Write frame ``index``'s files (dict order: image_0 last), then its record of their SHA-256."""
+    for rel, data in files.items():
         write_bytes_atomic(seq_dir / rel, data)
+    record = "".join(f"{hashlib.sha256(data).hexdigest()}  {rel}\n" for rel, data in sorted(files.items()))
+    write_text_atomic(seq_dir / PROGRESS_DIR / f"{frame_name(index)}.sha256", record)
 
 
-def complete_frames(seq_dir: Path, frames: int, with_lidar: bool) -> set[int]:
-    """Indices of frames whose files are all present (image_0 is written last)."""
+def frame_files(index: int, with_lidar: bool) -> list[str]:
+    """The files of frame ``index``, relative to the sequence folder."""
+    name = frame_name(index)
+    return [f"{d}/{name}{'.bin' if d == 'velodyne' else '.png'}"
+            for d in ("image_0", "image_1", "depth_0") + (("velodyne",) if with_lidar else ())]
+
+
+def complete_frames(seq_dir: Path, frames: int, with_lidar: bool,
+                    known: dict[str, str] | None = None) -> set[int]:
+    """Indices of frames whose record is there and whose files all still have the recorded SHA-256
+    (each file is read: a truncated or otherwise damaged file makes its frame incomplete). ``known``:
+    more recorded hashes ``{path in the sequence folder: SHA-256}`` (a finished render's manifest)."""
     done = set()
-    dirs = ["image_0", "image_1", "depth_0"] + (["velodyne"] if with_lidar else [])
     for i in range(frames):
-        name = frame_name(i)
-        if all((seq_dir / d / f"{name}{'.bin' if d == 'velodyne' else '.png'}").is_file() for d in dirs):
-            done.add(i)
+        expected = frame_files(i, with_lidar)
+        recorded = {rel: known[rel] for rel in expected if rel in (known or {})}
+        try:
+            lines = (seq_dir / PROGRESS_DIR / f"{frame_name(i)}.sha256").read_text().splitlines()
+        except (OSError, UnicodeDecodeError):
+            lines = []
+        for line in lines:
+            digest, _, rel = line.partition("  ")
+            recorded[rel] = digest
+        if sorted(recorded) != sorted(expected):
+            continue
+        damaged = [rel for rel in expected
+                   if not (seq_dir / rel).is_file() or sha256_file(seq_dir / rel) != recorded[rel]]
+        if damaged:
+            log.warning("frame %d: %s %s since it was written: rendering it again", i, ", ".join(damaged),
+                        "differs" if len(damaged) == 1 else "differ")
+            continue
+        done.add(i)
     return done
 
 
@@ -351,7 +382,9 @@ def _read_manifest(root: Path) -> dict:
 
 
 def _sequence_files(root: Path, seq_dir: Path, sequence: str) -> list[Path]:
-    files = sorted(p for p in seq_dir.rglob("*") if p.is_file() and not p.name.startswith("."))
+    """The files of a sequence (not hidden ones: temporary files, progress records)."""
+    files = sorted(p for p in seq_dir.rglob("*") if p.is_file()
+                   and not any(part.startswith(".") for part in p.relative_to(seq_dir).parts))
     files += [root / "poses" / f"{sequence}.txt", root / "poses" / f"{sequence}_tum.txt"]
     return files
 
@@ -396,7 +429,7 @@ def _prepare_directory(root: Path, seq_dir: Path, sequence: str, scene: Scene, *
             raise InputError(f"{yaml_path}: cannot resume: the scene (or seed, frames, --set) differs")
         for p in poses:  # written again at the end
             p.unlink(missing_ok=True)
-        for d in FRAME_DIRS:  # left-over temporary files of the interrupted run
+        for d in FRAME_DIRS + (PROGRESS_DIR,):  # left-over temporary files of the interrupted run
             for tmp in (seq_dir / d).glob(".*.tmp") if (seq_dir / d).is_dir() else ():
                 tmp.unlink()
         _drop_manifest_entry(root, sequence)
@@ -460,6 +493,11 @@ def render_sequence(
     seq_dir = sequence_dir(root, sequence)
     if not (resume or force) and _sequence_exists(root, seq_dir, sequence):  # before the costly world build
         raise InputError(f"{seq_dir}: sequence exists; use --force to overwrite or --resume to continue")
+    known = {}
+    if resume:  # a finished render's manifest records its frames too (it is dropped until done)
+        files = _read_manifest(root).get("sequences", {}).get(sequence, {}).get("files", {})
+        prefix = seq_dir.relative_to(root).as_posix() + "/"
+        known = {rel[len(prefix):]: digest for rel, digest in files.items() if rel.startswith(prefix)}
     if world is None or trajectory is None:
         built_world, built_trajectory = build_world_and_trajectory(scene)
         world = built_world if world is None else world
@@ -467,7 +505,7 @@ def render_sequence(
     _prepare_directory(root, seq_dir, sequence, scene, resume=resume, force=force)
     times_s = scene.frame_times_s()
     try:
-        for d in FRAME_DIRS[:3] + (("velodyne",) if scene.lidar is not None else ()):
+        for d in FRAME_DIRS[:3] + (("velodyne",) if scene.lidar is not None else ()) + (PROGRESS_DIR,):
             (seq_dir / d).mkdir(parents=True, exist_ok=True)
         (root / "poses").mkdir(parents=True, exist_ok=True)
         write_text_atomic(seq_dir / "calib.txt", format_calib(build_calib(scene.rig, scene.lidar)))
@@ -476,7 +514,7 @@ def render_sequence(
     except OSError as e:
         raise InputError(f"--out {root}: cannot write the sequence: {e.strerror or e}") from None
 
-    done = complete_frames(seq_dir, scene.frames, scene.lidar is not None) if resume else set()
+    done = complete_frames(seq_dir, scene.frames, scene.lidar is not None, known) if resume else set()
     pending = [i for i in range(scene.frames) if i not in done]
     if done:
         log.info("resuming: %d of %d frames already complete", len(done), scene.frames)
@@ -502,6 +540,7 @@ def render_sequence(
     write_kitti_poses(root / "poses" / f"{sequence}.txt", T_c0_ci)
     write_tum_poses(root / "poses" / f"{sequence}_tum.txt", times_s, T_c0_ci)
     write_manifest(root, scene, sequence, seq_dir)
+    shutil.rmtree(seq_dir / PROGRESS_DIR, ignore_errors=True)  # the manifest holds every hash now
     log.info("wrote %d frames to %s", scene.frames, seq_dir)
     return timing
 

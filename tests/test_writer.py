@@ -197,3 +197,29 @@ def test_forced_rerender_drops_the_stale_manifest_entry_until_done(tmp_path, ref
     assert not (root / "manifest.json").exists()
     _render(root, inputs, resume=True)
     assert tree_bytes(root) == tree_bytes(reference)
+
+
+def test_resume_redoes_a_frame_damaged_since_it_was_written(tmp_path, reference, inputs):
+    """A kept frame is checked against its record: a truncated PNG, a changed scan or a deleted file
+    is rendered again, not carried into the manifest."""
+    root = tmp_path / "damaged"
+    _render(root, inputs, max_new_frames=3)
+    seq = root / "sequences" / "00"
+    png = seq / "image_0" / "000001.png"
+    png.write_bytes(png.read_bytes()[:1000])
+    scan = seq / "velodyne" / "000000.bin"
+    scan.write_bytes(scan.read_bytes()[:-16] + bytes(16))
+    (seq / "depth_0" / "000002.png").unlink()
+    _render(root, inputs, resume=True)
+    assert tree_bytes(root) == tree_bytes(reference)
+
+
+def test_resume_of_a_finished_render_keeps_its_frames_unless_damaged(tmp_path, reference, inputs):
+    root = tmp_path / "finished"
+    _render(root, inputs)
+    seq = root / "sequences" / "00"
+    (seq / "image_1" / "000003.png").write_bytes(b"not a png")
+    rendered = []
+    _render(root, inputs, resume=True, on_frame=rendered.append)
+    assert rendered == [3]  # the manifest's hashes vouch for the others
+    assert tree_bytes(root) == tree_bytes(reference)
