@@ -1,6 +1,10 @@
-"""``synth check``: a geometric self-check of any sequence in the KITTI layout.
+"""``synth check``: a manifest check and a geometric self-check of any sequence in the KITTI layout.
 
-Three checks, each reporting its figures:
+First, for a sequence synth wrote: an unfinished render (progress records, no manifest entry yet)
+is reported as such, with the command that continues it; then ``files``: every file of the
+sequence against its SHA-256 in manifest.json (a missing, changed or unlisted file fails the check,
+named, and the geometric checks do not run on it). Then three geometric checks, each reporting in
+one line what it compared, its threshold and the margin, and its raw figures (``--json``):
 
 (a) ``motion``: the ground-truth relative pose, the depth of frame i and the intrinsics warp frame i+1
     onto frame i with a small photometric error; the best of 12 slightly perturbed poses (each DoF
@@ -67,6 +71,9 @@ class CheckResult:
     status: str  # "pass", "FAIL" or "skipped"
     figures: dict = field(default_factory=dict)
     note: str = ""
+    summary: str = ""
+    """What was compared, the threshold and the margin, in words (one line)."""
+    thresholds: dict = field(default_factory=dict)
 
     @property
     def failed(self) -> bool:
@@ -284,11 +291,19 @@ def check_motion(seq: Sequence, max_pairs: int = 8) -> CheckResult:
                "ratio_min": float(min(ratios)), "optimum_offset_px": offset_px}
     ok = ratio >= MOTION_MIN_RATIO
     notes = [] if seq.has_depth else ["depth from stereo matching (no depth_0)"]
+    summary = (f"next frame warped with the ground-truth motion and depth: poses moved by {PERTURB_PX:g} px "
+               f"fit {ratio:.2f}x worse (median of {len(ratios)} pairs; "
+               f"needs at least {MOTION_MIN_RATIO:g}x, "
+               f"margin {ratio - MOTION_MIN_RATIO:+.2f}x); best fit {offset_px:.3f} px from the ground truth")
+    thresholds = {"ratio_min": MOTION_MIN_RATIO}
     if seq.synthetic:
         ok = ok and offset_px <= OPTIMUM_MAX_OFFSET_PX
+        margin_px = OPTIMUM_MAX_OFFSET_PX - offset_px
+        summary += f" (needs at most {OPTIMUM_MAX_OFFSET_PX:g} px, margin {margin_px:+.3f} px)"
+        thresholds["optimum_offset_px_max"] = OPTIMUM_MAX_OFFSET_PX
     else:
         notes.append("not written by synth: optimum offset reported, not checked")
-    return CheckResult("motion", "pass" if ok else "FAIL", figures, "; ".join(notes))
+    return CheckResult("motion", "pass" if ok else "FAIL", figures, "; ".join(notes), summary, thresholds)
 
 
 def check_stereo(seq: Sequence, max_frames: int = 4) -> CheckResult:
@@ -335,7 +350,12 @@ def check_stereo(seq: Sequence, max_frames: int = 4) -> CheckResult:
                "median_disparity_px": disparity_px, "disparity_err_px": disparity_err_px,
                "ratio_5pct": float(min(curve[i_lo], curve[i_hi]) / max(curve[i1], 0.05))}
     ok = disparity_err_px <= STEREO_MAX_DISPARITY_ERR_PX
-    return CheckResult("stereo", "pass" if ok else "FAIL", figures)
+    summary = (f"right image warped onto the left with depth_0 and calib.txt's baseline: the best-fitting "
+               f"baseline is {best:.4f}x it, {disparity_err_px:.3f} px of disparity at the median "
+               f"{disparity_px:.1f} px (needs at most {STEREO_MAX_DISPARITY_ERR_PX:g} px, margin "
+               f"{STEREO_MAX_DISPARITY_ERR_PX - disparity_err_px:+.3f} px; {len(curves)} frames)")
+    return CheckResult("stereo", "pass" if ok else "FAIL", figures, summary=summary,
+                       thresholds={"disparity_err_px_max": STEREO_MAX_DISPARITY_ERR_PX})
 
 
 def check_lidar(seq: Sequence, max_frames: int = 6) -> CheckResult:
@@ -372,25 +392,108 @@ def check_lidar(seq: Sequence, max_frames: int = 6) -> CheckResult:
     figures = {"points": int(diff.size), "median_abs_mm": med_mm, "within_10cm": frac,
                "median_signed_mm": float(np.median(diff) * 1000)}
     ok = med_mm <= LIDAR_MAX_MEDIAN_MM and frac >= LIDAR_MIN_FRACTION_10CM
-    return CheckResult("lidar", "pass" if ok else "FAIL", figures)
+    summary = (f"{diff.size} scan points moved with Tr and projected with P0 onto depth_0: median difference "
+               f"{med_mm:.1f} mm (needs at most {LIDAR_MAX_MEDIAN_MM:g} mm, margin "
+               f"{LIDAR_MAX_MEDIAN_MM - med_mm:+.1f} mm), "
+               f"{100 * frac:.1f} % within 10 cm (needs at least {100 * LIDAR_MIN_FRACTION_10CM:g} %, margin "
+               f"{100 * (frac - LIDAR_MIN_FRACTION_10CM):+.1f} points)")
+    return CheckResult("lidar", "pass" if ok else "FAIL", figures, summary=summary,
+                       thresholds={"median_abs_mm_max": LIDAR_MAX_MEDIAN_MM,
+                                   "within_10cm_min": LIDAR_MIN_FRACTION_10CM})
+
+
+def _manifest(root: Path) -> dict:
+    import json
+
+    try:
+        data = json.loads((root / "manifest.json").read_text())
+    except (OSError, ValueError):
+        return {}
+    return data if isinstance(data, dict) else {}
+
+
+def check_complete(root: str | Path, sequence: str = "00") -> CheckResult | None:
+    """A failed ``files`` result when synth's render of the sequence is unfinished (its progress
+    records are there, and no manifest entry, written last), saying how to finish it."""
+    import yaml
+
+    from synth.writer import PROGRESS_DIR
+
+    root = Path(root)
+    seq_dir = sequence_dir(root, sequence)
+    scene_yaml = seq_dir / "scene.yaml"
+    if not (seq_dir / PROGRESS_DIR).is_dir() or sequence in _manifest(root).get("sequences", {}):
+        return None
+    try:
+        frames = int(yaml.safe_load(scene_yaml.read_text())["frames"])
+    except (OSError, ValueError, TypeError, KeyError, yaml.YAMLError):
+        return None  # not a scene.yaml synth wrote: check it as foreign data
+    written = len(list((seq_dir / "image_0").glob("*.png"))) if (seq_dir / "image_0").is_dir() else 0
+    command = f"synth render {scene_yaml} --out {root} --sequence {sequence} --resume"
+    return CheckResult("files", "FAIL", {"frames_written": written, "frames": frames},
+                       note=f"the render is incomplete ({written} of {frames} frames, no manifest entry): "
+                            f"continue it with `{command}`",
+                       summary="render incomplete")
+
+
+def check_files(root: str | Path, sequence: str = "00") -> CheckResult:
+    """Every file of the sequence (and its poses) against its SHA-256 in manifest.json."""
+    from synth.writer import sequence_files, sha256_file
+
+    root = Path(root)
+    entry = _manifest(root).get("sequences", {}).get(sequence)
+    if not isinstance(entry, dict) or not isinstance(entry.get("files"), dict):
+        return CheckResult("files", "skipped",
+                           note="no manifest.json entry for this sequence (not written by synth)")
+    listed: dict = entry["files"]
+    missing = sorted(rel for rel in listed if not (root / rel).is_file())
+    changed = sorted(rel for rel in listed if rel not in missing and sha256_file(root / rel) != listed[rel])
+    seq_files = sequence_files(root, sequence_dir(root, sequence), sequence)
+    present = {p.relative_to(root).as_posix() for p in seq_files if p.is_file()}
+    unlisted = sorted(present - set(listed))
+    figures = {"files": len(listed), "missing": missing, "changed": changed, "unlisted": unlisted}
+    bad = [f"{root / rel}: missing" for rel in missing] + [f"{root / rel}: SHA-256 differs from manifest.json"
+                                                           for rel in changed]
+    bad += [f"{root / rel}: not in manifest.json" for rel in unlisted]
+    summary = (f"{len(listed)} files against their SHA-256 in manifest.json: {len(missing)} missing, "
+               f"{len(changed)} changed, {len(unlisted)} not listed (needs 0 of each)")
+    if bad:
+        more = f" (and {len(bad) - 3} more)" if len(bad) > 3 else ""
+        return CheckResult("files", "FAIL", figures, note="; ".join(bad[:3]) + more, summary=summary)
+    return CheckResult("files", "pass", figures, summary=summary)
 
 
 def check_sequence(root: str | Path, sequence: str = "00", *, quiet: bool = True) -> list[CheckResult]:
-    """Run the three checks (a progress bar on stderr unless ``quiet`` or not a terminal)."""
+    """The files check, then (unless it failed) the three geometric checks (a progress bar on stderr
+    unless ``quiet`` or not a terminal)."""
     from vo.cliutil import progress
 
+    incomplete = check_complete(root, sequence)
+    if incomplete is not None:
+        return [incomplete]
+    files = check_files(root, sequence)
+    if files.failed:
+        return [files]
     seq = open_sequence(root, sequence)
     checks = (check_motion, check_stereo, check_lidar)
     bar = progress(checks, total=len(checks), desc=f"check {sequence}", quiet=quiet)
-    return [check(seq) for check in bar]
+    return [files] + [check(seq) for check in bar]
 
 
 def format_results(results: list[CheckResult]) -> str:
-    lines = [f"{'check':<8} {'result':<8} figures"]
+    """One line per check: its name, result, and what it compared with threshold and margin."""
+    lines = []
     for r in results:
-        text = "; ".join(x for x in (_figures_text(r), r.note) if x)
-        lines.append(f"{r.name:<8} {r.status:<8} {text}")
+        text = "; ".join(x for x in (r.summary or _figures_text(r), r.note) if x)
+        lines.append(f"{r.name:<7} {r.status:<8} {text}")
     return "\n".join(lines)
+
+
+def results_json(root: str | Path, sequence: str, results: list[CheckResult]) -> dict:
+    """The raw figures of every check (``synth check --json``)."""
+    return {"root": str(root), "sequence": sequence, "passed": not any(r.failed for r in results),
+            "checks": [{"name": r.name, "status": r.status, "figures": r.figures, "thresholds": r.thresholds,
+                        "summary": r.summary, "note": r.note} for r in results]}
 
 
 def _figures_text(r: CheckResult) -> str:
@@ -398,10 +501,11 @@ def _figures_text(r: CheckResult) -> str:
 
 
 def raise_if_failed(root: str | Path, sequence: str, results: list[CheckResult]) -> None:
-    """Raise CheckFailed naming the sequence and the failed checks with their figures."""
+    """Raise CheckFailed naming the sequence and the failed checks, in words."""
     failed = [r for r in results if r.failed]
     if failed:
-        parts = [f"{r.name}: {_figures_text(r)}" + (f" ({r.note})" if r.note else "") for r in failed]
+        parts = [f"{r.name}: " + "; ".join(x for x in (r.summary or _figures_text(r), r.note) if x)
+                 for r in failed]
         raise CheckFailed(f"{sequence_dir(root, sequence)}: " + "; ".join(parts))
 
 

@@ -2,7 +2,7 @@
 
     synth render SCENE.yaml --out ROOT [--sequence SS] [--frames N] [--seed S] [--set KEY=VALUE ...]
                  [--workers N] [--resume] [--force] [--quiet]
-    synth check ROOT [--sequence SS]
+    synth check ROOT [--sequence SS] [--json FILE] [--quiet]
 
 Exit codes: 0 success, 1 a check failed, 2 bad input (one line naming the file, key or frame).
 """
@@ -64,11 +64,14 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--quiet", action="store_true", help="no progress bar, warnings only")
     r.set_defaults(_run=run_render)
 
-    c = sub.add_parser("check", help="geometric self-check of a dataset",
-                       description="Check that poses, depth, calibration and scans explain the images "
-                                   "(exit 1 when they do not).")
+    c = sub.add_parser("check", help="manifest and geometric self-check of a dataset",
+                       description="Check every file against manifest.json, then that poses, depth, "
+                                   "calibration and scans explain the images (exit 1 when they do not). One "
+                                   "line per check: what it compared, the threshold and the margin.")
     c.add_argument("root", metavar="ROOT", help="dataset root (holds sequences/ and poses/)")
     c.add_argument("--sequence", default="00", metavar="SS", help="two-digit sequence name (default 00)")
+    c.add_argument("--json", metavar="FILE", dest="json_path",
+                   help="also write every check's raw figures and thresholds as JSON to FILE ('-': stdout)")
     c.add_argument("--quiet", action="store_true", help="print nothing when every check passes")
     c.set_defaults(_run=run_check)
     return parser
@@ -90,20 +93,38 @@ def run_render(args) -> int:
 
 
 def run_check(args) -> int:
-    from synth.check import check_sequence, format_results, raise_if_failed
+    import json
+
+    from synth.check import check_sequence, format_results, raise_if_failed, results_json
+    from vo.errors import InputError
+    from vo.eval.io import write_text_atomic
     from vo.kitti_format import check_sequence_name
 
     check_sequence_name(args.sequence)
     results = check_sequence(args.root, args.sequence, quiet=args.quiet)
-    if not args.quiet or any(r.failed for r in results):
+    to_stdout = args.json_path == "-"
+    if (not args.quiet or any(r.failed for r in results)) and not to_stdout:
         print(format_results(results))
+    if args.json_path is not None:
+        text = json.dumps(results_json(args.root, args.sequence, results), indent=1) + "\n"
+        if to_stdout:
+            sys.stdout.write(text)
+        else:
+            try:
+                write_text_atomic(args.json_path, text)
+            except OSError as e:
+                raise InputError(f"--json {args.json_path}: cannot write: {e.strerror or e}") from None
     raise_if_failed(args.root, args.sequence, results)
     return 0
 
 
 def main(argv: list[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else list(argv)
-    args = build_parser().parse_args(argv)
+    parser = build_parser()
+    if not argv:  # no command: the usage, as any other incomplete command line (exit 2)
+        parser.print_help(sys.stderr)
+        return 2
+    args = parser.parse_args(argv)
     setup_logging(quiet=getattr(args, "quiet", False))
     logging.getLogger("OpenGL").setLevel(logging.WARNING)  # PyOpenGL's INFO about its accelerate module
     return run_main("synth", lambda: args._run(args))

@@ -2,7 +2,10 @@
 
 from __future__ import annotations
 
+import json
 import shutil
+import subprocess
+import sys
 from dataclasses import replace
 from pathlib import Path
 
@@ -11,7 +14,7 @@ import pytest
 
 from synth.check import check_sequence, format_results, run_check
 from synth.testing import AcceleratingTrajectory, box_world, tiny_scene
-from synth.writer import render_sequence
+from synth.writer import render_sequence, sha256_file
 from vo.errors import CheckFailed
 from vo.eval.io import read_kitti_poses, write_kitti_poses
 from vo.geometry import inv_T, make_T, so3_exp
@@ -35,13 +38,28 @@ def _variant(good: Path, tmp_path: Path) -> Path:
     return root
 
 
+def _synth(*args: str) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, "-m", "synth.cli", *args], capture_output=True, text=True)
+
+
+def _reseal(root: Path) -> None:
+    """Record the edited files' hashes in manifest.json, as a generator that wrote them would: the
+    geometric checks, not the manifest check, must catch what follows."""
+    manifest = json.loads((root / "manifest.json").read_text())
+    files = manifest["sequences"]["00"]["files"]
+    for rel in files:
+        files[rel] = sha256_file(root / rel)
+    (root / "manifest.json").write_text(json.dumps(manifest))
+
+
 def _status(results) -> dict[str, str]:
     return {r.name: r.status for r in results}
 
 
 def test_passes_on_a_rendered_sequence(good):
     results = run_check(good)
-    assert _status(results) == {"motion": "pass", "stereo": "pass", "lidar": "pass"}, format_results(results)
+    assert _status(results) == {"files": "pass", "motion": "pass", "stereo": "pass", "lidar": "pass"}, \
+        format_results(results)
     figs = {r.name: r.figures for r in results}
     assert figs["motion"]["ratio"] > 3.0 and figs["motion"]["optimum_offset_px"] < 0.1
     assert abs(figs["stereo"]["best_baseline_scale"] - 1.0) < 0.003
@@ -57,6 +75,7 @@ def test_fails_on_poses_shifted_by_one_frame(good, tmp_path):
     shifted = [inv_T(T[1]) @ T[k + 1] for k in range(n - 1)]
     shifted.append(shifted[-1] @ inv_T(T[n - 2]) @ T[n - 1])
     write_kitti_poses(root / "poses" / "00.txt", np.array(shifted))
+    _reseal(root)
     with pytest.raises(CheckFailed, match="motion"):
         run_check(root)
     assert _status(check_sequence(root))["motion"] == "FAIL"
@@ -69,6 +88,7 @@ def test_fails_on_a_wrong_baseline(good, tmp_path):
     P1 = calib.P1.copy()
     P1[0, 3] = -P1[0, 0] * 0.50  # rendered with 0.54 m
     path.write_text(format_calib(replace(calib, P1=P1, P3=P1)))
+    _reseal(root)
     results = check_sequence(root)
     assert _status(results)["stereo"] == "FAIL", format_results(results)
     best = {r.name: r.figures for r in results}["stereo"]["best_baseline_scale"]
@@ -83,8 +103,10 @@ def test_fails_on_a_lidar_frame_off_by_two_degrees_of_yaw(good, tmp_path):
     calib = read_calib(path)
     Tr = calib.T_c0_lidar @ make_T(so3_exp([0.0, 0.0, np.deg2rad(2.0)]), np.zeros(3))
     path.write_text(format_calib(replace(calib, T_c0_lidar=Tr)))
+    _reseal(root)
     results = check_sequence(root)
-    assert _status(results) == {"motion": "pass", "stereo": "pass", "lidar": "FAIL"}, format_results(results)
+    assert _status(results) == {"files": "pass", "motion": "pass", "stereo": "pass", "lidar": "FAIL"}, \
+        format_results(results)
     with pytest.raises(CheckFailed, match="lidar"):
         run_check(root)
 
@@ -93,6 +115,7 @@ def test_fails_when_poses_and_frames_disagree(good, tmp_path):
     root = _variant(good, tmp_path)
     T = read_kitti_poses(root / "poses" / "00.txt")
     write_kitti_poses(root / "poses" / "00.txt", T[:-1])
+    _reseal(root)
     assert _status(check_sequence(root))["motion"] == "FAIL"
 
 
@@ -100,6 +123,7 @@ def test_skips_what_a_sequence_lacks(good, tmp_path):
     root = _variant(good, tmp_path)
     shutil.rmtree(root / "sequences" / "00" / "velodyne")
     shutil.rmtree(root / "sequences" / "00" / "depth_0")
+    (root / "manifest.json").unlink()  # as foreign data without depth and scans
     results = check_sequence(root)
     status = _status(results)
     assert status["stereo"] == "skipped" and status["lidar"] == "skipped"
@@ -112,6 +136,58 @@ def test_real_kitti_snippet(kitti_snippet):
     passes; the others say why they are skipped."""
     results = run_check(kitti_snippet)
     status = _status(results)
-    assert status == {"motion": "pass", "stereo": "skipped", "lidar": "skipped"}, format_results(results)
+    assert status == {"files": "skipped", "motion": "pass", "stereo": "skipped", "lidar": "skipped"}, \
+        format_results(results)
     motion = {r.name: r.figures for r in results}["motion"]
     assert motion["ratio"] > 1.5 and motion["pairs"] >= 6
+
+
+@pytest.mark.parametrize("damage", ["truncate", "delete", "add"])
+def test_every_file_is_checked_against_the_manifest_first(good, tmp_path, damage):
+    root = _variant(good, tmp_path)
+    seq = root / "sequences" / "00"
+    target = seq / "image_0" / "000005.png"
+    if damage == "truncate":
+        target.write_bytes(target.read_bytes()[:1000])
+    elif damage == "delete":
+        (root / "poses" / "00_tum.txt").unlink()
+        target = root / "poses" / "00_tum.txt"
+    else:
+        target = seq / "image_1" / "000008.png"
+        shutil.copy(seq / "image_1" / "000007.png", target)
+    results = check_sequence(root)
+    assert [r.name for r in results] == ["files"] and results[0].failed  # no geometric check on it
+    with pytest.raises(CheckFailed, match=str(target)):
+        run_check(root)
+    cli = _synth("check", str(root))
+    assert cli.returncode == 1 and str(target) in cli.stderr, cli.stderr
+
+
+def test_an_interrupted_render_is_reported_with_how_to_resume_it(tmp_path):
+    root = tmp_path / "partial"
+    scene = tiny_scene(frames=6, lidar=False)
+    render_sequence(scene, root, world=box_world(1), trajectory=AcceleratingTrajectory(), quiet=True,
+                    max_new_frames=3)
+    with pytest.raises(CheckFailed, match=r"incomplete \(3 of 6 frames.*--resume"):
+        run_check(root)
+    cli = _synth("check", str(root))
+    assert cli.returncode == 1
+    scene_yaml = root / "sequences" / "00" / "scene.yaml"
+    assert f"synth render {scene_yaml} --out {root} --sequence 00 --resume" in cli.stderr
+
+
+def test_each_check_says_what_it_compared_with_threshold_and_margin(good, tmp_path):
+    out = _synth("check", str(good), "--json", str(tmp_path / "c.json"))
+    assert out.returncode == 0, out.stderr
+    lines = out.stdout.strip().splitlines()
+    assert [line.split()[0] for line in lines] == ["files", "motion", "stereo", "lidar"]
+    for line in lines:
+        assert "needs" in line and "=" not in line, line  # words and a threshold, no raw key=value
+    assert all("margin" in line for line in lines[1:])
+    report = json.loads((tmp_path / "c.json").read_text())
+    assert report["passed"] is True
+    assert [c["name"] for c in report["checks"]] == ["files", "motion", "stereo", "lidar"]
+    motion = report["checks"][1]
+    assert motion["figures"]["ratio"] > motion["thresholds"]["ratio_min"] == 1.5
+    to_stdout = _synth("check", str(good), "--json", "-")
+    assert json.loads(to_stdout.stdout)["checks"][3]["figures"] == report["checks"][3]["figures"]

@@ -31,6 +31,13 @@ def test_console_script_help():
         assert proc.returncode == 0 and "usage: synth" in proc.stdout
 
 
+def test_no_arguments_prints_the_usage():
+    proc = subprocess.run([sys.executable, "-m", "synth.cli"], capture_output=True, text=True, cwd=REPO,
+                          timeout=60)
+    assert proc.returncode == 2
+    assert proc.stderr.startswith("usage: synth") and "render" in proc.stderr and "check" in proc.stderr
+
+
 def small_overrides(scene_path: Path, factor: int = 4) -> list[str]:
     """--set assignments shrinking a scene's images (and LIDAR pattern) by ``factor``, intrinsics with it."""
     from synth.scene import load_scene
@@ -113,7 +120,10 @@ def test_existing_sequence_needs_force_and_check_exit_codes(scene_file, tmp_path
     lines[1] = " ".join(p1)
     calib.write_text("\n".join(lines) + "\n")
     code, out, err = run(["check", root], capsys)
-    assert code == 1 and "stereo   FAIL" in out and "best_baseline_scale" in err
+    assert code == 1 and "files   FAIL" in out and f"{calib}: SHA-256 differs from manifest.json" in err
+    (root / "manifest.json").unlink()  # as foreign data: the geometric checks catch it
+    code, out, err = run(["check", root], capsys)
+    assert code == 1 and "stereo  FAIL" in out and "best-fitting baseline is 0.909" in err
     calib.write_text("P0: 1 2 3\n")
     code, _, err = run(["check", root], capsys)
     _one_line_error(code, err, "calib.txt", "P0")
