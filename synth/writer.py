@@ -112,12 +112,9 @@ def build_world_and_trajectory(scene: Scene, *, validate: bool = True):
     world = build_world(scene)
     trajectory = build_trajectory(scene)
     if validate:
-        try:
-            from synth.scene_check import validate_scene_geometry
-        except ImportError:  # the scene checker is not there yet
-            log.warning("synth.scene_check missing: the scene's geometry is not validated")
-        else:
-            validate_scene_geometry(scene, world, trajectory)
+        from synth.scene_check import validate_scene_geometry
+
+        validate_scene_geometry(scene, world, trajectory)
     return world, trajectory
 
 
@@ -381,7 +378,7 @@ def _read_manifest(root: Path) -> dict:
     return data
 
 
-def _sequence_files(root: Path, seq_dir: Path, sequence: str) -> list[Path]:
+def sequence_files(root: Path, seq_dir: Path, sequence: str) -> list[Path]:
     """The files of a sequence (not hidden ones: temporary files, progress records)."""
     files = sorted(p for p in seq_dir.rglob("*") if p.is_file()
                    and not any(part.startswith(".") for part in p.relative_to(seq_dir).parts))
@@ -398,7 +395,7 @@ def write_manifest(root: Path, scene: Scene, sequence: str, seq_dir: Path) -> di
         "frames": int(scene.frames),
         "rate_hz": float(scene.rate_hz),
         "files": {
-            p.relative_to(root).as_posix(): sha256_file(p) for p in _sequence_files(root, seq_dir, sequence)
+            p.relative_to(root).as_posix(): sha256_file(p) for p in sequence_files(root, seq_dir, sequence)
         },
     }
     sequences = dict(manifest.get("sequences", {}))
