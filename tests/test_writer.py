@@ -4,6 +4,8 @@ no overwrite without --force."""
 from __future__ import annotations
 
 import json
+import os
+import stat
 from pathlib import Path
 
 import numpy as np
@@ -223,3 +225,29 @@ def test_resume_of_a_finished_render_keeps_its_frames_unless_damaged(tmp_path, r
     _render(root, inputs, resume=True, on_frame=rendered.append)
     assert rendered == [3]  # the manifest's hashes vouch for the others
     assert tree_bytes(root) == tree_bytes(reference)
+
+
+@pytest.mark.parametrize("umask", [0o022, 0o077])
+def test_files_and_folders_get_the_mode_of_a_plain_write_under_the_umask(tmp_path, inputs, umask):
+    """Atomic writes must not leave the temporary file's 0600: a dataset is as readable as any file
+    the user writes (0644 and 0755 under umask 022; 0600 and 0700 under 077)."""
+    from vo.eval.io import write_bytes_atomic
+
+    old = os.umask(umask)
+    try:
+        plain = tmp_path / "plain"
+        plain.write_bytes(b"x")
+        write_bytes_atomic(tmp_path / "atomic", b"x")
+        write_bytes_atomic(plain, b"y")  # replacing an existing file
+        world, traj = inputs
+        root = tmp_path / "data"
+        render_sequence(tiny_scene(frames=2), root, world=world, trajectory=traj, quiet=True)
+    finally:
+        os.umask(old)
+    file_mode, dir_mode = 0o666 & ~umask, 0o777 & ~umask
+    assert stat.S_IMODE((tmp_path / "atomic").stat().st_mode) == file_mode
+    assert stat.S_IMODE(plain.stat().st_mode) == file_mode
+    paths = [root, *root.rglob("*")]
+    assert len(paths) > 10
+    for p in paths:
+        assert stat.S_IMODE(p.stat().st_mode) == (dir_mode if p.is_dir() else file_mode), p

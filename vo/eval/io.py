@@ -20,7 +20,6 @@ gives back exactly the same floats, and write atomically (a temporary file, then
 from __future__ import annotations
 
 import os
-import tempfile
 from pathlib import Path
 
 import numpy as np
@@ -263,11 +262,25 @@ def format_tum_poses(stamps_s: np.ndarray, T: np.ndarray) -> str:
     return "".join(out)
 
 
+def _create_temporary(path: Path) -> tuple[int, str]:
+    """Create ``.NAME.XXXXXXXX.tmp`` next to ``path`` (exclusively) with mode 0666 less the umask,
+    i.e. the mode a plain ``open(path, "w")`` gives (``tempfile.mkstemp`` would give 0600)."""
+    for _ in range(100):
+        tmp = str(path.parent / f".{path.name}.{os.urandom(6).hex()}.tmp")
+        try:
+            return os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL | getattr(os, "O_BINARY", 0), 0o666), tmp
+        except FileExistsError:  # pragma: no cover - 48 random bits
+            continue
+    raise FileExistsError(f"{path}: no free temporary name")  # pragma: no cover
+
+
 def write_bytes_atomic(path: str | os.PathLike, data: bytes) -> None:
     """Write ``data`` to ``path`` through a temporary ``.NAME.*.tmp`` file in the same folder and
-    ``os.replace``: readers never see a partial file, and a failed write leaves none behind."""
+    ``os.replace``: readers never see a partial file, and a failed write leaves none behind. The file
+    ends with the permissions a plain write under the process's umask gives (0644 under umask 022);
+    an existing file is replaced by a new one, so its own mode is not kept."""
     path = Path(path)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    fd, tmp = _create_temporary(path)
     try:
         with os.fdopen(fd, "wb") as f:
             f.write(data)
