@@ -43,7 +43,7 @@ def bare_render_s(scene, world, trajectory, frames: list[int]) -> tuple[float, f
 
     times_s = np.array(frames, dtype=float) / scene.rate_hz
     T_cam0, T_cam1 = camera_poses(scene.rig, trajectory.poses_at(times_s))
-    with Renderer(world.render_meshes, scene.rig) as r:
+    with Renderer(world.render_meshes, scene.rig, cull_back_faces=True) as r:  # as the writer
         offscreen, pr_scene, node, flags = r._renderer, r.scene, r.camera_node, r._flags
         pr_scene.set_pose(node, T_world_camgl_from_camcv(T_cam0[0]))
         offscreen.render(pr_scene, flags=flags)  # warm-up (shader compilation, texture upload)
