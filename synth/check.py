@@ -431,9 +431,9 @@ def check_complete(root: str | Path, sequence: str = "00") -> CheckResult | None
     written = len(list((seq_dir / "image_0").glob("*.png"))) if (seq_dir / "image_0").is_dir() else 0
     command = f"synth render {scene_yaml} --out {root} --sequence {sequence} --resume"
     return CheckResult("files", "FAIL", {"frames_written": written, "frames": frames},
-                       note=f"the render is incomplete ({written} of {frames} frames, no manifest entry): "
-                            f"continue it with `{command}`",
-                       summary="render incomplete")
+                       note=f"continue it with `{command}`",
+                       summary=f"the render is incomplete: {written} of {frames} frames written, no manifest "
+                               f"entry yet")
 
 
 def check_files(root: str | Path, sequence: str = "00") -> CheckResult:

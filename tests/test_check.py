@@ -168,7 +168,7 @@ def test_an_interrupted_render_is_reported_with_how_to_resume_it(tmp_path):
     scene = tiny_scene(frames=6, lidar=False)
     render_sequence(scene, root, world=box_world(1), trajectory=AcceleratingTrajectory(), quiet=True,
                     max_new_frames=3)
-    with pytest.raises(CheckFailed, match=r"incomplete \(3 of 6 frames.*--resume"):
+    with pytest.raises(CheckFailed, match=r"incomplete: 3 of 6 frames written.*--resume"):
         run_check(root)
     cli = _synth("check", str(root))
     assert cli.returncode == 1

@@ -82,7 +82,8 @@ def test_two_workers_give_the_bytes_of_one(reference, tmp_path):
 
 
 def test_a_killed_render_resumed_gives_the_same_bytes(reference, tmp_path):
-    """SIGKILL (no clean-up of any kind) once a third of the frames are there, then --resume."""
+    """SIGKILL (no clean-up of any kind) once a third of the frames are there, then the --resume
+    command that ``synth check`` gives for it."""
     scene, ref = reference
     root = tmp_path / "killed"
     image_0 = root / "sequences" / "00" / "image_0"
@@ -101,6 +102,14 @@ def test_a_killed_render_resumed_gives_the_same_bytes(reference, tmp_path):
     assert proc.returncode == -signal.SIGKILL, "the render ended before it could be interrupted"
     assert not (root / "manifest.json").exists()
     assert len(list(image_0.glob("*.png"))) < FRAMES
-    _render(scene, root, "--resume")
+    # synth check says the render is unfinished and gives the command that finishes it: run that
+    check = subprocess.run([sys.executable, "-m", "synth.cli", "check", str(root)], capture_output=True,
+                           text=True, cwd=REPO, timeout=600)
+    assert check.returncode == 1 and "the render is incomplete" in check.stderr, check.stderr
+    command = check.stderr.split("`")[1].split()
+    assert command[:2] == ["synth", "render"] and "--resume" in command
+    resumed = subprocess.run([sys.executable, "-m", "synth.cli", *command[1:], "--quiet"],
+                             capture_output=True, text=True, cwd=REPO, timeout=600)
+    assert resumed.returncode == 0, resumed.stderr
     diff = _differing(ref, digests(root))
     assert not diff, f"{len(diff)} of {len(ref)} files differ, e.g. {diff[:4]}"
