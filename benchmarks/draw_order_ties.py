@@ -3,9 +3,9 @@
     .venv/bin/python benchmarks/draw_order_ties.py scenes/kitti_urban.yaml [--frames N] [--step K]
         [--set KEY=VALUE ...]
 
-Renders both cameras of every K-th of the first N frames twice, the meshes drawn forward and then
-backward (``synth.render.draw_order_differences``), and prints the pixels that differ (0 = the
-image is a function of the geometry alone). Exit 1 when any pixel differs.
+Renders both cameras of every K-th of the first N frames twice, the meshes and the triangles of each
+drawn forward and then backward (``synth.render.draw_order_differences``), and prints the pixels
+that differ (0 = the image is a function of the geometry alone). Exit 1 when any pixel differs.
 """
 
 from __future__ import annotations

@@ -87,15 +87,19 @@ def _face_gray(mesh) -> float:
     return 0.5
 
 
-def pyrender_mesh(mesh, double_sided: bool = True):
+def pyrender_mesh(mesh, double_sided: bool = True, reverse_faces: bool = False):
     """One pyrender mesh (one draw call) for a trimesh mesh, unlit-ready.
 
     The material's base colour factor is 1 (trimesh's default material would scale textures by 0.4),
     so the rendered gray level is exactly the texture value. Faces are double-sided unless
-    ``double_sided`` is False: then back faces (clockwise as seen) are culled.
+    ``double_sided`` is False: then back faces (clockwise as seen) are culled. ``reverse_faces``
+    draws the triangles in the opposite order (for ``draw_order_differences``).
     """
     pyrender = import_pyrender()
     texture = _texture_of(mesh, pyrender)
+    faces = np.asarray(mesh.faces, dtype=np.uint32)
+    if reverse_faces:
+        faces = np.ascontiguousarray(faces[::-1])
     if texture is not None:
         material = pyrender.MetallicRoughnessMaterial(
             baseColorFactor=[1.0, 1.0, 1.0, 1.0], baseColorTexture=texture, doubleSided=double_sided,
@@ -104,7 +108,7 @@ def pyrender_mesh(mesh, double_sided: bool = True):
         uv = np.asarray(mesh.visual.uv, dtype=np.float32)
         primitive = pyrender.Primitive(
             positions=np.asarray(mesh.vertices, dtype=np.float32),
-            indices=np.asarray(mesh.faces, dtype=np.uint32),
+            indices=faces,
             texcoord_0=uv,
             material=material,
         )
@@ -115,7 +119,7 @@ def pyrender_mesh(mesh, double_sided: bool = True):
         )
         primitive = pyrender.Primitive(
             positions=np.asarray(mesh.vertices, dtype=np.float32),
-            indices=np.asarray(mesh.faces, dtype=np.uint32),
+            indices=faces,
             material=material,
         )
     return pyrender.Mesh([primitive])
@@ -127,20 +131,22 @@ class Renderer:
     ``render(T_world_cam)`` takes an OpenCV-axes camera pose and returns ``(gray, depth_m)``:
     (H, W) uint8 and (H, W) float32 planar depth in metres (0 = no surface). The meshes are drawn in
     the order of ``draw_order`` (indices into ``meshes``; default: their list order), every frame.
+    ``reverse_faces``: each mesh's triangles in the opposite order (for the diagnostic below).
     ``cull_back_faces``: draw only the front of each face (counter-clockwise as seen), for meshes
     whose faces all face the free space (``synth.world``): a face seen from behind is then hidden
     behind a front face anyway, and leaving it out keeps it from tying in depth with that face at
     their common edge (a roof seen from below, by the top of its wall).
     """
 
-    def __init__(self, meshes, rig: CameraRig, draw_order=None, *, cull_back_faces: bool = False):
+    def __init__(self, meshes, rig: CameraRig, draw_order=None, *, cull_back_faces: bool = False,
+                 reverse_faces: bool = False):
         pyrender = import_pyrender()
         self._pyrender = pyrender
         self.rig = rig
         self.width_px = int(rig.width_px)
         self.height_px = int(rig.height_px)
         self.scene = pyrender.Scene(bg_color=[0.0, 0.0, 0.0, 1.0], ambient_light=[0.0, 0.0, 0.0])
-        nodes = [self.scene.add(pyrender_mesh(mesh, double_sided=not cull_back_faces)) for mesh in meshes]
+        nodes = [self.scene.add(pyrender_mesh(m, not cull_back_faces, reverse_faces)) for m in meshes]
         fx, fy, cx, cy = pyrender_intrinsics(rig)
         camera = pyrender.IntrinsicsCamera(fx, fy, cx, cy, znear=float(rig.znear_m), zfar=float(rig.zfar_m))
         self.camera_node = self.scene.add(camera, pose=np.eye(4))
@@ -259,18 +265,18 @@ def rgb_to_gray(color: np.ndarray) -> np.ndarray:
 
 def draw_order_differences(meshes, rig: CameraRig, T_world_cams, *,
                            cull_back_faces: bool = True) -> np.ndarray:
-    """Pixels that change when the meshes are drawn in the opposite order, per camera pose: (n,) int.
+    """Pixels that change when everything is drawn in the opposite order, per camera pose: (n,) int.
 
-    Reversing the order swaps every pair of meshes, so a pixel where any two of them tie in the
-    depth buffer (whichever is drawn first wins it) differs between the two renders; 0 everywhere
-    means the images do not depend on the draw order."""
+    The second render draws the meshes in reverse order and the triangles of each in reverse order,
+    which swaps every pair of triangles, of one mesh or of two: a pixel where any two triangles tie
+    in the depth buffer (whichever is drawn first wins it) differs between the two renders; 0
+    everywhere means the images do not depend on the draw order."""
     out = []
-    with Renderer(meshes, rig, cull_back_faces=cull_back_faces) as r:
-        forward, backward = list(range(len(meshes))), list(range(len(meshes)))[::-1]
+    backward = list(range(len(meshes)))[::-1]
+    with Renderer(meshes, rig, cull_back_faces=cull_back_faces) as r, \
+            Renderer(meshes, rig, backward, cull_back_faces=cull_back_faces, reverse_faces=True) as r_back:
         for T in T_world_cams:
-            r.set_draw_order(forward)
             a, _ = r.render(T, depth=False)
-            r.set_draw_order(backward)
-            b, _ = r.render(T, depth=False)
+            b, _ = r_back.render(T, depth=False)
             out.append(int(np.count_nonzero(a != b)))
     return np.array(out, dtype=int)

@@ -220,8 +220,9 @@ def test_draw_order_is_ours_and_fixed():
 
 @pytest.mark.parametrize("name", ["kitti_urban", "indoor_handheld"])
 def test_shipped_scenes_do_not_depend_on_the_draw_order(name):
-    """Every pair of meshes drawn both ways round (forward, then backward) gives the same images at full
-    resolution over the whole path: no two meshes tie in the depth buffer where they are seen."""
+    """Every pair of triangles drawn both ways round (meshes and the triangles in each forward, then
+    backward) gives the same images at full resolution over the whole path: no two surfaces tie in
+    the depth buffer where they are seen."""
     from synth.render import draw_order_differences
     from synth.scene import load_scene
     from synth.writer import build_world_and_trajectory
