@@ -16,10 +16,11 @@ mesh holds the same triangles, in the same order, for ray casting, with one refl
 
 Nothing touches where the depth buffer could not say which surface is in front (else the image
 would depend on the order of drawing): an object standing on a surface (a car on the road, a pole on
-the sidewalk, a box on the floor, a table or on another box, a cabin on a car body) stands
-``contact_gap_m`` above it, a lamp arm ends that far from its pole, a shelf board that far from the
-panels; a roof is one face (no box top under it); edges shared by two meshes (road and curb, walls
-and floor) have the same vertices, so each pixel belongs to exactly one of them.
+the sidewalk, a sidewalk's outer curb on the ground, a box on the floor, a table or on another box,
+a cabin on a car body) stands ``contact_gap_m`` above it, a lamp arm ends that far from its pole, a
+shelf board that far from the panels; a roof is one face (no box top under it); edges shared by
+two meshes (road and curb, walls and floor) have the same vertices, so each pixel belongs to exactly
+one of them.
 Every surface faces the free space (box faces outward, room walls inward), so a point whose nearest
 surfaces are seen from behind is inside geometry (``synth.scene_check`` relies on this). World frame
 z up; the ground/road surface is z = 0. Deterministic for a seed: geometry and textures come from
@@ -407,7 +408,9 @@ class _Street:
             sidewalk = self.parts["sidewalk"]
             self.ribbon(sidewalk, lo, hi, curb, lambda sq, qq: np.stack([sq, qq], axis=2) / _SIDEWALK_M)
             self.strip(sidewalk, q_in, 0.0, curb, facing_left=side < 0, uv_scale=_SIDEWALK_M)
-            self.strip(sidewalk, q_out, _GROUND_Z_M, curb, facing_left=side > 0, uv_scale=_SIDEWALK_M)
+            # the outer curb stands a gap above the ground, which runs on under the sidewalk
+            self.strip(sidewalk, q_out, _GROUND_Z_M + self.gap, curb, facing_left=side > 0,
+                       uv_scale=_SIDEWALK_M)
         lo, hi = self.lo_xy, self.hi_xy
         corners = np.array([lo, [hi[0], lo[1]], hi, [lo[0], hi[1]]])
         self.parts["ground"].flat(corners, _GROUND_Z_M, corners / _GROUND_M)
