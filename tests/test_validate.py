@@ -1,16 +1,19 @@
 """vo validate: thresholds, the render cache, the injected faults, assert_vo and the pytest fixture.
 
-Thresholds of the fault tests (measured with benchmarks/validate_margins.py on the short street at
-half KITTI resolution, the ``short_street_half`` fixture; the good build's values over the clean
-input and three seeds of 1-gray-level input noise, and each fault's):
+Thresholds of the fault tests, from benchmarks/validate_margins.py on the short street at half KITTI
+resolution (the ``short_street_half`` fixture): the good build over the clean input and three seeds
+of +-1 gray level of input noise, and each fault. Measured first on the main of 15:30 and again after
+the stereo, synth and RAFset work landed (16:59, figures below); the thresholds held both times.
 
-- max_scale_err_pct 3.0: good |scale error| 0.09..2.14 % (0.33 % on the clean input), margin 0.86;
-  a 5 % baseline error gives +4.70 % on the clean input.
-- max_ate_m 0.5: good 0.046..0.237 m, margin 2x; the right image one frame late gives 3.4..5.1 m.
-- max_lost 0: no good run loses a frame; the right image one frame late loses 7..8 of 48.
-- min_inlier_pct 93.5: good 95.97..96.72 %, margin 2.5 points; without the forward-backward check
-  90.54..91.19 %. The ATE does not see that fault on rendered data (0.038..0.082 m, as good as the
-  good build: PnP RANSAC and the Huber BA reject the extra bad tracks), the inlier share does.
+- max_scale_err_pct 3.0: good |scale error| at most 0.53 % (2.14 % under one noise seed before the
+  stereo seed fix), margin 0.86 over that worst case; a 5 % baseline error gives +4.56..+4.98 %.
+- max_ate_m 0.5: good 0.025..0.070 m (0.237 m worst before), margin 2x; the right image one frame
+  late gives 3.98..5.07 m.
+- max_lost 0: no good run loses a frame; the right image one frame late loses 0..8 of 48.
+- min_inlier_pct 93.5: good 96.57..96.69 % (95.97 % worst before), margin 2.5 points; without the
+  forward-backward check 91.18..91.58 %. The ATE does not see that fault on rendered data
+  (0.044..0.193 m, like the good build: PnP RANSAC and the Huber BA reject the extra bad tracks),
+  the inlier share does.
 
 On the real KITTI snippet the same faults give: scale +5.05 % (baseline), ATE 0.49 m (right image
 late, 0.027 m good), inliers 80.0 % (no forward-backward check, 95.3 % good).
@@ -241,12 +244,13 @@ def test_pytest_fixture_reports_the_table(pytester, short_street_half):
     result.stdout.fnmatch_lines(["*FAIL: ATE * m > 0.0001 m*"])
 
 
-# mono_lidar on the same street (benchmarks/validate_margins.py ROOT --mode mono_lidar): good scale
-# error +0.14..+0.37 %, ATE 0.037..0.045 m over the clean input and two noise seeds. Tr pitched by
-# 1 degree: scale -2.48..-3.09 %, ATE 0.26..0.33 m; LIDAR ranges 2 % long: scale +2.16..+2.48 %,
-# ATE 0.22..0.25 m. Thresholds: scale error 1.2 % (the good maximum plus 0.83), ATE 0.15 m (3x).
-# (A 1-degree yaw of Tr, tr_yawed_1deg, moves the drift from 0.44..0.66 % to 0.79..0.87 % only: not
-# tested, too close to the good build's spread on this short street.)
+# mono_lidar on the same street (benchmarks/validate_margins.py ROOT --mode mono_lidar, 16:59 main):
+# good scale error +0.08..+0.18 %, ATE 0.031..0.047 m over the clean input and two noise seeds
+# (+0.37 %, 0.045 m worst on the RAFset branch before it landed). Tr pitched by 1 degree: scale
+# -2.49..-3.06 %, ATE 0.26..0.32 m; LIDAR ranges 2 % long: scale +2.01..+2.24 %, ATE 0.21..0.23 m.
+# Thresholds: scale error 1.2 % (the worst good value, 0.37 %, plus 0.83), ATE 0.15 m (3x).
+# (A 1-degree yaw of Tr, tr_yawed_1deg, moves the drift from 0.53..0.67 % to 0.83..0.93 % and the ATE
+# to 0.048..0.056 m only: not tested, too close to the good build's spread on this short street.)
 MONO_GOOD = {"max_scale_err_pct": 1.2, "max_ate_m": 0.15, "max_lost": 0}
 
 
