@@ -96,7 +96,7 @@ def test_bad_arguments_exit_2(tmp_path, capsys):
     root = make_sequence(tmp_path / "data")
     out = str(tmp_path / "out")
     assert main(["run", str(root), "--mode", "mono_lidar", "--out", out]) == 2
-    assert "mode mono_lidar is not implemented yet" in capsys.readouterr().err
+    assert "missing key Tr" in capsys.readouterr().err  # make_sequence writes neither Tr nor scans
     assert main(["run", str(root), "--mode", "stereo", "--set", "frontend.grid_cel_px=3", "--out", out]) == 2
     assert "frontend.grid_cel_px" in capsys.readouterr().err
     bad = ["--set", "frontend.grid_cell_px=abc"]

@@ -15,4 +15,4 @@ class InputError(SynthVOError):
 
 class CheckFailed(SynthVOError):
     """A check or a threshold failed: ``synth check``, the thresholds of ``vo eval`` (``--max-ate-rmse-m``,
-    ``--max-t-err-pct``). Exit code 1."""
+    ``--max-t-err-pct``) and of ``vo validate``; runs of ``vo ablate`` that failed. Exit code 1."""

@@ -32,7 +32,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--mode",
         required=True,
         choices=("stereo", "mono_lidar", "descriptor"),
-        help="stereo: optical-flow front end; descriptor: ORB matched by descriptor; mono_lidar: not yet",
+        help="stereo: optical-flow front end; descriptor: ORB by descriptor; mono_lidar: camera + LIDAR",
     )
     parser.add_argument("--config", metavar="FILE", help="VO configuration YAML (see docs/vo_config.md)")
     parser.add_argument(
@@ -119,10 +119,16 @@ def run(args: argparse.Namespace) -> int:
         raise InputError(f"--max-lost-fraction {args.max_lost_fraction:g}: expected a fraction in 0..1")
     config = load_config(args.config, args.assignments)
     if args.mode == "mono_lidar":
-        raise InputError("mode mono_lidar is not implemented yet")
-    dataset = open_sequence(args.root, args.sequence)
-    out = check_output_folder(args.out, args.force)
-    result = run_sequence(dataset, config, args.mode, quiet=args.quiet)
+        from vo.dataset import open_mono_lidar
+        from vo.estimators.mono_lidar import run_mono_lidar
+
+        dataset = open_mono_lidar(args.root, args.sequence)
+        out = check_output_folder(args.out, args.force)
+        result = run_mono_lidar(dataset, config, quiet=args.quiet)
+    else:
+        dataset = open_sequence(args.root, args.sequence)
+        out = check_output_folder(args.out, args.force)
+        result = run_sequence(dataset, config, args.mode, quiet=args.quiet)
     paths = write_output_set(result, out, args.sequence)
     totals = result.stats_dict()["totals"]
     n, lost, unreadable = totals["frames"], totals["lost_frames"], totals["unreadable_frames"]
