@@ -5,8 +5,9 @@
 
 For each dataset (a root in the KITTI layout with ground truth) the VO runs ``--runs`` times:
 ``noise``: seeded integer noise of +-``amplitude`` gray levels (uniform on -a..a) added to every
-pixel of both images the estimator reads (``PerturbedSequence``, a dataset wrapper: the estimator is
-not touched), one noise seed per run, the VO's seed fixed; ``seed``: the unperturbed images, the VO's
+pixel of both images the estimator reads (``vo.faults.PerturbedSequence``, the dataset wrapper of
+``vo ablate``'s repeats: the estimator is not touched), one noise seed per run, the VO's seed fixed;
+``seed``: the unperturbed images, the VO's
 ``seed`` (``VOConfig.seed``: RANSAC's samples) set to 1..runs. Reported per kind: mean, std, min,
 max and max/min of the ATE (SE3 alignment, as evo_ape -a) and of the drift (translation error over
 10..50 % of the path length, the rel protocol of ``vo eval``), and the lost frames. An estimator
@@ -31,41 +32,22 @@ REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
 
-class PerturbedSequence:
-    """A ``StereoSequence`` whose images carry seeded integer noise of +-``amplitude`` gray levels.
+class FirstFrames:
+    """The first ``frames`` frames of a sequence (all of them when None); everything else is the
+    wrapped sequence's."""
 
-    The noise of frame i depends on (seed, i) only, so a run is reproducible and any frame can be
-    loaded in any order. Everything else (calibration, stamps, size) is the wrapped sequence's.
-    """
-
-    def __init__(self, base, seed: int, amplitude: int = 1, frames: int | None = None):
+    def __init__(self, base, frames: int | None = None):
         self.base = base
-        self.seed = int(seed)
-        self.amplitude = int(amplitude)
-        self.n = len(base) if frames is None else min(int(frames), len(base))
-        self.times_s = np.asarray(base.times_s)[: self.n]
+        n = len(base) if frames is None else min(int(frames), len(base))
+        self.times_s = np.asarray(base.times_s)[:n]
+
+    def __getattr__(self, name: str):
+        if name == "base":
+            raise AttributeError(name)
+        return getattr(self.base, name)
 
     def __len__(self) -> int:
-        return self.n
-
-    @property
-    def camera(self):
-        return self.base.camera
-
-    @property
-    def image_size(self):
-        return self.base.image_size
-
-    def _noisy(self, img: np.ndarray, stream: int, index: int) -> np.ndarray:
-        if self.amplitude == 0:
-            return img
-        rng = np.random.default_rng([self.seed, index, stream])
-        noise = rng.integers(-self.amplitude, self.amplitude + 1, size=img.shape, dtype=np.int16)
-        return np.clip(img.astype(np.int16) + noise, 0, 255).astype(np.uint8)
-
-    def load(self, index: int):
-        f = self.base.load(index)
-        return replace(f, left=self._noisy(f.left, 0, index), right=self._noisy(f.right, 1, index))
+        return len(self.times_s)
 
 
 @dataclass(frozen=True)
@@ -146,6 +128,7 @@ def main() -> int:
     args = ap.parse_args()
 
     from vo.config import load_config
+    from vo.faults import Faults, apply_faults
 
     cfg = load_config(None, args.assignments)
     report = {"overrides": args.assignments, "runs": args.runs, "amplitude": args.amplitude, "data": {}}
@@ -153,16 +136,18 @@ def main() -> int:
           f"{'drift% mean':>11} {'max/min':>7} {'lost':>5}")
     for root in args.data:
         ds, gt = open_with_gt(root, args.sequence)
+        ds = FirstFrames(ds, args.frames)
         name = root.name
         report["data"][name] = {}
         for kind in args.kind:
             scores = []
             for r in range(args.runs):
                 if kind == "noise":
-                    run_ds = PerturbedSequence(ds, seed=r + 1, amplitude=args.amplitude, frames=args.frames)
+                    # the seeded noise of vo ablate's repeats (frame i's, camera c's: seed (r + 1, i, c))
+                    run_ds = apply_faults(ds, Faults(input_noise_dn=args.amplitude, noise_seed=r + 1))
                     run_cfg = cfg
                 else:
-                    run_ds = PerturbedSequence(ds, seed=0, amplitude=0, frames=args.frames)
+                    run_ds = ds
                     run_cfg = replace(cfg, seed=r + 1)
                 s, _ = score_run(run_ds, gt, run_cfg, args.mode)
                 scores.append(s)
