@@ -185,7 +185,51 @@ class _Timer:
         self._t = now
 
 
-class Estimator:
+class KeyframeRelativeTrajectory:
+    """Poses of an estimator's frames, each kept relative to its reference keyframe, so that the
+    trajectory picks up the keyframes' final (bundle-adjusted) poses; and the constant-velocity
+    prediction from the last good step. Shared by the stereo and the mono + LIDAR estimators, which
+    set ``kf_index``, ``window`` and ``stats`` themselves."""
+
+    def _init_trajectory(self) -> None:
+        self.T_w_last = np.eye(4)
+        self.V = np.eye(4)  # motion of the last good step: inv(T_w_prev) @ T_w_last
+        self.last_good = -1
+        self.ref: list[int] = []  # per frame: reference keyframe index, or -1 (absolute pose)
+        self.T_ref_f: list[np.ndarray] = []
+
+    def _predict(self, index: int) -> np.ndarray:
+        gap = max(1, index - self.last_good) if self.last_good >= 0 else 0
+        return self.T_w_last @ np.linalg.matrix_power(self.V, gap)
+
+    def _record(self, T_w_c: np.ndarray, stats) -> None:
+        if self.kf_index >= 0:
+            self.ref.append(self.kf_index)
+            self.T_ref_f.append(inv_T(self.window.final_poses[self.kf_index]) @ T_w_c)
+        else:
+            self.ref.append(-1)
+            self.T_ref_f.append(T_w_c.copy())
+        self.stats.append(stats)
+
+    def _step_to(self, index: int, T_w_c: np.ndarray) -> None:
+        """Frame ``index`` is good at ``T_w_c`` (made rigid): the last good pose, and the velocity
+        when it follows the previous good frame."""
+        T_w_c = _rigid(T_w_c)
+        if self.last_good >= 0 and index - self.last_good == 1:
+            self.V = _rigid(inv_T(self.T_w_last) @ T_w_c)
+        self.T_w_last = T_w_c
+        self.last_good = index
+
+    def trajectory(self) -> np.ndarray:
+        """T_c0_ci (n, 4, 4) of every processed frame, with the final keyframe poses."""
+        T = np.empty((len(self.ref), 4, 4))
+        for i, (r, T_rf) in enumerate(zip(self.ref, self.T_ref_f, strict=True)):
+            T[i] = T_rf if r < 0 else self.window.final_poses[r] @ T_rf
+        T_c0_w = inv_T(T[0]) if len(T) else np.eye(4)
+        return T_c0_w @ T
+
+
+class Estimator(KeyframeRelativeTrajectory):
     """The per-frame state machine of the VO. Feed frames in order with ``process``."""
 
     def __init__(self, config: VOConfig, cam: StereoCamera, mode: str = "stereo"):
@@ -197,13 +241,9 @@ class Estimator:
         self.window = SlidingWindow(config.backend.window_keyframes)
         self.prev_view = None
         self.tracks: Tracks | None = None
-        self.T_w_last = np.eye(4)
-        self.V = np.eye(4)  # motion of the last good step: inv(T_w_prev) @ T_w_last
-        self.last_good = -1
+        self._init_trajectory()
         self.kf_index = -1  # frame index of the reference keyframe
         self.kf_tracks = 0  # tracks at the reference keyframe
-        self.ref: list[int] = []  # per frame: reference keyframe index, or -1 (absolute pose)
-        self.T_ref_f: list[np.ndarray] = []
         self.stats: list[FrameStats] = []
         # Non-keyframes by reference keyframe: [(frame index, inlier tracks)], refined once more
         # when their keyframe becomes the oldest of the window (``_refine_pending``).
@@ -220,19 +260,6 @@ class Estimator:
         """The random stream of frame ``index``: a function of (``seed``, index) only, so that a run
         is reproducible byte for byte, and independent of what other estimators in the process do."""
         return np.random.default_rng([int(self.cfg.seed), int(index)])
-
-    def _predict(self, index: int) -> np.ndarray:
-        gap = max(1, index - self.last_good) if self.last_good >= 0 else 0
-        return self.T_w_last @ np.linalg.matrix_power(self.V, gap)
-
-    def _record(self, T_w_c: np.ndarray, stats: FrameStats) -> None:
-        if self.kf_index >= 0:
-            self.ref.append(self.kf_index)
-            self.T_ref_f.append(inv_T(self.window.final_poses[self.kf_index]) @ T_w_c)
-        else:
-            self.ref.append(-1)
-            self.T_ref_f.append(T_w_c.copy())
-        self.stats.append(stats)
 
     def _lost(self, index: int, t_s: float, T_pred: np.ndarray, reason: str, timer: _Timer, tracked=0, inl=0):
         T = T_pred if self.cfg.backend.lost_pose == "constant_velocity" else self.T_w_last
@@ -383,11 +410,7 @@ class Estimator:
             return np.where(p_c[:, 2] > 0, self.cam.fx * self.cam.baseline_m / p_c[:, 2], np.nan)
 
     def _accept(self, index: int, view, T_w_c: np.ndarray, tracks: Tracks) -> None:
-        T_w_c = _rigid(T_w_c)
-        if self.last_good >= 0 and index - self.last_good == 1:
-            self.V = _rigid(inv_T(self.T_w_last) @ T_w_c)
-        self.T_w_last = T_w_c
-        self.last_good = index
+        self._step_to(index, T_w_c)
         self.prev_view = view
         self.tracks = tracks
 
@@ -488,14 +511,6 @@ class Estimator:
         stats = FrameStats(index, t_s, n_tracked, len(new), 0, lost, True, why, timer.ms)
         self._record(T_init, stats)
         return stats
-
-    def trajectory(self) -> np.ndarray:
-        """T_c0_ci (n, 4, 4) of every processed frame, with the final keyframe poses."""
-        T = np.empty((len(self.ref), 4, 4))
-        for i, (r, T_rf) in enumerate(zip(self.ref, self.T_ref_f, strict=True)):
-            T[i] = T_rf if r < 0 else self.window.final_poses[r] @ T_rf
-        T_c0_w = inv_T(T[0]) if len(T) else np.eye(4)
-        return T_c0_w @ T
 
 
 _BLAS_PREFIXES = ("scipy_openblas_", "openblas_")

@@ -70,7 +70,7 @@ from vo.frontend.rafset import (
 from vo.frontend.track import build_pyramid, in_image, track_points
 from vo.geometry import inv_T, make_T, transform_points
 from vo.lidar_depth import DepthParams, ProjectedScan, feature_depth, project_scan
-from vo.pipeline import FrameStats, VOResult, _rigid, _Timer, blas_threads
+from vo.pipeline import FrameStats, KeyframeRelativeTrajectory, VOResult, _rigid, _Timer, blas_threads
 
 log = logging.getLogger(__name__)
 
@@ -199,7 +199,7 @@ def essential_motion(
     return make_T(R, t.reshape(3)), mask2.reshape(-1) > 0
 
 
-class MonoLidarEstimator:
+class MonoLidarEstimator(KeyframeRelativeTrajectory):
     """The per-frame state machine of mono + LIDAR VO. Feed frames in order with ``process``."""
 
     def __init__(self, config: VOConfig, P0: np.ndarray, image_size: tuple[int, int]):
@@ -223,30 +223,13 @@ class MonoLidarEstimator:
         self.landmarks = LandmarkMap()
         self.window = SlidingWindow(config.backend.window_keyframes)
         self.prev_pyr = None
-        self.T_w_last = np.eye(4)
-        self.V = np.eye(4)
-        self.last_good = -1
+        self._init_trajectory()
         self.kf_index = -1
         self.kf_tracked = 0
-        self.ref: list[int] = []
-        self.T_ref_f: list[np.ndarray] = []
         self.stats: list[MonoLidarFrameStats] = []
         self._depth_cache: tuple[np.ndarray, np.ndarray] = (np.empty(0, np.int64), np.empty(0))
 
     # -- helpers -------------------------------------------------------------------------------
-    def _predict(self, index: int) -> np.ndarray:
-        gap = max(1, index - self.last_good) if self.last_good >= 0 else 0
-        return self.T_w_last @ np.linalg.matrix_power(self.V, gap)
-
-    def _record(self, T_w_c: np.ndarray, stats: MonoLidarFrameStats) -> None:
-        if self.kf_index >= 0:
-            self.ref.append(self.kf_index)
-            self.T_ref_f.append(inv_T(self.window.final_poses[self.kf_index]) @ T_w_c)
-        else:
-            self.ref.append(-1)
-            self.T_ref_f.append(T_w_c.copy())
-        self.stats.append(stats)
-
     def _virtual_u_right(self, uv: np.ndarray, z: np.ndarray) -> np.ndarray:
         with np.errstate(divide="ignore", invalid="ignore"):
             return np.where(np.isfinite(z) & (z > 0), uv[:, 0] - self.fb_virtual / z, np.nan)
@@ -566,20 +549,8 @@ class MonoLidarEstimator:
         return project(self.cam, transform_points(inv_T(T_w_c), p_w))[0]
 
     def _accept(self, index: int, pyr, T_w_c: np.ndarray) -> None:
-        T_w_c = _rigid(T_w_c)
-        if self.last_good >= 0 and index - self.last_good == 1:
-            self.V = _rigid(inv_T(self.T_w_last) @ T_w_c)
-        self.T_w_last = T_w_c
-        self.last_good = index
+        self._step_to(index, T_w_c)
         self.prev_pyr = pyr
-
-    def trajectory(self) -> np.ndarray:
-        """T_c0_ci (n, 4, 4) of every processed frame, with the final keyframe poses."""
-        T = np.empty((len(self.ref), 4, 4))
-        for i, (r, T_rf) in enumerate(zip(self.ref, self.T_ref_f, strict=True)):
-            T[i] = T_rf if r < 0 else self.window.final_poses[r] @ T_rf
-        T_c0_w = inv_T(T[0]) if len(T) else np.eye(4)
-        return T_c0_w @ T
 
 
 def _load(dataset, index: int, min_depth_m: float):
