@@ -70,30 +70,45 @@ def check_rectified(calib: Calib, path: Path) -> None:
         raise InputError(f"{path}: key P0: expected fx > 0, fy > 0 and P0[2,2] = 1")
 
 
+def _open_dir(root: str | os.PathLike, sequence: str) -> Path:
+    """The folder of sequence ``sequence`` under ``root``; it must exist."""
+    check_sequence_name(sequence)
+    seq_dir = sequence_dir(root, sequence)
+    if not seq_dir.is_dir():
+        raise InputError(f"{seq_dir}: sequence folder not found")
+    return seq_dir
+
+
+def _frame_times(seq_dir: Path) -> np.ndarray:
+    """The timestamps of ``seq_dir/times.txt`` (at least one)."""
+    times_s = read_times(seq_dir / "times.txt")
+    if len(times_s) == 0:
+        raise InputError(f"{seq_dir / 'times.txt'}: no timestamps")
+    return times_s
+
+
+def _image_paths(seq_dir: Path, folder: str, n: int) -> list[Path]:
+    """The ``n`` image paths of ``seq_dir/folder``; every one must exist."""
+    paths = [seq_dir / folder / f"{frame_name(i)}.png" for i in range(n)]
+    missing = [p for p in paths if not p.is_file()]
+    if missing:
+        raise InputError(f"{missing[0]}: image missing ({len(missing)} of {n} frames listed in times.txt)")
+    return paths
+
+
 class StereoSequence:
     """One sequence ``ROOT/sequences/SS`` of the KITTI layout, images loaded lazily."""
 
     def __init__(self, root: str | os.PathLike, sequence: str = "00"):
-        check_sequence_name(sequence)
         self.root = Path(root)
         self.sequence = sequence
-        self.dir = sequence_dir(root, sequence)
-        if not self.dir.is_dir():
-            raise InputError(f"{self.dir}: sequence folder not found")
+        self.dir = _open_dir(root, sequence)
         self.calib = read_calib(self.dir / "calib.txt")
         check_rectified(self.calib, self.dir / "calib.txt")
-        self.times_s = read_times(self.dir / "times.txt")
+        self.times_s = _frame_times(self.dir)
         n = len(self.times_s)
-        if n == 0:
-            raise InputError(f"{self.dir / 'times.txt'}: no timestamps")
-        self.left_paths = [self.dir / "image_0" / f"{frame_name(i)}.png" for i in range(n)]
-        self.right_paths = [self.dir / "image_1" / f"{frame_name(i)}.png" for i in range(n)]
-        for paths in (self.left_paths, self.right_paths):
-            missing = [p for p in paths if not p.is_file()]
-            if missing:
-                raise InputError(
-                    f"{missing[0]}: image missing ({len(missing)} of {n} frames listed in times.txt)"
-                )
+        self.left_paths = _image_paths(self.dir, "image_0", n)
+        self.right_paths = _image_paths(self.dir, "image_1", n)
         self.image_size = _image_size(self.left_paths[0])
         right_size = _image_size(self.right_paths[0])
         if right_size != self.image_size:
@@ -164,12 +179,9 @@ class MonoLidarSequence:
     """
 
     def __init__(self, root: str | os.PathLike, sequence: str = "00"):
-        check_sequence_name(sequence)
         self.root = Path(root)
         self.sequence = sequence
-        self.dir = sequence_dir(root, sequence)
-        if not self.dir.is_dir():
-            raise InputError(f"{self.dir}: sequence folder not found")
+        self.dir = _open_dir(root, sequence)
         calib_path = self.dir / "calib.txt"
         self.calib = read_calib(calib_path)
         if self.calib.T_c0_lidar is None:
@@ -179,16 +191,9 @@ class MonoLidarSequence:
         P0 = self.calib.P0
         if not (P0[0, 0] > 0 and P0[1, 1] > 0 and P0[2, 2] == 1.0 and not P0[2, :2].any()):
             raise InputError(f"{calib_path}: key P0: expected fx > 0, fy > 0 and third row (0, 0, 1, *)")
-        self.times_s = read_times(self.dir / "times.txt")
+        self.times_s = _frame_times(self.dir)
         n = len(self.times_s)
-        if n == 0:
-            raise InputError(f"{self.dir / 'times.txt'}: no timestamps")
-        self.image_paths = [self.dir / "image_0" / f"{frame_name(i)}.png" for i in range(n)]
-        missing = [p for p in self.image_paths if not p.is_file()]
-        if missing:
-            raise InputError(
-                f"{missing[0]}: image missing ({len(missing)} of {n} frames listed in times.txt)"
-            )
+        self.image_paths = _image_paths(self.dir, "image_0", n)
         velo = self.dir / "velodyne"
         if not velo.is_dir():
             raise InputError(f"{velo}: LIDAR folder not found; --mode mono_lidar needs one scan per image")
