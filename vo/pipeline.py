@@ -150,7 +150,8 @@ def make_frontend(mode: str, config: VOConfig, cam: StereoCamera):
 
         return DescriptorFrontend(config, cam)
     if mode == "mono_lidar":
-        raise InputError("mode mono_lidar is not implemented yet")
+        raise InputError("mode mono_lidar is its own estimator: vo.estimators.mono_lidar.run_mono_lidar "
+                         "(vo run --mode mono_lidar dispatches to it)")
     raise InputError(f"--mode {mode!r}: expected one of {', '.join(MODES)}")
 
 
