@@ -18,10 +18,11 @@ stereo:
   min_disparity_px: 1.0
   min_depth_m: 1.0
   max_depth_m: 60.0
-  max_stereo_depth_m: 10.0
-  estimate_disparity_offset: true
-  disparity_offset_min_samples: 100
-  far_stereo_once_offset_known: true
+  max_stereo_depth_m: 60.0
+  estimate_disparity_offset: true   # the rig's disparity offset: one more unknown of the window BA
+  disparity_offset_px: 0.0          # its prior mean (the value used when not estimated)
+  disparity_offset_sigma_px: 0.3    # its prior sigma
+  disparity_offset_min_sigma_px: 0.02
 descriptor:
   orb_features: 1500
   orb_levels: 4

@@ -8,6 +8,7 @@ Every parameter and the reason for its default is documented in docs/vo_config.m
 from __future__ import annotations
 
 import dataclasses
+import math
 import os
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
@@ -47,10 +48,11 @@ class StereoConfig:
     min_disparity_px: float = 1.0
     min_depth_m: float = 1.0
     max_depth_m: float = 60.0
-    max_stereo_depth_m: float = 10.0
+    max_stereo_depth_m: float = 60.0
     estimate_disparity_offset: bool = True
-    disparity_offset_min_samples: int = 100
-    far_stereo_once_offset_known: bool = True
+    disparity_offset_px: float = 0.0
+    disparity_offset_sigma_px: float = 0.3
+    disparity_offset_min_sigma_px: float = 0.02
 
 
 @dataclass(frozen=True)
@@ -272,7 +274,12 @@ def _validate(cfg: VOConfig) -> None:
     need(s.min_disparity_px > 0, "stereo.min_disparity_px", "must be > 0")
     need(0 < s.min_depth_m < s.max_depth_m, "stereo.max_depth_m", "need 0 < min_depth_m < max_depth_m")
     need(s.min_depth_m < s.max_stereo_depth_m, "stereo.max_stereo_depth_m", "must be > min_depth_m")
-    need(s.disparity_offset_min_samples >= 10, "stereo.disparity_offset_min_samples", "must be >= 10")
+    need(math.isfinite(s.disparity_offset_px) and abs(s.disparity_offset_px) < 10.0,
+         "stereo.disparity_offset_px", "must be finite, |offset| < 10 px")
+    need(s.disparity_offset_sigma_px > 0, "stereo.disparity_offset_sigma_px", "must be > 0")
+    need(0 < s.disparity_offset_min_sigma_px <= s.disparity_offset_sigma_px,
+         "stereo.disparity_offset_min_sigma_px",
+         "need 0 < disparity_offset_min_sigma_px <= disparity_offset_sigma_px")
     need(0 <= d.stereo_sad_half_px <= 15, "descriptor.stereo_sad_half_px", "must be in 0..15 (0: off)")
     need(d.orb_features >= 10, "descriptor.orb_features", "must be >= 10")
     need(d.orb_levels >= 1, "descriptor.orb_levels", "must be >= 1")

@@ -249,12 +249,14 @@ class Estimator(KeyframeRelativeTrajectory):
         # Non-keyframes by reference keyframe: [(frame index, inlier tracks)], refined once more
         # when their keyframe becomes the oldest of the window (``_refine_pending``).
         self.pending: dict[int, list[tuple[int, Tracks]]] = {}
-        # Disparity offset of the rig (``_update_disparity_offset``), subtracted from every right-image u.
-        self.disparity_offset_px = 0.0
-        self.offset_known = False  # the estimate has its samples: far stereo can be trusted
-        self._offset_samples: list[np.ndarray] = []
-        self._offset_probe: Tracks | None = None  # the stereo matches of the keyframe being made
-        self._offset_probes: dict[int, Tracks] = {}  # keyframe index -> its matches, raw disparity
+        # Disparity offset of the rig (px), subtracted from every measured right-image u where it is
+        # used; estimated in the window BA (``_update_disparity_offset``). Tracks and keyframes hold
+        # the measured u. ``disparity_offset_info``: the information (1/sigma^2) of the running
+        # estimate, the prior of the next window.
+        s = config.stereo
+        self.disparity_offset_px = float(s.disparity_offset_px)
+        self.disparity_offset_info = 1.0 / s.disparity_offset_sigma_px**2
+        self.disparity_offset_trace: list[tuple[int, float, float]] = []  # (keyframe, px, sigma px)
 
     # -- helpers -----------------------------------------------------------------------------
     def _rng(self, index: int) -> np.random.Generator:
@@ -274,21 +276,27 @@ class Estimator(KeyframeRelativeTrajectory):
         if len(new):
             from vo.frontend.stereo import triangulate
 
-            pts_w = transform_points(T_w_c, triangulate(self.cam, new.uv, new.u_right))
+            pts_w = transform_points(T_w_c, triangulate(self.cam, new.uv, self._corrected(new.u_right)))
             new = self._trusted(Tracks(self.landmarks.add(pts_w), new.uv, new.u_right, new.desc))
         allt = tracks.concat(new)
         self.window.add(Keyframe(index, T_w_c.copy(), allt.ids.copy(), allt.uv.astype(float), allt.u_right))
         self.kf_index = index
         if b.ba_enabled:
-            self.window.optimise(
+            s = self.cfg.stereo
+            ws = self.window.optimise(
                 self.landmarks, self.cam, huber_px=b.ba_huber_px, max_iters=b.ba_max_iters,
-                min_observations=b.cull_min_observations, max_depth_m=self.cfg.stereo.max_depth_m,
+                min_observations=b.cull_min_observations, max_depth_m=s.max_depth_m,
                 fixed_keyframes=b.window_fixed_keyframes,
+                disparity_offset_px=self.disparity_offset_px,
+                disparity_offset_sigma_px=(
+                    self.disparity_offset_info**-0.5 if s.estimate_disparity_offset else None
+                ),
             )
+            if ws is not None:
+                self._update_disparity_offset(index, ws)
             T_w_c = _rigid(self.window.latest.T_w_c)
             allt = allt.subset(np.isin(allt.ids, self.window.latest.ids))
             self._refine_pending(self.window.keyframes[0].frame_index)
-            self._update_disparity_offset(index, self.window.keyframes[0].frame_index)
         timer.lap("ba")
         self.kf_tracks = len(allt)
         return T_w_c, allt, len(new)
@@ -317,7 +325,7 @@ class Estimator(KeyframeRelativeTrajectory):
                     continue
                 T_new, inl = refine_pose(
                     _rigid(T_kf @ self.T_ref_f[index]), self.landmarks.points_w[tr.ids[sel]],
-                    tr.uv[sel].astype(float), tr.u_right[sel], self.cam,
+                    tr.uv[sel].astype(float), self._corrected(tr.u_right[sel]), self.cam,
                     huber_px=b.refine_huber_px, max_iters=b.refine_max_iters,
                 )
                 if inl.sum() >= b.min_inliers and np.all(np.isfinite(T_new)):
@@ -328,52 +336,43 @@ class Estimator(KeyframeRelativeTrajectory):
         self._refine_pending()
 
     def _stereo(self, view, tracks: Tracks, guess_px: np.ndarray | None) -> Tracks:
-        """The front end's right-image u of ``tracks``, corrected by the rig's disparity offset."""
-        out = self.frontend.stereo(view, tracks, guess_px)
-        if self.disparity_offset_px == 0.0:
-            return out
-        return Tracks(out.ids, out.uv, out.u_right - self.disparity_offset_px, out.desc)
+        """The front end's measured right-image u of ``tracks`` (``guess_px``: expected disparities
+        of the true depths, moved by the offset to the measured ones)."""
+        if guess_px is not None:
+            guess_px = guess_px - self.disparity_offset_px
+        return self.frontend.stereo(view, tracks, guess_px)
 
-    def _update_disparity_offset(self, index: int, oldest_kf: int) -> None:
-        """Estimate a constant disparity offset of the stereo rig from the bundle-adjusted map.
+    def _corrected(self, u_right: np.ndarray) -> np.ndarray:
+        """Measured right-image u corrected by the rig's current disparity offset (NaN stays NaN)."""
+        return u_right - self.disparity_offset_px if self.disparity_offset_px else u_right
 
-        Points beyond ``stereo.max_stereo_depth_m`` enter the BA as mono observations, so their depth
-        comes from the keyframe poses (whose scale the near stereo points fix), not from their own
-        disparity. When a keyframe has become the oldest of the window (its landmarks refined by up
-        to ``window_keyframes`` BAs; fresher ones still sit near their stereo initialisation), the
-        disparity their depth implies minus the one measured at that keyframe is a sample of the
-        rig's offset; the median of the last 2000 samples (once there are
-        ``disparity_offset_min_samples``) is subtracted from all right-image measurements from then
-        on. Real KITTI shows about +0.2 px (a rectification/calibration offset that SGBM and SAD see
-        too); rendered data, with exact calibration, 0.00 px
-        (``benchmarks/bench_vo_diagnostics.py --check disparity-offset``).
+    def _update_disparity_offset(self, index: int, ws) -> None:
+        """Take the window's estimate of the rig's disparity offset (``ws``: its ``WindowStats``).
+
+        The offset is one more unknown of the window BA (``vo.backend.ba``), under a Gaussian prior
+        that carries what earlier windows knew: its mean is the running estimate, its information
+        ``disparity_offset_info`` starts at ``1 / stereo.disparity_offset_sigma_px^2`` (the rig
+        prior) and grows, per window, by the information the window's data added (its posterior
+        information minus the prior's) divided by the window's keyframes: consecutive windows share
+        all keyframes but one, so each keyframe's data is counted once, not ``window_keyframes``
+        times, in a rough approximation of marginalising the keyframe that leaves. Its sigma never
+        drops below ``stereo.disparity_offset_min_sigma_px``, so that the estimate keeps following
+        the data. The window's estimate is used from then on wherever a right-image u is (PnP and
+        its refinement, triangulation of new landmarks, the next window).
         """
-        probe, self._offset_probe = self._offset_probe, None
         s = self.cfg.stereo
-        if not s.estimate_disparity_offset:
+        if not s.estimate_disparity_offset or ws.disparity_offset_sigma_px is None:
             return
-        if probe is not None and len(probe):
-            d_raw = probe.uv[:, 0] - probe.u_right + self.disparity_offset_px
-            ok = np.isfinite(d_raw) & (probe.ids >= 0)
-            self._offset_probes[index] = Tracks(probe.ids[ok], probe.uv[ok], d_raw[ok])
-        fb = self.cam.fx * self.cam.baseline_m
-        for kf in [k for k in self._offset_probes if k <= oldest_kf]:
-            pr = self._offset_probes.pop(kf)
-            if kf not in self.window.final_poses:
-                continue
-            ok = self.landmarks.alive[pr.ids]
-            T_c_w = inv_T(self.window.final_poses[kf])
-            z = transform_points(T_c_w, self.landmarks.points_w[pr.ids[ok]])[:, 2]
-            far = (z > s.max_stereo_depth_m) & (z < 0.66 * s.max_depth_m)
-            self._offset_samples.append(fb / z[far] - pr.u_right[ok][far])
-        if not self._offset_samples:
-            return
-        samples = np.concatenate(self._offset_samples)[-2000:]
-        self._offset_samples = [samples]
-        if samples.size >= s.disparity_offset_min_samples:
-            self.disparity_offset_px = float(np.median(samples))
-            self.offset_known = True
-            log.debug("disparity offset %.3f px from %d samples", self.disparity_offset_px, samples.size)
+        post_info = 1.0 / max(ws.disparity_offset_sigma_px, 1e-9) ** 2
+        gained = max(post_info - self.disparity_offset_info, 0.0) / max(ws.keyframes, 1)
+        self.disparity_offset_px = float(ws.disparity_offset_px)
+        self.disparity_offset_info = min(
+            self.disparity_offset_info + gained, s.disparity_offset_min_sigma_px**-2
+        )
+        sigma = self.disparity_offset_info**-0.5
+        self.disparity_offset_trace.append((index, self.disparity_offset_px, sigma))
+        log.debug("disparity offset %.3f px (sigma %.3f px) at keyframe %d",
+                  self.disparity_offset_px, sigma, index)
 
     def _detect_stereo(self, view, tracks: Tracks, guess_px: np.ndarray | None, timer: _Timer):
         """New corners (away from ``tracks``) and one stereo matching for tracks and corners together.
@@ -388,19 +387,18 @@ class Estimator(KeyframeRelativeTrajectory):
         both = self._stereo(view, both, guess)
         timer.lap("stereo")
         old = both.subset(slice(0, len(tracks)))
-        self._offset_probe = old
         new = both.subset(slice(len(tracks), len(both)))
         return self._trusted(old), new.subset(np.isfinite(new.u_right))
 
     def _trusted(self, tracks: Tracks) -> Tracks:
-        """Tracks whose right-image u is dropped (NaN: mono observation) beyond ``max_stereo_depth_m``
-        (while the rig's disparity offset is unknown, with ``far_stereo_once_offset_known``)."""
+        """Tracks whose right-image u is dropped (NaN: mono observation) beyond
+        ``stereo.max_stereo_depth_m`` (their disparity corrected by the current offset)."""
         s = self.cfg.stereo
-        if self.offset_known and s.far_stereo_once_offset_known:
+        if s.max_stereo_depth_m >= s.max_depth_m:
             return tracks
         d_min = self.cam.fx * self.cam.baseline_m / s.max_stereo_depth_m
         with np.errstate(invalid="ignore"):
-            far = ~(tracks.uv[:, 0] - tracks.u_right >= d_min)
+            far = ~(tracks.uv[:, 0] - self._corrected(tracks.u_right) >= d_min)
         if not far.any():
             return tracks
         return Tracks(tracks.ids, tracks.uv, np.where(far, np.nan, tracks.u_right), tracks.desc)
@@ -463,8 +461,8 @@ class Estimator(KeyframeRelativeTrajectory):
                     cur = self._trusted(self._stereo(view, cur, self._disparity_guess(T_pred, cur)))
                     timer.lap("stereo")
                 est = estimate_pose(
-                    self.landmarks.points_w[cur.ids], cur.uv, cur.u_right, self.cam, b, T_pred,
-                    rng=self._rng(index),
+                    self.landmarks.points_w[cur.ids], cur.uv, self._corrected(cur.u_right), self.cam, b,
+                    T_pred, rng=self._rng(index),
                 )
                 timer.lap("pnp")
 
@@ -497,7 +495,7 @@ class Estimator(KeyframeRelativeTrajectory):
         self.window.clear()
         from vo.frontend.stereo import triangulate
 
-        pts_w = transform_points(T_init, triangulate(self.cam, new.uv, new.u_right))
+        pts_w = transform_points(T_init, triangulate(self.cam, new.uv, self._corrected(new.u_right)))
         new = self._trusted(Tracks(self.landmarks.add(pts_w), new.uv, new.u_right, new.desc))
         self.window.add(Keyframe(index, T_init.copy(), new.ids.copy(), new.uv.astype(float), new.u_right))
         self.kf_index = index
@@ -636,6 +634,12 @@ def _run_sequence(dataset, config: VOConfig, mode: str, *, quiet: bool, prefetch
         if pool:
             pool.shutdown(wait=True)
     est.finish()
+    if mode != "mono_lidar" and config.stereo.estimate_disparity_offset:
+        effective = {**effective, "stereo": {
+            "disparity_offset_px": round(est.disparity_offset_px, 5),
+            "disparity_offset_sigma_px": round(est.disparity_offset_info**-0.5, 5),
+            "disparity_offset_estimates": len(est.disparity_offset_trace),
+        }}
     stats = tuple(est.stats)
     times = np.asarray(dataset.times_s, dtype=float)
     return VOResult(est.trajectory(), times, stats, mode, config, effective)

@@ -11,6 +11,16 @@ The error model (shared by every backend):
 
   A stereo observation has the residual ``(u_l, v_l, u_r) - measured`` (3 rows), a mono one
   (``u_right`` NaN) only ``(u_l, v_l) - measured`` (2 rows).
+* The rig's disparity offset ``delta`` (px, one scalar per rig: a rectification or calibration
+  error that makes every measured disparity ``delta`` too small) is subtracted from every measured
+  right-image u, so the right-image residual is ``u_r - (u_r_measured - delta)``. It is given
+  (``disparity_offset_px``) or, with ``disparity_offset_sigma_px``, one more unknown of the window
+  with the Gaussian prior ``N(disparity_offset_px, sigma^2)``: the cost gets
+  ``0.5 ((delta - disparity_offset_px) / sigma)^2``, in the units of the reprojection residuals
+  (unit weight per pixel; ``sigma_px`` only scales the chi-square test). It is observable from
+  points whose depth the window also knows from motion parallax (far points: their disparity
+  against their parallax); the near points' stereo fixes the scale. With few far points the
+  prior holds it.
 * Each observation's squared residual norm ``s = |r|^2`` (pixels^2) goes through a Huber kernel with
   scale ``k = huber_px`` (Ceres ``HuberLoss``, g2o ``RobustKernelHuber``): ``rho(s) = s`` for
   ``s <= k^2``, else ``2 k sqrt(s) - k^2``; the cost is ``0.5 * sum rho(s)``.
@@ -123,9 +133,12 @@ class BAResult:
     T_w_c : (k, 4, 4) optimised keyframe poses (fixed ones returned unchanged).
     points_w : (m, 3) optimised landmarks.
     inlier : (o,) bool, per observation, chi-square test at the solution (see module docstring).
-    cost_initial, cost_final : the robust cost ``0.5 * sum rho(|r|^2)`` over all observations,
-        at the input and at the output.
+    cost_initial, cost_final : the robust cost ``0.5 * sum rho(|r|^2)`` over all observations
+        (plus the disparity offset's prior when it is estimated), at the input and at the output.
     iterations : Levenberg-Marquardt iterations done (accepted and rejected steps, both rounds).
+    disparity_offset_px : the rig's disparity offset at the solution (the input one when held fixed).
+    disparity_offset_sigma_px : its standard deviation at the solution (Gauss-Newton marginal, prior
+        included; poses and landmarks marginalised), or None when it was held fixed.
     """
 
     T_w_c: np.ndarray
@@ -134,6 +147,8 @@ class BAResult:
     cost_initial: float
     cost_final: float
     iterations: int
+    disparity_offset_px: float = 0.0
+    disparity_offset_sigma_px: float | None = None
 
 
 # ----------------------------------------------------------------------------------------------
@@ -340,50 +355,76 @@ def _split_iters(max_iters: int) -> tuple[int, int]:
 
 
 def _bundle_adjust_schur(
-    R_cw, t_cw, pts, fixed, obs_kf, obs_pt, meas, stereo, cam, huber_px, sigma_px, max_iters
+    R_cw, t_cw, pts, fixed, obs_kf, obs_pt, meas, stereo, cam, huber_px, sigma_px, max_iters, offset_sigma
 ):
+    """Both rounds in the default backend; returns the state, the offset's correction and sigma
+    (None when it is held fixed) and the iterations."""
     from vo.backend import ba_schur
 
-    prob = ba_schur.WindowProblem(len(R_cw), fixed, len(pts), obs_kf, obs_pt, meas, stereo, cam, huber_px)
+    prob = ba_schur.WindowProblem(
+        len(R_cw), fixed, len(pts), obs_kf, obs_pt, meas, stereo, cam, huber_px, offset_sigma
+    )
     _, use, _ = prob.residuals(R_cw, t_cw, pts)
     it1, _ = _split_iters(max_iters)
-    R_cw, t_cw, pts, n1, lam, converged = ba_schur.lm_window(
+    R_cw, t_cw, pts, delta, n1, lam, converged = ba_schur.lm_window(
         prob, R_cw, t_cw, pts, use, it1, INITIAL_DAMPING, FUNCTION_TOLERANCE
     )
-    r, valid, _ = prob.residuals(R_cw, t_cw, pts)
+    r, valid, _ = prob.residuals(R_cw, t_cw, pts, delta)
     inl = chi2_inliers(r.T, valid, prob.stereo, sigma_px)
     n2 = 0
     if max_iters - n1 > 0 and (np.any(use & ~inl) or not converged):
-        R_cw, t_cw, pts, n2, _, _ = ba_schur.lm_window(
-            prob, R_cw, t_cw, pts, inl, max_iters - n1, lam, FUNCTION_TOLERANCE
+        R_cw, t_cw, pts, delta, n2, _, _ = ba_schur.lm_window(
+            prob, R_cw, t_cw, pts, inl, max_iters - n1, lam, FUNCTION_TOLERANCE, delta
         )
-    return R_cw, t_cw, pts, n1 + n2
+    sigma = None
+    if prob.offset_free:
+        r, valid, _ = prob.residuals(R_cw, t_cw, pts, delta)
+        inl = chi2_inliers(r.T, valid, prob.stereo, sigma_px)
+        sigma = ba_schur.offset_sigma_px(prob, R_cw, t_cw, pts, inl, delta)
+    return R_cw, t_cw, pts, delta, sigma, n1 + n2
 
 
 def _bundle_adjust_external(
-    backend, R_cw, t_cw, pts, fixed, obs_kf, obs_pt, meas, stereo, cam, huber_px, sigma_px, max_iters
+    backend, R_cw, t_cw, pts, fixed, obs_kf, obs_pt, meas, stereo, cam, huber_px, sigma_px, max_iters,
+    offset_sigma,
 ):
-    """The same two rounds as the default backend, each solved by another library."""
+    """The same two rounds as the default backend, each solved by another library. ``scipy`` also
+    estimates the disparity offset; ``gtsam`` and ``pyceres`` take it as given only."""
+    if offset_sigma is not None and backend != "scipy":
+        raise InputError(
+            f"bundle adjustment: backend {backend!r} holds the disparity offset fixed; estimate it "
+            "with backend 'schur' or 'scipy' (or give disparity_offset_sigma_px=None)"
+        )
     if backend == "scipy":
-        from vo.backend.ba_scipy import solve_scipy as solve
-    elif backend == "gtsam":
-        from vo.backend.ba_gtsam import solve_gtsam as solve
+        from vo.backend.ba_scipy import solve_scipy
+
+        def solve(R, t, p, *a, delta):
+            return solve_scipy(R, t, p, *a, offset=None if offset_sigma is None else (delta, offset_sigma))
     else:
-        from vo.backend.ba_pyceres import solve_pyceres as solve
+        if backend == "gtsam":
+            from vo.backend.ba_gtsam import solve_gtsam as solve_fixed
+        else:
+            from vo.backend.ba_pyceres import solve_pyceres as solve_fixed
 
-    def residuals(R, t, p):
-        return stereo_residuals(R[obs_kf], t[obs_kf], p[obs_pt], meas, stereo, cam)
+        def solve(R, t, p, *a, delta):
+            R, t, p, n = solve_fixed(R, t, p, *a)
+            return R, t, p, 0.0, n
 
-    _, valid = residuals(R_cw, t_cw, pts)
+    def residuals(R, t, p, delta):
+        r, valid = stereo_residuals(R[obs_kf], t[obs_kf], p[obs_pt], meas, stereo, cam)
+        r[:, 2] += delta * (stereo & valid)
+        return r, valid
+
+    _, valid = residuals(R_cw, t_cw, pts, 0.0)
     it1, _ = _split_iters(max_iters)
     args = (fixed, obs_kf, obs_pt, meas, stereo, cam, huber_px)
-    R_cw, t_cw, pts, n1 = solve(R_cw, t_cw, pts, *args, valid, it1)
-    r, valid = residuals(R_cw, t_cw, pts)
+    R_cw, t_cw, pts, delta, n1 = solve(R_cw, t_cw, pts, *args, valid, it1, delta=0.0)
+    r, valid = residuals(R_cw, t_cw, pts, delta)
     inl = chi2_inliers(r, valid, stereo, sigma_px)
     n2 = 0
     if max_iters - n1 > 0 and inl.any():
-        R_cw, t_cw, pts, n2 = solve(R_cw, t_cw, pts, *args, inl, max_iters - n1)
-    return R_cw, t_cw, pts, n1 + n2
+        R_cw, t_cw, pts, delta, n2 = solve(R_cw, t_cw, pts, *args, inl, max_iters - n1, delta=delta)
+    return R_cw, t_cw, pts, delta, None, n1 + n2
 
 
 def _place_single_view(R_cw, t_cw, p_w, meas, stereo, cam):
@@ -425,6 +466,8 @@ def bundle_adjust(
     sigma_px: float = 1.0,
     backend: str = "schur",
     single_view_closed_form: bool = True,
+    disparity_offset_px: float = 0.0,
+    disparity_offset_sigma_px: float | None = None,
 ) -> BAResult:
     """Jointly refine keyframe poses and landmarks by minimising the robust stereo reprojection error.
 
@@ -445,6 +488,11 @@ def bundle_adjust(
         (they carry no information on the poses) and placed afterwards in closed form: triangulated
         from a stereo observation with positive disparity, else moved onto the observed ray at
         their current depth. False optimises them jointly like the others (same optimum, slower).
+    disparity_offset_px : the rig's disparity offset (px), subtracted from every ``obs_u_right``;
+        with ``disparity_offset_sigma_px`` the start and prior mean of its estimate.
+    disparity_offset_sigma_px : None holds the offset fixed; a positive number (px) estimates it
+        jointly with the window under the prior ``N(disparity_offset_px, sigma^2)`` (backends
+        ``schur`` and ``scipy``; the others refuse). The result holds the estimate and its sigma.
 
     Landmarks without observations are returned unchanged. Raises InputError on malformed input.
     """
@@ -476,23 +524,36 @@ def bundle_adjust(
         raise InputError(
             f"bundle adjustment: unknown backend {backend!r}; choose one of {', '.join(BACKENDS)}"
         )
+    offset0 = float(disparity_offset_px)
+    if not np.isfinite(offset0):
+        raise InputError(
+            f"bundle adjustment: disparity_offset_px must be finite, got {disparity_offset_px!r}"
+        )
+    offset_sigma = (
+        None if disparity_offset_sigma_px is None
+        else _check_positive("disparity_offset_sigma_px", disparity_offset_sigma_px)
+    )
 
     stereo = np.isfinite(obs_u_right)
-    meas = np.column_stack([obs_uv, np.where(stereo, obs_u_right, 0.0)])
+    # the measurements corrected by the given offset; an estimated one adds its correction ``delta``
+    meas = np.column_stack([obs_uv, np.where(stereo, obs_u_right - offset0, 0.0)])
     T_c_w = inv_T(T_w_c)
     R_cw, t_cw = T_c_w[:, :3, :3].copy(), T_c_w[:, :3, 3].copy()
     pts = points_w.copy()
 
     meas_T = meas.T
+    prior_info = 0.0 if offset_sigma is None else 1.0 / offset_sigma**2
 
-    def total_cost(R, t, p):
+    def total_cost(R, t, p, delta):
         # every landmark in every keyframe (k * m columns; k <= ~10 here), then the observed pairs
         p_c = (np.matmul(R, p.T) + t[:, :, None])[obs_kf, :, obs_pt].T
         r, valid = residuals_soa(p_c, meas_T, stereo, cam)
+        r[2] += delta * (stereo & valid)
         s = (r * r).sum(axis=0)
-        return robust_cost_sq(s, valid, huber_px), r.T, valid
+        return robust_cost_sq(s, valid, huber_px) + 0.5 * prior_info * delta * delta, r.T, valid
 
-    cost0, _, _ = total_cost(R_cw, t_cw, pts)
+    cost0, _, _ = total_cost(R_cw, t_cw, pts, 0.0)
+    delta, sigma = 0.0, offset_sigma
     # A landmark with a single observation carries no information on the poses (its residual can be
     # zeroed whatever the pose, so its Schur complement term vanishes); it is left out of the joint
     # problem and placed in closed form afterwards, which is the joint optimum for it.
@@ -507,20 +568,25 @@ def bundle_adjust(
         remap[core_pts] = np.arange(len(core_pts))
         args = (fixed, obs_kf[core], remap[obs_pt[core]], meas[core], stereo[core], cam, huber_px, sigma_px)
         if backend == "schur":
-            R_cw, t_cw, p_core, iters = _bundle_adjust_schur(R_cw, t_cw, pts[core_pts], *args, max_iters)
+            R_cw, t_cw, p_core, delta, sig, iters = _bundle_adjust_schur(
+                R_cw, t_cw, pts[core_pts], *args, max_iters, offset_sigma
+            )
         else:
-            R_cw, t_cw, p_core, iters = _bundle_adjust_external(
-                backend, R_cw, t_cw, pts[core_pts], *args, max_iters
+            R_cw, t_cw, p_core, delta, sig, iters = _bundle_adjust_external(
+                backend, R_cw, t_cw, pts[core_pts], *args, max_iters, offset_sigma
             )
         pts[core_pts] = p_core
+        sigma = sig if sig is not None else sigma
     else:
         iters = 0
     if max_iters and single.any():
         o = np.flatnonzero(single)
+        meas_o = meas[o].copy()
+        meas_o[:, 2] -= delta  # the estimated offset's correction (0 when it is held fixed)
         pts[obs_pt[o]] = _place_single_view(
-            R_cw[obs_kf[o]], t_cw[obs_kf[o]], pts[obs_pt[o]], meas[o], stereo[o], cam
+            R_cw[obs_kf[o]], t_cw[obs_kf[o]], pts[obs_pt[o]], meas_o, stereo[o], cam
         )
-    cost1, r, valid = total_cost(R_cw, t_cw, pts)
+    cost1, r, valid = total_cost(R_cw, t_cw, pts, delta)
     T_c_w = np.tile(np.eye(4), (n_kf, 1, 1))
     T_c_w[:, :3, :3], T_c_w[:, :3, 3] = R_cw, t_cw
     T_out = inv_T(T_c_w) if iters else T_w_c.copy()
@@ -542,6 +608,8 @@ def bundle_adjust(
         cost_initial=cost0,
         cost_final=cost1,
         iterations=int(iters),
+        disparity_offset_px=offset0 + float(delta),
+        disparity_offset_sigma_px=None if offset_sigma is None else float(sigma),
     )
 
 

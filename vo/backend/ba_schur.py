@@ -25,15 +25,25 @@ Damping: ``H + lambda diag(H)`` (diagonal clipped to [1e-6, 1e32], as Ceres), Ni
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 
 from vo.backend import ba as model
 
 
 class WindowProblem:
-    """The fixed structure of one BA problem (observations sorted by keyframe)."""
+    """The fixed structure of one BA problem (observations sorted by keyframe).
 
-    def __init__(self, n_kf, fixed, n_pt, obs_kf, obs_pt, meas, stereo, cam, huber_px):
+    ``offset_sigma_px``: None holds the rig's disparity offset fixed (``meas`` already corrected by
+    it); a positive number makes its correction ``delta`` (px, added to every right-image residual,
+    0 at the start) one more unknown, with the Gaussian prior ``N(0, offset_sigma_px^2)`` in the
+    units of the reprojection residuals (module docstring of ``vo.backend.ba``).
+    """
+
+    def __init__(self, n_kf, fixed, n_pt, obs_kf, obs_pt, meas, stereo, cam, huber_px, offset_sigma_px=None):
+        self.offset_free = offset_sigma_px is not None
+        self.offset_info = 0.0 if offset_sigma_px is None else 1.0 / float(offset_sigma_px) ** 2
         order = np.argsort(obs_kf, kind="stable")
         self.order = order
         self.cam = cam
@@ -76,15 +86,21 @@ class WindowProblem:
                 p_c[:, sl] = R_cw[k] @ pts_o[sl].T + t_cw[k][:, None]
         return p_c
 
-    def residuals(self, R_cw, t_cw, pts):
+    def residuals(self, R_cw, t_cw, pts, delta=0.0):
         p_c = self.transform(R_cw, t_cw, pts)
         r, valid = model.residuals_soa(p_c, self.meas, self.stereo, self.cam)
+        if delta:
+            r[2] += delta * (self.stereo & valid)
         return r, valid, p_c
 
-    def cost(self, R_cw, t_cw, pts, use):
-        """The robust cost on ``use`` and the ``(r, valid, p_c)`` it came from."""
-        state = self.residuals(R_cw, t_cw, pts)
-        return robust_cost(state[0], state[1], self.k, use), state
+    def prior_cost(self, delta):
+        """0.5 (delta / sigma)^2: the disparity offset's prior (0 when it is held fixed)."""
+        return 0.5 * self.offset_info * delta * delta
+
+    def cost(self, R_cw, t_cw, pts, use, delta=0.0):
+        """The robust cost on ``use`` (plus the offset's prior) and the ``(r, valid, p_c)`` it came from."""
+        state = self.residuals(R_cw, t_cw, pts, delta)
+        return robust_cost(state[0], state[1], self.k, use) + self.prior_cost(delta), state
 
     def scatter(self, buf, blocks):
         """Write per-observation (6, 3) blocks, given as (6, 3, o), into a W-shaped buffer."""
@@ -118,14 +134,29 @@ def pose_rows(p_c, terms, sw):
     return Jp
 
 
-def linearize(prob: WindowProblem, R_cw, t_cw, pts, use, state=None):
+@dataclass(frozen=True)
+class OffsetBlocks:
+    """The disparity offset's rows of the normal equations: ``Hdd`` and ``gd`` (scalars, prior
+    included), ``Hdp`` (n_free, 6) against the free poses and ``Wd`` (3, m) against the landmarks
+    (summed over each landmark's observations)."""
+
+    Hdd: float
+    gd: float
+    Hdp: np.ndarray
+    Wd: np.ndarray
+
+
+def linearize(prob: WindowProblem, R_cw, t_cw, pts, use, state=None, delta=0.0):
     """Normal-equation blocks at the current state.
 
     Returns ``Hpp`` (n_free, 6, 6), ``gp`` (n_free, 6), ``Hll`` (9, m) and ``gl`` (3, m) as columns,
-    and ``B`` (6, 3, o), the pose-landmark block of every observation (unused for fixed keyframes).
+    ``B`` (6, 3, o), the pose-landmark block of every observation (unused for fixed keyframes), and
+    the disparity offset's ``OffsetBlocks`` (None when it is held fixed). The offset enters every
+    stereo observation's right-image residual with derivative 1, so its blocks are the sums of
+    ``w s`` (``Hdd``), ``w s r_2`` (``gd``) and ``w s`` times row 2 of the pose and landmark Jacobians.
     ``state``: the ``(r, valid, p_c)`` of ``prob.residuals`` at this state, when already known.
     """
-    r, valid, p_c = prob.residuals(R_cw, t_cw, pts) if state is None else state
+    r, valid, p_c = prob.residuals(R_cw, t_cw, pts, delta) if state is None else state
     w = model.huber_weight((r * r).sum(axis=0), prob.k) * (use & valid)
     terms = model.jacobian_terms(p_c, valid, prob.stereo, prob.cam)
     a, d, c0, c1, c2, s = terms
@@ -181,7 +212,28 @@ def linearize(prob: WindowProblem, R_cw, t_cw, pts, use, state=None):
     B[3] = py * MR[2] - pz * MR[1]
     B[4] = pz * MR[0] - px * MR[2]
     B[5] = px * MR[1] - py * MR[0]
-    return Hpp, gp, Hll, gl, B
+    off = None
+    if prob.offset_free:
+        ws = w * s  # 0 for mono, invalid or unused observations
+        Hdp = np.zeros((nf, 6))
+        for i, k in enumerate(prob.free):
+            sl = prob.slices[k]
+            Hdp[i] = Jp[:, 2, sl] @ (sw * s)[sl]
+        # row 2 of the landmark Jacobian: (a s, 0, c2) R (camera-frame row times R)
+        bd = np.zeros((3, n))
+        for k, sl in enumerate(prob.slices):
+            if sl.stop > sl.start:
+                rows = np.vstack([ws[sl] * a[sl], np.zeros(sl.stop - sl.start), ws[sl] * c2[sl]])
+                bd[:, sl] = R_cw[k].T @ rows
+        idx = prob.sum_idx[: 3 * n]  # rows 0..2 of the per-landmark sums
+        Wd = np.bincount(idx, weights=bd.ravel(), minlength=3 * m).reshape(3, m)
+        off = OffsetBlocks(
+            Hdd=float(ws.sum()) + prob.offset_info,
+            gd=float((ws * r[2]).sum()) + prob.offset_info * delta,
+            Hdp=Hdp,
+            Wd=Wd,
+        )
+    return Hpp, gp, Hll, gl, B, off
 
 
 def upper_cholesky_inverse_soa(H):
@@ -223,55 +275,90 @@ def upper_mul_soa(Ui, y):
     return out
 
 
-def lm_window(prob: WindowProblem, R_cw, t_cw, pts, use, max_iters, lam, function_tolerance):
+def reduced_system(prob: WindowProblem, Hpp, gp, B, off, Ui, z, lam, dpp, ddd):
+    """The landmarks eliminated: ``S`` and ``b`` of the free poses (6 each) and, when it is free, the
+    disparity offset (last row), with damping ``lam`` on ``dpp`` / ``ddd``; and ``Vm`` (6 n_free, 3m),
+    ``Vd`` (3m,) or None, so that the landmark step is ``-U^-1 (z + Vm^T dp + Vd dd)``.
+
+    With ``Hll_j = U_j^T U_j``, ``V_o = B_o U_j^-1`` and ``z_j = U_j^-T gl_j``: ``S = H - V V^T``,
+    ``b = g - V z``.
+    """
+    nf = prob.n_free
+    n_sys = 6 * nf + (1 if off is not None else 0)
+    S = np.zeros((n_sys, n_sys))
+    b = np.zeros(n_sys)
+    Vm = Vd = None
+    if nf:
+        u = Ui[:, prob.obs_pt]
+        V = np.empty_like(B)
+        V[:, 0] = B[:, 0] * u[0]
+        V[:, 1] = B[:, 0] * u[1] + B[:, 1] * u[3]
+        V[:, 2] = B[:, 0] * u[2] + B[:, 1] * u[4] + B[:, 2] * u[5]
+        Vm = prob.scatter(prob.W_buf, V)
+        S[: 6 * nf, : 6 * nf] = -(Vm @ Vm.T)
+        for i in range(nf):
+            blk = S[6 * i : 6 * i + 6, 6 * i : 6 * i + 6]
+            blk += Hpp[i]
+            blk[np.arange(6), np.arange(6)] += lam * dpp[i]
+        b[: 6 * nf] = gp.reshape(-1) - Vm @ z.reshape(-1)
+    if off is not None:
+        W = off.Wd
+        Vd = np.empty_like(W)  # the row vector W_d,j U_j^-1 of every landmark
+        Vd[0] = W[0] * Ui[0]
+        Vd[1] = W[0] * Ui[1] + W[1] * Ui[3]
+        Vd[2] = W[0] * Ui[2] + W[1] * Ui[4] + W[2] * Ui[5]
+        Vd = Vd.reshape(-1)
+        S[-1, -1] = off.Hdd + lam * ddd - Vd @ Vd
+        b[-1] = off.gd - Vd @ z.reshape(-1)
+        if nf:
+            S[-1, : 6 * nf] = S[: 6 * nf, -1] = off.Hdp.reshape(-1) - Vm @ Vd
+    return S, b, Vm, Vd
+
+
+def lm_window(prob: WindowProblem, R_cw, t_cw, pts, use, max_iters, lam, function_tolerance, delta=0.0):
     """Levenberg-Marquardt on the observations ``use`` (in the problem's order).
 
-    Returns the new state, the iterations done, the final damping and whether it converged.
+    ``delta``: the disparity offset's correction at the start (an unknown when ``prob.offset_free``).
+    Returns the new state ``(R_cw, t_cw, pts, delta)``, the iterations done, the final damping and
+    whether it converged.
     """
     nf, m = prob.n_free, prob.n_pt
     iters = 0
     nu = 2.0
     diag3 = [0, 4, 8]
-    cost, state = prob.cost(R_cw, t_cw, pts, use)
+    cost, state = prob.cost(R_cw, t_cw, pts, use, delta)
     while iters < max_iters:
-        Hpp, gp, Hll, gl, B = linearize(prob, R_cw, t_cw, pts, use, state)
-        if max(np.abs(gl).max(initial=0.0), np.abs(gp).max(initial=0.0)) < 1e-12:
-            return R_cw, t_cw, pts, iters, lam, True
+        Hpp, gp, Hll, gl, B, off = linearize(prob, R_cw, t_cw, pts, use, state, delta)
+        gd = 0.0 if off is None else off.gd
+        if max(np.abs(gl).max(initial=0.0), np.abs(gp).max(initial=0.0), abs(gd)) < 1e-12:
+            return R_cw, t_cw, pts, delta, iters, lam, True
         dpp = np.clip(np.einsum("nii->ni", Hpp), 1e-6, 1e32)
         dll = np.clip(Hll[diag3], 1e-6, 1e32)
-        pt = prob.obs_pt
+        ddd = 0.0 if off is None else float(np.clip(off.Hdd, 1e-6, 1e32))
         while iters < max_iters:
             iters += 1
             Hd = Hll.copy()
             Hd[diag3] += lam * dll
-            # Hd_j = U_j^T U_j; with V_o = B_o U_j^-1 and z_j = U_j^-T gl_j the reduced system is
-            # S = Hpp - V V^T, b = gp - V z, and dl_j = -U_j^-1 (z_j + (V^T dp)_j).
             Ui = upper_cholesky_inverse_soa(Hd)  # rows i00, i01, i02, i11, i12, i22
             z = lower_solve_soa(Ui, gl)
-            if nf:
-                u = Ui[:, pt]
-                V = np.empty_like(B)
-                V[:, 0] = B[:, 0] * u[0]
-                V[:, 1] = B[:, 0] * u[1] + B[:, 1] * u[3]
-                V[:, 2] = B[:, 0] * u[2] + B[:, 1] * u[4] + B[:, 2] * u[5]
-                Vm = prob.scatter(prob.W_buf, V)
-                S = -(Vm @ Vm.T)
-                for i in range(nf):
-                    blk = S[6 * i : 6 * i + 6, 6 * i : 6 * i + 6]
-                    blk += Hpp[i]
-                    blk[np.arange(6), np.arange(6)] += lam * dpp[i]
-                b = gp.reshape(-1) - Vm @ z.reshape(-1)
+            S, b, Vm, Vd = reduced_system(prob, Hpp, gp, B, off, Ui, z, lam, dpp, ddd)
+            if len(b):
                 try:
-                    dp = -np.linalg.solve(S, b)
+                    dx = -np.linalg.solve(S, b)
                 except np.linalg.LinAlgError:
-                    dp = -np.linalg.lstsq(S, b, rcond=None)[0]
-                y = z + (Vm.T @ dp).reshape(3, m)
-                dp = dp.reshape(nf, 6)
+                    dx = -np.linalg.lstsq(S, b, rcond=None)[0]
             else:
-                dp = np.zeros((0, 6))
-                y = z
-            dl = -upper_mul_soa(Ui, y)  # (3, m)
-            if not (np.all(np.isfinite(dp)) and np.all(np.isfinite(dl))):
+                dx = np.zeros(0)
+            dp = dx[: 6 * nf]
+            dd = float(dx[-1]) if off is not None else 0.0
+            y = z.reshape(-1).copy()
+            if nf:
+                y += Vm.T @ dp
+            if off is not None:
+                y += Vd * dd
+            dp = dp.reshape(nf, 6)
+            dl = -upper_mul_soa(Ui, y.reshape(3, m))  # (3, m)
+            if not (np.all(np.isfinite(dx)) and np.all(np.isfinite(dl))):
                 lam *= nu
                 nu *= 2.0
                 continue
@@ -281,25 +368,48 @@ def lm_window(prob: WindowProblem, R_cw, t_cw, pts, use, max_iters, lam, functio
                     R_cw[prob.free], t_cw[prob.free], dp
                 )
             pts_new = pts + dl.T
-            cost_new, state_new = prob.cost(R_new, t_new, pts_new, use)
+            delta_new = delta + dd
+            cost_new, state_new = prob.cost(R_new, t_new, pts_new, use, delta_new)
             # decrease predicted by the damped quadratic model: 0.5 (-g.d + lam d^T D d)
             pred = 0.5 * (
-                -(gp * dp).sum() - (gl * dl).sum() + lam * ((dpp * dp * dp).sum() + (dll * dl * dl).sum())
+                -(gp * dp).sum() - (gl * dl).sum() - gd * dd
+                + lam * ((dpp * dp * dp).sum() + (dll * dl * dl).sum() + ddd * dd * dd)
             )
             gain = (cost - cost_new) / pred if pred > 0 else -1.0
             if gain > 0:
                 rel = (cost - cost_new) / max(cost, 1e-300)
-                R_cw, t_cw, pts, cost, state = R_new, t_new, pts_new, cost_new, state_new
+                R_cw, t_cw, pts, delta, cost, state = R_new, t_new, pts_new, delta_new, cost_new, state_new
                 lam *= max(1.0 / 3.0, 1.0 - (2.0 * gain - 1.0) ** 3)
                 nu = 2.0
                 if rel < function_tolerance:
-                    return R_cw, t_cw, pts, iters, lam, True
+                    return R_cw, t_cw, pts, delta, iters, lam, True
                 break
             lam *= nu
             nu *= 2.0
             if lam > 1e16:
-                return R_cw, t_cw, pts, iters, lam, True
-    return R_cw, t_cw, pts, iters, lam, False
+                return R_cw, t_cw, pts, delta, iters, lam, True
+    return R_cw, t_cw, pts, delta, iters, lam, False
+
+
+def offset_sigma_px(prob: WindowProblem, R_cw, t_cw, pts, use, delta) -> float:
+    """Standard deviation (px) of the disparity offset at this state: the square root of the
+    offset's entry of the inverse of the undamped reduced system (poses and landmarks marginalised;
+    fixed keyframes held), i.e. its Gauss-Newton marginal covariance with the prior included."""
+    Hpp, gp, Hll, gl, B, off = linearize(prob, R_cw, t_cw, pts, use, None, delta)
+    Hd = Hll.copy()
+    Hd[[0, 4, 8]] *= 1.0 + 1e-9  # round-off only
+    Ui = upper_cholesky_inverse_soa(Hd)
+    # a landmark without a positive-definite block (mono rays of no parallax) tells nothing here
+    Ui[:, ~np.all(np.isfinite(Ui), axis=0)] = 0.0
+    z = lower_solve_soa(Ui, gl)
+    S, _, _, _ = reduced_system(prob, Hpp, gp, B, off, Ui, z, 0.0, np.zeros((prob.n_free, 6)), 0.0)
+    e = np.zeros(len(S))
+    e[-1] = 1.0
+    try:
+        var = float(np.linalg.solve(S, e)[-1])
+    except np.linalg.LinAlgError:
+        return float(1.0 / np.sqrt(prob.offset_info))
+    return float(np.sqrt(var)) if var > 0 else float(1.0 / np.sqrt(prob.offset_info))
 
 
 def lm_pose(R, t, pts_T, meas_T, stereo, cam, k, use, max_iters, lam, function_tolerance):

@@ -44,8 +44,17 @@ def _huber_irls(z: np.ndarray) -> np.ndarray:
     return out
 
 
-def solve_scipy(R_cw, t_cw, pts, fixed, obs_kf, obs_pt, meas, stereo, cam, huber_px, use, max_iters):
-    """One round of robust least squares on observations ``use``; returns (R_cw, t_cw, pts, nfev)."""
+def solve_scipy(
+    R_cw, t_cw, pts, fixed, obs_kf, obs_pt, meas, stereo, cam, huber_px, use, max_iters, offset=None
+):
+    """One round of robust least squares on observations ``use``; returns (R_cw, t_cw, pts, delta, nfev).
+
+    ``offset``: None, or ``(delta, sigma_px)``: the disparity offset's correction ``delta`` (px, added
+    to every right-image residual; ``meas`` is already corrected by the offset's prior mean) is one
+    more unknown, starting at ``delta``, with one more residual row ``delta / sigma_px`` (its prior;
+    under the Huber loss like every row, which is quadratic for |delta| < sigma_px * huber_px).
+    ``delta`` is returned 0.0 without ``offset``.
+    """
     import scipy.sparse as sp
     from scipy.optimize import least_squares
     from scipy.spatial.transform import Rotation
@@ -72,9 +81,18 @@ def solve_scipy(R_cw, t_cw, pts, fixed, obs_kf, obs_pt, meas, stereo, cam, huber
     cols_p = pose_cols[on_free].reshape(-1)
     rows_l = np.repeat(np.arange(n_rows), 3)
     cols_l = pt_cols.reshape(-1)
-    rows = np.concatenate([rows_p, rows_l])
-    cols = np.concatenate([cols_p, cols_l])
-    shape = (n_rows, 6 * nf + 3 * m)
+    n_par = 6 * nf + 3 * m
+    free_offset = offset is not None
+    delta0, info_sqrt = (float(offset[0]), 1.0 / float(offset[1])) if free_offset else (0.0, 0.0)
+    rows = [rows_p, rows_l]
+    cols = [cols_p, cols_l]
+    if free_offset:
+        # the offset's column: 1 in every u_r row, and its prior row (the last)
+        rows += [np.arange(2 * n, n_rows), [n_rows]]
+        cols += [np.full(n_rows - 2 * n, n_par), [n_par]]
+    rows = np.concatenate(rows)
+    cols = np.concatenate(cols)
+    shape = (n_rows + (1 if free_offset else 0), n_par + (1 if free_offset else 0))
 
     R_all = R_cw.copy()
     t_all = t_cw.copy()
@@ -86,6 +104,8 @@ def solve_scipy(R_cw, t_cw, pts, fixed, obs_kf, obs_pt, meas, stereo, cam, huber
         if nf
         else [pts.reshape(-1)]
     )
+    if free_offset:
+        x0 = np.append(x0, delta0)
 
     # The variables are offsets from the initial guess: TRF's initial trust radius is |x0| in scaled
     # units (1 when x0 = 0), and with absolute coordinates (tens of metres) it would start far too
@@ -98,7 +118,7 @@ def solve_scipy(R_cw, t_cw, pts, fixed, obs_kf, obs_pt, meas, stereo, cam, huber
             pose = x[: 6 * nf].reshape(nf, 6)
             R[free] = so3_exp_batch(pose[:, :3])
             t[free] = pose[:, 3:]
-        return R, t, x[6 * nf :].reshape(m, 3)
+        return R, t, x[6 * nf : n_par].reshape(m, 3)
 
     def model(dx, jac):
         x = x0 + dx
@@ -109,8 +129,13 @@ def solve_scipy(R_cw, t_cw, pts, fixed, obs_kf, obs_pt, meas, stereo, cam, huber
         return R, x, r, J, p_rot
 
     def fun(x):
-        _, _, r, _, _ = model(x, False)
-        return r[row_obs, row_comp]
+        _, xx, r, _, _ = model(x, False)
+        if not free_offset:
+            return r[row_obs, row_comp]
+        delta = xx[n_par]
+        out = r[row_obs, row_comp]
+        out[2 * n :] += delta
+        return np.append(out, info_sqrt * delta)
 
     def jac(x):
         R, x, _, J, p_rot = model(x, True)
@@ -124,6 +149,8 @@ def solve_scipy(R_cw, t_cw, pts, fixed, obs_kf, obs_pt, meas, stereo, cam, huber
             Jw = Jrot @ Jleft[fk]
             Jpose = np.concatenate([Jw, J], axis=2)[row_obs, row_comp]  # (rows, 6): w then t
             vals.insert(0, Jpose[on_free].reshape(-1))
+        if free_offset:
+            vals += [np.ones(n_rows - 2 * n), [info_sqrt]]
         return sp.csr_matrix((np.concatenate(vals), (rows, cols)), shape=shape)
 
     res = least_squares(
@@ -143,4 +170,5 @@ def solve_scipy(R_cw, t_cw, pts, fixed, obs_kf, obs_pt, meas, stereo, cam, huber
         gtol=1e-10,
     )
     R, t, P = unpack(res.x)
-    return R, t, P, int(res.nfev)
+    delta = float(x0[n_par] + res.x[n_par]) if free_offset else 0.0
+    return R, t, P, delta, int(res.nfev)

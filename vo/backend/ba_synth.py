@@ -1,7 +1,7 @@
 """Synthetic bundle-adjustment windows with known answers, for tests and ``benchmarks/bench_ba.py``.
 
 A KITTI-like rectified stereo rig drives forward along its z axis with a slow yaw; landmarks are
-drawn in the view of one keyframe (depth 3..40 m) and observed by a run of 2..6 consecutive
+drawn in the view of one keyframe (depth 3..40 m by default) and observed by a run of 2..6 consecutive
 keyframes that see them inside the image. Observations get Gaussian pixel noise, a fraction become
 gross outliers, a fraction lose their right-image measurement (mono), and the initial guess is the
 ground truth perturbed by given amounts.
@@ -59,8 +59,13 @@ def make_window(
     kf_spacing_m: float = 1.0,
     cam: StereoCamera = KITTI_LIKE_CAMERA,
     size_px: tuple[int, int] = KITTI_LIKE_SIZE_PX,
+    disparity_offset_px: float = 0.0,
+    depth_range_m: tuple[float, float] = (3.0, 40.0),
 ) -> SyntheticWindow:
-    """Draw one window; every landmark has at least two observations."""
+    """Draw one window; every landmark has at least two observations.
+
+    ``disparity_offset_px``: the rig's disparity offset, added to every measured right-image u (so
+    every measured disparity is that much too small, as ``vo.backend.ba`` models it)."""
     w_px, h_px = size_px
     T_true = np.empty((n_kf, 4, 4))
     for i in range(n_kf):
@@ -75,7 +80,7 @@ def make_window(
         n_obs = int(rng.integers(2, max_obs_per_point + 1))
         last = min(n_kf, first + n_obs)
         anchor = int(rng.integers(first, last))
-        z = rng.uniform(3.0, 40.0)
+        z = rng.uniform(*depth_range_m)
         u, v = rng.uniform(20, w_px - 20), rng.uniform(20, h_px - 20)
         p_c = np.array([(u - cam.cx) * z / cam.fx, (v - cam.cy) * z / cam.fy, z])
         p_w = T_true[anchor, :3, :3] @ p_c + T_true[anchor, :3, 3]
@@ -104,7 +109,7 @@ def make_window(
     shift = np.column_stack([mag * np.cos(ang), mag * np.sin(ang)])
     uvr[outlier, :2] += shift
     uvr[outlier, 2] += shift[:, 0] + rng.normal(0.0, 2.0, n_out)
-    u_right = uvr[:, 2].copy()
+    u_right = uvr[:, 2] + disparity_offset_px
     u_right[rng.random(n_o) < mono_frac] = np.nan
     fixed = np.zeros(n_kf, dtype=bool)
     fixed[:n_fixed] = True

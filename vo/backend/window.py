@@ -77,6 +77,8 @@ class WindowStats:
     culled: int
     cost_initial: float
     cost_final: float
+    disparity_offset_px: float = 0.0
+    disparity_offset_sigma_px: float | None = None
 
 
 class SlidingWindow:
@@ -116,11 +118,16 @@ class SlidingWindow:
         min_observations: int,
         max_depth_m: float,
         fixed_keyframes: int = 1,
+        disparity_offset_px: float = 0.0,
+        disparity_offset_sigma_px: float | None = None,
     ) -> WindowStats | None:
         """Bundle-adjust the window in place; returns statistics, or None with fewer than 2 keyframes.
 
         The ``fixed_keyframes`` oldest keyframes are held fixed (gauge; at least one, and the newest
-        is always free)."""
+        is always free). The keyframes hold the measured right-image u; ``disparity_offset_px`` is the
+        rig's disparity offset subtracted from them, and with ``disparity_offset_sigma_px`` it is
+        estimated with the window under that prior (``vo.backend.ba.bundle_adjust``): the estimate
+        and its sigma are in the statistics (the input offset and None when it was not estimated)."""
         from vo.backend.ba import bundle_adjust
 
         kfs = list(self.keyframes)
@@ -147,6 +154,7 @@ class SlidingWindow:
         fixed = np.zeros(len(kfs), bool)
         fixed[: max(1, min(fixed_keyframes, len(kfs) - 1))] = True
         inlier = np.ones(obs_kf.size, bool)
+        offset, offset_sigma = float(disparity_offset_px), None
         T_new = T.copy()
         cost0 = cost1 = 0.0
         if pt_ba.size:
@@ -161,7 +169,10 @@ class SlidingWindow:
                 cam,
                 huber_px=huber_px,
                 max_iters=max_iters,
+                disparity_offset_px=disparity_offset_px,
+                disparity_offset_sigma_px=disparity_offset_sigma_px,
             )
+            offset, offset_sigma = res.disparity_offset_px, res.disparity_offset_sigma_px
             landmarks.points_w[uniq[pt_ba]] = res.points_w
             T_new = res.T_w_c
             inlier[in_ba] = res.inlier
@@ -216,4 +227,6 @@ class SlidingWindow:
             culled=int(bad_lm.sum()),
             cost_initial=cost0,
             cost_final=cost1,
+            disparity_offset_px=float(offset),
+            disparity_offset_sigma_px=offset_sigma,
         )
