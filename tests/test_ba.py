@@ -319,7 +319,8 @@ def test_schur_blocks_match_the_dense_normal_equations():
     pts = w.points_w_init
     prob = ba_schur.WindowProblem(4, w.fixed, len(pts), w.obs_kf, w.obs_pt, meas, stereo, w.cam, 1.0)
     use = np.ones(len(meas), bool)
-    Hpp, gp, Hll, gl, B = ba_schur.linearize(prob, R, t, pts, use)
+    Hpp, gp, Hll, gl, B, off = ba_schur.linearize(prob, R, t, pts, use)
+    assert off is None  # the offset held fixed: no offset rows
     # dense: parameters = free poses (6 each), then points (3 each)
     r, valid, Jp, Jl = stereo_residuals(R[w.obs_kf], t[w.obs_kf], pts[w.obs_pt], meas, stereo, w.cam, True)
     wt = huber_weight(np.einsum("oi,oi->o", r, r), 1.0)

@@ -376,12 +376,18 @@ def _bundle_adjust_schur(
         R_cw, t_cw, pts, delta, n2, _, _ = ba_schur.lm_window(
             prob, R_cw, t_cw, pts, inl, max_iters - n1, lam, FUNCTION_TOLERANCE, delta
         )
-    sigma = None
-    if prob.offset_free:
-        r, valid, _ = prob.residuals(R_cw, t_cw, pts, delta)
-        inl = chi2_inliers(r.T, valid, prob.stereo, sigma_px)
-        sigma = ba_schur.offset_sigma_px(prob, R_cw, t_cw, pts, inl, delta)
-    return R_cw, t_cw, pts, delta, sigma, n1 + n2
+    return R_cw, t_cw, pts, delta, _offset_sigma(prob, R_cw, t_cw, pts, delta, sigma_px), n1 + n2
+
+
+def _offset_sigma(prob, R_cw, t_cw, pts, delta, sigma_px):
+    """The disparity offset's sigma at a solution, on its chi-square inliers (None when fixed)."""
+    from vo.backend import ba_schur
+
+    if not prob.offset_free:
+        return None
+    r, valid, _ = prob.residuals(R_cw, t_cw, pts, delta)
+    inl = chi2_inliers(r.T, valid, prob.stereo, sigma_px)
+    return ba_schur.offset_sigma_px(prob, R_cw, t_cw, pts, inl, delta)
 
 
 def _bundle_adjust_external(
@@ -389,7 +395,8 @@ def _bundle_adjust_external(
     offset_sigma,
 ):
     """The same two rounds as the default backend, each solved by another library. ``scipy`` also
-    estimates the disparity offset; ``gtsam`` and ``pyceres`` take it as given only."""
+    estimates the disparity offset (its sigma then comes from the default backend's normal
+    equations at scipy's solution); ``gtsam`` and ``pyceres`` take it as given only."""
     if offset_sigma is not None and backend != "scipy":
         raise InputError(
             f"bundle adjustment: backend {backend!r} holds the disparity offset fixed; estimate it "
@@ -424,7 +431,15 @@ def _bundle_adjust_external(
     n2 = 0
     if max_iters - n1 > 0 and inl.any():
         R_cw, t_cw, pts, delta, n2 = solve(R_cw, t_cw, pts, *args, inl, max_iters - n1, delta=delta)
-    return R_cw, t_cw, pts, delta, None, n1 + n2
+    sigma = None
+    if offset_sigma is not None:
+        from vo.backend import ba_schur
+
+        prob = ba_schur.WindowProblem(
+            len(R_cw), fixed, len(pts), obs_kf, obs_pt, meas, stereo, cam, huber_px, offset_sigma
+        )
+        sigma = _offset_sigma(prob, R_cw, t_cw, pts, delta, sigma_px)
+    return R_cw, t_cw, pts, delta, sigma, n1 + n2
 
 
 def _place_single_view(R_cw, t_cw, p_w, meas, stereo, cam):
