@@ -1,7 +1,7 @@
 """Issue 11's table for our side: the default stereo VO on the shipped scenes and the real snippet.
 
-    .venv/bin/python benchmarks/bench_stereo_table.py [--renders DIR] [--snippet ROOT]
-        [--variant NAME=KEY=VALUE[,KEY=VALUE...] ...] [--json FILE]
+    .venv/bin/python benchmarks/bench_stereo_table.py [--renders DIR] [--snippet ROOT] [--runs N]
+        [--variant NAME=KEY=VALUE[,KEY=VALUE...] ...] [--only FOLDER ...] [--json FILE]
 
 Renders are read from DIR (default ``out/``), one dataset root per scene, made once with
 ``synth render`` (see the commands printed with ``--print-render-commands``); the real KITTI snippet
@@ -11,6 +11,11 @@ judged on all of them at once. Per row: ATE (SE3 alignment, as evo_ape -a), drif
 over 10..50 % of the path, the rel protocol of ``vo eval``, %), rotation drift (deg/100 m, same
 segments), frames per second with image loading (wall time of the whole run), lost frames, and the
 ATE as a ratio of half VISO2-S's figure from the issue (<= 1 meets its target).
+
+``--runs 1`` (default) runs the images as they are; ``--runs N`` (N > 1) runs N times on seeded
++-1 gray-level noise (noise seeds 1..N, ``vo.faults``, as ``bench_stability.py --kind noise``) and
+reports the median of each figure, with the ATE's min..max: one run says little when a pixel can
+move the error (issue 7).
 """
 
 from __future__ import annotations
@@ -28,7 +33,7 @@ REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 sys.path.insert(0, str(REPO / "benchmarks"))
 
-from bench_stability import PerturbedSequence, open_with_gt, score_run  # noqa: E402
+from bench_stability import FirstFrames, open_with_gt, score_run  # noqa: E402
 
 
 @dataclass(frozen=True)
@@ -60,6 +65,7 @@ def main() -> int:
     ap.add_argument("--only", nargs="+", default=None, help="folders of the rows to run (default: all)")
     ap.add_argument("--variant", action="append", default=[], metavar="NAME=KEY=VALUE[,KEY=VALUE]")
     ap.add_argument("--no-default", action="store_true", help="run the variants only")
+    ap.add_argument("--runs", type=int, default=1, help="1: the images as they are; N > 1: N noise seeds")
     ap.add_argument("--json", type=Path)
     ap.add_argument("--print-render-commands", action="store_true")
     args = ap.parse_args()
@@ -70,7 +76,10 @@ def main() -> int:
                 print(f"synth render {r.render} --out {args.renders / r.folder}")
         return 0
 
+    import numpy as np
+
     from vo.config import load_config
+    from vo.faults import Faults, apply_faults
 
     variants = [] if args.no_default else [("default", [])]
     for v in args.variant:
@@ -79,7 +88,12 @@ def main() -> int:
     configs = [(name, load_config(None, sets)) for name, sets in variants]
     out = []
     print(f"{'data':<24} {'variant':<14} {'ATE m':>8} {'target':>7} {'ratio':>6} {'drift %':>8} "
-          f"{'rot deg/100m':>12} {'fps':>6} {'lost':>5}")
+          f"{'rot deg/100m':>12} {'fps':>6} {'lost':>5} {'ATE min..max':>15}")
+
+    def median(values):
+        v = [x for x in values if x is not None]
+        return float(np.median(v)) if v else None
+
     for row in ROWS:
         if args.only and row.folder not in args.only:
             continue
@@ -89,14 +103,26 @@ def main() -> int:
             continue
         ds, gt = open_with_gt(root, "00")
         target = 0.5 * row.viso2_ate_m
+        base = FirstFrames(ds, row.frames)
         for name, cfg in configs:
-            run_ds = PerturbedSequence(ds, seed=0, amplitude=0, frames=row.frames)
-            s, _ = score_run(run_ds, gt, cfg)
-            out.append({"data": row.name, "variant": name, **s.__dict__, "target_ate_m": target})
-            drift = "-" if s.drift_pct is None else f"{s.drift_pct:.3f}"
-            rot = "-" if s.rot_drift_deg_per_100m is None else f"{s.rot_drift_deg_per_100m:.3f}"
-            print(f"{row.name:<24} {name:<14} {s.ate_m:8.4f} {target:7.4f} {s.ate_m / target:6.2f} "
-                  f"{drift:>8} {rot:>12} {s.frames_per_s:6.1f} {s.lost:5d}", flush=True)
+            runs = []
+            for r in range(max(1, args.runs)):
+                noisy = args.runs > 1
+                run_ds = apply_faults(base, Faults(input_noise_dn=1, noise_seed=r + 1)) if noisy else base
+                runs.append(score_run(run_ds, gt, cfg)[0])
+            ate = median([s.ate_m for s in runs])
+            drift_m = median([s.drift_pct for s in runs])
+            rot_m = median([s.rot_drift_deg_per_100m for s in runs])
+            fps = median([s.frames_per_s for s in runs])
+            lost = max(s.lost for s in runs)
+            out.append({"data": row.name, "variant": name, "ate_m": ate, "drift_pct": drift_m,
+                        "rot_drift_deg_per_100m": rot_m, "frames_per_s": fps, "lost": lost,
+                        "target_ate_m": target, "runs": [s.__dict__ for s in runs]})
+            drift = "-" if drift_m is None else f"{drift_m:.3f}"
+            rot = "-" if rot_m is None else f"{rot_m:.3f}"
+            span = f"{min(s.ate_m for s in runs):.4f}..{max(s.ate_m for s in runs):.4f}"
+            print(f"{row.name:<24} {name:<14} {ate:8.4f} {target:7.4f} {ate / target:6.2f} "
+                  f"{drift:>8} {rot:>12} {fps:6.1f} {lost:5d} {span:>15}", flush=True)
     if args.json:
         args.json.write_text(json.dumps(out, indent=1) + "\n")
     return 0

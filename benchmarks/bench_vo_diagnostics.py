@@ -9,8 +9,8 @@ the figures"). Neither is used by the estimator.
    stretch where the ground truth's per-frame rotation is constant (a constant rotation rate to 1e-3
    deg is not something a car's GPS/IMU measures: it marks an interpolated stretch).
 2. ``disparity-offset``: the stereo VO is run, and at every keyframe the LK disparity of each far
-   point (beyond ``stereo.max_stereo_depth_m``, so its depth in the bundle adjustment comes from the
-   keyframe poses alone, not from stereo) is compared with the disparity its bundle-adjusted depth
+   point (beyond ``stereo.max_stereo_depth_m``, set to 10 m, so its depth in the bundle adjustment
+   comes from the keyframe poses alone, not from stereo) is compared with the disparity its bundle-adjusted depth
    implies. A constant offset between the two is a calibration/rectification offset of the rig (or a
    matching bias); rendered data, whose calibration is exact, show none.
 """
@@ -93,8 +93,10 @@ def disparity_offset(root: Path, sequence: str, sets: list[str]) -> None:
             self.raw[self._index] = self.frontend.stereo(view, tracks, guess)
             return super()._detect_stereo(view, tracks, guess_px, timer)
 
-    # The estimator's own offset correction off, unless asked: the raw rig is measured.
-    cfg = load_config(None, ["stereo.estimate_disparity_offset=false", *sets])
+    # The estimator's own offset estimate off and stereo to 10 m (unless asked otherwise): the raw
+    # rig is measured, the far points' depths coming from the poses alone.
+    raw_rig = ["stereo.estimate_disparity_offset=false", "stereo.max_stereo_depth_m=10"]
+    cfg = load_config(None, [*raw_rig, *sets])
     ds = open_sequence(root, sequence)
     est = Probe(cfg, ds.camera, "stereo")
     est.raw = {}

@@ -140,27 +140,30 @@ def test_black_and_corrupt_frames_are_flagged_lost_and_the_run_goes_on(kitti_sni
 
 
 def test_disparity_offset_of_the_real_rig_is_estimated(kitti_snippet):
-    """``stereo.estimate_disparity_offset`` (default): far points' bundle-adjusted depths imply
-    disparities about 0.2 px above the LK ones on this real rig (rendered data: 0.00 px,
-    docs/vo_config.md); once it is known, stereo is used beyond ``max_stereo_depth_m``."""
+    """``stereo.estimate_disparity_offset`` (default): the rig's disparity offset is an unknown of
+    every window BA, under the prior carried from the windows before; on this real rig it comes
+    out near +0.2 px (what far points' bundle-adjusted depths against their LK disparities showed,
+    docs/vo_config.md), and far stereo is used from the first frame with the current estimate."""
     from vo.config import load_config
     from vo.frontend import Tracks
     from vo.pipeline import Estimator
 
     ds = open_sequence(kitti_snippet, "00")
     est = Estimator(VOConfig(), ds.camera)
-    offsets = []
     far = Tracks(np.array([0]), np.array([[600.0, 180.0]], np.float32), np.array([590.0]))  # 38 m
+    assert est._trusted(far).u_right[0] == 590.0  # stereo to max_depth_m from the start
     for i in range(len(ds)):
         est.process(i, ds.load(i))
-        offsets.append(est.disparity_offset_px)
-        if i == 10:
-            assert not est.offset_known and np.isnan(est._trusted(far).u_right[0])  # mono while unknown
-    assert offsets[10] == 0.0  # not before the window has filled and enough samples exist
-    assert 0.08 <= offsets[-1] <= 0.3, offsets[-1]
-    assert sum(a.size for a in est._offset_samples) >= 100
-    assert est.offset_known and est._trusted(far).u_right[0] == 590.0  # far stereo once known
-    off = Estimator(load_config(None, ["stereo.estimate_disparity_offset=false"]), ds.camera)
-    for i in range(35):
+    trace = est.disparity_offset_trace
+    assert len(trace) >= 12 and trace[0][0] <= 5  # estimated from the first window BA on
+    assert 0.08 <= est.disparity_offset_px <= 0.3, trace
+    sigmas = [t[2] for t in trace]
+    assert sigmas == sorted(sigmas, reverse=True) and sigmas[-1] < 0.5 * sigmas[0]
+    # the offset is subtracted where a right-image u is used
+    np.testing.assert_allclose(est._corrected(np.array([590.0])), 590.0 - est.disparity_offset_px)
+    off = Estimator(load_config(None, ["stereo.estimate_disparity_offset=false",
+                                       "stereo.max_stereo_depth_m=10"]), ds.camera)
+    for i in range(20):
         off.process(i, ds.load(i))
-    assert off.disparity_offset_px == 0.0 and not off.offset_known
+    assert off.disparity_offset_px == 0.0 and not off.disparity_offset_trace
+    assert np.isnan(off._trusted(far).u_right[0])  # mono beyond max_stereo_depth_m
