@@ -21,7 +21,7 @@ stereo:
   max_stereo_depth_m: 60.0
   estimate_disparity_offset: true   # the rig's disparity offset: one more unknown of the window BA
   disparity_offset_px: 0.0          # its prior mean (the value used when not estimated)
-  disparity_offset_sigma_px: 0.3    # its prior sigma
+  disparity_offset_sigma_px: 0.5    # its prior sigma (BA units: 1 px per residual)
   disparity_offset_min_sigma_px: 0.02
 descriptor:
   orb_features: 1500

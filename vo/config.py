@@ -51,7 +51,7 @@ class StereoConfig:
     max_stereo_depth_m: float = 60.0
     estimate_disparity_offset: bool = True
     disparity_offset_px: float = 0.0
-    disparity_offset_sigma_px: float = 0.3
+    disparity_offset_sigma_px: float = 0.5
     disparity_offset_min_sigma_px: float = 0.02
 
 
