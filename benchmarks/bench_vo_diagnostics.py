@@ -11,8 +11,8 @@ the figures"). Neither is used by the estimator.
 2. ``disparity-offset``: the stereo VO is run, and at every keyframe the LK disparity of each far
    point (beyond ``stereo.max_stereo_depth_m``, set to 10 m, so its depth in the bundle adjustment
    comes from the keyframe poses alone, not from stereo) is compared with the disparity its
-   bundle-adjusted depth implies. A constant offset between the two is a calibration/rectification offset of the rig (or a
-   matching bias); rendered data, whose calibration is exact, show none.
+   bundle-adjusted depth implies. A constant offset between the two is a calibration/rectification
+   offset of the rig (or a matching bias); rendered data, whose calibration is exact, show none.
 """
 
 from __future__ import annotations

@@ -13,7 +13,7 @@ from vo.backend.ba import (
     so3_exp_batch,
     stereo_residuals,
 )
-from vo.backend.ba_synth import make_window, perturb_pose, pose_errors
+from vo.backend.ba_synth import dense_normal_equations, make_window, perturb_pose, pose_errors
 from vo.errors import InputError
 from vo.geometry import inv_T, make_T, so3_exp
 
@@ -309,7 +309,6 @@ def test_no_observations_returns_the_input():
 def test_schur_blocks_match_the_dense_normal_equations():
     """ba_schur.linearize against J^T W J built from the finite-difference-checked Jacobians."""
     from vo.backend import ba_schur
-    from vo.backend.ba import huber_weight
 
     w = make_window(np.random.default_rng(14), n_kf=4, n_points=40, noise_px=0.5, outlier_frac=0.1)
     stereo = np.isfinite(w.obs_u_right)
@@ -322,20 +321,9 @@ def test_schur_blocks_match_the_dense_normal_equations():
     Hpp, gp, Hll, gl, B, off = ba_schur.linearize(prob, R, t, pts, use)
     assert off is None  # the offset held fixed: no offset rows
     # dense: parameters = free poses (6 each), then points (3 each)
-    r, valid, Jp, Jl = stereo_residuals(R[w.obs_kf], t[w.obs_kf], pts[w.obs_pt], meas, stereo, w.cam, True)
-    wt = huber_weight(np.einsum("oi,oi->o", r, r), 1.0)
+    H, g = dense_normal_equations(w, R, t, pts, meas, stereo)
     free = np.flatnonzero(~w.fixed)
     nf, m = len(free), len(pts)
-    J = np.zeros((3 * len(r), 6 * nf + 3 * m))
-    for o in range(len(r)):
-        rows = slice(3 * o, 3 * o + 3)
-        f = np.flatnonzero(free == w.obs_kf[o])
-        if f.size:
-            J[rows, 6 * f[0] : 6 * f[0] + 6] = Jp[o] * np.sqrt(wt[o])
-        J[rows, 6 * nf + 3 * w.obs_pt[o] : 6 * nf + 3 * w.obs_pt[o] + 3] = Jl[o] * np.sqrt(wt[o])
-    rw = (r * np.sqrt(wt)[:, None]).reshape(-1)
-    H = J.T @ J
-    g = J.T @ rw
     for i in range(nf):
         np.testing.assert_allclose(Hpp[i], H[6 * i : 6 * i + 6, 6 * i : 6 * i + 6], rtol=1e-9, atol=1e-6)
         np.testing.assert_allclose(gp[i], g[6 * i : 6 * i + 6], rtol=1e-9, atol=1e-6)

@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 
 from vo.backend import ba_schur
-from vo.backend.ba import bundle_adjust, huber_weight, stereo_residuals
-from vo.backend.ba_synth import make_window, pose_errors
+from vo.backend.ba import bundle_adjust, stereo_residuals
+from vo.backend.ba_synth import dense_normal_equations, make_window, pose_errors
 from vo.errors import InputError
 from vo.geometry import inv_T
 
@@ -77,34 +77,19 @@ def _problem(w, offset_sigma=0.3):
 
 
 def _dense(w, prob, meas, stereo, R, t, pts, delta):
-    """J^T W J and J^T W r over (free poses, points, offset), from the finite-difference-checked
-    pose and point Jacobians of ``stereo_residuals`` and a central difference in the offset."""
+    """J^T W J and J^T W r over (free poses, points, offset): the finite-difference-checked pose and
+    point Jacobians of ``stereo_residuals`` and a central difference of the residuals in the offset."""
     def resid(d):
         r, valid = stereo_residuals(R[w.obs_kf], t[w.obs_kf], pts[w.obs_pt], meas, stereo, w.cam)
         r[:, 2] += d * (stereo & valid)
         return r
 
-    r = resid(delta)
-    _, _, Jp, Jl = stereo_residuals(R[w.obs_kf], t[w.obs_kf], pts[w.obs_pt], meas, stereo, w.cam, True)
     eps = 1e-4
     Jd = (resid(delta + eps) - resid(delta - eps)) / (2 * eps)  # (o, 3): d r / d offset
     np.testing.assert_allclose(Jd[:, :2], 0.0, atol=1e-9)
     np.testing.assert_allclose(Jd[:, 2], stereo.astype(float), atol=1e-9)
-    wt = huber_weight(np.einsum("oi,oi->o", r, r), 1.0)
-    free = np.flatnonzero(~w.fixed)
-    nf, m = len(free), len(pts)
-    n_par = 6 * nf + 3 * m + 1
-    J = np.zeros((3 * len(r) + 1, n_par))
-    for o in range(len(r)):
-        rows = slice(3 * o, 3 * o + 3)
-        f = np.flatnonzero(free == w.obs_kf[o])
-        if f.size:
-            J[rows, 6 * f[0] : 6 * f[0] + 6] = Jp[o] * np.sqrt(wt[o])
-        J[rows, 6 * nf + 3 * w.obs_pt[o] : 6 * nf + 3 * w.obs_pt[o] + 3] = Jl[o] * np.sqrt(wt[o])
-        J[rows, -1] = Jd[o] * np.sqrt(wt[o])
-    rw = np.append((r * np.sqrt(wt)[:, None]).reshape(-1), np.sqrt(prob.offset_info) * delta)
-    J[-1, -1] = np.sqrt(prob.offset_info)  # the prior's row
-    return J.T @ J, J.T @ rw, nf, m
+    H, g = dense_normal_equations(w, R, t, pts, meas, stereo, offset=(delta, Jd, prob.offset_info))
+    return H, g, int((~w.fixed).sum()), len(pts)
 
 
 def test_offset_blocks_match_the_dense_normal_equations():

@@ -138,3 +138,38 @@ def pose_errors(T_est: np.ndarray, T_true: np.ndarray) -> tuple[np.ndarray, np.n
     t_err = np.linalg.norm(E[:, :3, 3], axis=1)
     c = (np.einsum("kii->k", E[:, :3, :3]) - 1.0) / 2.0
     return t_err, np.arccos(np.clip(c, -1.0, 1.0))
+
+
+def dense_normal_equations(w: SyntheticWindow, R_cw, t_cw, pts, meas, stereo, huber_px=1.0, offset=None):
+    """``J^T W J`` and ``J^T W r`` of window ``w``'s observations at ``(R_cw, t_cw, pts)``, dense, from
+    the analytic Jacobians of ``vo.backend.ba.stereo_residuals`` (checked against finite differences
+    in tests/test_ba.py), with the IRLS Huber weights: parameters are the free poses (6 each, left
+    increments), then the landmarks (3 each), then, with ``offset = (delta, J_delta, info)``, the
+    disparity offset: ``delta`` added to every stereo residual's third row, ``J_delta`` (o, 3) its
+    column (the caller's derivative) and a prior row ``sqrt(info) * delta``. For tests of the
+    optimiser's sparse blocks; O(params^2) memory."""
+    from vo.backend.ba import huber_weight, stereo_residuals
+
+    r, valid, Jp, Jl = stereo_residuals(
+        R_cw[w.obs_kf], t_cw[w.obs_kf], pts[w.obs_pt], meas, stereo, w.cam, True
+    )
+    if offset is not None:
+        r[:, 2] += offset[0] * (stereo & valid)
+    sw = np.sqrt(huber_weight(np.einsum("oi,oi->o", r, r), huber_px))
+    free = np.flatnonzero(~w.fixed)
+    nf, m = len(free), len(pts)
+    n_par = 6 * nf + 3 * m + (offset is not None)
+    J = np.zeros((3 * len(r) + (offset is not None), n_par))
+    for o in range(len(r)):
+        rows = slice(3 * o, 3 * o + 3)
+        f = np.flatnonzero(free == w.obs_kf[o])
+        if f.size:
+            J[rows, 6 * f[0] : 6 * f[0] + 6] = Jp[o] * sw[o]
+        J[rows, 6 * nf + 3 * w.obs_pt[o] : 6 * nf + 3 * w.obs_pt[o] + 3] = Jl[o] * sw[o]
+        if offset is not None:
+            J[rows, -1] = offset[1][o] * sw[o]
+    rw = (r * sw[:, None]).reshape(-1)
+    if offset is not None:
+        rw = np.append(rw, np.sqrt(offset[2]) * offset[0])
+        J[-1, -1] = np.sqrt(offset[2])  # the prior's row
+    return J.T @ J, J.T @ rw
