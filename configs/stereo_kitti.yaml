@@ -31,6 +31,7 @@ descriptor:
   max_hamming: 64
   search_radius_px: 40.0
   stereo_sad_half_px: 5
+  max_stereo_depth_m: 10.0    # ORB + SAD disparities: stereo observations to 10 m only
 backend:
   pnp_method: ap3p
   pnp_ransac_reproj_px: 2.0

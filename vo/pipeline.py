@@ -392,11 +392,15 @@ class Estimator(KeyframeRelativeTrajectory):
 
     def _trusted(self, tracks: Tracks) -> Tracks:
         """Tracks whose right-image u is dropped (NaN: mono observation) beyond
-        ``stereo.max_stereo_depth_m`` (their disparity corrected by the current offset)."""
+        ``stereo.max_stereo_depth_m`` (``descriptor.max_stereo_depth_m`` too in descriptor mode),
+        their disparity corrected by the current offset."""
         s = self.cfg.stereo
-        if s.max_stereo_depth_m >= s.max_depth_m:
+        z_max = s.max_stereo_depth_m
+        if self.mode == "descriptor":
+            z_max = min(z_max, self.cfg.descriptor.max_stereo_depth_m)
+        if z_max >= s.max_depth_m:
             return tracks
-        d_min = self.cam.fx * self.cam.baseline_m / s.max_stereo_depth_m
+        d_min = self.cam.fx * self.cam.baseline_m / z_max
         with np.errstate(invalid="ignore"):
             far = ~(tracks.uv[:, 0] - self._corrected(tracks.u_right) >= d_min)
         if not far.any():
