@@ -282,7 +282,8 @@ def _validate(cfg: VOConfig) -> None:
          "stereo.disparity_offset_min_sigma_px",
          "need 0 < disparity_offset_min_sigma_px <= disparity_offset_sigma_px")
     need(0 <= d.stereo_sad_half_px <= 15, "descriptor.stereo_sad_half_px", "must be in 0..15 (0: off)")
-    need(d.max_stereo_depth_m > s.min_depth_m, "descriptor.max_stereo_depth_m", "must be > stereo.min_depth_m")
+    need(d.max_stereo_depth_m > s.min_depth_m, "descriptor.max_stereo_depth_m",
+         "must be > stereo.min_depth_m")
     need(d.orb_features >= 10, "descriptor.orb_features", "must be >= 10")
     need(d.orb_levels >= 1, "descriptor.orb_levels", "must be >= 1")
     need(d.orb_scale_factor > 1.0, "descriptor.orb_scale_factor", "must be > 1")
