@@ -25,25 +25,28 @@ def test_rendered_sequence_passes_its_self_check(short_street):
 
 SEEDS = (0, 1, 2)
 """The VO seeds each mode runs with (``VOConfig.seed``: RANSAC's samples). One seed is one sample of
-a spread, not the estimator's figure: on this street the stereo VO's ATE is 0.015-0.063 m over VO
-seeds 0..9 (seed 0: 0.062 m), so a bound on one seed's run is either loose or flaky. Three seeds,
-bounded on their median and on their worst, say what a user gets and how far it can fall."""
+a spread, not the estimator's figure: before the rig's disparity offset became an unknown of the BA
+(stereo to 10 m until an online estimate had 100 samples) this street's stereo ATE was 0.015-0.063 m
+over VO seeds 0..9; now 0.014-0.036 m over seeds 0..2 and four inputs. Three seeds, bounded on their
+median and on their worst, say what a user gets and how far it can fall."""
 
 MEASURED = {
-    "stereo": {"median": {"ate_m": 0.0585, "end_m": 0.207}, "max": {"ate_m": 0.0631, "end_m": 0.215}},
-    "descriptor": {"median": {"ate_m": 0.0757, "end_m": 0.134}, "max": {"ate_m": 0.0767, "end_m": 0.140}},
+    "stereo": {"median": {"ate_m": 0.0265, "end_m": 0.074}, "max": {"ate_m": 0.0357, "end_m": 0.115}},
+    "descriptor": {"median": {"ate_m": 0.0786, "end_m": 0.132}, "max": {"ate_m": 0.0789, "end_m": 0.137}},
 }
 """The worst median and the worst maximum over seeds 0, 1, 2 of the ATE (SE(3)-aligned RMSE) and of
 the end-point error, measured over equally valid inputs: this rendering (seed 7, 37.6 m, 48 frames)
-clean and with +-1 gray level of seeded noise in every pixel (noise seeds 1..5 of
-``benchmarks/bench_stability.py``'s ``PerturbedSequence``; the renders of one scene differ from
-process to process by single pixels, which moves the figures as much). Stereo, ATE per input as
-(seeds 0, 1, 2): clean 0.062, 0.020, 0.017 m (end 0.20, 0.07, 0.06 m); noise 1..5: 0.042/0.039/0.042,
-0.014/0.015/0.014, 0.020/0.019/0.021, 0.034/0.041/0.041, 0.017/0.061/0.059 m (end up to 0.215 m);
-clean, seeds 3..9: 0.0555, 0.0631, 0.0175, 0.0147, 0.0152, 0.0184, 0.0555 m (end up to 0.204 m).
-The two clusters (~0.015-0.02 and ~0.04-0.06 m) are the fragile two-keyframe decision of
-docs/vo_config.md's stability section. Descriptor (clean and noise 1, 2): 0.030/0.031/0.031,
-0.038/0.049/0.057, 0.071/0.076/0.077 m (end 0.043-0.140 m)."""
+clean and with +-1 gray level of seeded noise in every pixel (``vo.faults`` noise seeds, as
+``benchmarks/bench_stability.py --kind noise``). Stereo (the disparity offset estimated in the BA,
+stereo to 60 m from frame 0), ATE per input as (seeds 0, 1, 2): clean 0.0171/0.0142/0.0307 m (end
+0.040/0.043/0.115 m); noise 1: 0.0203/0.0161/0.0357 (end up to 0.091); noise 2: 0.0295/0.0202/0.0265
+(0.062); noise 3: 0.0195/0.0204/0.0209 (0.068); before (offset estimated online, stereo to 10 m
+until then) the worst median and maximum were 0.0585 / 0.0631 m (end 0.207 / 0.215 m), with two
+clusters (~0.015-0.02 and ~0.04-0.06 m) from the fragile two-keyframe decision of
+docs/vo_config.md's stability section. Descriptor (stereo observations to 10 m,
+``descriptor.max_stereo_depth_m``; clean and noise 1, 2, 3): 0.0437/0.0493/0.0557,
+0.0579/0.0560/0.0650, 0.0786/0.0789/0.0786, 0.0295/0.0295/0.0341 m (end 0.028-0.137 m); before:
+worst median / maximum 0.0757 / 0.0767 m (end 0.134 / 0.140 m)."""
 
 MARGIN = 1.3
 """Bound = the worst measured x 1.3: room for estimator changes that move the figures without being

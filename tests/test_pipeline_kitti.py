@@ -27,7 +27,9 @@ END_POINT_BOUND_M = 0.3
 """The issue's end-point bound (VISO2-S: 0.64 m), applied from frame ``GT_MEASURED_FROM`` on."""
 
 END_POINT_FULL_BOUND_M = 0.55
-"""End-point error over the whole snippet; we measure 0.51 m. Of it, ~0.45 m comes from a yaw of
+"""End-point error over the whole snippet; we measure 0.525 m (0.51 m before the disparity offset
+became an unknown of the BA; the ATE went 0.036 -> 0.034 m and from frame 11 the end point is
+0.25 m). Of it, ~0.45 m comes from a yaw of
 0.57 deg that the estimate gains against the ground truth over frames 0-10, where the ground truth is
 not a measurement: its per-frame rotation is constant to 1e-4 deg there (std 0.0001 deg against
 0.05 deg afterwards, ``test_ground_truth_is_interpolated_over_the_first_frames``), and five-point

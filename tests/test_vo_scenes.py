@@ -3,8 +3,10 @@
 and, on exposure_change, the drift while the car stands.
 
 Each bound is the worst value measured over equally valid inputs, times 1.3 (``MARGIN``), the
-measurements next to it. The inputs: this rendering, six copies with one pixel changed by 48 DN in
-15 % of the images, and a render under another PYTHONHASHSEED. The last two stand for what another
+measurements next to it. The inputs: this rendering and three copies with +-1 gray level of seeded
+noise in every pixel (``vo.faults``, as ``benchmarks/bench_stability.py --kind noise``); earlier
+measurements used six copies with one pixel changed by 48 DN in 15 % of the images, and a render
+under another PYTHONHASHSEED. The last two stand for what another
 run of the same render gives: synth's output depends on the hash seed by single pixels (13 of the 96
 images of tests/test_end_to_end.py's street), and some figures move with that (the descriptor on
 exposure_change: ATE 0.029-0.062 m). The margin leaves room for estimator changes that move a figure
@@ -65,18 +67,22 @@ MARGIN = 1.3
 """Every bound is the worst measured value times this (see the module docstring for why)."""
 
 CASES = {
-    # 3 s of walking (1.8 m, up to 0.5 rad/s). ATE: stereo 0.0072 m (0.0061-0.0072 perturbed, 0.0071
-    # other hash seed), descriptor 0.0168 m (0.0090-0.0170, 0.0171).
-    "indoor_handheld": Case(60, (), {"stereo": 0.0072, "descriptor": 0.0171}),
+    # Measured with the rig's disparity offset an unknown of the BA (stereo to 60 m from frame 0) on
+    # this rendering clean and under +-1 gray level of seeded noise (vo.faults noise seeds 1..3);
+    # the figures before that change in brackets.
+    # 3 s of walking (1.8 m, up to 0.5 rad/s). ATE: stereo 0.0056 m (0.0040-0.0073 under noise; before
+    # 0.0072), descriptor 0.0145 m (0.0201-0.0225; before 0.0171).
+    "indoor_handheld": Case(60, (), {"stereo": 0.0073, "descriptor": 0.0225}),
     # 1.5 s of the fastest swings (1.8-2.4 rad/s) with the 12 ms, 8-sub-frame motion blur (0.9 m).
-    # ATE: stereo 0.0100 m (0.0096-0.0101, 0.0098), descriptor 0.0574 m (0.0574-0.0590, 0.0574; its
-    # end point is 0.22 m off).
-    "fast_rotation_blur": Case(30, (), {"stereo": 0.0101, "descriptor": 0.0590}),
+    # ATE: stereo 0.0099 m (0.0069-0.0102; before 0.0101), descriptor 0.0767 m (0.0701-0.0749; before
+    # 0.0590; its end point is 0.22 m off).
+    "fast_rotation_blur": Case(30, (), {"stereo": 0.0102, "descriptor": 0.0767}),
     # 7 s of street (12.6 m): the exposure falls to 45 % over 1 s from t = 1.5 s while driving at
     # 5 m/s, the car brakes to a 1.5 s stop at 12 m (frames 41-55) and pulls away; noise and vignetting
-    # as in the scene. ATE: stereo 0.0397 m (0.0395-0.0397, 0.0385), descriptor 0.0321 m
-    # (0.029-0.0615, 0.0302). While standing the estimate moves: stereo 0.33 mm (0.34-0.57, 0.42),
-    # descriptor 0.84 mm (0.77-3.01, 1.05).
+    # as in the scene. ATE: stereo 0.0128 m (0.0047-0.0182; before 0.0397), descriptor 0.0462 m
+    # (0.0446-0.0949; before 0.0615). While standing the estimate moves: stereo 0.89 mm (0.63-1.11;
+    # before 0.57: far stereo now from the first frame, its disparity noise moves a standing pose more),
+    # descriptor 0.65 mm (0.78-1.39; before 3.01).
     "exposure_change": Case(
         70,
         (
@@ -85,8 +91,8 @@ CASES = {
             "trajectory.stops=[{at_m: 12, duration_s: 1.5}]",
             "effects.exposure_change_start_s=1.5",
         ),
-        {"stereo": 0.0397, "descriptor": 0.0615},
-        {"stereo": 0.00057, "descriptor": 0.00301},
+        {"stereo": 0.0182, "descriptor": 0.0949},
+        {"stereo": 0.00111, "descriptor": 0.00139},
     ),
     # 3 s in the washed-out room (2.2 m). No measurement with the defaults: every frame is lost (XFAIL
     # below). Stereo: measured with frontend.fast_min_threshold=3 (no frame lost). Descriptor: that of
