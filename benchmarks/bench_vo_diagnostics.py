@@ -13,6 +13,10 @@ the figures"). Neither is used by the estimator.
    comes from the keyframe poses alone, not from stereo) is compared with the disparity its
    bundle-adjusted depth implies. A constant offset between the two is a calibration/rectification
    offset of the rig (or a matching bias); rendered data, whose calibration is exact, show none.
+3. ``lk-disparity``: on rendered data (``depth_0/``, exact planar depth): the LK stereo disparity of
+   fresh corners in every 6th frame against the disparity ``fx b / z`` of the exact depth at the
+   corner (bilinear, only where the 3x3 neighbourhood's depth varies by < 1 %), median per depth
+   band: a matching bias of the front end, as opposed to one of the estimate.
 """
 
 from __future__ import annotations
@@ -125,6 +129,39 @@ def disparity_offset(root: Path, sequence: str, sets: list[str]) -> None:
             print(f"  {lo:4.0f}..{hi:4.0f} m: {int(s.sum()):4d} points, median {np.median(r[s, 1]):+.3f} px")
 
 
+def lk_disparity(root: Path, sequence: str, sets: list[str]) -> None:
+    import cv2
+
+    from vo.config import load_config
+    from vo.dataset import open_sequence
+    from vo.frontend import Tracks
+    from vo.pipeline import Estimator
+
+    ds = open_sequence(root, sequence)
+    depth_dir = root / "sequences" / sequence / "depth_0"
+    if not depth_dir.is_dir():
+        raise SystemExit(f"{depth_dir}: missing (lk-disparity needs rendered data with depth)")
+    est = Estimator(load_config(None, sets), ds.camera, "stereo")
+    fb = ds.camera.fx * ds.camera.baseline_m
+    rows = []
+    for i in range(0, len(ds), 6):
+        view = est.frontend.prepare(ds.load(i))
+        st = est.frontend.stereo(view, est.frontend.detect(view, Tracks.empty()), None)
+        depth = cv2.imread(str(depth_dir / f"{i:06d}.png"), cv2.IMREAD_UNCHANGED).astype(np.float32) / 256.0
+        uv = st.uv.astype(np.float32)
+        u, v = np.round(uv[:, 0]).astype(int), np.round(uv[:, 1]).astype(int)
+        nb = np.stack([depth[v + dv, u + du] for dv in (-1, 0, 1) for du in (-1, 0, 1)])
+        z = cv2.remap(depth, uv[:, 0].reshape(-1, 1), uv[:, 1].reshape(-1, 1), cv2.INTER_LINEAR).ravel()
+        sel = np.isfinite(st.u_right) & (nb.min(0) > 0) & (nb.max(0) - nb.min(0) < 0.01 * nb.min(0))
+        rows.append(np.column_stack([z[sel], fb / z[sel] - (uv[sel, 0] - st.u_right[sel])]))
+    r = np.vstack(rows)
+    print(f"LK stereo disparity against the exact depth, {len(r)} corners: exact minus LK")
+    for lo, hi in ((1, 10), (10, 20), (20, 40), (40, 60)):
+        s = (r[:, 0] >= lo) & (r[:, 0] < hi)
+        if s.any():
+            print(f"  {lo:3d}..{hi:3d} m: {int(s.sum()):5d} corners, median {np.median(r[s, 1]):+.4f} px")
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     default = Path(os.environ.get("SYNTHVO_REFDATA", REPO.parent / "shared" / "data")) / "kitti-snippet"
@@ -132,13 +169,15 @@ def main() -> int:
     ap.add_argument("--sequence", default="00")
     ap.add_argument("--frames", type=int, default=None, help="gt-rotation: first N frames only")
     ap.add_argument("--check", nargs="+", default=["gt-rotation", "disparity-offset"],
-                    choices=["gt-rotation", "disparity-offset"])
+                    choices=["gt-rotation", "disparity-offset", "lk-disparity"])
     ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
     a = ap.parse_args()
     if "gt-rotation" in a.check:
         gt_rotation(a.data, a.sequence, a.frames)
     if "disparity-offset" in a.check:
         disparity_offset(a.data, a.sequence, a.set)
+    if "lk-disparity" in a.check:
+        lk_disparity(a.data, a.sequence, a.set)
     return 0
 
 
