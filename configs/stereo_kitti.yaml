@@ -23,6 +23,8 @@ stereo:
   disparity_offset_px: 0.0          # its prior mean (the value used when not estimated)
   disparity_offset_sigma_px: 0.5    # its prior sigma (BA units: 1 px per residual)
   disparity_offset_min_sigma_px: 0.02
+  disparity_offset_min_depth_m: 0.0   # 0: every stereo observation informs the offset
+  disparity_offset_min_keyframes: 2   # windows with fewer keyframes hold the offset
 descriptor:
   orb_features: 1500
   orb_levels: 4

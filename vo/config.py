@@ -53,6 +53,8 @@ class StereoConfig:
     disparity_offset_px: float = 0.0
     disparity_offset_sigma_px: float = 0.5
     disparity_offset_min_sigma_px: float = 0.02
+    disparity_offset_min_depth_m: float = 0.0
+    disparity_offset_min_keyframes: int = 2
 
 
 @dataclass(frozen=True)
@@ -281,6 +283,9 @@ def _validate(cfg: VOConfig) -> None:
     need(0 < s.disparity_offset_min_sigma_px <= s.disparity_offset_sigma_px,
          "stereo.disparity_offset_min_sigma_px",
          "need 0 < disparity_offset_min_sigma_px <= disparity_offset_sigma_px")
+    need(0 <= s.disparity_offset_min_depth_m < s.max_depth_m, "stereo.disparity_offset_min_depth_m",
+         "need 0 <= disparity_offset_min_depth_m < max_depth_m")
+    need(s.disparity_offset_min_keyframes >= 2, "stereo.disparity_offset_min_keyframes", "must be >= 2")
     need(0 <= d.stereo_sad_half_px <= 15, "descriptor.stereo_sad_half_px", "must be in 0..15 (0: off)")
     need(d.max_stereo_depth_m > s.min_depth_m, "descriptor.max_stereo_depth_m",
          "must be > stereo.min_depth_m")

@@ -289,7 +289,14 @@ class Estimator(KeyframeRelativeTrajectory):
                 fixed_keyframes=b.window_fixed_keyframes,
                 disparity_offset_px=self.disparity_offset_px,
                 disparity_offset_sigma_px=(
-                    self.disparity_offset_info**-0.5 if s.estimate_disparity_offset else None
+                    self.disparity_offset_info**-0.5
+                    if s.estimate_disparity_offset
+                    and len(self.window.keyframes) >= s.disparity_offset_min_keyframes
+                    else None
+                ),
+                disparity_offset_max_disparity_px=(
+                    self.cam.fx * self.cam.baseline_m / s.disparity_offset_min_depth_m
+                    if s.disparity_offset_min_depth_m > 0 else None
                 ),
             )
             if ws is not None:

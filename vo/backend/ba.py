@@ -355,14 +355,15 @@ def _split_iters(max_iters: int) -> tuple[int, int]:
 
 
 def _bundle_adjust_schur(
-    R_cw, t_cw, pts, fixed, obs_kf, obs_pt, meas, stereo, cam, huber_px, sigma_px, max_iters, offset_sigma
+    R_cw, t_cw, pts, fixed, obs_kf, obs_pt, meas, stereo, cam, huber_px, sigma_px, max_iters, offset_sigma,
+    offset_obs=None,
 ):
     """Both rounds in the default backend; returns the state, the offset's correction and sigma
     (None when it is held fixed) and the iterations."""
     from vo.backend import ba_schur
 
     prob = ba_schur.WindowProblem(
-        len(R_cw), fixed, len(pts), obs_kf, obs_pt, meas, stereo, cam, huber_px, offset_sigma
+        len(R_cw), fixed, len(pts), obs_kf, obs_pt, meas, stereo, cam, huber_px, offset_sigma, offset_obs
     )
     _, use, _ = prob.residuals(R_cw, t_cw, pts)
     it1, _ = _split_iters(max_iters)
@@ -483,6 +484,7 @@ def bundle_adjust(
     single_view_closed_form: bool = True,
     disparity_offset_px: float = 0.0,
     disparity_offset_sigma_px: float | None = None,
+    disparity_offset_max_disparity_px: float | None = None,
 ) -> BAResult:
     """Jointly refine keyframe poses and landmarks by minimising the robust stereo reprojection error.
 
@@ -508,6 +510,9 @@ def bundle_adjust(
     disparity_offset_sigma_px : None holds the offset fixed; a positive number (px) estimates it
         jointly with the window under the prior ``N(disparity_offset_px, sigma^2)`` (backends
         ``schur`` and ``scipy``; the others refuse). The result holds the estimate and its sigma.
+    disparity_offset_max_disparity_px : with an estimated offset, only stereo observations of a
+        smaller measured disparity (far points) inform it (backend ``schur`` only); the others are
+        corrected by ``disparity_offset_px`` alone. None: every stereo observation.
 
     Landmarks without observations are returned unchanged. Raises InputError on malformed input.
     """
@@ -550,6 +555,12 @@ def bundle_adjust(
     )
 
     stereo = np.isfinite(obs_u_right)
+    offset_obs = stereo.copy()
+    if disparity_offset_max_disparity_px is not None and offset_sigma is not None:
+        if backend != "schur":
+            raise InputError("bundle adjustment: disparity_offset_max_disparity_px needs backend 'schur'")
+        with np.errstate(invalid="ignore"):
+            offset_obs &= obs_uv[:, 0] - obs_u_right < float(disparity_offset_max_disparity_px)
     # the measurements corrected by the given offset; an estimated one adds its correction ``delta``
     meas = np.column_stack([obs_uv, np.where(stereo, obs_u_right - offset0, 0.0)])
     T_c_w = inv_T(T_w_c)
@@ -563,7 +574,7 @@ def bundle_adjust(
         # every landmark in every keyframe (k * m columns; k <= ~10 here), then the observed pairs
         p_c = (np.matmul(R, p.T) + t[:, :, None])[obs_kf, :, obs_pt].T
         r, valid = residuals_soa(p_c, meas_T, stereo, cam)
-        r[2] += delta * (stereo & valid)
+        r[2] += delta * (offset_obs & valid)
         s = (r * r).sum(axis=0)
         return robust_cost_sq(s, valid, huber_px) + 0.5 * prior_info * delta * delta, r.T, valid
 
@@ -584,7 +595,7 @@ def bundle_adjust(
         args = (fixed, obs_kf[core], remap[obs_pt[core]], meas[core], stereo[core], cam, huber_px, sigma_px)
         if backend == "schur":
             R_cw, t_cw, p_core, delta, sig, iters = _bundle_adjust_schur(
-                R_cw, t_cw, pts[core_pts], *args, max_iters, offset_sigma
+                R_cw, t_cw, pts[core_pts], *args, max_iters, offset_sigma, offset_obs[core]
             )
         else:
             R_cw, t_cw, p_core, delta, sig, iters = _bundle_adjust_external(
@@ -597,7 +608,7 @@ def bundle_adjust(
     if max_iters and single.any():
         o = np.flatnonzero(single)
         meas_o = meas[o].copy()
-        meas_o[:, 2] -= delta  # the estimated offset's correction (0 when it is held fixed)
+        meas_o[:, 2] -= delta * offset_obs[o]  # the estimated offset's correction (0 when held fixed)
         pts[obs_pt[o]] = _place_single_view(
             R_cw[obs_kf[o]], t_cw[obs_kf[o]], pts[obs_pt[o]], meas_o, stereo[o], cam
         )

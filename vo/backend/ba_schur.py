@@ -41,10 +41,15 @@ class WindowProblem:
     units of the reprojection residuals (module docstring of ``vo.backend.ba``).
     """
 
-    def __init__(self, n_kf, fixed, n_pt, obs_kf, obs_pt, meas, stereo, cam, huber_px, offset_sigma_px=None):
+    def __init__(
+        self, n_kf, fixed, n_pt, obs_kf, obs_pt, meas, stereo, cam, huber_px, offset_sigma_px=None,
+        offset_obs=None,
+    ):
         self.offset_free = offset_sigma_px is not None
         self.offset_info = 0.0 if offset_sigma_px is None else 1.0 / float(offset_sigma_px) ** 2
         order = np.argsort(obs_kf, kind="stable")
+        # the stereo observations the estimated offset's correction enters (all stereo ones by default)
+        self.offset_obs = stereo[order] if offset_obs is None else (stereo & offset_obs)[order]
         self.order = order
         self.cam = cam
         self.k = huber_px
@@ -90,7 +95,7 @@ class WindowProblem:
         p_c = self.transform(R_cw, t_cw, pts)
         r, valid = model.residuals_soa(p_c, self.meas, self.stereo, self.cam)
         if delta:
-            r[2] += delta * (self.stereo & valid)
+            r[2] += delta * (self.offset_obs & valid)
         return r, valid, p_c
 
     def prior_cost(self, delta):
@@ -214,7 +219,8 @@ def linearize(prob: WindowProblem, R_cw, t_cw, pts, use, state=None, delta=0.0):
     B[5] = px * MR[1] - py * MR[0]
     off = None
     if prob.offset_free:
-        ws = w * s  # 0 for mono, invalid or unused observations
+        s = s * prob.offset_obs
+        ws = w * s  # 0 for mono, invalid, unused or offset-blind observations
         Hdp = np.zeros((nf, 6))
         for i, k in enumerate(prob.free):
             sl = prob.slices[k]

@@ -120,6 +120,7 @@ class SlidingWindow:
         fixed_keyframes: int = 1,
         disparity_offset_px: float = 0.0,
         disparity_offset_sigma_px: float | None = None,
+        disparity_offset_max_disparity_px: float | None = None,
     ) -> WindowStats | None:
         """Bundle-adjust the window in place; returns statistics, or None with fewer than 2 keyframes.
 
@@ -171,6 +172,7 @@ class SlidingWindow:
                 max_iters=max_iters,
                 disparity_offset_px=disparity_offset_px,
                 disparity_offset_sigma_px=disparity_offset_sigma_px,
+                disparity_offset_max_disparity_px=disparity_offset_max_disparity_px,
             )
             offset, offset_sigma = res.disparity_offset_px, res.disparity_offset_sigma_px
             landmarks.points_w[uniq[pt_ba]] = res.points_w
