@@ -1,5 +1,5 @@
-"""Two diagnostics behind the VO's figures on real KITTI (docs/vo_config.md, "Real KITTI: what limits
-the figures"). Neither is used by the estimator.
+"""Diagnostics behind the VO's figures on real KITTI and rendered data (docs/vo_config.md, "Real
+KITTI: what limits the figures" and the issue-11 section). None is used by the estimator.
 
     .venv/bin/python benchmarks/bench_vo_diagnostics.py [--data ROOT] [--sequence SS] [--frames N]
 
@@ -17,6 +17,10 @@ the figures"). Neither is used by the estimator.
    fresh corners in every 6th frame against the disparity ``fx b / z`` of the exact depth at the
    corner (bilinear, only where the 3x3 neighbourhood's depth varies by < 1 %), median per depth
    band: a matching bias of the front end, as opposed to one of the estimate.
+4. ``offset-gt-poses``: the stereo VO with every window's keyframe poses replaced by the ground
+   truth before its bundle adjustment (all but the newest fixed), printing the disparity offset
+   the windows estimate: what the tracks alone say, without the pose errors the offset trades with
+   (meaningful on rendered data, whose ground truth is exact).
 """
 
 from __future__ import annotations
@@ -162,6 +166,38 @@ def lk_disparity(root: Path, sequence: str, sets: list[str]) -> None:
             print(f"  {lo:3d}..{hi:3d} m: {int(s.sum()):5d} corners, median {np.median(r[s, 1]):+.4f} px")
 
 
+def offset_gt_poses(root: Path, sequence: str, sets: list[str]) -> None:
+    import dataclasses
+
+    import vo.backend.window as window
+    from vo.config import load_config
+    from vo.dataset import open_sequence
+    from vo.eval.io import read_kitti_poses
+    from vo.pipeline import Estimator
+
+    gt = read_kitti_poses(root / "poses" / f"{sequence}.txt")
+    original = window.SlidingWindow.optimise
+
+    def optimise_on_gt(self, landmarks, cam, **kw):
+        self.keyframes = type(self.keyframes)(
+            dataclasses.replace(k, T_w_c=gt[k.frame_index].copy()) for k in self.keyframes
+        )
+        kw["fixed_keyframes"] = max(1, len(self.keyframes) - 1)
+        return original(self, landmarks, cam, **kw)
+
+    ds = open_sequence(root, sequence)
+    est = Estimator(load_config(None, sets), ds.camera, "stereo")
+    window.SlidingWindow.optimise = optimise_on_gt
+    try:
+        for i in range(len(ds)):
+            est.process(i, ds.load(i))
+    finally:
+        window.SlidingWindow.optimise = original
+    trace = est.disparity_offset_trace
+    print(f"disparity offset with ground-truth keyframe poses, {len(trace)} windows (keyframe: px):")
+    print("  " + " ".join(f"{k}:{d:+.3f}" for k, d, _ in trace))
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     default = Path(os.environ.get("SYNTHVO_REFDATA", REPO.parent / "shared" / "data")) / "kitti-snippet"
@@ -169,7 +205,7 @@ def main() -> int:
     ap.add_argument("--sequence", default="00")
     ap.add_argument("--frames", type=int, default=None, help="gt-rotation: first N frames only")
     ap.add_argument("--check", nargs="+", default=["gt-rotation", "disparity-offset"],
-                    choices=["gt-rotation", "disparity-offset", "lk-disparity"])
+                    choices=["gt-rotation", "disparity-offset", "lk-disparity", "offset-gt-poses"])
     ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
     a = ap.parse_args()
     if "gt-rotation" in a.check:
@@ -178,6 +214,8 @@ def main() -> int:
         disparity_offset(a.data, a.sequence, a.set)
     if "lk-disparity" in a.check:
         lk_disparity(a.data, a.sequence, a.set)
+    if "offset-gt-poses" in a.check:
+        offset_gt_poses(a.data, a.sequence, a.set)
     return 0
 
 
