@@ -194,8 +194,9 @@ def test_threshold_is_lowered_in_empty_cells():
     img = img.astype(np.float32)
     img[:, W // 2 :] = 128 + (img[:, W // 2 :] - 128) * 0.12  # a low-contrast right half
     img = img.round().astype(np.uint8)
-    strict = FrontendConfig(fast_threshold=25, fast_min_threshold=25, grid_min_cells=1)
-    lowered = FrontendConfig(fast_threshold=25, fast_min_threshold=3, grid_min_cells=1)
+    # The FAST floor alone (weak corners off: they would fill the strict half too).
+    strict = FrontendConfig(fast_threshold=25, fast_min_threshold=25, grid_min_cells=1, weak_min_corners=0)
+    lowered = FrontendConfig(fast_threshold=25, fast_min_threshold=3, grid_min_cells=1, weak_min_corners=0)
     right_strict = (detect_grid(img, None, strict)[:, 0] >= W // 2 + 5).sum()
     uv = detect_grid(img, None, lowered)
     right_lowered = (uv[:, 0] >= W // 2 + 5).sum()

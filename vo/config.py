@@ -30,6 +30,8 @@ class FrontendConfig:
     corners_per_cell: int = 1
     fast_threshold: int = 20
     fast_min_threshold: int = 7
+    weak_min_corners: int = 160
+    weak_max_track_std_px: float = 0.2
     min_track_distance_px: float = 10.0
     border_px: int = 10
     pyramid_levels: int = 4
@@ -64,6 +66,7 @@ class DescriptorConfig:
     max_hamming: int = 64
     search_radius_px: float = 40.0
     stereo_sad_half_px: int = 5
+    weak_fast_threshold: int = 3
 
 
 @dataclass(frozen=True)
@@ -261,6 +264,8 @@ def _validate(cfg: VOConfig) -> None:
     need(f.corners_per_cell >= 1, "frontend.corners_per_cell", "must be >= 1")
     need(1 <= f.fast_min_threshold <= f.fast_threshold <= 255, "frontend.fast_min_threshold",
          "need 1 <= fast_min_threshold <= fast_threshold <= 255")
+    need(f.weak_min_corners >= 0, "frontend.weak_min_corners", "must be >= 0 (0: no weak corners)")
+    need(f.weak_max_track_std_px > 0, "frontend.weak_max_track_std_px", "must be > 0")
     need(f.min_track_distance_px >= 0, "frontend.min_track_distance_px", "must be >= 0")
     need(f.border_px >= 0, "frontend.border_px", "must be >= 0")
     need(1 <= f.pyramid_levels <= 8, "frontend.pyramid_levels", "must be in 1..8")
@@ -274,6 +279,7 @@ def _validate(cfg: VOConfig) -> None:
     need(s.min_depth_m < s.max_stereo_depth_m, "stereo.max_stereo_depth_m", "must be > min_depth_m")
     need(s.disparity_offset_min_samples >= 10, "stereo.disparity_offset_min_samples", "must be >= 10")
     need(0 <= d.stereo_sad_half_px <= 15, "descriptor.stereo_sad_half_px", "must be in 0..15 (0: off)")
+    need(1 <= d.weak_fast_threshold <= 255, "descriptor.weak_fast_threshold", "must be in 1..255")
     need(d.orb_features >= 10, "descriptor.orb_features", "must be >= 10")
     need(d.orb_levels >= 1, "descriptor.orb_levels", "must be >= 1")
     need(d.orb_scale_factor > 1.0, "descriptor.orb_scale_factor", "must be > 1")

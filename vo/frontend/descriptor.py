@@ -6,6 +6,14 @@ within the depth limits), with Lowe's ratio test and a Hamming bound. Temporal: 
 (carrying the descriptor of its last observation) is matched to the current left features within
 ``search_radius_px`` of its predicted position, with the same tests and one track per feature.
 The two nearest neighbours come from one masked ``cv2.batchDistance`` call per matching.
+
+Weak texture: ORB's FAST threshold is ``frontend.fast_threshold``. An image where that finds fewer
+than ``frontend.weak_min_corners`` keypoints is detected again at ``descriptor.weak_fast_threshold``,
+and the grid cells (``vo.frontend.detect.grid_geometry``) that hold no keypoint of the first pass
+take those of the second (ORB-SLAM lowers its FAST threshold per cell the same way, 20 -> 7) whose
+patch localises well: predicted Lucas-Kanade standard deviation at most
+``frontend.weak_max_track_std_px`` at the keypoint's pyramid level (``vo.frontend.detect``). An
+image with enough keypoints at the first threshold is detected as it was without this.
 It feeds the same back end as the optical-flow front end, for the flow-vs-descriptor comparison.
 """
 
@@ -41,13 +49,63 @@ class DescriptorView:
     used: np.ndarray  # (n,) bool, feature already continues a track
 
 
-def orb_features(image: np.ndarray, orb) -> tuple[np.ndarray, np.ndarray]:
+def orb_features(
+    image: np.ndarray, orb, weak_orb=None, cfg: VOConfig | None = None
+) -> tuple[np.ndarray, np.ndarray]:
+    """ORB keypoints (n, 2) float32 and descriptors (n, 32) uint8 of ``image``; with ``weak_orb``
+    (an ORB at a lower FAST threshold) and ``cfg``, weak keypoints where ``orb`` finds too few
+    (``weak_keypoints``)."""
     import cv2
 
-    kps, desc = orb.detectAndCompute(image, None)
+    if weak_orb is None:
+        kps, desc = orb.detectAndCompute(image, None)
+    else:
+        kps = list(orb.detect(image, None))
+        if len(kps) < cfg.frontend.weak_min_corners:
+            kps += weak_keypoints(image, kps, weak_orb.detect(image, None), orb, cfg)
+        kps, desc = orb.compute(image, kps)
     if desc is None or not kps:
         return np.empty((0, 2), np.float32), np.empty((0, 32), np.uint8)
     return cv2.KeyPoint_convert(kps).reshape(-1, 2).astype(np.float32), desc
+
+
+def weak_keypoints(image: np.ndarray, strong: list, weak: list, orb, cfg: VOConfig) -> list:
+    """The keypoints of ``weak`` (a detection at a lower FAST threshold) in grid cells that hold no
+    keypoint of ``strong``, whose predicted LK standard deviation at their pyramid level (the
+    ``frontend.lk_window_px`` window, the image's noise scaled by the level's averaging) is at most
+    ``frontend.weak_max_track_std_px`` (in that level's pixels); the best-conditioned first, no more
+    than ``orb_features`` in all."""
+    import cv2
+
+    from vo.frontend.detect import _cell_index, grid_geometry, noise_sigma_dn, track_std_px
+
+    if not weak:
+        return []
+    f = cfg.frontend
+    h, w = image.shape[:2]
+    cell, _ = grid_geometry(w, h, f)
+    n_cols = (w + cell - 1) // cell
+    n_cells = n_cols * ((h + cell - 1) // cell)
+    held = np.zeros(n_cells, bool)
+    if strong:
+        held[_cell_index(cv2.KeyPoint_convert(strong).reshape(-1, 2), cell, n_cols)] = True
+    uv = cv2.KeyPoint_convert(weak).reshape(-1, 2)
+    octave = np.array([k.octave & 0xFF for k in weak])
+    cand = np.flatnonzero(~held[_cell_index(uv, cell, n_cols)])
+    std = np.full(len(weak), np.inf)
+    sigma = noise_sigma_dn(image)
+    scale = orb.getScaleFactor()
+    for lv in np.unique(octave[cand]):
+        idx = cand[octave[cand] == lv]
+        s = scale**lv
+        level = image if lv == 0 else cv2.resize(
+            image, (round(w / s), round(h / s)), interpolation=cv2.INTER_LINEAR
+        )
+        # Averaging s x s pixels divides white noise by s.
+        std[idx] = track_std_px(level, uv[idx] / s, f.lk_window_px, max(sigma / s, 1.0 / np.sqrt(12.0)))
+    ok = np.flatnonzero(std <= f.weak_max_track_std_px)
+    ok = ok[np.argsort(std[ok], kind="stable")][: max(0, orb.getMaxFeatures() - len(strong))]
+    return [weak[i] for i in ok]
 
 
 def ratio_match(
@@ -103,10 +161,16 @@ class DescriptorFrontend:
             nfeatures=d.orb_features, scaleFactor=d.orb_scale_factor, nlevels=d.orb_levels,
             edgeThreshold=max(15, cfg.frontend.border_px), fastThreshold=cfg.frontend.fast_threshold,
         )
+        self.weak_orb = None
+        if cfg.frontend.weak_min_corners > 0 and d.weak_fast_threshold < cfg.frontend.fast_threshold:
+            self.weak_orb = cv2.ORB_create(
+                nfeatures=d.orb_features, scaleFactor=d.orb_scale_factor, nlevels=d.orb_levels,
+                edgeThreshold=max(15, cfg.frontend.border_px), fastThreshold=d.weak_fast_threshold,
+            )
 
     def prepare(self, frame: StereoFrame) -> DescriptorView:
-        uv_l, desc_l = orb_features(frame.left, self.orb)
-        uv_r, desc_r = orb_features(frame.right, self.orb)
+        uv_l, desc_l = orb_features(frame.left, self.orb, self.weak_orb, self.cfg)
+        uv_r, desc_r = orb_features(frame.right, self.orb, self.weak_orb, self.cfg)
         u_right = np.full(uv_l.shape[0], np.nan)
         if uv_l.shape[0] and uv_r.shape[0]:
             lo, hi = disparity_bounds_px(self.cam, self.cfg.stereo)
