@@ -127,7 +127,7 @@ def test_no_weak_corner_on_noise_alone(noise_dn):
     rng = np.random.default_rng(7)
     img = image(np.zeros((H, W)), 0.0, noise_dn, rng)
     # (FAST itself fires on noise of 3 gray levels above fast_min_threshold = 7; the weak pass adds
-    # none: a noise peak's predicted LK deviation is ~0.3-0.4 px whatever the noise level.)
+    # none: a noise peak's predicted LK deviation is 0.21 px or more whatever the noise level.)
     off = detect_grid(img, None, FrontendConfig(weak_min_corners=0))
     assert len(detect_grid(img, None, FrontendConfig())) - len(off) <= 2
 

@@ -88,21 +88,12 @@ CASES = {
         {"stereo": 0.0397, "descriptor": 0.0615},
         {"stereo": 0.00057, "descriptor": 0.00301},
     ),
-    # 3 s in the washed-out room (2.2 m). No measurement with the defaults: every frame is lost (XFAIL
-    # below). Stereo: measured with frontend.fast_min_threshold=3 (no frame lost). Descriptor: that of
-    # indoor_handheld (the same room and motion at full contrast).
-    "low_texture": Case(60, (), {"stereo": 0.0056, "descriptor": 0.0171}),
+    # 3 s in the washed-out room (2.2 m): 26-54 FAST corners per frame, the weak-texture corners of
+    # frontend.weak_min_corners make up the rest (every frame was lost without them). ATE: stereo
+    # 0.0058 m (0.0052-0.0070 perturbed, 0.0058 other hash seed), descriptor 0.0600 m (0.0585-0.0610,
+    # 0.0600; 6-13 stereo points per frame at ORB's threshold, 63-102 with the weak keypoints).
+    "low_texture": Case(60, (), {"stereo": 0.0070, "descriptor": 0.0610}),
 }
-
-XFAIL = {
-    ("low_texture", "stereo"): "every frame lost with the default configuration: 35-45 stereo points per "
-    "frame, fewer than backend.keyframe_min_tracks (80) needed to (re)initialise; the FAST threshold "
-    "stops at frontend.fast_min_threshold = 7 (with 3: 0 frames lost, ATE 0.0056 m)",
-    ("low_texture", "descriptor"): "every frame lost with the default configuration: ORB finds 4-7 stereo "
-    "points per frame (its FAST threshold is not lowered where cells are empty)",
-}
-"""Known failures of the product on a shipped scene, strict: the test fails once they are fixed, so
-that the XFAIL is removed and the bound checked."""
 
 
 @pytest.fixture(scope="session", params=sorted(CASES))
@@ -119,11 +110,9 @@ def hard_scene(request, tmp_path_factory) -> tuple[str, Path]:
 
 
 @pytest.mark.parametrize("mode", ["stereo", "descriptor"])
-def test_vo_on_hard_scene_meets_its_bounds(hard_scene, mode, tmp_path, request):
+def test_vo_on_hard_scene_meets_its_bounds(hard_scene, mode, tmp_path):
     name, root = hard_scene
     case = CASES[name]
-    if (name, mode) in XFAIL:
-        request.applymarker(pytest.mark.xfail(strict=True, reason=XFAIL[name, mode]))
     out = tmp_path / "vo"
     assert vo_main(["run", str(root), "--mode", mode, "--out", str(out), "--quiet"]) == 0
     gt = read_kitti_poses(root / "poses" / "00.txt")

@@ -8,25 +8,32 @@ strongest FAST corners: those above ``fast_threshold`` when it has some, else th
 ``fast_min_threshold`` (the threshold lowered in empty cells). Corners closer than
 ``min_track_distance_px`` to an existing track or than ``border_px`` to the image edge are rejected.
 
-Weak corners (``weak_corners``): when the image then holds fewer than ``weak_min_corners`` points
-(tracked and new), cells still empty take corners of FAST score below ``fast_min_threshold``, down
-to ``weak_fast_threshold``, but only those whose Lucas-Kanade displacement is well determined: the
-predicted standard deviation ``sigma_n * sqrt(2 / lambda_min)`` of an LK track (``track_std_px``:
-``lambda_min`` the smaller eigenvalue of the structure tensor summed over the LK window,
-``sigma_n`` the image's noise, estimated from the image itself: ``noise_sigma_dn``) must be at most
-``weak_max_track_std_px``. The best-conditioned come first, one cell at a time, and no more than the
-shortfall are added. A textured image (every KITTI frame, every other shipped scene) never reaches
-this pass, so it detects what it did without it; an image of weak texture (low contrast, dim light)
-gets the corners its LK can follow rather than none, and no corner that noise alone would move.
-Everything is vectorised: one FAST call per image (two when weak corners are needed), no per-corner
-Python.
+Weak corners: when the image then holds fewer than ``weak_min_corners`` points (tracked and new),
+cells still empty take Shi-Tomasi corners (local maxima of the smaller eigenvalue ``lambda_min``
+of the structure tensor summed over the LK window: ``min_eigenvalue_image``), but only those whose
+Lucas-Kanade displacement is well determined: the predicted standard deviation
+``sigma_n * sqrt(2 / lambda_min)`` of an LK track (``track_std_px``; ``sigma_n`` the image's noise,
+estimated from the image itself: ``noise_sigma_dn``) must be at most ``weak_max_track_std_px``.
+Every cell's best comes first, the best-conditioned first, and no more than the shortfall are
+added. The test is scale-free: the peaks of pure white noise predict a median 0.29-0.30 px whatever
+its level (1, 3, 8 gray levels; the lowest of 22,000 peaks on a 1241x376 image 0.21-0.23 px), so
+noise alone never passes 0.2 px, while a weak but real texture does as soon as it dominates the noise.
+An image with enough FAST corners (every KITTI frame, the other shipped scenes at keyframes) never
+reaches this pass and detects exactly what it did without it; an image of weak texture (low
+contrast, dim light, blur) gets the corners its LK can follow rather than too few to initialise.
+Everything is vectorised: one FAST call per image, plus a few whole-image filters when weak
+corners are needed; no per-corner Python.
 """
 
 from __future__ import annotations
 
+import logging
+
 import numpy as np
 
 from vo.config import FrontendConfig
+
+log = logging.getLogger(__name__)
 
 
 def _fast(image: np.ndarray, threshold: int) -> tuple[np.ndarray, np.ndarray]:
@@ -200,7 +207,9 @@ def detect_grid(
     if cfg.weak_min_corners > n_have:
         taken = pts if not existing.size else np.concatenate([existing, pts]).astype(np.float32)
         weak = _weak_corners(image, taken, occupied, cell, n_cols, min_dist_px, cfg)
-        pts = np.concatenate([pts, weak[: cfg.weak_min_corners - n_have]])
+        weak = weak[: cfg.weak_min_corners - n_have]
+        log.debug("%d points, %d weak corners added", n_have, len(weak))
+        pts = np.concatenate([pts, weak])
     return pts.astype(np.float32)
 
 
