@@ -6,6 +6,8 @@ frontend:
   corners_per_cell: 1
   fast_threshold: 20
   fast_min_threshold: 7
+  weak_min_corners: 160      # weak-texture corners below this many points; 0: off
+  weak_max_track_std_px: 0.2
   min_track_distance_px: 10.0
   border_px: 10
   pyramid_levels: 4
@@ -30,6 +32,7 @@ descriptor:
   max_hamming: 64
   search_radius_px: 40.0
   stereo_sad_half_px: 5
+  weak_fast_threshold: 3
 backend:
   pnp_method: ap3p
   pnp_ransac_reproj_px: 2.0
