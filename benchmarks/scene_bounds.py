@@ -64,10 +64,12 @@ def score(root: Path, mode: str, sets: list[str], out: Path) -> dict:
     from vo.eval.io import read_kitti_poses
     from vo.eval.metrics import ate
 
-    argv = ["run", str(root), "--mode", mode, "--out", str(out), "--quiet", "--max-lost-fraction", "1"]
+    argv = ["run", str(root), "--mode", mode, "--out", str(out), "--quiet", "--force"]
+    argv += ["--max-lost-fraction", "1"]
     for s in sets:
         argv += ["--set", s]
-    vo_main(argv)
+    if vo_main(argv) != 0:
+        raise SystemExit(f"vo run {root} --mode {mode} failed")
     gt = read_kitti_poses(root / "poses" / "00.txt")
     est = read_kitti_poses(out / "00.txt")
     totals = json.loads((out / "00_stats.json").read_text())["totals"]

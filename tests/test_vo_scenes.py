@@ -90,9 +90,9 @@ CASES = {
     ),
     # 3 s in the washed-out room (2.2 m): 26-54 FAST corners per frame, the weak-texture corners of
     # frontend.weak_min_corners make up the rest (every frame was lost without them). ATE: stereo
-    # 0.0058 m (0.0052-0.0070 perturbed, 0.0058 other hash seed), descriptor 0.0600 m (0.0585-0.0610,
-    # 0.0600; 6-13 stereo points per frame at ORB's threshold, 63-102 with the weak keypoints).
-    "low_texture": Case(60, (), {"stereo": 0.0070, "descriptor": 0.0610}),
+    # 0.0058 m (0.0052-0.0070 perturbed, 0.0058 other hash seed), descriptor 0.0592 m (0.0576-0.0602,
+    # 0.0592; 6-13 stereo points per frame at ORB's threshold, 75-114 with the weak keypoints).
+    "low_texture": Case(60, (), {"stereo": 0.0070, "descriptor": 0.0602}),
 }
 
 

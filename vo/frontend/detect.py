@@ -58,13 +58,13 @@ def noise_sigma_dn(image: np.ndarray) -> float:
 
     Immerkaer's operator (the difference of two Laplacians, "Fast noise variance estimation", CVIU
     1996) cancels every linear intensity ramp and leaves 6 sigma of white noise; its median absolute
-    response (MAD / 0.6745, on every second row and column) is robust to the edges and corners that
+    response (MAD / 0.6745, on every third row and column) is robust to the edges and corners that
     inflate the mean on textured images. Never below the rounding noise of 8-bit images.
     """
     import cv2
 
     k = np.array([[1, -2, 1], [-2, 4, -2], [1, -2, 1]], np.float32)
-    r = cv2.filter2D(np.asarray(image, np.float32), -1, k, borderType=cv2.BORDER_REFLECT)[1:-1:2, 1:-1:2]
+    r = cv2.filter2D(np.asarray(image, np.float32), -1, k, borderType=cv2.BORDER_REFLECT)[1:-1:3, 1:-1:3]
     if r.size == 0:
         return float(QUANTISATION_NOISE_DN)
     return max(1.4826 * float(np.median(np.abs(r))) / 6.0, float(QUANTISATION_NOISE_DN))
@@ -74,19 +74,16 @@ def min_eigenvalue_image(image: np.ndarray, window_px: int) -> np.ndarray:
     """Smaller eigenvalue (gray levels^2 / px^2, summed over the window) of the structure tensor
     ``sum [Ix^2, IxIy; IxIy, Iy^2]`` over the ``window_px`` square around every pixel, gradients by
     the 3x3 Sobel operator in gray levels per pixel: the Shi-Tomasi score, and the smaller
-    eigenvalue of the Gauss-Newton matrix of an LK step with that window."""
+    eigenvalue of the Gauss-Newton matrix of an LK step with that window. ``cv2.cornerMinEigenVal``
+    computes it with the derivatives scaled by 1 / (4 * window * 255) (for 8-bit images): undone here."""
     import cv2
 
-    f = np.asarray(image, np.float32)
-    ix = cv2.Sobel(f, cv2.CV_32F, 1, 0, ksize=3, borderType=cv2.BORDER_REFLECT) / 8.0
-    iy = cv2.Sobel(f, cv2.CV_32F, 0, 1, ksize=3, borderType=cv2.BORDER_REFLECT) / 8.0
-    win = (int(window_px), int(window_px))
-
-    def box(x: np.ndarray) -> np.ndarray:
-        return cv2.boxFilter(x, -1, win, normalize=False, borderType=cv2.BORDER_REFLECT)
-
-    a, b, d = box(ix * ix), box(ix * iy), box(iy * iy)
-    return np.maximum(0.5 * (a + d) - np.sqrt(0.25 * (a - d) ** 2 + b * b), 0.0)
+    img = np.asarray(image)
+    if img.dtype != np.uint8:
+        img = img.astype(np.float32)
+    lam = cv2.cornerMinEigenVal(img, int(window_px), ksize=3, borderType=cv2.BORDER_REFLECT)
+    unit = 2.0 / (window_px * 255.0) if img.dtype == np.uint8 else 2.0 / window_px  # Sobel/8 over its scale
+    return np.maximum(lam, 0.0) / unit**2
 
 
 def track_std_px(
@@ -168,7 +165,9 @@ def detect_grid(
 
     ``existing_uv`` (m, 2): positions of points already tracked in this image; their cells receive
     only what remains of ``cfg.corners_per_cell`` and new corners keep ``cfg.min_track_distance_px``
-    away from them.
+    away from them. FAST corners come first, by cell and strongest first within a cell; then, when
+    the image holds fewer than ``cfg.weak_min_corners`` points, the weak corners (module docstring),
+    best-conditioned first.
     """
     h, w = image.shape[:2]
     cell, min_dist_px = grid_geometry(w, h, cfg)
