@@ -7,6 +7,8 @@ within the depth limits), with Lowe's ratio test and a Hamming bound. Temporal: 
 ``search_radius_px`` of its predicted position, with the same tests and one track per feature.
 The two nearest neighbours come from one masked ``cv2.batchDistance`` call per matching.
 
+It feeds the same back end as the optical-flow front end, for the flow-vs-descriptor comparison.
+
 Weak texture: ORB's FAST threshold is ``frontend.fast_threshold``. An image where that finds fewer
 than ``frontend.weak_min_corners`` keypoints is detected again at ``descriptor.weak_fast_threshold``,
 and the grid cells (``vo.frontend.detect.grid_geometry``) that hold no keypoint of the first pass
@@ -14,7 +16,6 @@ take those of the second (ORB-SLAM lowers its FAST threshold per cell the same w
 patch localises well: predicted Lucas-Kanade standard deviation at most
 ``frontend.weak_max_track_std_px`` at the keypoint's pyramid level (``vo.frontend.detect``). An
 image with enough keypoints at the first threshold is detected as it was without this.
-It feeds the same back end as the optical-flow front end, for the flow-vs-descriptor comparison.
 """
 
 from __future__ import annotations
@@ -77,7 +78,13 @@ def weak_keypoints(image: np.ndarray, strong: list, weak: list, orb, cfg: VOConf
     than ``orb_features`` in all."""
     import cv2
 
-    from vo.frontend.detect import _cell_index, grid_geometry, noise_sigma_dn, track_std_px
+    from vo.frontend.detect import (
+        QUANTISATION_NOISE_DN,
+        _cell_index,
+        grid_geometry,
+        noise_sigma_dn,
+        track_std_px,
+    )
 
     if not weak:
         return []
@@ -101,8 +108,9 @@ def weak_keypoints(image: np.ndarray, strong: list, weak: list, orb, cfg: VOConf
         level = image if lv == 0 else cv2.resize(
             image, (round(w / s), round(h / s)), interpolation=cv2.INTER_LINEAR
         )
-        # Averaging s x s pixels divides white noise by s.
-        std[idx] = track_std_px(level, uv[idx] / s, f.lk_window_px, max(sigma / s, 1.0 / np.sqrt(12.0)))
+        # Resampling by s averages about s x s pixels: white noise's deviation over s (never below
+        # the rounding noise of the 8-bit level).
+        std[idx] = track_std_px(level, uv[idx] / s, f.lk_window_px, max(sigma / s, QUANTISATION_NOISE_DN))
     ok = np.flatnonzero(std <= f.weak_max_track_std_px)
     ok = ok[np.argsort(std[ok], kind="stable")][: max(0, orb.getMaxFeatures() - len(strong))]
     return [weak[i] for i in ok]
