@@ -28,7 +28,7 @@ REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 sys.path.insert(0, str(REPO / "benchmarks"))
 
-from bench_stability import PerturbedSequence, open_with_gt, score_run  # noqa: E402
+from bench_stability import FirstFrames, open_with_gt, score_run  # noqa: E402
 
 
 @dataclass(frozen=True)
@@ -90,7 +90,7 @@ def main() -> int:
         ds, gt = open_with_gt(root, "00")
         target = 0.5 * row.viso2_ate_m
         for name, cfg in configs:
-            run_ds = PerturbedSequence(ds, seed=0, amplitude=0, frames=row.frames)
+            run_ds = FirstFrames(ds, row.frames)
             s, _ = score_run(run_ds, gt, cfg)
             out.append({"data": row.name, "variant": name, **s.__dict__, "target_ate_m": target})
             drift = "-" if s.drift_pct is None else f"{s.drift_pct:.3f}"

@@ -1,14 +1,16 @@
 """Speed (and accuracy) of ``vo run`` per mode, with per-stage medians.
 
     .venv/bin/python benchmarks/bench_vo.py [--data ROOT] [--sequence SS] [--mode stereo descriptor]
-        [--size 1241x376] [--repeat 3] [--set KEY=VALUE ...]
+        [--size 1241x376] [--repeat 3] [--set KEY=VALUE ...] [--variant NAME=KEY=VALUE[,KEY=VALUE] ...]
 
 By default it runs on the real KITTI snippet (``$SYNTHVO_REFDATA/kitti-snippet``, 1226x370), resized
 to 1241x376 (the KITTI 00-02 size of the speed target) into a temporary copy with the calibration
 scaled to match. Frames per second are measured on wall time over the whole sequence, image loading
 (PNG decoding) included; each repeat is a fresh run; the median repeat is reported with its per-stage
 medians (ms). With ground truth present, the ATE (SE3 alignment, as evo_ape -a) and the end-point error
-are printed too.
+are printed too. Each ``--variant`` (the ``--set`` configuration plus its own assignments) runs
+interleaved with the base configuration, repeat by repeat, so that both see the same machine load;
+its frames per second are also given as a ratio of the base's (median runs).
 """
 
 from __future__ import annotations
@@ -63,6 +65,8 @@ def main() -> int:
     ap.add_argument("--no-prefetch", action="store_true", help="load images on the estimator's thread")
     ap.add_argument("--cv-threads", type=int, default=None, help="cv2.setNumThreads (default: OpenCV's)")
     ap.add_argument("--set", dest="assignments", action="append", default=[], metavar="KEY=VALUE")
+    ap.add_argument("--variant", action="append", default=[], metavar="NAME=KEY=VALUE[,KEY=VALUE]",
+                    help="a configuration timed against the base in the same run")
     args = ap.parse_args()
 
     import cv2
@@ -75,7 +79,10 @@ def main() -> int:
 
     if args.cv_threads is not None:
         cv2.setNumThreads(args.cv_threads)
-    cfg = load_config(None, args.assignments)
+    configs = [("base", load_config(None, args.assignments))]
+    for v in args.variant:
+        name, _, sets = v.partition("=")
+        configs.append((name, load_config(None, [*args.assignments, *(x for x in sets.split(",") if x)])))
     with tempfile.TemporaryDirectory(prefix="bench_vo_") as tmp:
         root = args.data
         if args.size != "native":
@@ -96,30 +103,37 @@ def main() -> int:
         load_wall = float(np.median(load_walls))
         print(f"[load only] {len(ds) / load_wall:.1f} frames/s (wall, median of {args.repeat})")
         for mode in args.mode:
-            run_sequence(ds, cfg, mode, prefetch=not args.no_prefetch)  # warm-up: imports, caches
-            runs = []
+            for _, cfg in configs:
+                run_sequence(ds, cfg, mode, prefetch=not args.no_prefetch)  # warm-up: imports, caches
+            runs: dict[str, list] = {name: [] for name, _ in configs}
             for _ in range(args.repeat):
-                t0 = time.perf_counter()
-                res = run_sequence(ds, cfg, mode, prefetch=not args.no_prefetch)
-                runs.append((time.perf_counter() - t0, res))
-            runs.sort(key=lambda r: r[0])
-            wall, res = runs[len(runs) // 2]  # the median run
-            tot = res.stats_dict()["totals"]
-            med = tot["ms_median"]
-            line = " ".join(f"{s}={med[s]:.2f}" for s in STAGES)
-            fps = len(ds) / wall
-            print(f"[{mode}] {fps:.1f} frames/s (wall, median of {args.repeat}; "
-                  f"{wall / load_wall:.1f}x the loading-only time); keyframes {tot['keyframes']}, "
-                  f"lost {tot['lost_frames']}, tracked {tot['tracked_mean']:.0f}")
-            print(f"[{mode}] median ms per stage: {line}")
-            kf = [f for f in res.frames if f.keyframe]
-            if kf:
-                kf_line = " ".join(f"{s}={np.median([f.ms.get(s, 0.0) for f in kf]):.2f}" for s in STAGES)
-                print(f"[{mode}] keyframes only:      {kf_line}")
-            if gt is not None:
-                end = float(np.linalg.norm(res.T_c0_ci[-1, :3, 3] - gt[-1, :3, 3]))
-                rmse = ate(gt, res.T_c0_ci, align="se3").rmse
-                print(f"[{mode}] ATE (SE3) {rmse:.4f} m, end-point error {end:.3f} m")
+                for name, cfg in configs:
+                    t0 = time.perf_counter()
+                    res = run_sequence(ds, cfg, mode, prefetch=not args.no_prefetch)
+                    runs[name].append((time.perf_counter() - t0, res))
+            base_wall = None
+            for name, _ in configs:
+                rs = sorted(runs[name], key=lambda r: r[0])
+                wall, res = rs[len(rs) // 2]  # the median run
+                base_wall = wall if base_wall is None else base_wall
+                tag = mode if name == "base" else f"{mode} {name}"
+                tot = res.stats_dict()["totals"]
+                med = tot["ms_median"]
+                line = " ".join(f"{s}={med[s]:.2f}" for s in STAGES)
+                fps = len(ds) / wall
+                ratio = "" if name == "base" else f"; {base_wall / wall:.2f}x the base's frames/s"
+                print(f"[{tag}] {fps:.1f} frames/s (wall, median of {args.repeat}; "
+                      f"{wall / load_wall:.1f}x the loading-only time{ratio}); keyframes {tot['keyframes']}, "
+                      f"lost {tot['lost_frames']}, tracked {tot['tracked_mean']:.0f}")
+                print(f"[{tag}] median ms per stage: {line}")
+                kf = [f for f in res.frames if f.keyframe]
+                if kf:
+                    kf_line = " ".join(f"{s}={np.median([f.ms.get(s, 0.0) for f in kf]):.2f}" for s in STAGES)
+                    print(f"[{tag}] keyframes only:      {kf_line}")
+                if gt is not None:
+                    end = float(np.linalg.norm(res.T_c0_ci[-1, :3, 3] - gt[-1, :3, 3]))
+                    rmse = ate(gt, res.T_c0_ci, align="se3").rmse
+                    print(f"[{tag}] ATE (SE3) {rmse:.4f} m, end-point error {end:.3f} m")
     return 0
 
 
