@@ -285,3 +285,86 @@ def test_sad_subpixel_disparity_is_unbiased(disparity):
             err = (uv[ok, 0] - u_right[ok]) - disparity
             assert abs(err.mean()) < 0.01, (seed, left_fraction_px, err.mean())
             assert np.median(np.abs(err)) < 0.05
+
+
+def _exposed(base: np.ndarray, shift: tuple[float, float], gain, bias: float = 0.0) -> list[np.ndarray]:
+    """The 8-bit pair (base, base shifted) with the second image's brightness ``gain * I + bias``;
+    ``gain`` may be an (H, W) map (vignetting)."""
+    lo, hi = base.min(), base.max()
+    scale = lambda img: (img - lo) / (hi - lo) * 235 + 10  # noqa: E731
+    a = np.clip(scale(base), 0, 255).round().astype(np.uint8)
+    b = np.clip(gain * scale(shifted(base, *shift)) + bias, 0, 255).round().astype(np.uint8)
+    return [a, b]
+
+
+def _vignette(strength: float) -> np.ndarray:
+    v, u = np.mgrid[0:H, 0:W]
+    r2 = ((u - W / 2) ** 2 + (v - H / 2) ** 2) / ((W / 2) ** 2 + (H / 2) ** 2)
+    return 1.0 - strength * r2
+
+
+@pytest.mark.parametrize(
+    "gain,bias",
+    [(0.95, 0.0), (0.8, 0.0), (0.6, 0.0), (1.25, -20.0), ("vignette", 0.0)],
+)
+def test_affine_lk_is_unbiased_under_brightness_changes(gain, bias):
+    """``lk_photometric="affine"``: a gain (exposure change), a gain and a bias, or a smooth gain map
+    (vignetting, 20 % at the corners) between the images leave the tracks nearly as accurate as
+    without (no change: mean error 0.0076 px, rms 0.039 px). Measured on three textures: gains
+    0.95-0.6 keep every track, mean error <= 0.009 px, rms <= 0.045 px; 1.25 I - 20 keeps 89-91 %
+    (0.4-0.9 % of the pixels saturate), mean <= 0.0102 px, rms <= 0.051 px; the vignette keeps
+    94-98 %, mean <= 0.0082 px, rms <= 0.082 px (the gain varies by ~1 % across a window). OpenCV's
+    LK alone (``"none"``) keeps 1.4 % of them at 0.8 (54 % at 0.95), biased by 0.14-9 px."""
+    uv = grid_points(step=12)
+    shift = np.array([3.3, -1.6])
+    g = _vignette(0.2) if gain == "vignette" else gain
+    for seed in (4, 5, 6):
+        a, b = _exposed(texture(np.random.default_rng(seed)), tuple(shift), g, bias)
+        cfg = FrontendConfig(lk_photometric="affine")
+        out, ok = track_points(build_pyramid(a, cfg), build_pyramid(b, cfg), uv, cfg)
+        assert ok.mean() > (0.95 if bias == 0 and gain != "vignette" else 0.85), (seed, ok.mean())
+        err = out[ok] - (uv[ok] + shift)
+        assert np.abs(err.mean(axis=0)).max() < (0.01 if bias == 0 else 0.012)
+        assert np.sqrt((err**2).sum(axis=1).mean()) < (0.06 if gain != "vignette" else 0.1)
+        if gain in (0.8, 0.6):
+            plain = FrontendConfig(lk_photometric="none")
+            _, ok_plain = track_points(build_pyramid(a, plain), build_pyramid(b, plain), uv, plain)
+            assert ok_plain.mean() < 0.2  # what the affine model is for
+
+
+def test_affine_stereo_disparity_is_unbiased_with_a_right_camera_gain():
+    """A right camera 12 % darker and 5 DN offset (two sensors, two gains): the disparity of 280
+    matches stays within 0.01 px of the truth on average with ``"affine"``."""
+    uv = grid_points(step=12)
+    for seed in (4, 9):
+        for disparity in (12.0, 12.375):
+            left, right = _exposed(texture(np.random.default_rng(seed)), (-disparity, 0.0), 0.88, 5.0)
+            fcfg = FrontendConfig(lk_photometric="affine")
+            scfg = StereoConfig(min_depth_m=1.0, max_depth_m=60.0)
+            pl, pr = build_pyramid(left, fcfg), build_pyramid(right, fcfg)
+            u_right = match_stereo_lk(pl, pr, uv, CAM, fcfg, scfg)
+            ok = np.isfinite(u_right)
+            assert ok.mean() > 0.9
+            assert abs(float(np.mean(uv[ok, 0] - u_right[ok] - disparity))) < 0.01
+
+
+def test_photometric_gain_and_refinement_limits():
+    from vo.frontend.track import photometric_gain, refine_affine
+
+    base = texture(np.random.default_rng(4))
+    a, b = _exposed(base, (3.3, -1.6), 0.7)
+    cfg = FrontendConfig(lk_photometric="affine")
+    pa, pb = build_pyramid(a, cfg), build_pyramid(b, cfg)
+    uv = grid_points(step=12)
+    # The brightness ratio at motion predictions 2 px off: within 2 % of the gain.
+    assert photometric_gain(pa, pb, uv, uv + np.float32([5.3, 0.4])) == pytest.approx(0.7, rel=0.02)
+    # Flat patches, starts outside the image and starts that need more than REFINE_MAX_STEP_PX fail.
+    flat = build_pyramid(np.full((H, W), 90, np.uint8), cfg)
+    _, ok = refine_affine(flat, flat, uv, uv, cfg)
+    assert not ok.any()
+    start = uv + np.float32([3.3, -1.6])
+    start[:5] = np.nan
+    start[5:10] = [-50.0, 10.0]
+    q, ok = refine_affine(pa, pb, uv, start, cfg)
+    assert not ok[:10].any() and ok[10:].mean() > 0.95
+    assert np.isnan(q[:5]).all()  # a failed point keeps its start

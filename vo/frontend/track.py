@@ -2,16 +2,29 @@
 
 ``cfg.pyramid_levels`` counts levels including the full-resolution one (``maxLevel = levels - 1``).
 
+Brightness (``cfg.lk_photometric``). OpenCV's LK assumes that a point keeps its gray level from one
+image to the other; an exposure change breaks that for the whole image, vignetting and a left/right
+gain difference for parts of it. On band-limited textures a gain of 0.99 between the images moves
+OpenCV's tracks by 0.26 px rms (0.03 px without), and at 0.95 the forward-backward check rejects
+half of them (tests/test_frontend_track.py). With ``"affine"`` a track is found in two steps:
+OpenCV's pyramidal LK on the half-resolution images (every level but the finest), with the source
+image scaled by the brightness ratio of the two images around the points (``photometric_gain``) so
+that a global change does not mislead the coarse levels; then Gauss-Newton at full resolution on the
+position, with a gain and a bias of each patch solved at every iteration (``refine_affine``).
+``"none"``: OpenCV's LK on every level, nothing else.
+
 Pyramid reuse: the C++ API accepts pyramids from ``cv2.buildOpticalFlowPyramid``, but OpenCV's
 Python bindings cannot pass them back (a list of Mats is rejected as ``prevImg``; opencv/opencv
-issue #4777, still open, and so in OpenCV 5.1). ``Pyramid`` therefore holds the image and
-``calcOpticalFlowPyrLK`` builds the levels itself on each call (about 1 ms per call at 1241x376,
-measured in benchmarks/bench_vo.py under the "track" and "stereo" stages).
+issue #4777, still open, and so in OpenCV 5.1). ``Pyramid`` therefore holds the image (and, made on
+first use, its half-resolution and float copies) and ``calcOpticalFlowPyrLK`` builds the levels
+itself on each call (about 1 ms per call at 1241x376, measured in benchmarks/bench_vo.py under the
+"track" and "stereo" stages).
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 
@@ -26,23 +39,44 @@ class Pyramid:
     width: int
     height: int
 
+    @cached_property
+    def image_f32(self) -> np.ndarray:
+        """The image as float32, for the bilinear patches of ``refine_affine``."""
+        return self.image.astype(np.float32)
+
+    @cached_property
+    def half(self) -> np.ndarray:
+        """The image at half resolution (``cv2.pyrDown``, as OpenCV's own pyramid makes level 1)."""
+        import cv2
+
+        return cv2.pyrDown(self.image)
+
+    @cached_property
+    def eighth_f32(self) -> np.ndarray:
+        """The image at an eighth of the resolution, float32, for ``photometric_gain``."""
+        import cv2
+
+        return cv2.pyrDown(cv2.pyrDown(self.half)).astype(np.float32)
+
 
 def build_pyramid(image: np.ndarray, cfg: FrontendConfig) -> Pyramid:
     image = np.ascontiguousarray(image, dtype=np.uint8)
     return Pyramid(image=image, width=image.shape[1], height=image.shape[0])
 
 
-def _lk(src: Pyramid, dst: Pyramid, uv: np.ndarray, guess: np.ndarray, cfg: FrontendConfig):
+
+def _lk(src: np.ndarray, dst: np.ndarray, uv: np.ndarray, guess: np.ndarray, cfg: FrontendConfig,
+        max_level: int) -> tuple[np.ndarray, np.ndarray]:
     import cv2
 
     criteria = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, cfg.lk_max_iters, cfg.lk_eps_px)
     out, status, _ = cv2.calcOpticalFlowPyrLK(
-        src.image,
-        dst.image,
-        uv.reshape(-1, 1, 2),
-        guess.reshape(-1, 1, 2).copy(),
+        src,
+        dst,
+        np.ascontiguousarray(uv, dtype=np.float32).reshape(-1, 1, 2),
+        np.ascontiguousarray(guess, dtype=np.float32).reshape(-1, 1, 2).copy(),
         winSize=(cfg.lk_window_px, cfg.lk_window_px),
-        maxLevel=cfg.pyramid_levels - 1,
+        maxLevel=max_level,
         criteria=criteria,
         flags=cv2.OPTFLOW_USE_INITIAL_FLOW,
     )
@@ -83,8 +117,156 @@ def track_points(
         guess = np.ascontiguousarray(uv_guess, dtype=np.float32).reshape(-1, 2).copy()
         bad = ~in_image(guess, dst.width, dst.height)
         guess[bad] = uv_src[bad]
-    fwd, ok_f = _lk(src, dst, uv_src, guess, cfg)
-    back, ok_b = _lk(dst, src, fwd, uv_src, cfg)
+    if cfg.lk_photometric == "none":
+        fwd, ok_f = _lk(src.image, dst.image, uv_src, guess, cfg, cfg.pyramid_levels - 1)
+        back, ok_b = _lk(dst.image, src.image, fwd, uv_src, cfg, cfg.pyramid_levels - 1)
+    else:
+        gain = photometric_gain(src, dst, uv_src, guess)
+        fwd, ok_f = _track_affine(src, dst, uv_src, guess, cfg, gain)
+        back, ok_b = _track_affine(dst, src, fwd, uv_src, cfg, 1.0 / gain)
     fb = np.linalg.norm(back - uv_src, axis=1)
     ok = ok_f & ok_b & (fb <= cfg.fb_max_px) & in_image(fwd, dst.width, dst.height)
     return fwd.astype(np.float32), ok
+
+
+def _track_affine(src: Pyramid, dst: Pyramid, uv: np.ndarray, guess: np.ndarray, cfg: FrontendConfig,
+                  gain: float) -> tuple[np.ndarray, np.ndarray]:
+    """One direction of ``"affine"`` tracking: the coarse levels by OpenCV at half resolution on the
+    gain-compensated source, then ``refine_affine`` at full resolution."""
+    if cfg.pyramid_levels > 1:
+        out, ok = _lk(scaled(src.half, gain), dst.half, _to_half(uv), _to_half(guess), cfg,
+                      cfg.pyramid_levels - 2)
+        coarse = (out + 0.5) * 2.0 - 0.5
+    else:
+        coarse, ok = _lk(scaled(src.image, gain), dst.image, uv, guess, cfg, 0)
+    fine, ok_fine = refine_affine(src, dst, uv, np.where(ok[:, None], coarse, np.nan), cfg)
+    ok &= ok_fine
+    fine[~ok] = coarse[~ok]
+    return fine, ok
+
+
+def _to_half(uv: np.ndarray) -> np.ndarray:
+    """Full-resolution pixel -> half-resolution pixel (pixel centres at integers in both)."""
+    return (uv + np.float32(0.5)) * np.float32(0.5) - np.float32(0.5)
+
+
+GAIN_DEADBAND = 0.01
+"""``photometric_gain`` ratios within 1 +- this leave the source image as it is: OpenCV's coarse
+levels land well within ``refine_affine``'s reach at such gains."""
+
+
+def scaled(image: np.ndarray, gain: float) -> np.ndarray:
+    """``image`` (8-bit) times ``gain``, rounded and clipped; the image itself near a gain of 1."""
+    if abs(gain - 1.0) <= GAIN_DEADBAND:
+        return image
+    return np.clip(image.astype(np.float32) * np.float32(gain) + np.float32(0.5), 0, 255).astype(np.uint8)
+
+
+def photometric_gain(src: Pyramid, dst: Pyramid, uv_src: np.ndarray, uv_dst: np.ndarray) -> float:
+    """Median over the points of dst's brightness around ``uv_dst`` over src's around ``uv_src``.
+
+    Brightness: a 3x3 sample of the eighth-resolution image at the point (it spans ~24 px), so that
+    a motion prediction or a disparity guess a few pixels off hardly changes it. Points in (nearly)
+    black or saturated areas are left out; with fewer than 10 points left the gain is 1.
+    """
+    import cv2
+
+    k = np.array([-1.0, 0.0, 1.0], np.float32)
+    oy, ox = (g.reshape(1, -1) for g in np.meshgrid(k, k, indexing="ij"))
+
+    def brightness(img: np.ndarray, uv: np.ndarray) -> np.ndarray:
+        e = (uv.astype(np.float32) + np.float32(0.5)) * np.float32(0.125) - np.float32(0.5)
+        return cv2.remap(img, e[:, 0:1] + ox, e[:, 1:2] + oy, cv2.INTER_LINEAR,
+                         borderMode=cv2.BORDER_REPLICATE).mean(axis=1)
+
+    bs, bd = brightness(src.eighth_f32, uv_src), brightness(dst.eighth_f32, uv_dst)
+    good = (bs > 8) & (bd > 8) & (bs < 247) & (bd < 247)
+    if good.sum() < 10:
+        return 1.0
+    return float(np.median(bd[good] / bs[good]))
+
+
+REFINE_MAX_STEP_PX = 2.0
+"""``refine_affine`` gives up on a point that it moves farther than this from its start."""
+
+
+def refine_affine(src: Pyramid, dst: Pyramid, uv_src: np.ndarray, uv_dst: np.ndarray,
+                  cfg: FrontendConfig) -> tuple[np.ndarray, np.ndarray]:
+    """``uv_dst`` refined so that dst(uv_dst + w) ~ a src(uv_src + w) + b over the LK window.
+
+    Gauss-Newton on the position with the gain a and bias b of each patch eliminated: at every
+    iteration (a, b) are the least-squares fit of the destination patch to the template, so that
+    the residual is orthogonal to span{template, 1}, and the position step uses the template's
+    gradients with that span projected out (Hager and Belhumeur 1998; the inverse-compositional
+    normal matrix, made once per point, scaled by a^2). Patches are bilinear samples of the float
+    images (``cv2.remap``), gradients central differences of the template.
+
+    Returns the positions (n, 2) float32 (the start where the refinement failed) and a mask (n,) of
+    points that converged: a template with texture after the projection (its smallest eigenvalue
+    per pixel above ``cfg.lk_min_eig_per_px``), a gain in 0.2..5 and a final position within
+    ``REFINE_MAX_STEP_PX`` of the start.
+    """
+    import cv2
+
+    uv_src = np.ascontiguousarray(uv_src, dtype=np.float32).reshape(-1, 2)
+    n = uv_src.shape[0]
+    half = cfg.lk_window_px // 2
+    k = np.arange(-half - 1, half + 2, dtype=np.float32)
+    oy, ox = (g.reshape(1, -1) for g in np.meshgrid(k, k, indexing="ij"))
+    s = k.size
+    ext = cv2.remap(src.image_f32, uv_src[:, 0:1] + ox, uv_src[:, 1:2] + oy, cv2.INTER_LINEAR,
+                    borderMode=cv2.BORDER_REPLICATE).reshape(n, s, s)
+    tmpl = ext[:, 1:-1, 1:-1].reshape(n, -1)
+    npx = tmpl.shape[1]
+    tmpl = tmpl - tmpl.mean(axis=1, keepdims=True)
+    # Scharr derivatives (as OpenCV's LK), then the part orthogonal to span{1, template}
+    ddx = ext[:, :, 2:] - ext[:, :, :-2]
+    ddy = ext[:, 2:, :] - ext[:, :-2, :]
+    g = np.empty((n, 2, npx), np.float32)
+    g[:, 0] = ((3.0 / 32) * (ddx[:, :-2] + ddx[:, 2:]) + (10.0 / 32) * ddx[:, 1:-1]).reshape(n, -1)
+    g[:, 1] = ((3.0 / 32) * (ddy[:, :, :-2] + ddy[:, :, 2:]) + (10.0 / 32) * ddy[:, :, 1:-1]).reshape(n, -1)
+    stt = np.einsum("ij,ij->i", tmpl, tmpl)
+    inv_stt = np.divide(1.0, stt, out=np.zeros_like(stt), where=stt > 0)
+    g -= g.mean(axis=2, keepdims=True)
+    g -= (np.einsum("nkp,np->nk", g, tmpl) * inv_stt[:, None])[:, :, None] * tmpl[:, None, :]
+    m = np.einsum("nkp,nlp->nkl", g, g).astype(np.float64)  # (n, 2, 2) normal matrices
+    det = m[:, 0, 0] * m[:, 1, 1] - m[:, 0, 1] ** 2
+    tr = m[:, 0, 0] + m[:, 1, 1]
+    min_eig = 0.5 * (tr - np.sqrt(np.maximum(tr * tr - 4.0 * det, 0.0))) / npx
+    q = np.array(uv_dst, dtype=np.float32).reshape(-1, 2)
+    start = q.copy()
+    inside = in_image(q, dst.width, dst.height, half + 1) & in_image(uv_src, src.width, src.height, half + 1)
+    ok = inside & (min_eig > cfg.lk_min_eig_per_px) & (stt > 0)
+    # One operator per point: rows 0-1 map a patch to -(normal matrix)^-1 g^T patch (the step times
+    # the gain), row 2 to the gain (g is orthogonal to 1 and the template: the bias drops out).
+    inv_det = np.divide(1.0, det, out=np.zeros_like(det), where=ok).astype(np.float32)[:, None]
+    i00, i01, i11 = m[:, 1, 1, None] * inv_det, -m[:, 0, 1, None] * inv_det, m[:, 0, 0, None] * inv_det
+    op = np.empty((n, 3, npx), np.float32)
+    np.multiply(g[:, 0], -i00, out=op[:, 0])
+    op[:, 0] -= i01 * g[:, 1]
+    np.multiply(g[:, 0], -i01, out=op[:, 1])
+    op[:, 1] -= i11 * g[:, 1]
+    np.multiply(tmpl, inv_stt[:, None], out=op[:, 2])
+    k2 = np.arange(-half, half + 1, dtype=np.float32)
+    wy, wx = (v.reshape(1, -1) for v in np.meshgrid(k2, k2, indexing="ij"))
+    active = np.flatnonzero(ok)
+    for _ in range(cfg.lk_max_iters):
+        if active.size == 0:
+            break
+        qa = q[active]
+        patch = cv2.remap(dst.image_f32, qa[:, 0:1] + wx, qa[:, 1:2] + wy, cv2.INTER_LINEAR,
+                          borderMode=cv2.BORDER_REPLICATE)
+        u = np.einsum("nkp,np->nk", op[active], patch)
+        a = u[:, 2]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            step = u[:, :2] / a[:, None]
+        bad = ~(np.isfinite(step).all(axis=1) & (a > 0.2) & (a < 5.0))
+        step[bad] = 0.0
+        qa += step
+        q[active] = qa
+        bad |= ~(np.abs(qa - start[active]).max(axis=1) <= REFINE_MAX_STEP_PX)
+        ok[active[bad]] = False
+        active = active[~bad & (np.hypot(step[:, 0], step[:, 1]) >= cfg.lk_eps_px)]
+    ok &= in_image(q, dst.width, dst.height, half + 1)
+    q[~ok] = start[~ok]
+    return q, ok
