@@ -321,6 +321,11 @@ def test_affine_lk_is_unbiased_under_brightness_changes(gain, bias):
     for seed in (4, 5, 6):
         a, b = _exposed(texture(np.random.default_rng(seed)), tuple(shift), g, bias)
         cfg = FrontendConfig(lk_photometric="affine")
+        if bias == 0:  # the gain model fits these as well
+            gcfg = FrontendConfig(lk_photometric="gain")
+            out, ok = track_points(build_pyramid(a, gcfg), build_pyramid(b, gcfg), uv, gcfg)
+            err = out[ok] - (uv[ok] + shift)
+            assert ok.mean() > 0.9 and np.abs(err.mean(axis=0)).max() < 0.01
         out, ok = track_points(build_pyramid(a, cfg), build_pyramid(b, cfg), uv, cfg)
         assert ok.mean() > (0.95 if bias == 0 and gain != "vignette" else 0.85), (seed, ok.mean())
         err = out[ok] - (uv[ok] + shift)
@@ -334,12 +339,12 @@ def test_affine_lk_is_unbiased_under_brightness_changes(gain, bias):
 
 def test_affine_stereo_disparity_is_unbiased_with_a_right_camera_gain():
     """A right camera 12 % darker and 5 DN offset (two sensors, two gains): the disparity of 280
-    matches stays within 0.01 px of the truth on average with ``"affine"``."""
+    matches stays within 0.01 px of the truth on average with ``lk_photometric_stereo="affine"``."""
     uv = grid_points(step=12)
     for seed in (4, 9):
         for disparity in (12.0, 12.375):
             left, right = _exposed(texture(np.random.default_rng(seed)), (-disparity, 0.0), 0.88, 5.0)
-            fcfg = FrontendConfig(lk_photometric="affine")
+            fcfg = FrontendConfig(lk_photometric_stereo="affine")
             scfg = StereoConfig(min_depth_m=1.0, max_depth_m=60.0)
             pl, pr = build_pyramid(left, fcfg), build_pyramid(right, fcfg)
             u_right = match_stereo_lk(pl, pr, uv, CAM, fcfg, scfg)
@@ -349,7 +354,7 @@ def test_affine_stereo_disparity_is_unbiased_with_a_right_camera_gain():
 
 
 def test_photometric_gain_and_refinement_limits():
-    from vo.frontend.track import photometric_gain, refine_affine
+    from vo.frontend.track import photometric_gain, refine_photometric
 
     base = texture(np.random.default_rng(4))
     a, b = _exposed(base, (3.3, -1.6), 0.7)
@@ -360,11 +365,11 @@ def test_photometric_gain_and_refinement_limits():
     assert photometric_gain(pa, pb, uv, uv + np.float32([5.3, 0.4])) == pytest.approx(0.7, rel=0.02)
     # Flat patches, starts outside the image and starts that need more than REFINE_MAX_STEP_PX fail.
     flat = build_pyramid(np.full((H, W), 90, np.uint8), cfg)
-    _, ok = refine_affine(flat, flat, uv, uv, cfg)
+    _, ok = refine_photometric(flat, flat, uv, uv, cfg)
     assert not ok.any()
     start = uv + np.float32([3.3, -1.6])
     start[:5] = np.nan
     start[5:10] = [-50.0, 10.0]
-    q, ok = refine_affine(pa, pb, uv, start, cfg)
+    q, ok = refine_photometric(pa, pb, uv, start, cfg)
     assert not ok[:10].any() and ok[10:].mean() > 0.95
     assert np.isnan(q[:5]).all()  # a failed point keeps its start

@@ -19,7 +19,7 @@ from vo.overrides import apply_overrides
 
 PNP_METHODS = ("p3p", "ap3p", "sqpnp", "epnp")
 LOST_POSE_POLICIES = ("constant_velocity", "last")
-LK_PHOTOMETRIC = ("none", "affine")
+LK_PHOTOMETRIC = ("none", "gain", "affine")
 
 
 @dataclass(frozen=True)
@@ -39,6 +39,7 @@ class FrontendConfig:
     lk_eps_px: float = 0.01
     fb_max_px: float = 0.2
     lk_photometric: str = "none"
+    lk_photometric_stereo: str = "none"
     lk_min_eig_per_px: float = 1e-4
 
 
@@ -271,8 +272,9 @@ def _validate(cfg: VOConfig) -> None:
     need(f.lk_max_iters >= 1, "frontend.lk_max_iters", "must be >= 1")
     need(f.lk_eps_px > 0, "frontend.lk_eps_px", "must be > 0")
     need(f.fb_max_px > 0, "frontend.fb_max_px", "must be > 0")
-    need(f.lk_photometric in LK_PHOTOMETRIC, "frontend.lk_photometric",
-         f"must be one of {', '.join(LK_PHOTOMETRIC)}")
+    for key in ("lk_photometric", "lk_photometric_stereo"):
+        need(getattr(f, key) in LK_PHOTOMETRIC, f"frontend.{key}",
+             f"must be one of {', '.join(LK_PHOTOMETRIC)}")
     need(f.lk_min_eig_per_px >= 0, "frontend.lk_min_eig_per_px", "must be >= 0")
     need(s.epipolar_max_dy_px > 0, "stereo.epipolar_max_dy_px", "must be > 0")
     need(s.min_disparity_px > 0, "stereo.min_disparity_px", "must be > 0")

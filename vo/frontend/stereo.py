@@ -51,7 +51,7 @@ def match_stereo_lk(
     if disparity_guess_px is not None:
         dg = np.asarray(disparity_guess_px, dtype=np.float32)
         guess[:, 0] -= np.where(np.isfinite(dg), dg, 0.0)
-    uv_right, ok = track_points(left, right, uv_left, fcfg, guess)
+    uv_right, ok = track_points(left, right, uv_left, fcfg, guess, fcfg.lk_photometric_stereo)
     ok &= check_stereo(uv_left, uv_right, cam, scfg)
     u_right[ok] = uv_right[ok, 0]
     return u_right

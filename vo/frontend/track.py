@@ -2,16 +2,20 @@
 
 ``cfg.pyramid_levels`` counts levels including the full-resolution one (``maxLevel = levels - 1``).
 
-Brightness (``cfg.lk_photometric``). OpenCV's LK assumes that a point keeps its gray level from one
-image to the other; an exposure change breaks that for the whole image, vignetting and a left/right
-gain difference for parts of it. On band-limited textures a gain of 0.99 between the images moves
+Brightness (``cfg.lk_photometric`` for tracking in time, ``cfg.lk_photometric_stereo`` for the
+left -> right match). OpenCV's LK assumes that a point keeps its gray level from one image to the
+other; an exposure change breaks that for the whole image, vignetting and a left/right gain
+difference for parts of it. On band-limited textures a gain of 0.99 between the images moves
 OpenCV's tracks by 0.26 px rms (0.03 px without), and at 0.95 the forward-backward check rejects
-half of them (tests/test_frontend_track.py). With ``"affine"`` a track is found in two steps:
-OpenCV's pyramidal LK on the half-resolution images (every level but the finest), with the source
-image scaled by the brightness ratio of the two images around the points (``photometric_gain``) so
-that a global change does not mislead the coarse levels; then Gauss-Newton at full resolution on the
-position, with a gain and a bias of each patch solved at every iteration (``refine_affine``).
-``"none"``: OpenCV's LK on every level, nothing else.
+half of them (tests/test_frontend_track.py). With ``"gain"`` or ``"affine"`` a track is found in two
+steps: OpenCV's pyramidal LK on the half-resolution images (every level but the finest), with the
+source image scaled by the brightness ratio of the two images around the points
+(``photometric_gain``) so that a global change does not mislead the coarse levels; then Gauss-Newton
+at full resolution on the position with a gain (``"gain"``: dst ~ a src, what an exposure time,
+an analogue gain or a lens's falloff does) or a gain and a bias (``"affine"``: dst ~ a src + b) of
+each patch solved at every iteration (``refine_photometric``). The bias costs information: a patch
+that is a ramp along x (an edge blurred by a horizontal motion) shifted along x is a bias change,
+so the model cannot tell the two apart. ``"none"``: OpenCV's LK on every level, nothing else.
 
 Pyramid reuse: the C++ API accepts pyramids from ``cv2.buildOpticalFlowPyramid``, but OpenCV's
 Python bindings cannot pass them back (a list of Mats is rejected as ``prevImg``; opencv/opencv
@@ -41,7 +45,7 @@ class Pyramid:
 
     @cached_property
     def image_f32(self) -> np.ndarray:
-        """The image as float32, for the bilinear patches of ``refine_affine``."""
+        """The image as float32, for the bilinear patches of ``refine_photometric``."""
         return self.image.astype(np.float32)
 
     @cached_property
@@ -99,14 +103,20 @@ def track_points(
     uv_src: np.ndarray,
     cfg: FrontendConfig,
     uv_guess: np.ndarray | None = None,
+    photometric: str | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Track ``uv_src`` (n, 2) from ``src`` into ``dst``.
 
     Returns the tracked positions (n, 2) float32 and a mask (n,) of points that LK tracked in both
     directions, whose backward track returns within ``cfg.fb_max_px`` of the start and that stay in
     the image. ``uv_guess`` (n, 2): initial positions in ``dst`` (e.g. a motion prediction); rows
-    that are not finite or fall outside the image start from ``uv_src``.
+    that are not finite or fall outside the image start from ``uv_src``. ``photometric``: the
+    brightness model (``"none"``, ``"gain"``, ``"affine"``; see the module docstring), by default
+    ``cfg.lk_photometric``.
     """
+    model = cfg.lk_photometric if photometric is None else photometric
+    if model not in PHOTOMETRIC_MODELS:
+        raise ValueError(f"unknown brightness model {model!r}")
     uv_src = np.ascontiguousarray(uv_src, dtype=np.float32).reshape(-1, 2)
     n = uv_src.shape[0]
     if n == 0:
@@ -117,29 +127,29 @@ def track_points(
         guess = np.ascontiguousarray(uv_guess, dtype=np.float32).reshape(-1, 2).copy()
         bad = ~in_image(guess, dst.width, dst.height)
         guess[bad] = uv_src[bad]
-    if cfg.lk_photometric == "none":
+    if model == "none":
         fwd, ok_f = _lk(src.image, dst.image, uv_src, guess, cfg, cfg.pyramid_levels - 1)
         back, ok_b = _lk(dst.image, src.image, fwd, uv_src, cfg, cfg.pyramid_levels - 1)
     else:
         gain = photometric_gain(src, dst, uv_src, guess)
-        fwd, ok_f = _track_affine(src, dst, uv_src, guess, cfg, gain)
-        back, ok_b = _track_affine(dst, src, fwd, uv_src, cfg, 1.0 / gain)
+        fwd, ok_f = _track_photometric(src, dst, uv_src, guess, cfg, gain, model)
+        back, ok_b = _track_photometric(dst, src, fwd, uv_src, cfg, 1.0 / gain, model)
     fb = np.linalg.norm(back - uv_src, axis=1)
     ok = ok_f & ok_b & (fb <= cfg.fb_max_px) & in_image(fwd, dst.width, dst.height)
     return fwd.astype(np.float32), ok
 
 
-def _track_affine(src: Pyramid, dst: Pyramid, uv: np.ndarray, guess: np.ndarray, cfg: FrontendConfig,
-                  gain: float) -> tuple[np.ndarray, np.ndarray]:
-    """One direction of ``"affine"`` tracking: the coarse levels by OpenCV at half resolution on the
-    gain-compensated source, then ``refine_affine`` at full resolution."""
+def _track_photometric(src: Pyramid, dst: Pyramid, uv: np.ndarray, guess: np.ndarray, cfg: FrontendConfig,
+                       gain: float, model: str) -> tuple[np.ndarray, np.ndarray]:
+    """One direction of ``"gain"`` / ``"affine"`` tracking: the coarse levels by OpenCV at half
+    resolution on the gain-compensated source, then ``refine_photometric`` at full resolution."""
     if cfg.pyramid_levels > 1:
         out, ok = _lk(scaled(src.half, gain), dst.half, _to_half(uv), _to_half(guess), cfg,
                       cfg.pyramid_levels - 2)
         coarse = (out + 0.5) * 2.0 - 0.5
     else:
         coarse, ok = _lk(scaled(src.image, gain), dst.image, uv, guess, cfg, 0)
-    fine, ok_fine = refine_affine(src, dst, uv, np.where(ok[:, None], coarse, np.nan), cfg)
+    fine, ok_fine = refine_photometric(src, dst, uv, np.where(ok[:, None], coarse, np.nan), cfg, model)
     ok &= ok_fine
     fine[~ok] = coarse[~ok]
     return fine, ok
@@ -150,9 +160,11 @@ def _to_half(uv: np.ndarray) -> np.ndarray:
     return (uv + np.float32(0.5)) * np.float32(0.5) - np.float32(0.5)
 
 
+PHOTOMETRIC_MODELS = ("none", "gain", "affine")
+
 GAIN_DEADBAND = 0.01
 """``photometric_gain`` ratios within 1 +- this leave the source image as it is: OpenCV's coarse
-levels land well within ``refine_affine``'s reach at such gains."""
+levels land well within ``refine_photometric``'s reach at such gains."""
 
 
 def scaled(image: np.ndarray, gain: float) -> np.ndarray:
@@ -187,19 +199,20 @@ def photometric_gain(src: Pyramid, dst: Pyramid, uv_src: np.ndarray, uv_dst: np.
 
 
 REFINE_MAX_STEP_PX = 2.0
-"""``refine_affine`` gives up on a point that it moves farther than this from its start."""
+"""``refine_photometric`` gives up on a point that it moves farther than this from its start."""
 
 
-def refine_affine(src: Pyramid, dst: Pyramid, uv_src: np.ndarray, uv_dst: np.ndarray,
-                  cfg: FrontendConfig) -> tuple[np.ndarray, np.ndarray]:
-    """``uv_dst`` refined so that dst(uv_dst + w) ~ a src(uv_src + w) + b over the LK window.
+def refine_photometric(src: Pyramid, dst: Pyramid, uv_src: np.ndarray, uv_dst: np.ndarray,
+                       cfg: FrontendConfig, model: str = "gain") -> tuple[np.ndarray, np.ndarray]:
+    """``uv_dst`` refined so that dst(uv_dst + w) ~ a src(uv_src + w) (+ b with ``model="affine"``)
+    over the LK window.
 
-    Gauss-Newton on the position with the gain a and bias b of each patch eliminated: at every
-    iteration (a, b) are the least-squares fit of the destination patch to the template, so that
-    the residual is orthogonal to span{template, 1}, and the position step uses the template's
-    gradients with that span projected out (Hager and Belhumeur 1998; the inverse-compositional
-    normal matrix, made once per point, scaled by a^2). Patches are bilinear samples of the float
-    images (``cv2.remap``), gradients central differences of the template.
+    Gauss-Newton on the position with the gain a (and bias b) of each patch eliminated: at every
+    iteration a (and b) are the least-squares fit of the destination patch to the template, so that
+    the residual is orthogonal to span{template} (span{template, 1}), and the position step uses
+    the template's gradients with that span projected out (Hager and Belhumeur 1998; the
+    inverse-compositional normal matrix, made once per point, scaled by a^2). Patches are bilinear
+    samples of the float images (``cv2.remap``), gradients Scharr derivatives of the template.
 
     Returns the positions (n, 2) float32 (the start where the refinement failed) and a mask (n,) of
     points that converged: a template with texture after the projection (its smallest eigenvalue
@@ -218,8 +231,10 @@ def refine_affine(src: Pyramid, dst: Pyramid, uv_src: np.ndarray, uv_dst: np.nda
                     borderMode=cv2.BORDER_REPLICATE).reshape(n, s, s)
     tmpl = ext[:, 1:-1, 1:-1].reshape(n, -1)
     npx = tmpl.shape[1]
-    tmpl = tmpl - tmpl.mean(axis=1, keepdims=True)
-    # Scharr derivatives (as OpenCV's LK), then the part orthogonal to span{1, template}
+    with_bias = model == "affine"
+    if with_bias:
+        tmpl = tmpl - tmpl.mean(axis=1, keepdims=True)
+    # Scharr derivatives (as OpenCV's LK), then the part orthogonal to span{template} (span{1, template})
     ddx = ext[:, :, 2:] - ext[:, :, :-2]
     ddy = ext[:, 2:, :] - ext[:, :-2, :]
     g = np.empty((n, 2, npx), np.float32)
@@ -227,7 +242,8 @@ def refine_affine(src: Pyramid, dst: Pyramid, uv_src: np.ndarray, uv_dst: np.nda
     g[:, 1] = ((3.0 / 32) * (ddy[:, :, :-2] + ddy[:, :, 2:]) + (10.0 / 32) * ddy[:, :, 1:-1]).reshape(n, -1)
     stt = np.einsum("ij,ij->i", tmpl, tmpl)
     inv_stt = np.divide(1.0, stt, out=np.zeros_like(stt), where=stt > 0)
-    g -= g.mean(axis=2, keepdims=True)
+    if with_bias:
+        g -= g.mean(axis=2, keepdims=True)
     g -= (np.einsum("nkp,np->nk", g, tmpl) * inv_stt[:, None])[:, :, None] * tmpl[:, None, :]
     m = np.einsum("nkp,nlp->nkl", g, g).astype(np.float64)  # (n, 2, 2) normal matrices
     det = m[:, 0, 0] * m[:, 1, 1] - m[:, 0, 1] ** 2
@@ -238,7 +254,7 @@ def refine_affine(src: Pyramid, dst: Pyramid, uv_src: np.ndarray, uv_dst: np.nda
     inside = in_image(q, dst.width, dst.height, half + 1) & in_image(uv_src, src.width, src.height, half + 1)
     ok = inside & (min_eig > cfg.lk_min_eig_per_px) & (stt > 0)
     # One operator per point: rows 0-1 map a patch to -(normal matrix)^-1 g^T patch (the step times
-    # the gain), row 2 to the gain (g is orthogonal to 1 and the template: the bias drops out).
+    # the gain), row 2 to the gain (g is orthogonal to the template (and 1): aT (+ b) drops out).
     inv_det = np.divide(1.0, det, out=np.zeros_like(det), where=ok).astype(np.float32)[:, None]
     i00, i01, i11 = m[:, 1, 1, None] * inv_det, -m[:, 0, 1, None] * inv_det, m[:, 0, 0, None] * inv_det
     op = np.empty((n, 3, npx), np.float32)
