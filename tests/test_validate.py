@@ -6,18 +6,13 @@ of +-1 gray level of input noise, and each fault. Measured first on the main of 
 the stereo, synth and RAFset work landed (16:59, figures below); the thresholds held both times.
 
 - max_scale_err_pct 3.0: good |scale error| at most 0.53 % (2.14 % under one noise seed before the
-  stereo seed fix; -0.10..+1.04 % with the gain model of 19:10), margin 0.86 over that worst case;
-  a 5 % baseline error gives +4.56..+4.98 %.
-- max_ate_m 0.5: good 0.025..0.070 m (0.237 m worst before; 0.020..0.146 m with the gain model),
-  margin 2x; the right image one frame late gives 3.98..5.07 m.
+  stereo seed fix), margin 0.86 over that worst case; a 5 % baseline error gives +4.56..+4.98 %.
+- max_ate_m 0.5: good 0.025..0.070 m (0.237 m worst before), margin 2x; the right image one frame
+  late gives 3.98..5.07 m.
 - max_lost 0: no good run loses a frame; the right image one frame late loses 0..8 of 48.
-- min_inlier_pct 96.3: good 97.07..97.47 %, without the forward-backward check 95.27..95.56 %
-  (measured at 19:10 with ``frontend.lk_photometric=gain``, the default since then; before it, with
-  OpenCV's LK alone, good 96.57..96.69 % and 91.18..91.58 % without the check, threshold 93.5). The
-  brightness-model refinement drops inconsistent tracks of its own (no texture left after the gain,
-  a step beyond 2 px), so the check adds less and the gap is 1.5 points: the threshold sits in its
-  middle, 0.77 points under the worst good run. The ATE does not see that fault on rendered data
-  (0.032..0.135 m, like the good build: PnP RANSAC and the Huber BA reject the extra bad tracks),
+- min_inlier_pct 93.5: good 96.57..96.69 % (95.97 % worst before), margin 2.5 points; without the
+  forward-backward check 91.18..91.58 %. The ATE does not see that fault on rendered data
+  (0.044..0.193 m, like the good build: PnP RANSAC and the Huber BA reject the extra bad tracks),
   the inlier share does.
 
 On the real KITTI snippet the same faults give: scale +5.05 % (baseline), ATE 0.49 m (right image
@@ -39,9 +34,9 @@ from vo.validate import Thresholds, split_assignments, validate_dataset
 
 pytest_plugins = ["pytester"]
 
-GOOD = {"max_scale_err_pct": 3.0, "max_ate_m": 0.5, "max_lost": 0, "min_inlier_pct": 96.3}
+GOOD = {"max_scale_err_pct": 3.0, "max_ate_m": 0.5, "max_lost": 0, "min_inlier_pct": 93.5}
 GOOD_ARGS = ["--max-scale-err-pct", "3.0", "--max-ate-m", "0.5", "--max-lost", "0",
-             "--min-inlier-pct", "96.3"]
+             "--min-inlier-pct", "93.5"]
 
 
 def test_modes_agree_with_the_pipeline():

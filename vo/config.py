@@ -40,7 +40,7 @@ class FrontendConfig:
     lk_max_iters: int = 10
     lk_eps_px: float = 0.01
     fb_max_px: float = 0.2
-    lk_photometric: str = "gain"
+    lk_photometric: str = "none"
     lk_photometric_stereo: str = "none"
     lk_min_eig_per_px: float = 1e-4
 
