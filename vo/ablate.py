@@ -11,7 +11,7 @@ runs every ``Run`` as a task that depends on its render, and records each result
   finished; not fsync'd: on a busy disk each fsync cost up to a second, more than a short run); a
   re-run skips the runs it holds without an error and runs the others again;
 - ``DIR/runs.csv``: the journal as a table (one row per run, the latest row of a run), rewritten
-  atomically after every run;
+  atomically during the sweep (at most every ``CSV_REWRITE_S``) and at its end;
 - ``DIR/summary.md``: per scene, mean and sample standard deviation per parameter set in the
   literature's layout (Method, RMS ATE (m), RMS ATE stddev, Runtime (s), Runtime stddev);
 - ``DIR/plots/``: ATE against each swept parameter (mean and standard deviation over the runs), and a
@@ -322,11 +322,93 @@ def effective_value(stats: Mapping[str, Any], key: str) -> Any:
     return v if v is not None else lookup(stats.get("config") or {}, key)
 
 
+@dataclass(frozen=True)
+class RunSettings:
+    """How one run uses its process; never what it computes (the poses are the same byte for byte).
+
+    ``cv_threads``: OpenCV's threads (None: OpenCV's default, the CPU count); ``prefetch``: the next
+    frame is read in a background thread beside the estimator (as ``vo run`` does); ``frame_cache``:
+    decoded images and scans come from this process's ``FrameCache`` (``FRAME_CACHE_MB``), shared by
+    the runs of a (scene, seed) that land on the same worker.
+    """
+
+    cv_threads: int | None = None
+    prefetch: bool = True
+    frame_cache: bool = False
+
+
+VO_RUN = RunSettings()
+"""What ``vo run`` does: OpenCV's default threads, background loading, every file decoded per run."""
+
+FRAME_CACHE_MB = 512
+"""The frame cache of one worker process (MiB; at most a quarter of the worker's memory limit): a
+40-frame half-KITTI stereo sequence takes 9 MiB, 150 full-resolution frames 140 MiB, a 124k-point
+LIDAR scan 2 MiB per frame."""
+
+_frame_cache = None
+
+
+def process_frame_cache():
+    """This process's ``vo.dataset.FrameCache`` (created on first use)."""
+    global _frame_cache
+    if _frame_cache is None:
+        from vo.dataset import FrameCache
+
+        budget = FRAME_CACHE_MB * 2**20
+        try:
+            from distributed import get_worker
+
+            limit = get_worker().memory_manager.memory_limit
+            if limit:
+                budget = min(budget, int(limit) // 4)
+        except (ImportError, ValueError, AttributeError):
+            pass
+        _frame_cache = FrameCache(budget)
+    return _frame_cache
+
+
+def settings_for(cores: int, busy: int) -> RunSettings:
+    """A worker's settings on a host of ``cores`` cores where the workers run ``busy`` threads in
+    all: OpenCV gets cores // busy threads (at least 1); the background loading thread only when a
+    core is left over (else it competes with the other workers' estimators for the same cores);
+    decoded frames cached (every run of a (scene, seed) reads the same files)."""
+    busy = max(1, int(busy))
+    return RunSettings(cv_threads=max(1, cores // busy), prefetch=cores > busy, frame_cache=True)
+
+
+def worker_settings(host_threads: Mapping[str, int] | None = None) -> RunSettings:
+    """``settings_for`` this Dask worker: its host's cores (its CPU affinity) and the threads of all
+    the workers on its host (``host_threads``: host -> worker threads, from the scheduler when the
+    sweep started; a host it does not name counts this worker's threads)."""
+    cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1
+    busy = 1
+    try:
+        from distributed import get_worker
+        from distributed.comm import get_address_host
+
+        w = get_worker()
+        busy = (host_threads or {}).get(get_address_host(w.address)) or w.state.nthreads
+    except (ImportError, ValueError, AttributeError):
+        pass
+    return settings_for(cores, busy)
+
+
+def host_threads_of(client) -> dict[str, int]:
+    """host -> the threads of all the scheduler's workers on that host."""
+    from distributed.comm import get_address_host
+
+    out: dict[str, int] = {}
+    for addr, w in client.scheduler_info().get("workers", {}).items():
+        host = get_address_host(addr)
+        out[host] = out.get(host, 0) + int(w.get("nthreads") or 1)
+    return out
+
+
 def run_task(run: Run, root: str, assignments: Sequence[str], config_path: str | None, align: str,
-             input_noise_dn: int, sequence: str, cv_threads: int | None = 1) -> dict[str, Any]:
+             input_noise_dn: int, sequence: str, settings: RunSettings | None = None,
+             host_threads: Mapping[str, int] | None = None) -> dict[str, Any]:
     """One run: configuration, seeded input noise, VO, evaluation. Never raises: a failure is a row
-    with its error. ``cv_threads``: OpenCV threads in this process (1 on a worker: the parallelism
-    is the workers'; None leaves OpenCV's default)."""
+    with its error. ``settings`` (``RunSettings``): None on a Dask worker, ``worker_settings``."""
     import dataclasses
 
     row: dict[str, Any] = {"run_id": run.run_id, "scene": run.scene, "seed": run.seed, "mode": run.mode,
@@ -337,17 +419,20 @@ def run_task(run: Run, root: str, assignments: Sequence[str], config_path: str |
         row[f"{k}.requested"] = v
     t0 = time.perf_counter()
     try:
-        if cv_threads is not None:
+        settings = settings or worker_settings(host_threads)
+        if settings.cv_threads is not None:
             import cv2
 
-            cv2.setNumThreads(int(cv_threads))
+            cv2.setNumThreads(int(settings.cv_threads))
         from vo.config import load_config
         from vo.faults import Faults
         from vo.validate import run_and_evaluate
 
         config = load_config(config_path, list(assignments))
         faults = dataclasses.replace(Faults(), input_noise_dn=input_noise_dn, noise_seed=run.repeat)
-        m = run_and_evaluate(root, sequence, run.mode, config, faults=faults, align=align)
+        m = run_and_evaluate(root, sequence, run.mode, config, faults=faults, align=align,
+                             frame_cache=process_frame_cache() if settings.frame_cache else None,
+                             prefetch=settings.prefetch)
         for k, _ in run.params:
             row[k] = effective_value(m.stats, k)
         row.update(ate_rmse_m=m.ate_m, drift_pct=m.drift_pct, scale_err_pct=m.scale_err_pct,
@@ -573,6 +658,26 @@ def write_plots(sweep: Sweep, rows: Sequence[Mapping[str, Any]], out_dir: Path) 
     return written
 
 
+class _CsvRewriter:
+    """runs.csv during a sweep: rewritten (atomically, in full) after a run when the last rewrite is
+    at least ``CSV_REWRITE_S`` old, so a long sweep does not spend O(runs^2) rewriting it; the
+    journal holds every run the moment it ends and ``write_outputs`` writes the final table."""
+
+    def __init__(self, sweep: Sweep, path: Path):
+        self.sweep, self.path, self.last = sweep, path, -math.inf
+
+    def update(self, rows_by_id: Mapping[str, Mapping[str, Any]]) -> None:
+        from vo.eval.io import write_text_atomic
+
+        if time.monotonic() - self.last >= CSV_REWRITE_S:
+            write_text_atomic(self.path, format_csv(self.sweep, ordered_rows(self.sweep, rows_by_id)))
+            self.last = time.monotonic()
+
+
+CSV_REWRITE_S = 2.0
+"""Seconds between two rewrites of runs.csv during a sweep (it is written in full at the end)."""
+
+
 def write_outputs(sweep: Sweep, out_dir: Path, rows_by_id: Mapping[str, Mapping[str, Any]]) -> None:
     """runs.csv, summary.md and the plots from the recorded rows (each file atomically)."""
     from vo.eval.io import write_text_atomic
@@ -665,6 +770,7 @@ def run_sweep(
     from distributed import as_completed
 
     from vo.cliutil import progress
+    from vo.validate import cached_root
 
     out = prepare_out_dir(sweep, out_dir, force=force)
     cache = str(Path(cache_dir).resolve() if cache_dir is not None else (out / "renders").resolve())
@@ -691,17 +797,22 @@ def run_sweep(
             k = (run.scene, run.seed)
             if k not in renders:
                 scene = sweep.scene_objects[k]
-                renders[k] = client.submit(
+                root = cached_root(cache, scene, sweep._overrides(run.scene))
+                # Rendered already: the runs get its folder (no task that imports the renderer on a worker).
+                renders[k] = str(root) if (root / "manifest.json").is_file() else client.submit(
                     render_task, scene, sweep._overrides(run.scene), cache, sweep.sequence,
                     key=f"render-{run.scene}-{run.seed}-{token}", pure=False,
                 )
+        host_threads = host_threads_of(client)
         futures = {}
         for i, run in enumerate(pending):
             fut = client.submit(
                 run_task, run, renders[(run.scene, run.seed)], sweep.run_assignments(run), sweep.config_path,
-                sweep.align, sweep.input_noise_dn, sweep.sequence, key=f"run-{i}-{token}", pure=False,
+                sweep.align, sweep.input_noise_dn, sweep.sequence, None, host_threads, key=f"run-{i}-{token}",
+                pure=False,
             )
             futures[fut.key] = (fut, run)
+        csv_writer = _CsvRewriter(sweep, out / "runs.csv")
         bar = progress(None, total=len(pending), desc=f"ablate {sweep.name}", quiet=quiet)
         try:
             for fut in as_completed([f for f, _ in futures.values()]):
@@ -719,9 +830,7 @@ def run_sweep(
                 journal.append(row)
                 result.ran += 1
                 result.failed += bool(row.get("error"))
-                from vo.eval.io import write_text_atomic
-
-                write_text_atomic(out / "runs.csv", format_csv(sweep, ordered_rows(sweep, rows)))
+                csv_writer.update(rows)
                 bar.update(1)
         finally:
             bar.close()

@@ -5,11 +5,17 @@ exists, that left and right images of the first pair have the same size, that th
 images are read lazily, one pair at a time. A frame whose image turns out to be unreadable during the
 run raises ``InputError`` from ``load`` so that the caller can flag that frame lost and go on.
 The estimator never reads ground truth; this reader does not even look at ``poses/``.
+
+``frame_cache=FrameCache(...)`` makes a reader take decoded images (and LIDAR scans) from a cache
+shared by the readers of one process: ``vo ablate``'s workers run the same (scene, seed) many times.
 """
 
 from __future__ import annotations
 
 import os
+import threading
+from collections import OrderedDict
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -48,6 +54,65 @@ def _image_size(path: Path) -> tuple[int, int]:
         return int.from_bytes(head[16:20], "big"), int.from_bytes(head[20:24], "big")
     img = read_gray(path)
     return img.shape[1], img.shape[0]
+
+
+class FrameCache:
+    """A bounded, thread-safe cache of decoded files (images, LIDAR scans) for the readers of one process.
+
+    ``get(path, read)`` returns ``read(path)``, decoded once per file: the key is the path with the
+    file's size and modification time, so a file rewritten in place is read again. Cached arrays are
+    read-only (a reader that wrote into a shared frame would change the next run's input; it raises
+    instead). At most ``max_bytes`` are held. When full, entries of other sequence folders go first,
+    least recently used first; once only the current folder's remain, new files are not admitted, so
+    a sequence larger than the budget is cached in part instead of evicting itself frame by frame.
+    A file that ``read`` fails on is not cached (the error is raised on every read).
+    """
+
+    def __init__(self, max_bytes: int):
+        self.max_bytes = int(max_bytes)
+        self.nbytes = 0
+        self.hits = 0
+        self.misses = 0
+        self._entries: OrderedDict[tuple, tuple[np.ndarray, int, str]] = OrderedDict()
+        self._lock = threading.Lock()
+
+    def __len__(self) -> int:
+        return len(self._entries)
+
+    def get(self, path: Path, read: Callable[[Path], np.ndarray]) -> np.ndarray:
+        try:
+            st = os.stat(path)
+        except OSError:
+            return read(path)  # its own error for a missing file
+        key = (str(path), st.st_size, st.st_mtime_ns)
+        with self._lock:
+            hit = self._entries.get(key)
+            if hit is not None:
+                self._entries.move_to_end(key)
+                self.hits += 1
+                return hit[0]
+        value = read(path)
+        value.flags.writeable = False
+        base = value.base if isinstance(value.base, np.ndarray) else value  # a view holds its base
+        size = int(base.nbytes)
+        group = str(Path(path).parent.parent)  # the sequence folder
+        with self._lock:
+            self.misses += 1
+            if key in self._entries:  # read meanwhile by another thread
+                return self._entries[key][0]
+            for k in [k for k, (_, _, g) in self._entries.items() if g != group]:
+                if self.nbytes + size <= self.max_bytes:
+                    break
+                self.nbytes -= self._entries.pop(k)[1]
+            if self.nbytes + size <= self.max_bytes:
+                self._entries[key] = (value, size, group)
+                self.nbytes += size
+        return value
+
+
+def _reader(cache: FrameCache | None) -> Callable[[Path, Callable[[Path], np.ndarray]], np.ndarray]:
+    """``read(path, decode)``: through ``cache`` when there is one."""
+    return cache.get if cache is not None else (lambda path, decode: decode(path))
 
 
 def check_rectified(calib: Calib, path: Path) -> None:
@@ -97,11 +162,13 @@ def _image_paths(seq_dir: Path, folder: str, n: int) -> list[Path]:
 
 
 class StereoSequence:
-    """One sequence ``ROOT/sequences/SS`` of the KITTI layout, images loaded lazily."""
+    """One sequence ``ROOT/sequences/SS`` of the KITTI layout, images loaded lazily (through
+    ``frame_cache`` when given)."""
 
-    def __init__(self, root: str | os.PathLike, sequence: str = "00"):
+    def __init__(self, root: str | os.PathLike, sequence: str = "00", frame_cache: FrameCache | None = None):
         self.root = Path(root)
         self.sequence = sequence
+        self._read = _reader(frame_cache)
         self.dir = _open_dir(root, sequence)
         self.calib = read_calib(self.dir / "calib.txt")
         check_rectified(self.calib, self.dir / "calib.txt")
@@ -134,8 +201,8 @@ class StereoSequence:
 
     def load(self, index: int) -> StereoFrame:
         """Read stereo pair ``index``; ``InputError`` naming the file when it is corrupt or mis-sized."""
-        left = read_gray(self.left_paths[index])
-        right = read_gray(self.right_paths[index])
+        left = self._read(self.left_paths[index], read_gray)
+        right = self._read(self.right_paths[index], read_gray)
         w, h = self.image_size
         for path, img in ((self.left_paths[index], left), (self.right_paths[index], right)):
             if img.shape != (h, w):
@@ -145,9 +212,10 @@ class StereoSequence:
         return StereoFrame(index=index, t_s=float(self.times_s[index]), left=left, right=right)
 
 
-def open_sequence(root: str | os.PathLike, sequence: str = "00") -> StereoSequence:
+def open_sequence(root: str | os.PathLike, sequence: str = "00", frame_cache: FrameCache | None = None
+                  ) -> StereoSequence:
     """Open ``ROOT/sequences/SS`` for VO; ``InputError`` (exit 2) on a bad layout or calibration."""
-    return StereoSequence(root, sequence)
+    return StereoSequence(root, sequence, frame_cache)
 
 
 # ------------------------------------------------------------------------------------------------
@@ -170,17 +238,33 @@ class MonoLidarFrame:
     scan_error: str | None = None
 
 
+def _finite_points(path: Path) -> np.ndarray:
+    """The (m, 3) points of a scan whose coordinates are all finite; ``InputError`` when there are none."""
+    from vo.kitti_format import read_velodyne
+
+    xyz = read_velodyne(path)[:, :3]
+    # A row with a NaN or an infinity has a non-finite sum; three column adds cost 0.3 ms
+    # where isfinite(xyz).all(axis=1) and the copy cost 4 ms on 124k points.
+    finite = np.isfinite(xyz[:, 0] + xyz[:, 1] + xyz[:, 2])
+    scan = xyz if finite.all() else xyz[finite]
+    if len(scan) == 0:
+        raise InputError(f"{path}: LIDAR scan holds no finite point")
+    return scan
+
+
 class MonoLidarSequence:
     """One sequence ``ROOT/sequences/SS`` read for mono + LIDAR VO, images and scans loaded lazily.
 
     Opening checks what the mode needs: calib.txt with P0 and Tr (LIDAR -> camera 0), times.txt,
     image_0/ with one image per timestamp, velodyne/ with one scan per image. image_1/, depth_0/ and
-    poses/ are never opened (ground truth stays out of reach of the estimator).
+    poses/ are never opened (ground truth stays out of reach of the estimator). ``frame_cache``:
+    images and the finite points of scans are taken from it (``FrameCache``).
     """
 
-    def __init__(self, root: str | os.PathLike, sequence: str = "00"):
+    def __init__(self, root: str | os.PathLike, sequence: str = "00", frame_cache: FrameCache | None = None):
         self.root = Path(root)
         self.sequence = sequence
+        self._read = _reader(frame_cache)
         self.dir = _open_dir(root, sequence)
         calib_path = self.dir / "calib.txt"
         self.calib = read_calib(calib_path)
@@ -223,9 +307,7 @@ class MonoLidarSequence:
     def load(self, index: int) -> MonoLidarFrame:
         """Read image and scan ``index``. A corrupt image raises ``InputError`` (the frame is lost);
         a truncated or unreadable scan gives ``scan_xyz=None`` and ``scan_error`` (no LIDAR there)."""
-        from vo.kitti_format import read_velodyne
-
-        image = read_gray(self.image_paths[index])
+        image = self._read(self.image_paths[index], read_gray)
         w, h = self.image_size
         if image.shape != (h, w):
             raise InputError(
@@ -234,20 +316,13 @@ class MonoLidarSequence:
             )
         scan, err = None, None
         try:
-            pts = read_velodyne(self.scan_paths[index])
+            scan = self._read(self.scan_paths[index], _finite_points)
         except InputError as e:
             err = str(e)
-        else:
-            xyz = pts[:, :3]
-            # A row with a NaN or an infinity has a non-finite sum; three column adds cost 0.3 ms
-            # where isfinite(xyz).all(axis=1) and the copy cost 4 ms on 124k points.
-            finite = np.isfinite(xyz[:, 0] + xyz[:, 1] + xyz[:, 2])
-            scan = xyz if finite.all() else xyz[finite]
-            if len(scan) == 0:
-                scan, err = None, f"{self.scan_paths[index]}: LIDAR scan holds no finite point"
         return MonoLidarFrame(index, float(self.times_s[index]), image, scan, err)
 
 
-def open_mono_lidar(root: str | os.PathLike, sequence: str = "00") -> MonoLidarSequence:
+def open_mono_lidar(root: str | os.PathLike, sequence: str = "00", frame_cache: FrameCache | None = None
+                    ) -> MonoLidarSequence:
     """Open ``ROOT/sequences/SS`` for ``--mode mono_lidar``; ``InputError`` (exit 2) names what is missing."""
-    return MonoLidarSequence(root, sequence)
+    return MonoLidarSequence(root, sequence, frame_cache)

@@ -265,11 +265,12 @@ def inlier_pct(stats: Mapping[str, Any]) -> float:
 
 def run_and_evaluate(
     root: str | os.PathLike, sequence: str, mode: str, config, *, faults=None, align: str = "se3",
-    quiet: bool = True,
+    quiet: bool = True, frame_cache=None, prefetch: bool = True,
 ) -> RunMetrics:
     """Run ``mode`` on ``ROOT/sequences/SS`` (through ``faults``, if any) and evaluate against
     ``ROOT/poses/SS.txt``. ``config``: a ``VOConfig`` (the faults' configuration assignments are the
-    caller's business: ``effective_config``)."""
+    caller's business: ``effective_config``). ``frame_cache`` (``vo.dataset.FrameCache``) and
+    ``prefetch`` (the estimators' background loading) change how the input is read, never the result."""
     from vo.eval.align import align as align_poses
     from vo.eval.evaluate import evaluate
     from vo.eval.io import read_kitti_poses
@@ -284,18 +285,18 @@ def run_and_evaluate(
         from vo.dataset import open_mono_lidar
         from vo.estimators.mono_lidar import run_mono_lidar
 
-        dataset = apply_faults(open_mono_lidar(root, sequence), faults)
+        dataset = apply_faults(open_mono_lidar(root, sequence, frame_cache), faults)
 
         def run(ds):
-            return run_mono_lidar(ds, config, quiet=quiet)
+            return run_mono_lidar(ds, config, quiet=quiet, prefetch=prefetch)
     else:
         from vo.dataset import open_sequence
         from vo.pipeline import run_sequence
 
-        dataset = apply_faults(open_sequence(root, sequence), faults)
+        dataset = apply_faults(open_sequence(root, sequence, frame_cache), faults)
 
         def run(ds):
-            return run_sequence(ds, config, mode, quiet=quiet)
+            return run_sequence(ds, config, mode, quiet=quiet, prefetch=prefetch)
     if len(T_gt) != len(dataset):
         raise InputError(f"{gt_path}: {len(T_gt)} poses for {len(dataset)} frames")
     t0 = time.perf_counter()
