@@ -238,3 +238,30 @@ def test_shipped_specs_are_valid(spec):
 
     sweep = load_spec(spec)  # every scene, seed and grid point checked
     assert sweep.runs and len({r.run_id for r in sweep.runs}) == len(sweep.runs)
+
+
+def test_a_run_on_a_worker_gives_the_row_vo_run_gives(tmp_path, cache):
+    # The worker's settings (frame cache, no background loading, one OpenCV thread) against vo run's
+    # (every PNG decoded, background loading, OpenCV's threads): the same row, runtime aside, with
+    # the cache filling and with every frame from it.
+    import cv2
+
+    from vo.ablate import VO_RUN, load_spec, process_frame_cache, render_task, run_task, settings_for
+
+    sweep = load_spec(_spec(tmp_path, repeats=2, grid={}))
+    (label, _), scene = next(iter(sweep.scene_objects.items()))
+    root = render_task(scene, sweep._overrides(label), str(cache), sweep.sequence)
+    saved = cv2.getNumThreads()
+    try:
+        def row(run, settings):
+            r = run_task(run, root, sweep.run_assignments(run), sweep.config_path, sweep.align,
+                         sweep.input_noise_dn, sweep.sequence, settings)
+            assert not r["error"], r["error"]
+            return {k: v for k, v in r.items() if k != "runtime_s"}
+
+        for run in sweep.runs:
+            reference = row(run, VO_RUN)
+            assert row(run, settings_for(2, 2)) == reference == row(run, settings_for(2, 2))
+        assert process_frame_cache().hits >= 20 * 2 * 3
+    finally:
+        cv2.setNumThreads(saved)

@@ -728,6 +728,18 @@ class SweepResult:
     dashboard: str | None
 
 
+MONITOR_INTERVALS = {
+    "distributed.admin.tick.interval": "1s",
+    "distributed.admin.system-monitor.interval": "2s",
+    "distributed.worker.memory.monitor-interval": "1s",
+}
+"""The local cluster's monitoring periods (Dask's defaults: 20 ms, 500 ms, 100 ms). With the defaults
+an idle 2-worker cluster takes 0.08 CPU s per second (the client and scheduler process half of it),
+0.015 with these: on 2 cores that is CPU the runs do not get, for as long as the sweep lasts. What
+they cost: the event loop's "blocked for" warnings and the dashboard's system graphs are coarser, and
+a worker notices its memory limit within 1 s instead of 0.1 s (a run allocates far less meanwhile)."""
+
+
 def _client(scheduler: str | None, workers: int | None):
     """A Dask client: to the scheduler at ``scheduler``, or to a new local cluster of ``workers``
     single-threaded worker processes (default: the CPU count). Returns (client, cluster or None)."""
@@ -744,8 +756,15 @@ def _client(scheduler: str | None, workers: int | None):
     import dask
 
     # The workers' statistical profiler walks every thread's stack every 10 ms holding the GIL: a
-    # cost on each VO run that the dashboard's profile page does not justify here.
-    dask.config.set({"distributed.worker.profile.enabled": False})
+    # cost on each VO run that the dashboard's profile page does not justify here. And the nanny
+    # starts each worker with MALLOC_TRIM_THRESHOLD_=65536: glibc then hands freed memory back to
+    # the system at once (and stops raising its mmap threshold), so every image-sized array of the
+    # next frame is a fresh mapping, page-faulted in again: 56000 page faults and 0.07 s of system
+    # time per 40-frame half-KITTI run instead of 1300 and 0.004 s (more on a machine short of
+    # memory). None unsets it (the system's default; a value in the environment is kept).
+    dask.config.set({"distributed.worker.profile.enabled": False,
+                     "distributed.nanny.pre-spawn-environ.MALLOC_TRIM_THRESHOLD_": None})
+    dask.config.set(MONITOR_INTERVALS)
     cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True, dashboard_address=":0",
                            silence_logs=logging.ERROR)
     return Client(cluster), cluster
