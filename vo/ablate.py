@@ -37,6 +37,7 @@ import json
 import logging
 import math
 import os
+import threading
 import time
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
@@ -855,13 +856,24 @@ def run_sweep(
             bar.close()
     finally:
         journal.close()
+        # The cluster closes (mostly waiting for its processes to end) while the summary and the
+        # plots are written: 0.5-1 s of the sweep's time on 2 cores.
+        closer = threading.Thread(target=_close, args=(client, cluster), name="vo-ablate-close")
+        closer.start()
         try:
-            client.close()
-            if cluster is not None:
-                cluster.close()
-        finally:
             write_outputs(sweep, out, rows)
+        finally:
+            closer.join()
     return result
+
+
+def _close(client, cluster) -> None:
+    try:
+        client.close()
+        if cluster is not None:
+            cluster.close()
+    except Exception as e:  # noqa: BLE001 - every result is recorded by now; say what went wrong
+        log.warning("closing the Dask cluster: %s: %s", type(e).__name__, e)
 
 
 if __name__ == "__main__":
