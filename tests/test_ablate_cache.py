@@ -6,6 +6,7 @@ hands out a stale or writable frame."""
 from __future__ import annotations
 
 import os
+import pickle
 
 import cv2
 import numpy as np
@@ -55,6 +56,8 @@ def test_cached_frames_give_the_same_poses_byte_for_byte(short_street_half, mode
     assert first == reference and second == reference
     third = _poses(short_street_half, mode, cache, prefetch=True, noise_dn=noise_dn)  # cache and prefetch
     assert third == reference
+    ds = pickle.loads(pickle.dumps(open_sequence(short_street_half, "00", cache)))  # readers still pickle
+    assert len(ds) == n and len(ds.frame_cache) == 0
 
 
 def _png(path, value, shape=(10, 20)):
@@ -96,6 +99,9 @@ def test_frame_cache_is_bounded_read_only_and_never_stale(tmp_path):
     with pytest.raises(InputError, match="missing.png"):
         cache.get(tmp_path / "missing.png", read_gray)
     assert cache.nbytes <= cache.max_bytes
+    # A reader sent to another process (pickled) takes an empty cache of the same size along.
+    other = pickle.loads(pickle.dumps(cache))
+    assert len(other) == 0 and other.max_bytes == cache.max_bytes and len(cache) > 0
 
 
 def test_worker_settings_share_out_the_cores():

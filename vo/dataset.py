@@ -110,9 +110,13 @@ class FrameCache:
         return value
 
 
-def _reader(cache: FrameCache | None) -> Callable[[Path, Callable[[Path], np.ndarray]], np.ndarray]:
-    """``read(path, decode)``: through ``cache`` when there is one."""
-    return cache.get if cache is not None else (lambda path, decode: decode(path))
+    def __reduce__(self):  # a reader sent to another process takes an empty cache of the same size
+        return FrameCache, (self.max_bytes,)
+
+
+def _read(cache: FrameCache | None, path: Path, decode: Callable[[Path], np.ndarray]) -> np.ndarray:
+    """``decode(path)``, through ``cache`` when there is one."""
+    return cache.get(path, decode) if cache is not None else decode(path)
 
 
 def check_rectified(calib: Calib, path: Path) -> None:
@@ -168,7 +172,7 @@ class StereoSequence:
     def __init__(self, root: str | os.PathLike, sequence: str = "00", frame_cache: FrameCache | None = None):
         self.root = Path(root)
         self.sequence = sequence
-        self._read = _reader(frame_cache)
+        self.frame_cache = frame_cache
         self.dir = _open_dir(root, sequence)
         self.calib = read_calib(self.dir / "calib.txt")
         check_rectified(self.calib, self.dir / "calib.txt")
@@ -201,8 +205,8 @@ class StereoSequence:
 
     def load(self, index: int) -> StereoFrame:
         """Read stereo pair ``index``; ``InputError`` naming the file when it is corrupt or mis-sized."""
-        left = self._read(self.left_paths[index], read_gray)
-        right = self._read(self.right_paths[index], read_gray)
+        left = _read(self.frame_cache, self.left_paths[index], read_gray)
+        right = _read(self.frame_cache, self.right_paths[index], read_gray)
         w, h = self.image_size
         for path, img in ((self.left_paths[index], left), (self.right_paths[index], right)):
             if img.shape != (h, w):
@@ -264,7 +268,7 @@ class MonoLidarSequence:
     def __init__(self, root: str | os.PathLike, sequence: str = "00", frame_cache: FrameCache | None = None):
         self.root = Path(root)
         self.sequence = sequence
-        self._read = _reader(frame_cache)
+        self.frame_cache = frame_cache
         self.dir = _open_dir(root, sequence)
         calib_path = self.dir / "calib.txt"
         self.calib = read_calib(calib_path)
@@ -307,7 +311,7 @@ class MonoLidarSequence:
     def load(self, index: int) -> MonoLidarFrame:
         """Read image and scan ``index``. A corrupt image raises ``InputError`` (the frame is lost);
         a truncated or unreadable scan gives ``scan_xyz=None`` and ``scan_error`` (no LIDAR there)."""
-        image = self._read(self.image_paths[index], read_gray)
+        image = _read(self.frame_cache, self.image_paths[index], read_gray)
         w, h = self.image_size
         if image.shape != (h, w):
             raise InputError(
@@ -316,7 +320,7 @@ class MonoLidarSequence:
             )
         scan, err = None, None
         try:
-            scan = self._read(self.scan_paths[index], _finite_points)
+            scan = _read(self.frame_cache, self.scan_paths[index], _finite_points)
         except InputError as e:
             err = str(e)
         return MonoLidarFrame(index, float(self.times_s[index]), image, scan, err)
