@@ -20,7 +20,9 @@ each (VO seed and +-1 gray level input noise seeded by the repeat).
   run on a worker takes its settings from ``vo.ablate.worker_settings``: OpenCV threads = cores /
   worker threads on the host (1 here), no background loading thread when the workers' threads take
   every core, and decoded images from the worker's frame cache (``vo.dataset.FrameCache``: each file
-  decoded once per worker, shared by every run of the (scene, seed) on that worker).
+  decoded once per worker, shared by every run of the (scene, seed) on that worker). The cluster is
+  ``vo ablate``'s: workers started without Dask's ``MALLOC_TRIM_THRESHOLD_``, coarser monitoring
+  (``vo.ablate._client``).
 
 Both sides compute the same poses byte for byte (tests/test_ablate.py); the benchmark checks that
 their tables agree (runtime aside). Figures: the median of ``--repeats`` alternating measurements of
