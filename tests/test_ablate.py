@@ -172,6 +172,7 @@ def test_sweep_survives_a_killed_worker_and_matches_the_local_cluster(tmp_path, 
     assert "| Method" in summary and "RMS ATE stddev" in summary
     assert "stereo keyframe_max_interval_frames=3" in summary
     assert (out1 / "plots" / "ate_vs_backend_keyframe_max_interval_frames.png").stat().st_size > 1000
+    assert (out1 / "plots" / "box_street.png").stat().st_size > 1000
 
     # Re-running skips everything recorded; a lost (cut) journal line is run again.
     journal = (out2 / "runs.jsonl").read_text().splitlines(keepends=True)
@@ -265,3 +266,20 @@ def test_a_run_on_a_worker_gives_the_row_vo_run_gives(tmp_path, cache):
         assert process_frame_cache().hits >= 20 * 2 * 3
     finally:
         cv2.setNumThreads(saved)
+
+
+def test_a_sweep_without_a_grid_gets_a_box_plot_per_scene(tmp_path):
+    """The literature's comparison (modes only, no grid: flow_vs_descriptor.yaml) has no parameter to
+    plot against: it gets the box plots of ATE and runtime per method, and failed runs stay out."""
+    from types import SimpleNamespace
+
+    from vo.ablate import write_plots
+
+    sweep = SimpleNamespace(name="fvd", grid={}, grid_keys=[])
+    rows = [{"scene": "street", "mode": m, "ate_rmse_m": a, "runtime_s": 1.0 + a, "error": ""}
+            for m, a in (("stereo", 0.1), ("stereo", 0.2), ("descriptor", 0.5), ("descriptor", 0.7))]
+    rows.append({"scene": "street", "mode": "stereo", "ate_rmse_m": None, "runtime_s": None, "error": "boom"})
+    written = write_plots(sweep, rows, tmp_path / "plots")
+    assert [p.name for p in written] == ["box_street.png"]
+    assert written[0].stat().st_size > 1000
+    assert write_plots(sweep, rows[-1:], tmp_path / "none") == []

@@ -14,8 +14,9 @@ runs every ``Run`` as a task that depends on its render, and records each result
   atomically during the sweep (at most every ``CSV_REWRITE_S``) and at its end;
 - ``DIR/summary.md``: per scene, mean and sample standard deviation per parameter set in the
   literature's layout (Method, RMS ATE (m), RMS ATE stddev, Runtime (s), Runtime stddev);
-- ``DIR/plots/``: ATE against each swept parameter (mean and standard deviation over the runs), and a
-  heat map of the mean ATE for two-parameter grids.
+- ``DIR/plots/``: per scene, box plots of ATE and runtime per method (every sweep); ATE against each
+  swept parameter (mean and standard deviation over the runs), and a heat map of the mean ATE for
+  two-parameter grids.
 
 Repeats differ in the VO's seed (``seed`` = the repeat index) and, with ``input_noise_dn > 0`` (the
 default, +-1 gray level), in seeded integer noise added to the images (``vo.faults``, the
@@ -584,6 +585,38 @@ def _savefig_atomic(fig, path: Path) -> None:
     write_bytes_atomic(path, buf.getvalue())
 
 
+def _finish_figure(fig, path: Path, plt) -> Path:
+    """Lay out, write atomically and close ``fig``; its path."""
+    fig.tight_layout()
+    _savefig_atomic(fig, path)
+    plt.close(fig)
+    return path
+
+
+def _write_box_plots(sweep: Sweep, ok: Sequence[Mapping[str, Any]], out_dir: Path, plt) -> list[Path]:
+    """Per scene, the RMS ATE and the runtime of every run as one box per method (parameter set), the
+    way repeated runs are shown in the literature (rpg_trajectory_evaluation): ``box_SCENE.png``."""
+    written: list[Path] = []
+    for scene in sorted({r["scene"] for r in ok}):
+        groups: dict[str, list[Mapping[str, Any]]] = {}
+        for r in ok:
+            if r["scene"] == scene:
+                groups.setdefault(_method_of(sweep, r), []).append(r)
+        names = list(groups)
+        fig, axes = plt.subplots(1, 2, figsize=(max(6.4, 1.2 * len(names) + 3), 4.0))
+        for ax, key, label in ((axes[0], "ate_rmse_m", "RMS ATE (m)"), (axes[1], "runtime_s", "runtime (s)")):
+            data = [[float(r[key]) for r in groups[n] if r.get(key) is not None] for n in names]
+            ax.boxplot(data, showmeans=True)
+            ax.set_xticks(range(1, len(names) + 1), names, rotation=20 if len(names) > 3 else 0,
+                          ha="right" if len(names) > 3 else "center", fontsize=8)
+            ax.set_ylabel(label)
+            ax.grid(True, axis="y", alpha=0.3)
+        n_runs = sum(len(g) for g in groups.values())
+        fig.suptitle(f"{sweep.name}: {scene}, {n_runs} runs (boxes: quartiles, triangles: means)")
+        written.append(_finish_figure(fig, out_dir / f"box_{scene}.png", plt))
+    return written
+
+
 def write_plots(sweep: Sweep, rows: Sequence[Mapping[str, Any]], out_dir: Path) -> list[Path]:
     """ATE against each swept parameter (one line per scene and mode, mean +/- std over the runs,
     the other parameters pooled), and a heat map of the mean ATE per scene and mode for a
@@ -596,9 +629,10 @@ def write_plots(sweep: Sweep, rows: Sequence[Mapping[str, Any]], out_dir: Path) 
 
     ok = [r for r in rows if not r.get("error") and r.get("ate_rmse_m") is not None]
     written: list[Path] = []
-    if not ok or not sweep.grid:
+    if not ok:
         return written
     out_dir.mkdir(parents=True, exist_ok=True)
+    written += _write_box_plots(sweep, ok, out_dir, plt)
     lines = sorted({(r["scene"], r["mode"]) for r in ok})
     for key in sweep.grid_keys:
         values = _distinct(r.get(key) for r in ok)
@@ -622,11 +656,7 @@ def write_plots(sweep: Sweep, rows: Sequence[Mapping[str, Any]], out_dir: Path) 
         ax.set_title(f"{sweep.name}: ATE vs {key}")
         ax.grid(True, alpha=0.3)
         ax.legend(fontsize=8)
-        fig.tight_layout()
-        path = out_dir / f"ate_vs_{key.replace('.', '_')}.png"
-        _savefig_atomic(fig, path)
-        plt.close(fig)
-        written.append(path)
+        written.append(_finish_figure(fig, out_dir / f"ate_vs_{key.replace('.', '_')}.png", plt))
     if len(sweep.grid) == 2:
         k1, k2 = sweep.grid_keys
         for scene, mode in lines:
@@ -651,11 +681,7 @@ def write_plots(sweep: Sweep, rows: Sequence[Mapping[str, Any]], out_dir: Path) 
             ax.set_ylabel(k2)
             ax.set_title(f"{scene} {mode}: mean RMS ATE (m)")
             fig.colorbar(im, ax=ax)
-            fig.tight_layout()
-            path = out_dir / f"heatmap_{scene}_{mode}.png"
-            _savefig_atomic(fig, path)
-            plt.close(fig)
-            written.append(path)
+            written.append(_finish_figure(fig, out_dir / f"heatmap_{scene}_{mode}.png", plt))
     return written
 
 
