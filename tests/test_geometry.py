@@ -48,3 +48,23 @@ def test_quaternion_order_is_xyzw():
 def test_is_rotation_rejects_scaled_and_reflected():
     assert not is_rotation(np.eye(3) * 1.01)
     assert not is_rotation(np.diag([1.0, 1.0, -1.0]))
+
+
+def test_nearest_rigid_projects_a_drifted_rotation_back_onto_so3():
+    """Round-off (or a scale) accumulated in the rotation block is removed; translation is kept, a
+    true rotation is returned unchanged, a reflection becomes the nearest proper rotation."""
+    from vo.geometry import make_T, nearest_rigid, so3_exp
+
+    R = so3_exp(np.array([0.3, -0.2, 0.1]))
+    T = make_T(R, np.array([1.0, 2.0, 3.0]))
+    assert np.allclose(nearest_rigid(T), T, atol=1e-15)
+    drifted = T.copy()
+    drifted[:3, :3] *= 1.001
+    drifted[3] = (1e-9, 0.0, 0.0, 1.0)
+    out = nearest_rigid(drifted)
+    assert np.allclose(out[:3, :3], R, atol=1e-12) and np.allclose(out[:3, 3], T[:3, 3])
+    assert np.array_equal(out[3], [0.0, 0.0, 0.0, 1.0])
+    flipped = T.copy()
+    flipped[:3, 2] *= -1.0
+    assert np.linalg.det(nearest_rigid(flipped)[:3, :3]) > 0.999
+

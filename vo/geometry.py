@@ -89,3 +89,16 @@ def is_rotation(R: np.ndarray, tol: float = 1e-6) -> bool:
         and np.abs(R @ R.T - np.eye(3)).max() <= tol
         and abs(np.linalg.det(R) - 1.0) <= tol
     )
+
+
+def nearest_rigid(T: np.ndarray) -> np.ndarray:
+    """``T`` with its rotation block projected onto SO(3) (SVD), so that round-off from repeated
+    composition and from the optimiser cannot accumulate into a scale (which ``inv_T`` would hide)."""
+    U, _, Vt = np.linalg.svd(T[:3, :3])
+    R = U @ Vt
+    if np.linalg.det(R) < 0:
+        R = U @ np.diag([1.0, 1.0, -1.0]) @ Vt
+    out = np.array(T, dtype=float, copy=True)
+    out[:3, :3] = R
+    out[3] = (0.0, 0.0, 0.0, 1.0)
+    return out

@@ -44,7 +44,7 @@ from vo.backend.window import Keyframe, LandmarkMap, SlidingWindow
 from vo.config import VOConfig
 from vo.errors import InputError
 from vo.frontend import Tracks
-from vo.geometry import inv_T, transform_points
+from vo.geometry import inv_T, nearest_rigid, transform_points
 
 log = logging.getLogger(__name__)
 
@@ -155,21 +155,10 @@ def make_frontend(mode: str, config: VOConfig, cam: StereoCamera):
     raise InputError(f"--mode {mode!r}: expected one of {', '.join(MODES)}")
 
 
-def _rigid(T: np.ndarray) -> np.ndarray:
-    """``T`` with its rotation block projected onto SO(3) (SVD), so that round-off from repeated
-    composition and from the optimiser cannot accumulate into a scale (which ``inv_T`` would hide)."""
-    U, _, Vt = np.linalg.svd(T[:3, :3])
-    R = U @ Vt
-    if np.linalg.det(R) < 0:
-        R = U @ np.diag([1.0, 1.0, -1.0]) @ Vt
-    out = np.array(T, dtype=float, copy=True)
-    out[:3, :3] = R
-    out[3] = (0.0, 0.0, 0.0, 1.0)
-    return out
-
-
 @dataclass
-class _Timer:
+class StageTimer:
+    """Milliseconds per stage of one frame (``lap``), and its wall time with the wait for its images."""
+
     ms: dict[str, float] = field(default_factory=dict)
     _t: float = field(default_factory=time.perf_counter)
     _start: float = field(default_factory=time.perf_counter)
@@ -215,9 +204,9 @@ class KeyframeRelativeTrajectory:
     def _step_to(self, index: int, T_w_c: np.ndarray) -> None:
         """Frame ``index`` is good at ``T_w_c`` (made rigid): the last good pose, and the velocity
         when it follows the previous good frame."""
-        T_w_c = _rigid(T_w_c)
+        T_w_c = nearest_rigid(T_w_c)
         if self.last_good >= 0 and index - self.last_good == 1:
-            self.V = _rigid(inv_T(self.T_w_last) @ T_w_c)
+            self.V = nearest_rigid(inv_T(self.T_w_last) @ T_w_c)
         self.T_w_last = T_w_c
         self.last_good = index
 
@@ -264,13 +253,14 @@ class Estimator(KeyframeRelativeTrajectory):
         is reproducible byte for byte, and independent of what other estimators in the process do."""
         return np.random.default_rng([int(self.cfg.seed), int(index)])
 
-    def _lost(self, index: int, t_s: float, T_pred: np.ndarray, reason: str, timer: _Timer, tracked=0, inl=0):
+    def _lost(self, index: int, t_s: float, T_pred: np.ndarray, reason: str, timer: StageTimer,
+              tracked=0, inl=0):
         T = T_pred if self.cfg.backend.lost_pose == "constant_velocity" else self.T_w_last
         timer.lap("total")
         log.info("frame %d lost: %s", index, reason)
         self._record(T, FrameStats(index, t_s, tracked, 0, inl, True, False, reason, timer.ms))
 
-    def _make_keyframe(self, index: int, T_w_c: np.ndarray, tracks: Tracks, new: Tracks, timer: _Timer):
+    def _make_keyframe(self, index: int, T_w_c: np.ndarray, tracks: Tracks, new: Tracks, timer: StageTimer):
         """Add landmarks for the new stereo points, push the keyframe, bundle-adjust the window."""
         b = self.cfg.backend
         if len(new):
@@ -301,7 +291,7 @@ class Estimator(KeyframeRelativeTrajectory):
             )
             if ws is not None:
                 self._update_disparity_offset(index, ws)
-            T_w_c = _rigid(self.window.latest.T_w_c)
+            T_w_c = nearest_rigid(self.window.latest.T_w_c)
             allt = allt.subset(np.isin(allt.ids, self.window.latest.ids))
             self._refine_pending(self.window.keyframes[0].frame_index)
         timer.lap("ba")
@@ -331,12 +321,12 @@ class Estimator(KeyframeRelativeTrajectory):
                 if sel.sum() < b.min_inliers:
                     continue
                 T_new, inl = refine_pose(
-                    _rigid(T_kf @ self.T_ref_f[index]), self.landmarks.points_w[tr.ids[sel]],
+                    nearest_rigid(T_kf @ self.T_ref_f[index]), self.landmarks.points_w[tr.ids[sel]],
                     tr.uv[sel].astype(float), self._corrected(tr.u_right[sel]), self.cam,
                     huber_px=b.refine_huber_px, max_iters=b.refine_max_iters,
                 )
                 if inl.sum() >= b.min_inliers and np.all(np.isfinite(T_new)):
-                    self.T_ref_f[index] = inv_T(T_kf) @ _rigid(T_new)
+                    self.T_ref_f[index] = inv_T(T_kf) @ nearest_rigid(T_new)
 
     def finish(self) -> None:
         """End of the sequence: the last refinement of the frames still waiting for it."""
@@ -381,7 +371,7 @@ class Estimator(KeyframeRelativeTrajectory):
         log.debug("disparity offset %.3f px (sigma %.3f px) at keyframe %d",
                   self.disparity_offset_px, sigma, index)
 
-    def _detect_stereo(self, view, tracks: Tracks, guess_px: np.ndarray | None, timer: _Timer):
+    def _detect_stereo(self, view, tracks: Tracks, guess_px: np.ndarray | None, timer: StageTimer):
         """New corners (away from ``tracks``) and one stereo matching for tracks and corners together.
 
         Returns (tracks with right-image u, new stereo points with a valid match)."""
@@ -439,7 +429,7 @@ class Estimator(KeyframeRelativeTrajectory):
         ``load_ms``: time spent reading the pair; ``wait_ms``: the part of it on this thread's
         critical path (defaults to ``load_ms``), which "total" includes.
         """
-        timer = _Timer(wait_ms=load_ms if wait_ms is None else wait_ms)
+        timer = StageTimer(wait_ms=load_ms if wait_ms is None else wait_ms)
         timer.ms["load"] = load_ms
         b = self.cfg.backend
         T_pred = self._predict(index)
@@ -479,7 +469,7 @@ class Estimator(KeyframeRelativeTrajectory):
 
         if est is not None and est.ok:
             cur = cur.subset(est.inlier)
-            T_w_c = _rigid(est.T_w_c)
+            T_w_c = nearest_rigid(est.T_w_c)
             n_new = 0
             if is_kf:
                 T_w_c, cur, n_new = self._make_keyframe(index, T_w_c, cur, new, timer)

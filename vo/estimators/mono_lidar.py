@@ -68,9 +68,9 @@ from vo.frontend.rafset import (
     track_update,
 )
 from vo.frontend.track import build_pyramid, in_image, track_points
-from vo.geometry import inv_T, make_T, transform_points
+from vo.geometry import inv_T, make_T, nearest_rigid, transform_points
 from vo.lidar_depth import DepthParams, ProjectedScan, feature_depth, project_scan
-from vo.pipeline import FrameStats, KeyframeRelativeTrajectory, VOResult, _rigid, _Timer, blas_threads
+from vo.pipeline import FrameStats, KeyframeRelativeTrajectory, StageTimer, VOResult, blas_threads
 
 log = logging.getLogger(__name__)
 
@@ -289,7 +289,7 @@ class MonoLidarEstimator(KeyframeRelativeTrajectory):
     ) -> MonoLidarFrameStats:
         """Process frame ``index``: ``frame`` a ``MonoLidarFrame`` (None with ``load_error`` when its
         image is unreadable), ``scan`` its projected scan (None with ``scan_error`` when unreadable)."""
-        timer = _Timer(wait_ms=load_ms if wait_ms is None else wait_ms)
+        timer = StageTimer(wait_ms=load_ms if wait_ms is None else wait_ms)
         timer.ms["load"] = load_ms
         b = self.cfg.backend
         m = self.m
@@ -370,7 +370,7 @@ class MonoLidarEstimator(KeyframeRelativeTrajectory):
                     fs.age[idx], T_pred,
                 )
             if est is not None and est.ok:
-                T_w_c = _rigid(est.T_w_c)
+                T_w_c = nearest_rigid(est.T_w_c)
                 n_inl = est.n_inliers
                 # PnP outliers lose their landmark (the feature may get a new one).
                 bad = idx[~est.inlier]
@@ -478,7 +478,7 @@ class MonoLidarEstimator(KeyframeRelativeTrajectory):
         step = np.linalg.norm((inv_T(T_w_ref) @ T_pred)[:3, 3])
         T_ref_cur = inv_T(T_cur_ref)
         T_ref_cur[:3, 3] *= step
-        return _rigid(T_w_ref @ T_ref_cur)
+        return nearest_rigid(T_w_ref @ T_ref_cur)
 
     def _keyframe(self, index: int, T_w_c: np.ndarray, scan: ProjectedScan | None, timer) -> np.ndarray:
         """New landmarks (LIDAR depth, triangulation), window BA; this frame becomes the reference."""
@@ -535,7 +535,7 @@ class MonoLidarEstimator(KeyframeRelativeTrajectory):
                 min_observations=b.cull_min_observations, max_depth_m=m.lidar_max_depth_m,
                 fixed_keyframes=b.window_fixed_keyframes,
             )
-            T_w_c = _rigid(self.window.latest.T_w_c)
+            T_w_c = nearest_rigid(self.window.latest.T_w_c)
             alive = np.zeros(len(fs), bool)
             alive[lmk >= 0] = self.landmarks.alive[lmk[lmk >= 0]]
             lmk[~alive] = -1
