@@ -80,8 +80,9 @@ def weak_keypoints(image: np.ndarray, strong: list, weak: list, orb, cfg: VOConf
 
     from vo.frontend.detect import (
         QUANTISATION_NOISE_DN,
-        _cell_index,
+        cell_index,
         grid_geometry,
+        grid_shape,
         noise_sigma_dn,
         track_std_px,
     )
@@ -91,14 +92,13 @@ def weak_keypoints(image: np.ndarray, strong: list, weak: list, orb, cfg: VOConf
     f = cfg.frontend
     h, w = image.shape[:2]
     cell, _ = grid_geometry(w, h, f)
-    n_cols = (w + cell - 1) // cell
-    n_cells = n_cols * ((h + cell - 1) // cell)
+    n_cols, n_cells = grid_shape(w, h, cell)
     held = np.zeros(n_cells, bool)
     if strong:
-        held[_cell_index(cv2.KeyPoint_convert(strong).reshape(-1, 2), cell, n_cols)] = True
+        held[cell_index(cv2.KeyPoint_convert(strong).reshape(-1, 2), cell, n_cols)] = True
     uv = cv2.KeyPoint_convert(weak).reshape(-1, 2)
     octave = np.array([k.octave & 0xFF for k in weak])
-    cand = np.flatnonzero(~held[_cell_index(uv, cell, n_cols)])
+    cand = np.flatnonzero(~held[cell_index(uv, cell, n_cols)])
     std = np.full(len(weak), np.inf)
     sigma = noise_sigma_dn(image)
     scale = orb.getScaleFactor()

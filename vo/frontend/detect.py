@@ -105,7 +105,15 @@ def track_std_px(
         return sigma * np.sqrt(2.0 / lam[r, c])
 
 
-def _cell_index(uv: np.ndarray, cell_px: int, n_cols: int) -> np.ndarray:
+def grid_shape(width: int, height: int, cell_px: int) -> tuple[int, int]:
+    """Columns and cells of the grid of ``cell_px`` cells over a ``width`` x ``height`` image (the
+    last row and column may be partial)."""
+    n_cols = (width + cell_px - 1) // cell_px
+    return n_cols, n_cols * ((height + cell_px - 1) // cell_px)
+
+
+def cell_index(uv: np.ndarray, cell_px: int, n_cols: int) -> np.ndarray:
+    """Row-major grid cell of each point ``uv`` (n, 2) (``grid_shape``'s ``n_cols``)."""
     cols = np.floor(uv[:, 0] / cell_px).astype(np.int64)
     rows = np.floor(uv[:, 1] / cell_px).astype(np.int64)
     return rows * n_cols + cols
@@ -135,7 +143,7 @@ def grid_geometry(width: int, height: int, cfg: FrontendConfig) -> tuple[int, fl
     min_cells = AUTO_MIN_CELLS if cfg.grid_min_cells is None else int(cfg.grid_min_cells)
 
     def n_cells(c: int) -> int:
-        return ((width + c - 1) // c) * ((height + c - 1) // c)
+        return grid_shape(width, height, c)[1]
 
     cell = AUTO_CELL_PX
     if n_cells(cell) < min_cells:
@@ -151,7 +159,7 @@ def grid_summary(width: int, height: int, cfg: FrontendConfig) -> dict:
     cell, dist = grid_geometry(width, height, cfg)
     return {
         "grid_cell_px": cell,
-        "grid_cells": ((width + cell - 1) // cell) * ((height + cell - 1) // cell),
+        "grid_cells": grid_shape(width, height, cell)[1],
         "min_track_distance_px": round(float(dist), 4),
         "grid_cell_px_auto": cfg.grid_cell_px is None,
         "image_size_px": [int(width), int(height)],
@@ -171,13 +179,12 @@ def detect_grid(
     """
     h, w = image.shape[:2]
     cell, min_dist_px = grid_geometry(w, h, cfg)
-    n_cols = (w + cell - 1) // cell
-    n_cells = n_cols * ((h + cell - 1) // cell)
+    n_cols, n_cells = grid_shape(w, h, cell)
     occupied = np.zeros(n_cells, dtype=np.int64)
     existing = np.empty((0, 2)) if existing_uv is None else np.asarray(existing_uv, float).reshape(-1, 2)
     if existing.size:
         inside = (existing[:, 0] >= 0) & (existing[:, 0] < w) & (existing[:, 1] >= 0) & (existing[:, 1] < h)
-        np.add.at(occupied, _cell_index(existing[inside], cell, n_cols), 1)
+        np.add.at(occupied, cell_index(existing[inside], cell, n_cols), 1)
     free = occupied < cfg.corners_per_cell
     if not free.any():
         return np.empty((0, 2), np.float32)
@@ -189,7 +196,7 @@ def detect_grid(
     b = cfg.border_px
     keep = (pts[:, 0] >= b) & (pts[:, 0] < w - b) & (pts[:, 1] >= b) & (pts[:, 1] < h - b)
     pts, resp = pts[keep], resp[keep]
-    cells = _cell_index(pts, cell, n_cols)
+    cells = cell_index(pts, cell, n_cols)
     keep = free[cells]
     pts, resp, cells = pts[keep], resp[keep], cells[keep]
     if existing.size and min_dist_px > 0 and pts.size:
@@ -242,7 +249,7 @@ def _weak_corners(
     v, u = np.nonzero(peak)
     pts = np.stack([u, v], axis=1).astype(np.float32)
     score = lam[v, u]
-    cells = _cell_index(pts, cell, n_cols)
+    cells = cell_index(pts, cell, n_cols)
     keep = occupied[cells] < cfg.corners_per_cell
     pts, cells, score = pts[keep], cells[keep], score[keep]
     if taken.size and min_dist_px > 0 and pts.size:
