@@ -109,7 +109,6 @@ class FrameCache:
                 self.nbytes += size
         return value
 
-
     def __reduce__(self):  # a reader sent to another process takes an empty cache of the same size
         return FrameCache, (self.max_bytes,)
 

@@ -68,7 +68,6 @@ def build_pyramid(image: np.ndarray, cfg: FrontendConfig) -> Pyramid:
     return Pyramid(image=image, width=image.shape[1], height=image.shape[0])
 
 
-
 def _lk(src: np.ndarray, dst: np.ndarray, uv: np.ndarray, guess: np.ndarray, cfg: FrontendConfig,
         max_level: int) -> tuple[np.ndarray, np.ndarray]:
     import cv2
