@@ -2,11 +2,15 @@
 
     .venv/bin/python benchmarks/bench_stability.py DATA [DATA ...] [--runs 10] [--kind noise seed]
         [--amplitude 1] [--frames N] [--mode stereo] [--set KEY=VALUE ...] [--json FILE]
+        [--kind noise noise-track seed]
 
 For each dataset (a root in the KITTI layout with ground truth) the VO runs ``--runs`` times:
 ``noise``: seeded integer noise of +-``amplitude`` gray levels (uniform on -a..a) added to every
 pixel of both images the estimator reads (``vo.faults.PerturbedSequence``, the dataset wrapper of
 ``vo ablate``'s repeats: the estimator is not touched), one noise seed per run, the VO's seed fixed;
+``noise-track`` (a diagnostic, stereo mode): the same noise, but new corners are detected on the
+unperturbed left image (tracking, stereo matching and everything after them see the noisy images):
+the share of the spread that comes from which corners the detector picks;
 ``seed``: the unperturbed images, the VO's
 ``seed`` (``VOConfig.seed``: RANSAC's samples) set to 1..runs. Reported per kind: mean, std, min,
 max and max/min of the ATE (SE3 alignment, as evo_ape -a) and of the drift (translation error over
@@ -17,10 +21,12 @@ whose error depends on a pixel has a fragile decision somewhere; a max/min near 
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import os
 import sys
 import time
+from collections.abc import Iterator
 from dataclasses import dataclass, replace
 from pathlib import Path
 
@@ -87,6 +93,27 @@ def score_run(dataset, gt: np.ndarray, config, mode: str = "stereo") -> tuple[Ru
     return score, res
 
 
+@contextlib.contextmanager
+def detect_on(clean) -> Iterator[None]:
+    """Within the block, the stereo front end detects new corners on ``clean.load(i).left`` (the
+    unperturbed sequence) instead of the image it tracks on: a diagnostic of ``--kind noise-track``."""
+    from vo.frontend import Tracks
+    from vo.frontend.detect import detect_grid
+    from vo.frontend.flow import FlowFrontend
+
+    original = FlowFrontend.detect
+
+    def detect(self, cur, tracks):
+        uv = detect_grid(clean.load(cur.frame.index).left, tracks.uv, self.cfg.frontend)
+        return Tracks(np.full(len(uv), -1, np.int64), uv, np.full(len(uv), np.nan))
+
+    FlowFrontend.detect = detect
+    try:
+        yield
+    finally:
+        FlowFrontend.detect = original
+
+
 def spread(values) -> dict:
     """mean, std, min, max and max/min of ``values`` (Nones dropped)."""
     v = np.array([x for x in values if x is not None], dtype=float)
@@ -118,7 +145,7 @@ def main() -> int:
     ap.add_argument("data", nargs="+", type=Path, help="dataset roots (KITTI layout with poses/)")
     ap.add_argument("--sequence", default="00")
     ap.add_argument("--runs", type=int, default=10)
-    ap.add_argument("--kind", nargs="+", default=["noise", "seed"], choices=["noise", "seed"])
+    ap.add_argument("--kind", nargs="+", default=["noise", "seed"], choices=["noise", "noise-track", "seed"])
     ap.add_argument("--amplitude", type=int, default=1, help="noise amplitude, gray levels")
     ap.add_argument("--frames", type=int, default=None, help="first N frames only")
     ap.add_argument("--mode", default="stereo", choices=["stereo", "descriptor"])
@@ -126,13 +153,15 @@ def main() -> int:
     ap.add_argument("--json", type=Path, help="write every run's figures here")
     ap.add_argument("--verbose", action="store_true", help="one line per run")
     args = ap.parse_args()
+    if "noise-track" in args.kind and args.mode != "stereo":
+        ap.error("--kind noise-track needs --mode stereo (it replaces the flow front end's detector)")
 
     from vo.config import load_config
     from vo.faults import Faults, apply_faults
 
     cfg = load_config(None, args.assignments)
     report = {"overrides": args.assignments, "runs": args.runs, "amplitude": args.amplitude, "data": {}}
-    print(f"{'data':<22} {'kind':<6} {'ATE mean':>9} {'std':>7} {'min':>7} {'max':>7} {'max/min':>7} "
+    print(f"{'data':<22} {'kind':<11} {'ATE mean':>9} {'std':>7} {'min':>7} {'max':>7} {'max/min':>7} "
           f"{'drift% mean':>11} {'max/min':>7} {'lost':>5}")
     for root in args.data:
         ds, gt = open_with_gt(root, args.sequence)
@@ -142,14 +171,18 @@ def main() -> int:
         for kind in args.kind:
             scores = []
             for r in range(args.runs):
-                if kind == "noise":
+                guard = contextlib.nullcontext()
+                if kind.startswith("noise"):
                     # the seeded noise of vo ablate's repeats (frame i's, camera c's: seed (r + 1, i, c))
                     run_ds = apply_faults(ds, Faults(input_noise_dn=args.amplitude, noise_seed=r + 1))
                     run_cfg = cfg
+                    if kind == "noise-track":
+                        guard = detect_on(ds)
                 else:
                     run_ds = ds
                     run_cfg = replace(cfg, seed=r + 1)
-                s, _ = score_run(run_ds, gt, run_cfg, args.mode)
+                with guard:
+                    s, _ = score_run(run_ds, gt, run_cfg, args.mode)
                 scores.append(s)
                 if args.verbose:
                     print(f"  {name} {kind} run {r + 1}: ATE {s.ate_m:.4f} m, drift {s.drift_pct} %, "
@@ -162,7 +195,7 @@ def main() -> int:
                 "runs": [s.__dict__ for s in scores],
             }
             lost = max(s.lost for s in scores)
-            print(f"{name:<22} {kind:<6} {a['mean']:9.4f} {a['std']:7.4f} {a['min']:7.4f} {a['max']:7.4f} "
+            print(f"{name:<22} {kind:<11} {a['mean']:9.4f} {a['std']:7.4f} {a['min']:7.4f} {a['max']:7.4f} "
                   f"{a['max_over_min']:7.2f} {d.get('mean', float('nan')):11.3f} "
                   f"{d.get('max_over_min', float('nan')):7.2f} {lost:5d}", flush=True)
     if args.json:
