@@ -169,3 +169,100 @@ def test_bad_offset_arguments_are_rejected(kw, match):
     w = make_window(np.random.default_rng(37), n_kf=3, n_points=30)
     with pytest.raises(InputError, match=match):
         _run(w, **kw)
+
+
+def _fixed_keyframe_errors(w):
+    """The window's poses with its second fixed keyframe moved: a 1 % error of the fixed baseline
+    (scale) and a 1 mrad yaw error, the kind of error a fixed keyframe carries from earlier windows."""
+    from vo.geometry import make_T, so3_exp
+
+    scale = w.T_w_c_init.copy()
+    scale[1, :3, 3] = scale[0, :3, 3] + 1.01 * (scale[1, :3, 3] - scale[0, :3, 3])
+    yaw = w.T_w_c_init.copy()
+    yaw[1] = yaw[1] @ make_T(so3_exp([0.0, 1e-3, 0.0]), np.zeros(3))
+    return {"scale": scale, "yaw": yaw}
+
+
+def test_gauge_keyframes_keep_fixed_pose_errors_out_of_the_offset():
+    """With two keyframes held, the offset trades with the fixed keyframes' errors (measured: -0.02..
+    -0.03 px for a 1 % baseline error, +-0.04 px for 1 mrad of yaw); estimated by a Gauss-Newton step
+    with only the oldest held (``disparity_offset_gauge_keyframes=1``) it is what the window's data
+    say whatever the fixed poses (measured: within 5e-4 px)."""
+    for seed in range(3):
+        w = make_window(np.random.default_rng(50 + seed), n_kf=7, n_points=600, noise_px=0.3,
+                        outlier_frac=0.05, disparity_offset_px=TRUE_OFFSET_PX, depth_range_m=(3.0, 60.0))
+        assert w.fixed[:2].all() and not w.fixed[2:].any()
+
+        def run(T, w=w, **kw):
+            return bundle_adjust(T, w.fixed, w.points_w_init, w.obs_kf, w.obs_pt, w.obs_uv, w.obs_u_right,
+                                 w.cam, max_iters=20, disparity_offset_sigma_px=100.0, **kw)
+
+        ref = run(w.T_w_c_init)
+        ref1 = run(w.T_w_c_init, disparity_offset_gauge_keyframes=1)
+        assert abs(ref1.disparity_offset_px - TRUE_OFFSET_PX) < 3 * 0.3 * ref1.disparity_offset_sigma_px
+        # freeing a keyframe can only widen the offset's marginal
+        assert ref1.disparity_offset_sigma_px > ref.disparity_offset_sigma_px
+        moved = []
+        for T in _fixed_keyframe_errors(w).values():
+            held = run(T)
+            free = run(T, disparity_offset_gauge_keyframes=1)
+            moved.append(abs(held.disparity_offset_px - ref.disparity_offset_px))
+            assert free.disparity_offset_px == pytest.approx(ref1.disparity_offset_px, abs=2e-3)
+            np.testing.assert_array_equal(free.T_w_c, held.T_w_c)  # the step moves the estimate only
+        assert max(moved) > 0.015, moved
+
+
+def test_offset_newton_step_reaches_the_joint_optimum():
+    """From the solution with the offset held at its prior mean, one Gauss-Newton step of the offset
+    lands on the joint solution's estimate (measured: within 2e-3 px, sigma within 1 %); at the joint
+    solution the step is (nearly) zero."""
+    from vo.backend.ba import chi2_inliers
+
+    for seed in (40, 41):
+        w = make_window(np.random.default_rng(seed), n_kf=7, n_points=600, noise_px=0.3, outlier_frac=0.05,
+                        disparity_offset_px=TRUE_OFFSET_PX)
+        joint = _run(w, max_iters=30, disparity_offset_sigma_px=0.3)
+        held = _run(w, max_iters=30)
+        prob = _problem(w)[0]
+        for res, delta, tol in ((held, 0.0, 5e-3), (joint, joint.disparity_offset_px, 2e-3)):
+            T_c_w = inv_T(res.T_w_c)
+            R, t = T_c_w[:, :3, :3].copy(), T_c_w[:, :3, 3].copy()
+            r, valid, _ = prob.residuals(R, t, res.points_w, delta)  # the problem's (sorted) order
+            use = chi2_inliers(r.T, valid, prob.stereo, 1.0)
+            est, sigma = ba_schur.offset_newton(prob, R, t, res.points_w, use, delta)
+            assert est == pytest.approx(joint.disparity_offset_px, abs=tol)
+            assert sigma == pytest.approx(joint.disparity_offset_sigma_px, rel=0.02)
+
+
+def test_gauge_keyframes_argument_is_checked():
+    w = make_window(np.random.default_rng(37), n_kf=3, n_points=30)
+    with pytest.raises(InputError, match="disparity_offset_gauge_keyframes"):
+        _run(w, disparity_offset_sigma_px=0.3, disparity_offset_gauge_keyframes=0)
+    with pytest.raises(InputError, match="disparity_offset_gauge_keyframes needs backend 'schur'"):
+        _run(w, disparity_offset_sigma_px=0.3, disparity_offset_gauge_keyframes=1, backend="scipy")
+
+
+def test_fusion_averages_windows_instead_of_following_the_newest():
+    """``vo.pipeline.fuse_disparity_offset``: the window's data count 1/keyframes in the information
+    (both modes); "average" counts them so in the mean too, "window" takes the window's posterior."""
+    from vo.pipeline import fuse_disparity_offset
+
+    info0 = 1 / 0.5**2
+    # a window whose data alone say +0.3 px with information 96 (sigma 0.102), 4 keyframes
+    data_info, data_mean, k = 96.0, 0.3, 4
+    post_info = info0 + data_info
+    post_mean = data_info * data_mean / post_info
+    m, i = fuse_disparity_offset(0.0, info0, post_mean, post_info**-0.5, k, "average")
+    assert i == pytest.approx(info0 + data_info / k)
+    assert m == pytest.approx((data_info / k) * data_mean / (info0 + data_info / k))
+    m_w, i_w = fuse_disparity_offset(0.0, info0, post_mean, post_info**-0.5, k, "window")
+    assert (m_w, i_w) == (pytest.approx(post_mean), pytest.approx(i))
+    assert m < m_w
+    # n windows saying the same thing: the average converges to it, the information is capped
+    for _ in range(200):
+        post_info = i + data_info
+        m, i = fuse_disparity_offset(m, i, (i * m + data_info * data_mean) / post_info, post_info**-0.5, k,
+                                     "average", max_info=1 / 0.02**2)
+    assert m == pytest.approx(data_mean, abs=0.01) and i == pytest.approx(1 / 0.02**2)
+    # a window that adds no information leaves the estimate alone
+    assert fuse_disparity_offset(0.1, 50.0, 0.4, 50.0**-0.5, 5, "average") == (0.1, 50.0)

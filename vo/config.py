@@ -21,6 +21,7 @@ from vo.overrides import apply_overrides
 PNP_METHODS = ("p3p", "ap3p", "sqpnp", "epnp")
 LOST_POSE_POLICIES = ("constant_velocity", "last")
 LK_PHOTOMETRIC = ("none", "gain", "affine")
+DISPARITY_OFFSET_FUSION = ("average", "window")
 
 
 @dataclass(frozen=True)
@@ -61,6 +62,8 @@ class StereoConfig:
     disparity_offset_min_sigma_px: float = 0.02
     disparity_offset_min_depth_m: float = 0.0
     disparity_offset_min_keyframes: int = 2
+    disparity_offset_gauge_keyframes: int = 1
+    disparity_offset_fusion: str = "average"
 
 
 @dataclass(frozen=True)
@@ -299,6 +302,10 @@ def _validate(cfg: VOConfig) -> None:
     need(0 <= s.disparity_offset_min_depth_m < s.max_depth_m, "stereo.disparity_offset_min_depth_m",
          "need 0 <= disparity_offset_min_depth_m < max_depth_m")
     need(s.disparity_offset_min_keyframes >= 2, "stereo.disparity_offset_min_keyframes", "must be >= 2")
+    need(s.disparity_offset_gauge_keyframes >= 0, "stereo.disparity_offset_gauge_keyframes",
+         "must be >= 0 (0: the window's fixed keyframes, the solution's own estimate)")
+    need(s.disparity_offset_fusion in DISPARITY_OFFSET_FUSION, "stereo.disparity_offset_fusion",
+         f"must be one of {', '.join(DISPARITY_OFFSET_FUSION)}")
     need(0 <= d.stereo_sad_half_px <= 15, "descriptor.stereo_sad_half_px", "must be in 0..15 (0: off)")
     need(d.max_stereo_depth_m > s.min_depth_m, "descriptor.max_stereo_depth_m",
          "must be > stereo.min_depth_m")

@@ -31,6 +31,7 @@ final (bundle-adjusted) pose when the trajectory is assembled.
 from __future__ import annotations
 
 import logging
+import math
 import time
 from dataclasses import dataclass, field, replace
 from pathlib import Path
@@ -219,6 +220,37 @@ class KeyframeRelativeTrajectory:
         return T_c0_w @ T
 
 
+def fuse_disparity_offset(
+    mean_px: float, info: float, post_mean_px: float, post_sigma_px: float, keyframes: int,
+    fusion: str = "average", max_info: float = math.inf,
+) -> tuple[float, float]:
+    """The running estimate of the rig's disparity offset after one window: ``(mean_px, info)``.
+
+    ``mean_px, info``: the running estimate and its information (1/sigma^2), the window's prior;
+    ``post_mean_px, post_sigma_px``: the window's posterior (prior included); ``keyframes``: the
+    window's size. The window's data added ``D = 1/post_sigma^2 - info`` (its own estimate is
+    ``(post_info post_mean - info mean) / D``). Consecutive windows share all keyframes but one, so
+    each keyframe's data would be counted ``keyframes`` times: the data counts ``D / keyframes``
+    (a stand-in for marginalising the keyframe that leaves), and the information never exceeds
+    ``max_info`` (so that the estimate keeps following the data).
+
+    ``fusion``: "average" folds the window's own estimate in with that weight, so the running
+    estimate is the information-weighted average of every window's data (and the rig prior);
+    "window" takes the window's posterior mean as it is (the newest window's data at full weight:
+    the earlier windows' errors fade faster, the newest window's noise goes straight through).
+    """
+    post_info = 1.0 / max(float(post_sigma_px), 1e-9) ** 2
+    k = max(int(keyframes), 1)
+    w = max(post_info - info, 0.0) / k
+    if fusion == "window":
+        mean = float(post_mean_px)
+    elif w > 0.0:
+        mean = float((info * mean_px + (post_info * post_mean_px - info * mean_px) / k) / (info + w))
+    else:  # the window added nothing (or only round-off): the prior holds
+        mean = float(mean_px)
+    return mean, float(min(info + w, max_info))
+
+
 class Estimator(KeyframeRelativeTrajectory):
     """The per-frame state machine of the VO. Feed frames in order with ``process``."""
 
@@ -288,6 +320,7 @@ class Estimator(KeyframeRelativeTrajectory):
                     self.cam.fx * self.cam.baseline_m / s.disparity_offset_min_depth_m
                     if s.disparity_offset_min_depth_m > 0 else None
                 ),
+                disparity_offset_gauge_keyframes=s.disparity_offset_gauge_keyframes or None,
             )
             if ws is not None:
                 self._update_disparity_offset(index, ws)
@@ -349,22 +382,19 @@ class Estimator(KeyframeRelativeTrajectory):
         The offset is one more unknown of the window BA (``vo.backend.ba``), under a Gaussian prior
         that carries what earlier windows knew: its mean is the running estimate, its information
         ``disparity_offset_info`` starts at ``1 / stereo.disparity_offset_sigma_px^2`` (the rig
-        prior) and grows, per window, by the information the window's data added (its posterior
-        information minus the prior's) divided by the window's keyframes: consecutive windows share
-        all keyframes but one, so each keyframe's data is counted once, not ``window_keyframes``
-        times, in a rough approximation of marginalising the keyframe that leaves. Its sigma never
-        drops below ``stereo.disparity_offset_min_sigma_px``, so that the estimate keeps following
-        the data. The window's estimate is used from then on wherever a right-image u is (PnP and
-        its refinement, triangulation of new landmarks, the next window).
+        prior). The window's estimate (with ``stereo.disparity_offset_gauge_keyframes``, a
+        Gauss-Newton step at its solution with only the oldest keyframe held: the window's data
+        alone, not the earlier estimates frozen in its fixed keyframes) is folded in by
+        :func:`fuse_disparity_offset`. The running estimate is used from then on wherever a
+        right-image u is (PnP and its refinement, triangulation of new landmarks, the next window).
         """
         s = self.cfg.stereo
         if not s.estimate_disparity_offset or ws.disparity_offset_sigma_px is None:
             return
-        post_info = 1.0 / max(ws.disparity_offset_sigma_px, 1e-9) ** 2
-        gained = max(post_info - self.disparity_offset_info, 0.0) / max(ws.keyframes, 1)
-        self.disparity_offset_px = float(ws.disparity_offset_px)
-        self.disparity_offset_info = min(
-            self.disparity_offset_info + gained, s.disparity_offset_min_sigma_px**-2
+        self.disparity_offset_px, self.disparity_offset_info = fuse_disparity_offset(
+            self.disparity_offset_px, self.disparity_offset_info, ws.disparity_offset_px,
+            ws.disparity_offset_sigma_px, ws.keyframes, s.disparity_offset_fusion,
+            s.disparity_offset_min_sigma_px**-2,
         )
         sigma = self.disparity_offset_info**-0.5
         self.disparity_offset_trace.append((index, self.disparity_offset_px, sigma))

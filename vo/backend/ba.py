@@ -20,7 +20,9 @@ The error model (shared by every backend):
   (unit weight per pixel; ``sigma_px`` only scales the chi-square test). It is observable from
   points whose depth the window also knows from motion parallax (far points: their disparity
   against their parallax); the near points' stereo fixes the scale. With few far points the
-  prior holds it.
+  prior holds it. With more than one keyframe held, the held poses fix the window's scale and
+  rotation too, and the offset trades with their errors; ``disparity_offset_gauge_keyframes``
+  estimates it with only the oldest held (a Gauss-Newton step at the solution).
 * Each observation's squared residual norm ``s = |r|^2`` (pixels^2) goes through a Huber kernel with
   scale ``k = huber_px`` (Ceres ``HuberLoss``, g2o ``RobustKernelHuber``): ``rho(s) = s`` for
   ``s <= k^2``, else ``2 k sqrt(s) - k^2``; the cost is ``0.5 * sum rho(s)``.
@@ -356,10 +358,14 @@ def _split_iters(max_iters: int) -> tuple[int, int]:
 
 def _bundle_adjust_schur(
     R_cw, t_cw, pts, fixed, obs_kf, obs_pt, meas, stereo, cam, huber_px, sigma_px, max_iters, offset_sigma,
-    offset_obs=None,
+    offset_obs=None, offset_fixed=None,
 ):
-    """Both rounds in the default backend; returns the state, the offset's correction and sigma
-    (None when it is held fixed) and the iterations."""
+    """Both rounds in the default backend; returns the state, the offset's correction in it, the
+    offset's estimate and sigma (both None when it is held fixed) and the iterations.
+
+    ``offset_fixed``: the keyframes held for the offset's estimate (None: ``fixed``, and the estimate
+    is the solution's). With fewer held than ``fixed``, the estimate is one Gauss-Newton step of the
+    offset at the solution on the problem with only these held (``ba_schur.offset_newton``)."""
     from vo.backend import ba_schur
 
     prob = ba_schur.WindowProblem(
@@ -377,7 +383,18 @@ def _bundle_adjust_schur(
         R_cw, t_cw, pts, delta, n2, _, _ = ba_schur.lm_window(
             prob, R_cw, t_cw, pts, inl, max_iters - n1, lam, FUNCTION_TOLERANCE, delta
         )
-    return R_cw, t_cw, pts, delta, _offset_sigma(prob, R_cw, t_cw, pts, delta, sigma_px), n1 + n2
+    if offset_sigma is None:
+        return R_cw, t_cw, pts, delta, None, None, n1 + n2
+    if offset_fixed is None:
+        return R_cw, t_cw, pts, delta, delta, _offset_sigma(prob, R_cw, t_cw, pts, delta, sigma_px), n1 + n2
+    step = ba_schur.WindowProblem(
+        len(R_cw), offset_fixed, len(pts), obs_kf, obs_pt, meas, stereo, cam, huber_px, offset_sigma,
+        offset_obs,
+    )
+    r, valid, _ = step.residuals(R_cw, t_cw, pts, delta)
+    inl = chi2_inliers(r.T, valid, step.stereo, sigma_px)
+    est, sigma = ba_schur.offset_newton(step, R_cw, t_cw, pts, inl, delta)
+    return R_cw, t_cw, pts, delta, est, sigma, n1 + n2
 
 
 def _offset_sigma(prob, R_cw, t_cw, pts, delta, sigma_px):
@@ -485,6 +502,7 @@ def bundle_adjust(
     disparity_offset_px: float = 0.0,
     disparity_offset_sigma_px: float | None = None,
     disparity_offset_max_disparity_px: float | None = None,
+    disparity_offset_gauge_keyframes: int | None = None,
 ) -> BAResult:
     """Jointly refine keyframe poses and landmarks by minimising the robust stereo reprojection error.
 
@@ -513,6 +531,13 @@ def bundle_adjust(
     disparity_offset_max_disparity_px : with an estimated offset, only stereo observations of a
         smaller measured disparity (far points) inform it (backend ``schur`` only); the others are
         corrected by ``disparity_offset_px`` alone. None: every stereo observation.
+    disparity_offset_gauge_keyframes : with an estimated offset (backend ``schur``), the keyframes
+        held for its estimate. None: the estimate is the solution's, with ``fixed`` held. N >= 1:
+        the estimate and its sigma are one Gauss-Newton step of the offset at the solution on the
+        same problem with only the oldest N of the fixed keyframes held
+        (``ba_schur.offset_newton``), so that the errors of the other fixed poses (earlier windows'
+        estimates, made with an earlier offset) do not pull it: it is what the window's own data
+        say. The returned poses and landmarks are the solution's; the step moves the estimate only.
 
     Landmarks without observations are returned unchanged. Raises InputError on malformed input.
     """
@@ -578,8 +603,17 @@ def bundle_adjust(
         s = (r * r).sum(axis=0)
         return robust_cost_sq(s, valid, huber_px) + 0.5 * prior_info * delta * delta, r.T, valid
 
+    offset_fixed = None
+    if offset_sigma is not None and disparity_offset_gauge_keyframes is not None:
+        if backend != "schur":
+            raise InputError("bundle adjustment: disparity_offset_gauge_keyframes needs backend 'schur'")
+        g = int(disparity_offset_gauge_keyframes)
+        if g < 1:
+            raise InputError(f"bundle adjustment: disparity_offset_gauge_keyframes must be >= 1, got {g}")
+        offset_fixed = fixed & (np.arange(n_kf) < g) if fixed[:g].all() else fixed
     cost0, _, _ = total_cost(R_cw, t_cw, pts, 0.0)
     delta, sigma = 0.0, offset_sigma
+    estimate = 0.0
     # A landmark with a single observation carries no information on the poses (its residual can be
     # zeroed whatever the pose, so its Schur complement term vanishes); it is left out of the joint
     # problem and placed in closed form afterwards, which is the joint optimum for it.
@@ -594,15 +628,17 @@ def bundle_adjust(
         remap[core_pts] = np.arange(len(core_pts))
         args = (fixed, obs_kf[core], remap[obs_pt[core]], meas[core], stereo[core], cam, huber_px, sigma_px)
         if backend == "schur":
-            R_cw, t_cw, p_core, delta, sig, iters = _bundle_adjust_schur(
-                R_cw, t_cw, pts[core_pts], *args, max_iters, offset_sigma, offset_obs[core]
+            R_cw, t_cw, p_core, delta, est, sig, iters = _bundle_adjust_schur(
+                R_cw, t_cw, pts[core_pts], *args, max_iters, offset_sigma, offset_obs[core], offset_fixed
             )
         else:
             R_cw, t_cw, p_core, delta, sig, iters = _bundle_adjust_external(
                 backend, R_cw, t_cw, pts[core_pts], *args, max_iters, offset_sigma
             )
+            est = delta
         pts[core_pts] = p_core
         sigma = sig if sig is not None else sigma
+        estimate = est if est is not None else estimate
     else:
         iters = 0
     if max_iters and single.any():
@@ -634,7 +670,7 @@ def bundle_adjust(
         cost_initial=cost0,
         cost_final=cost1,
         iterations=int(iters),
-        disparity_offset_px=offset0 + float(delta),
+        disparity_offset_px=offset0 + (float(estimate) if offset_sigma is not None else 0.0),
         disparity_offset_sigma_px=None if offset_sigma is None else float(sigma),
     )
 

@@ -397,10 +397,17 @@ def lm_window(prob: WindowProblem, R_cw, t_cw, pts, use, max_iters, lam, functio
     return R_cw, t_cw, pts, delta, iters, lam, False
 
 
-def offset_sigma_px(prob: WindowProblem, R_cw, t_cw, pts, use, delta) -> float:
-    """Standard deviation (px) of the disparity offset at this state: the square root of the
-    offset's entry of the inverse of the undamped reduced system (poses and landmarks marginalised;
-    fixed keyframes held), i.e. its Gauss-Newton marginal covariance with the prior included."""
+def offset_newton(prob: WindowProblem, R_cw, t_cw, pts, use, delta) -> tuple[float, float]:
+    """One Gauss-Newton step of the disparity offset at this state, and its standard deviation (px).
+
+    The undamped reduced system of ``prob`` (free poses and the offset; landmarks eliminated) at
+    ``(R_cw, t_cw, pts, delta)`` on the observations ``use`` gives the joint step ``-S^-1 b``: its
+    offset entry moves ``delta`` to the optimum of the linearised window (every free pose and
+    landmark moving with it), and ``(S^-1)_dd`` is the offset's Gauss-Newton marginal variance with
+    the prior included (fixed keyframes held). At an optimum of the same problem the step is 0;
+    at the optimum of a problem with more keyframes fixed, or with the offset held, it is the
+    offset the window's own data (and the prior) say once those are freed.
+    Returns ``(delta + step, sigma)``; the prior alone (``delta``, its sigma) when singular."""
     Hpp, gp, Hll, gl, B, off = linearize(prob, R_cw, t_cw, pts, use, None, delta)
     Hd = Hll.copy()
     Hd[[0, 4, 8]] *= 1.0 + 1e-9  # round-off only
@@ -408,14 +415,26 @@ def offset_sigma_px(prob: WindowProblem, R_cw, t_cw, pts, use, delta) -> float:
     # a landmark without a positive-definite block (mono rays of no parallax) tells nothing here
     Ui[:, ~np.all(np.isfinite(Ui), axis=0)] = 0.0
     z = lower_solve_soa(Ui, gl)
-    S, _, _, _ = reduced_system(prob, Hpp, gp, B, off, Ui, z, 0.0, np.zeros((prob.n_free, 6)), 0.0)
-    e = np.zeros(len(S))
-    e[-1] = 1.0
+    S, b, _, _ = reduced_system(prob, Hpp, gp, B, off, Ui, z, 0.0, np.zeros((prob.n_free, 6)), 0.0)
+    rhs = np.zeros((len(S), 2))
+    rhs[:, 0] = b
+    rhs[-1, 1] = 1.0
+    prior_sigma = float(1.0 / np.sqrt(prob.offset_info))
     try:
-        var = float(np.linalg.solve(S, e)[-1])
+        sol = np.linalg.solve(S, rhs)
     except np.linalg.LinAlgError:
-        return float(1.0 / np.sqrt(prob.offset_info))
-    return float(np.sqrt(var)) if var > 0 else float(1.0 / np.sqrt(prob.offset_info))
+        return float(delta), prior_sigma
+    var = float(sol[-1, 1])
+    if not (var > 0 and np.isfinite(sol[-1, 0])):
+        return float(delta), prior_sigma
+    return float(delta - sol[-1, 0]), float(np.sqrt(var))
+
+
+def offset_sigma_px(prob: WindowProblem, R_cw, t_cw, pts, use, delta) -> float:
+    """Standard deviation (px) of the disparity offset at this state: the square root of the
+    offset's entry of the inverse of the undamped reduced system (poses and landmarks marginalised;
+    fixed keyframes held), i.e. its Gauss-Newton marginal covariance with the prior included."""
+    return offset_newton(prob, R_cw, t_cw, pts, use, delta)[1]
 
 
 def lm_pose(R, t, pts_T, meas_T, stereo, cam, k, use, max_iters, lam, function_tolerance):

@@ -121,13 +121,15 @@ class SlidingWindow:
         disparity_offset_px: float = 0.0,
         disparity_offset_sigma_px: float | None = None,
         disparity_offset_max_disparity_px: float | None = None,
+        disparity_offset_gauge_keyframes: int | None = None,
     ) -> WindowStats | None:
         """Bundle-adjust the window in place; returns statistics, or None with fewer than 2 keyframes.
 
         The ``fixed_keyframes`` oldest keyframes are held fixed (gauge; at least one, and the newest
         is always free). The keyframes hold the measured right-image u; ``disparity_offset_px`` is the
         rig's disparity offset subtracted from them, and with ``disparity_offset_sigma_px`` it is
-        estimated with the window under that prior (``vo.backend.ba.bundle_adjust``): the estimate
+        estimated with the window under that prior (``vo.backend.ba.bundle_adjust``, with
+        ``disparity_offset_gauge_keyframes`` of its keyframes held for the estimate): the estimate
         and its sigma are in the statistics (the input offset and None when it was not estimated)."""
         from vo.backend.ba import bundle_adjust
 
@@ -173,6 +175,7 @@ class SlidingWindow:
                 disparity_offset_px=disparity_offset_px,
                 disparity_offset_sigma_px=disparity_offset_sigma_px,
                 disparity_offset_max_disparity_px=disparity_offset_max_disparity_px,
+                disparity_offset_gauge_keyframes=disparity_offset_gauge_keyframes,
             )
             offset, offset_sigma = res.disparity_offset_px, res.disparity_offset_sigma_px
             landmarks.points_w[uniq[pt_ba]] = res.points_w
