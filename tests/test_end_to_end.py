@@ -27,20 +27,25 @@ SEEDS = (0, 1, 2)
 """The VO seeds each mode runs with (``VOConfig.seed``: RANSAC's samples). One seed is one sample of
 a spread, not the estimator's figure: before the rig's disparity offset became an unknown of the BA
 (stereo to 10 m until an online estimate had 100 samples) this street's stereo ATE was 0.015-0.063 m
-over VO seeds 0..9; now 0.014-0.036 m over seeds 0..2 and four inputs. Three seeds, bounded on their
+over VO seeds 0..9; now 0.015-0.028 m over seeds 0..2 and four inputs. Three seeds, bounded on their
 median and on their worst, say what a user gets and how far it can fall."""
 
 MEASURED = {
-    "stereo": {"median": {"ate_m": 0.0265, "end_m": 0.074}, "max": {"ate_m": 0.0357, "end_m": 0.115}},
+    "stereo": {"median": {"ate_m": 0.0187, "end_m": 0.068}, "max": {"ate_m": 0.0282, "end_m": 0.093}},
     "descriptor": {"median": {"ate_m": 0.0786, "end_m": 0.132}, "max": {"ate_m": 0.0789, "end_m": 0.137}},
 }
 """The worst median and the worst maximum over seeds 0, 1, 2 of the ATE (SE(3)-aligned RMSE) and of
 the end-point error, measured over equally valid inputs: this rendering (seed 7, 37.6 m, 48 frames)
 clean and with +-1 gray level of seeded noise in every pixel (``vo.faults`` noise seeds, as
-``benchmarks/bench_stability.py --kind noise``). Stereo (the disparity offset estimated in the BA,
-stereo to 60 m from frame 0), ATE per input as (seeds 0, 1, 2): clean 0.0171/0.0142/0.0307 m (end
-0.040/0.043/0.115 m); noise 1: 0.0203/0.0161/0.0357 (end up to 0.091); noise 2: 0.0295/0.0202/0.0265
-(0.062); noise 3: 0.0195/0.0204/0.0209 (0.068); before (offset estimated online, stereo to 10 m
+``benchmarks/bench_stability.py --kind noise``). Stereo (the disparity offset estimated from each
+window with its oldest keyframe held, ``stereo.disparity_offset_gauge_keyframes=1``, and averaged
+over windows; stereo to 60 m from frame 0), ATE per input as (seeds 0, 1, 2): clean
+0.0186/0.0155/0.0265 m (end 0.068/0.032/0.093 m); noise 1: 0.0146/0.0166/0.0282 (end
+0.054/0.063/0.072); noise 2: 0.0164/0.0161/0.0252 (0.062/0.061/0.059); noise 3: 0.0165/0.0187/0.0232
+(0.054/0.066/0.078). The version before (the offset the window's own, with both held keyframes):
+clean 0.0171/0.0142/0.0307 m (end 0.040/0.043/0.115 m); noise 1: 0.0203/0.0161/0.0357 (end up to
+0.091); noise 2: 0.0295/0.0202/0.0265 (0.062); noise 3: 0.0195/0.0204/0.0209 (0.068), worst median
+and maximum 0.0265 / 0.0357 m (end 0.074 / 0.115 m); before that (offset estimated online, stereo to 10 m
 until then) the worst median and maximum were 0.0585 / 0.0631 m (end 0.207 / 0.215 m), with two
 clusters (~0.015-0.02 and ~0.04-0.06 m) from the fragile two-keyframe decision of
 docs/vo_config.md's stability section. Descriptor (stereo observations to 10 m,

@@ -30,16 +30,18 @@ def test_stereo_vo_at_half_resolution_loses_no_frame(short_street_half):
     assert min(f.inliers for f in res.frames[1:]) >= 50
     e = ate(gt, res.T_c0_ci, align="se3").rmse
     # Bounds: the worst measured x 1.3, as in tests/test_end_to_end.py (and for its reasons). Measured
-    # with the disparity offset estimated in the BA, on this rendering clean and under +-1 gray level
-    # of seeded noise (vo.faults seeds 1..3): ATE 0.0525, 0.0557, 0.0318, 0.0942 m, end point 0.197,
-    # 0.190, 0.111, 0.319 m of 37.6 m. A regression against the version before (0.039-0.047 m, end
-    # 0.116-0.123 m; with the offset held at its true 0 and stereo to 60 m: 0.016-0.033 m, end
-    # 0.039-0.082 m): at this resolution the BA's estimate of the rendered rig's offset comes out at
-    # +0.06..+0.13 px instead of 0 (docs/vo_config.md, "One configuration"). With 30 px cells: 8
-    # frames lost, 1.2 m.
-    assert e <= 1.3 * 0.0942, f"ATE {e:.4f} m"
+    # with the disparity offset estimated from each window with its oldest keyframe held and averaged
+    # over windows (stereo.disparity_offset_gauge_keyframes=1, disparity_offset_fusion=average), on
+    # this rendering clean and under +-1 gray level of seeded noise (vo.faults seeds 1..3): ATE
+    # 0.0319, 0.0308, 0.0224, 0.0678 m, end point 0.134, 0.126, 0.063, 0.237 m of 37.6 m (the
+    # estimate +0.05..+0.09 px over the first windows, within 0.03 px of 0 at the end). The version
+    # before (the window's own estimate with both held keyframes): 0.0525, 0.0557, 0.0318, 0.0942 m,
+    # end 0.197, 0.190, 0.111, 0.319 m, the estimate +0.06..+0.13 px; with the offset held at its
+    # true 0 and stereo to 60 m: 0.016-0.033 m, end 0.039-0.082 m (docs/vo_config.md, "One
+    # configuration"). With 30 px cells: 8 frames lost, 1.2 m.
+    assert e <= 1.3 * 0.0678, f"ATE {e:.4f} m"
     end = float(np.linalg.norm(res.T_c0_ci[-1, :3, 3] - gt[-1, :3, 3]))
-    assert end <= 1.3 * 0.319, f"end-point error {end:.3f} m"
+    assert end <= 1.3 * 0.237, f"end-point error {end:.3f} m"
 
 
 def test_the_vo_seed_draws_ransac_and_the_same_seed_gives_the_same_bytes(short_street_half):
