@@ -20,7 +20,7 @@ from vo.overrides import apply_overrides
 
 PNP_METHODS = ("p3p", "ap3p", "sqpnp", "epnp")
 LOST_POSE_POLICIES = ("constant_velocity", "last")
-LK_PHOTOMETRIC = ("none", "gain", "affine")
+LK_PHOTOMETRIC = ("none", "global", "gain", "affine")
 
 
 @dataclass(frozen=True)
@@ -41,9 +41,10 @@ class FrontendConfig:
     lk_max_iters: int = 10
     lk_eps_px: float = 0.01
     fb_max_px: float = 0.2
-    lk_photometric: str = "none"
+    lk_photometric: str = "global"
     lk_photometric_stereo: str = "none"
     lk_min_eig_per_px: float = 1e-4
+    lk_gain_deadband: float = 0.02
 
 
 @dataclass(frozen=True)
@@ -286,6 +287,7 @@ def _validate(cfg: VOConfig) -> None:
         need(getattr(f, key) in LK_PHOTOMETRIC, f"frontend.{key}",
              f"must be one of {', '.join(LK_PHOTOMETRIC)}")
     need(f.lk_min_eig_per_px >= 0, "frontend.lk_min_eig_per_px", "must be >= 0")
+    need(0 <= f.lk_gain_deadband < 1, "frontend.lk_gain_deadband", "must be in [0, 1)")
     need(s.epipolar_max_dy_px > 0, "stereo.epipolar_max_dy_px", "must be > 0")
     need(s.min_disparity_px > 0, "stereo.min_disparity_px", "must be > 0")
     need(0 < s.min_depth_m < s.max_depth_m, "stereo.max_depth_m", "need 0 < min_depth_m < max_depth_m")

@@ -7,7 +7,21 @@ left -> right match). OpenCV's LK assumes that a point keeps its gray level from
 other; an exposure change breaks that for the whole image, vignetting and a left/right gain
 difference for parts of it. On band-limited textures a gain of 0.99 between the images moves
 OpenCV's tracks by 0.26 px rms (0.03 px without), and at 0.95 the forward-backward check rejects
-half of them (tests/test_frontend_track.py). With ``"gain"`` or ``"affine"`` a track is found in two
+half of them (tests/test_frontend_track.py).
+
+``"global"``: one gain for the whole image pair (``global_gain``), the source image scaled by it
+(8-bit, rounded), then OpenCV's pyramidal LK in both directions on the scaled source, as with
+``"none"``. A first gain is the median brightness ratio around the points at their predicted
+positions (``photometric_gain``); when it is within ``cfg.lk_gain_deadband`` of 1 the images are
+left as they are, so that without an exposure change the tracks are exactly those of ``"none"``.
+Otherwise the gain is measured again where the points are: OpenCV's LK on the half-resolution
+images with the first gain tracks them, and each patch's gain is solved together with a small
+shift (``patch_gains``; the median is the answer). The first ratio alone is 0.2-0.4 % off when the
+predictions are 3-4 px off, and 0.3 % moves the tracks by 0.02 px; the plain ratio at the tracks of
+a wrong gain confirms that gain (LK moves each point to where the brightness fits it), which the
+shift solved with the gain undoes.
+
+With ``"gain"`` or ``"affine"`` a track is found in two
 steps: OpenCV's pyramidal LK on the half-resolution images (every level but the finest), with the
 source image scaled by the brightness ratio of the two images around the points
 (``photometric_gain``) so that a global change does not mislead the coarse levels; then Gauss-Newton
@@ -110,8 +124,8 @@ def track_points(
     directions, whose backward track returns within ``cfg.fb_max_px`` of the start and that stay in
     the image. ``uv_guess`` (n, 2): initial positions in ``dst`` (e.g. a motion prediction); rows
     that are not finite or fall outside the image start from ``uv_src``. ``photometric``: the
-    brightness model (``"none"``, ``"gain"``, ``"affine"``; see the module docstring), by default
-    ``cfg.lk_photometric``.
+    brightness model (``"none"``, ``"global"``, ``"gain"``, ``"affine"``; see the module docstring),
+    by default ``cfg.lk_photometric``.
     """
     model = cfg.lk_photometric if photometric is None else photometric
     if model not in PHOTOMETRIC_MODELS:
@@ -126,9 +140,14 @@ def track_points(
         guess = np.ascontiguousarray(uv_guess, dtype=np.float32).reshape(-1, 2).copy()
         bad = ~in_image(guess, dst.width, dst.height)
         guess[bad] = uv_src[bad]
-    if model == "none":
-        fwd, ok_f = _lk(src.image, dst.image, uv_src, guess, cfg, cfg.pyramid_levels - 1)
-        back, ok_b = _lk(dst.image, src.image, fwd, uv_src, cfg, cfg.pyramid_levels - 1)
+    if model in ("none", "global"):
+        src_img = src.image
+        if model == "global":
+            gain = global_gain(src, dst, uv_src, guess, cfg)
+            if gain != 1.0:
+                src_img = scaled(src.image, gain)
+        fwd, ok_f = _lk(src_img, dst.image, uv_src, guess, cfg, cfg.pyramid_levels - 1)
+        back, ok_b = _lk(dst.image, src_img, fwd, uv_src, cfg, cfg.pyramid_levels - 1)
     else:
         gain = photometric_gain(src, dst, uv_src, guess)
         fwd, ok_f = _track_photometric(src, dst, uv_src, guess, cfg, gain, model)
@@ -142,16 +161,24 @@ def _track_photometric(src: Pyramid, dst: Pyramid, uv: np.ndarray, guess: np.nda
                        gain: float, model: str) -> tuple[np.ndarray, np.ndarray]:
     """One direction of ``"gain"`` / ``"affine"`` tracking: the coarse levels by OpenCV at half
     resolution on the gain-compensated source, then ``refine_photometric`` at full resolution."""
-    if cfg.pyramid_levels > 1:
-        out, ok = _lk(scaled(src.half, gain), dst.half, _to_half(uv), _to_half(guess), cfg,
-                      cfg.pyramid_levels - 2)
-        coarse = (out + 0.5) * 2.0 - 0.5
-    else:
-        coarse, ok = _lk(scaled(src.image, gain), dst.image, uv, guess, cfg, 0)
+    if abs(gain - 1.0) <= GAIN_DEADBAND:
+        gain = 1.0
+    coarse, ok = _lk_coarse(src, dst, uv, guess, cfg, gain)
     fine, ok_fine = refine_photometric(src, dst, uv, np.where(ok[:, None], coarse, np.nan), cfg, model)
     ok &= ok_fine
     fine[~ok] = coarse[~ok]
     return fine, ok
+
+
+def _lk_coarse(src: Pyramid, dst: Pyramid, uv: np.ndarray, guess: np.ndarray, cfg: FrontendConfig,
+               gain: float) -> tuple[np.ndarray, np.ndarray]:
+    """OpenCV's LK on every level but the finest (on the half-resolution images; with a single level
+    the full-resolution one), the source scaled by ``gain``: full-resolution positions and status."""
+    if cfg.pyramid_levels == 1:
+        return _lk(scaled(src.image, gain), dst.image, uv, guess, cfg, 0)
+    out, ok = _lk(scaled(src.half, gain), dst.half, _to_half(uv), _to_half(guess), cfg,
+                  cfg.pyramid_levels - 2)
+    return (out + np.float32(0.5)) * np.float32(2.0) - np.float32(0.5), ok
 
 
 def _to_half(uv: np.ndarray) -> np.ndarray:
@@ -159,18 +186,97 @@ def _to_half(uv: np.ndarray) -> np.ndarray:
     return (uv + np.float32(0.5)) * np.float32(0.5) - np.float32(0.5)
 
 
-PHOTOMETRIC_MODELS = ("none", "gain", "affine")
+PHOTOMETRIC_MODELS = ("none", "global", "gain", "affine")
 
 GAIN_DEADBAND = 0.01
-"""``photometric_gain`` ratios within 1 +- this leave the source image as it is: OpenCV's coarse
-levels land well within ``refine_photometric``'s reach at such gains."""
+"""``"gain"`` / ``"affine"``: ``photometric_gain`` ratios within 1 +- this leave the source of the
+coarse levels as it is: OpenCV's coarse levels land well within ``refine_photometric``'s reach at
+such gains."""
+
+MIN_GAIN_POINTS = 10
+"""``photometric_gain`` and ``global_gain`` need this many usable points; with fewer the gain is 1
+(``global_gain``: the first estimate)."""
+
+MAX_GAIN_POINTS = 100
+"""``global_gain`` tracks and measures at most this many of the points (evenly spread over them)."""
 
 
 def scaled(image: np.ndarray, gain: float) -> np.ndarray:
-    """``image`` (8-bit) times ``gain``, rounded and clipped; the image itself near a gain of 1."""
-    if abs(gain - 1.0) <= GAIN_DEADBAND:
+    """``image`` (8-bit) times ``gain``, rounded to the nearest gray level and saturated; the image
+    itself at a gain of exactly 1."""
+    if gain == 1.0:
         return image
-    return np.clip(image.astype(np.float32) * np.float32(gain) + np.float32(0.5), 0, 255).astype(np.uint8)
+    import cv2
+
+    return cv2.convertScaleAbs(image, alpha=float(gain))
+
+
+def global_gain(src: Pyramid, dst: Pyramid, uv_src: np.ndarray, uv_guess: np.ndarray,
+                cfg: FrontendConfig) -> float:
+    """The brightness ratio dst / src of the whole image pair for ``"global"`` (module docstring);
+    exactly 1.0 when it is within ``cfg.lk_gain_deadband`` of 1.
+
+    First ``photometric_gain`` at the predicted positions ``uv_guess``. When that is outside the
+    deadband, OpenCV's LK on the half-resolution images (the source scaled by that first ratio)
+    tracks up to ``MAX_GAIN_POINTS`` of the points and the answer is the median of their
+    ``patch_gains`` at the tracks (the first ratio when fewer than ``MIN_GAIN_POINTS`` have one).
+    """
+    gain = photometric_gain(src, dst, uv_src, uv_guess)
+    if abs(gain - 1.0) <= cfg.lk_gain_deadband:
+        return 1.0
+    step = -(-uv_src.shape[0] // MAX_GAIN_POINTS)  # every step-th point: at most MAX_GAIN_POINTS
+    uv_src, uv_guess = uv_src[::step], uv_guess[::step]
+    tracked, ok = _lk_coarse(src, dst, uv_src, uv_guess, cfg, gain)
+    a = patch_gains(src, dst, uv_src[ok], tracked[ok], cfg.lk_window_px // 2)
+    a = a[np.isfinite(a)]
+    if a.size >= MIN_GAIN_POINTS:
+        gain = float(np.median(a))
+    return 1.0 if abs(gain - 1.0) <= cfg.lk_gain_deadband else gain
+
+
+def patch_gains(src: Pyramid, dst: Pyramid, uv_src: np.ndarray, uv_dst: np.ndarray,
+                half_px: int) -> np.ndarray:
+    """Per point, the gain a of dst(uv_dst + d + w) ~ a src(uv_src + w) over the (2 half_px + 1)^2
+    window w, solved jointly with a small shift d (one Gauss-Newton step from ``uv_dst``): (n,),
+    NaN where a patch has no texture, leaves the image or holds (nearly) black or saturated pixels.
+
+    Solving for the shift too keeps the gain free of the error of ``uv_dst``: LK with the wrong
+    gain moves a point to where dst matches that gain times src, and the plain brightness ratio at
+    such a track confirms the wrong gain (tests/test_frontend_track.py)."""
+    import cv2
+
+    n = uv_src.shape[0]
+    out = np.full(n, np.nan)
+    if n == 0:
+        return out
+    k = np.arange(-half_px - 1, half_px + 2, dtype=np.float32)
+    oy, ox = (g.reshape(1, -1) for g in np.meshgrid(k, k, indexing="ij"))
+    s = k.size
+
+    def patches(p: Pyramid, uv: np.ndarray) -> np.ndarray:
+        uv = np.ascontiguousarray(uv, dtype=np.float32)
+        return cv2.remap(p.image_f32, uv[:, 0:1] + ox, uv[:, 1:2] + oy, cv2.INTER_LINEAR,
+                         borderMode=cv2.BORDER_REPLICATE).reshape(n, s, s)
+
+    t = patches(src, uv_src)[:, 1:-1, 1:-1].reshape(n, -1).astype(np.float64)
+    d_ext = patches(dst, uv_dst).astype(np.float64)
+    d = d_ext[:, 1:-1, 1:-1].reshape(n, -1)
+    cols = (0.5 * (d_ext[:, 1:-1, 2:] - d_ext[:, 1:-1, :-2]).reshape(n, -1),
+            0.5 * (d_ext[:, 2:, 1:-1] - d_ext[:, :-2, 1:-1]).reshape(n, -1), t)
+    # d + gx dx + gy dy = a t in the least-squares sense: the normal equations in (dx, dy, -a)
+    m = np.empty((n, 3, 3))
+    for i in range(3):
+        for j in range(i, 3):
+            m[:, i, j] = m[:, j, i] = np.einsum("np,np->n", cols[i], cols[j])
+    rhs = np.stack([np.einsum("np,np->n", c, d) for c in cols], axis=1)
+    good = (in_image(uv_src, src.width, src.height, half_px + 1)
+            & in_image(uv_dst, dst.width, dst.height, half_px + 1)
+            & (t.min(axis=1) > 8) & (d.min(axis=1) > 8) & (t.max(axis=1) < 247) & (d.max(axis=1) < 247)
+            & (np.linalg.det(m) > 1e-9 * np.einsum("nkk->n", m) ** 3))
+    if good.any():
+        a = -np.linalg.solve(m[good], -rhs[good][:, :, None])[:, 2, 0]
+        out[np.flatnonzero(good)] = np.where((a > 0.2) & (a < 5.0), a, np.nan)
+    return out
 
 
 def photometric_gain(src: Pyramid, dst: Pyramid, uv_src: np.ndarray, uv_dst: np.ndarray) -> float:
@@ -178,7 +284,7 @@ def photometric_gain(src: Pyramid, dst: Pyramid, uv_src: np.ndarray, uv_dst: np.
 
     Brightness: a 3x3 sample of the eighth-resolution image at the point (it spans ~24 px), so that
     a motion prediction or a disparity guess a few pixels off hardly changes it. Points in (nearly)
-    black or saturated areas are left out; with fewer than 10 points left the gain is 1.
+    black or saturated areas are left out; with fewer than ``MIN_GAIN_POINTS`` left the gain is 1.
     """
     import cv2
 
@@ -192,7 +298,7 @@ def photometric_gain(src: Pyramid, dst: Pyramid, uv_src: np.ndarray, uv_dst: np.
 
     bs, bd = brightness(src.eighth_f32, uv_src), brightness(dst.eighth_f32, uv_dst)
     good = (bs > 8) & (bd > 8) & (bs < 247) & (bd < 247)
-    if good.sum() < 10:
+    if good.sum() < MIN_GAIN_POINTS:
         return 1.0
     return float(np.median(bd[good] / bs[good]))
 
