@@ -15,9 +15,10 @@ frontend:
   lk_max_iters: 10
   lk_eps_px: 0.01
   fb_max_px: 0.2
-  lk_photometric: none
+  lk_photometric: global
   lk_photometric_stereo: none
   lk_min_eig_per_px: 0.0001
+  lk_gain_deadband: 0.02
 stereo:
   epipolar_max_dy_px: 1.0
   min_disparity_px: 1.0

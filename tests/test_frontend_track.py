@@ -374,3 +374,86 @@ def test_photometric_gain_and_refinement_limits():
     q, ok = refine_photometric(pa, pb, uv, start, cfg)
     assert not ok[:10].any() and ok[10:].mean() > 0.95
     assert np.isnan(q[:5]).all()  # a failed point keeps its start
+
+
+def _exact_shift_bias(gain: float, cfg: FrontendConfig) -> tuple[float, float]:
+    """Worst mean error per axis (px) and smallest share of tracks kept by ``track_points`` over 16
+    shifts (every quarter-pixel fraction in x and y, as the exact-shift test above) on three
+    textures, the second image's brightness ``gain`` times the first's; inf when almost none kept."""
+    uv = grid_points(step=12)
+    worst, kept = 0.0, 1.0
+    for seed in (4, 5, 6):
+        base = texture(np.random.default_rng(seed))
+        for fx in (0.0, 0.25, 0.5, 0.75):
+            for fy in (0.0, 0.25, 0.5, 0.75):
+                shift = np.array([3.0 + fx, -2.0 + fy])
+                a, b = _exposed(base, tuple(shift), gain)
+                out, ok = track_points(build_pyramid(a, cfg), build_pyramid(b, cfg), uv, cfg)
+                kept = min(kept, float(ok.mean()))
+                if ok.sum() < 10:
+                    return np.inf, kept
+                worst = max(worst, float(np.abs((out[ok] - (uv[ok] + shift)).mean(axis=0)).max()))
+    return worst, kept
+
+
+@pytest.mark.parametrize("gain", [0.8, 0.9, 1.15])
+def test_global_gain_lk_is_unbiased_under_an_exposure_change(gain):
+    """``lk_photometric="global"``: after an exposure change between the images, OpenCV's LK on the
+    source scaled by the estimated gain recovers exact sub-pixel shifts as it does without a change
+    (mean error < 0.01 px per axis; measured 0.0086-0.0089 px at gains 0.8-1.15, 0.0086 px without
+    a change), from starts 3.6 px off; OpenCV's LK alone keeps 5 % of the tracks at 0.9."""
+    bias, kept = _exact_shift_bias(gain, FrontendConfig(lk_photometric="global"))
+    assert kept > 0.95 and bias < 0.01, (kept, bias)
+    bias_none, kept_none = _exact_shift_bias(gain, FrontendConfig(lk_photometric="none"))
+    assert kept_none < 0.5 or bias_none > 0.05, (kept_none, bias_none)
+
+
+def test_global_gain_is_measured_at_the_tracks():
+    """The gain at the predicted positions (3.6 px off here) is 0.2-0.4 % off, enough to bias the
+    tracks by 0.02 px; ``global_gain`` measures each patch's gain with its shift where the point is
+    and lands within 0.1 % of the truth."""
+    from vo.frontend.track import global_gain, photometric_gain
+
+    uv = grid_points(step=12)
+    cfg = FrontendConfig(lk_photometric="global")
+    for seed in (4, 5, 6):
+        a, b = _exposed(texture(np.random.default_rng(seed)), (3.25, -1.75), 0.9)
+        pa, pb = build_pyramid(a, cfg), build_pyramid(b, cfg)
+        assert abs(photometric_gain(pa, pb, uv, uv) - 0.9) > 0.0015  # what the second step is for
+        assert global_gain(pa, pb, uv, uv, cfg) == pytest.approx(0.9, abs=0.001)
+
+
+def test_global_gain_is_exactly_a_no_op_without_an_exposure_change():
+    """Within ``lk_gain_deadband`` (the image pair's ratio within 2 % of 1) ``"global"`` tracks
+    exactly as ``"none"`` (same bits), so that data without exposure changes give the same poses."""
+    from vo.frontend.track import global_gain
+
+    uv = grid_points(step=12)
+    glob, plain = FrontendConfig(lk_photometric="global"), FrontendConfig(lk_photometric="none")
+    base = texture(np.random.default_rng(4))
+    for gain in (1.0, 1.012, 0.99):
+        a, b = _exposed(base, (3.3, -1.6), gain)
+        pa, pb = build_pyramid(a, glob), build_pyramid(b, glob)
+        assert global_gain(pa, pb, uv, uv, glob) == 1.0
+        out_g, ok_g = track_points(pa, pb, uv, glob)
+        out_n, ok_n = track_points(pa, pb, uv, plain)
+        assert np.array_equal(out_g, out_n) and np.array_equal(ok_g, ok_n)
+    # A change past the deadband is corrected; a deadband of 0 corrects every ratio.
+    a, b = _exposed(base, (3.3, -1.6), 0.97)
+    pa, pb = build_pyramid(a, glob), build_pyramid(b, glob)
+    assert global_gain(pa, pb, uv, uv, glob) == pytest.approx(0.97, abs=0.001)
+    a, b = _exposed(base, (3.3, -1.6), 0.99)
+    pa, pb = build_pyramid(a, glob), build_pyramid(b, glob)
+    assert global_gain(pa, pb, uv, uv, FrontendConfig(lk_gain_deadband=0.0)) == pytest.approx(0.99, abs=0.001)
+
+
+def test_gain_deadband_is_validated():
+    from vo.config import load_config
+    from vo.errors import InputError
+
+    assert load_config(None, ["frontend.lk_gain_deadband=0"]).frontend.lk_gain_deadband == 0.0
+    for bad in ("-0.01", "1.5"):
+        with pytest.raises(InputError, match="frontend.lk_gain_deadband"):
+            load_config(None, [f"frontend.lk_gain_deadband={bad}"])
+    with pytest.raises(InputError, match="frontend.lk_photometric"):
+        load_config(None, ["frontend.lk_photometric=globl"])
