@@ -70,11 +70,13 @@ class Pyramid:
         return cv2.pyrDown(self.image)
 
     @cached_property
-    def eighth_f32(self) -> np.ndarray:
-        """The image at an eighth of the resolution, float32, for ``photometric_gain``."""
+    def eighth_mean3(self) -> np.ndarray:
+        """The image at an eighth of the resolution (float32), each pixel the mean of its 3x3
+        neighbourhood (edges replicated), for ``photometric_gain``."""
         import cv2
 
-        return cv2.pyrDown(cv2.pyrDown(self.half)).astype(np.float32)
+        eighth = cv2.pyrDown(cv2.pyrDown(self.half)).astype(np.float32)
+        return cv2.blur(eighth, (3, 3), borderType=cv2.BORDER_REPLICATE)
 
 
 def build_pyramid(image: np.ndarray, cfg: FrontendConfig) -> Pyramid:
@@ -288,15 +290,13 @@ def photometric_gain(src: Pyramid, dst: Pyramid, uv_src: np.ndarray, uv_dst: np.
     """
     import cv2
 
-    k = np.array([-1.0, 0.0, 1.0], np.float32)
-    oy, ox = (g.reshape(1, -1) for g in np.meshgrid(k, k, indexing="ij"))
-
     def brightness(img: np.ndarray, uv: np.ndarray) -> np.ndarray:
+        # the mean of bilinear samples at the 9 offsets -1..1 (eighth-resolution pixels) of the point
+        # is the bilinear sample of the 3x3 mean image
         e = (uv.astype(np.float32) + np.float32(0.5)) * np.float32(0.125) - np.float32(0.5)
-        return cv2.remap(img, e[:, 0:1] + ox, e[:, 1:2] + oy, cv2.INTER_LINEAR,
-                         borderMode=cv2.BORDER_REPLICATE).mean(axis=1)
+        return cv2.remap(img, e[:, 0:1], e[:, 1:2], cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)[:, 0]
 
-    bs, bd = brightness(src.eighth_f32, uv_src), brightness(dst.eighth_f32, uv_dst)
+    bs, bd = brightness(src.eighth_mean3, uv_src), brightness(dst.eighth_mean3, uv_dst)
     good = (bs > 8) & (bd > 8) & (bs < 247) & (bd < 247)
     if good.sum() < MIN_GAIN_POINTS:
         return 1.0
