@@ -2,8 +2,8 @@
 # Use: vo run ROOT --mode stereo --config configs/stereo_kitti.yaml [--set KEY=VALUE ...] --out OUT
 frontend:
   grid_cell_px: auto      # 30 px, smaller on small images (docs/vo_config.md)
-  grid_min_cells: auto    # 400 cells; only with an automatic grid_cell_px
-  corners_per_cell: 1
+  grid_min_cells: auto    # 800 cells; only with an automatic grid_cell_px
+  corners_per_cell: 3
   fast_threshold: 20
   fast_min_threshold: 7
   weak_min_corners: 160      # weak-texture corners below this many points; 0: off

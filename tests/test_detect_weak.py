@@ -10,7 +10,14 @@ import pytest
 
 from vo.config import FrontendConfig, VOConfig, load_config
 from vo.errors import InputError
-from vo.frontend.detect import QUANTISATION_NOISE_DN, detect_grid, grid_geometry, noise_sigma_dn, track_std_px
+from vo.frontend.detect import (
+    QUANTISATION_NOISE_DN,
+    detect_grid,
+    grid_geometry,
+    noise_sigma_dn,
+    track_std_px,
+    weak_grid_geometry,
+)
 from vo.frontend.track import build_pyramid, track_points
 
 H, W = 240, 376  # low_texture's half-resolution image
@@ -74,7 +81,8 @@ def test_predicted_track_std_matches_the_scatter_of_lk_on_a_standing_view():
 
 
 def cells_of(uv: np.ndarray, cfg: FrontendConfig) -> np.ndarray:
-    cell, _ = grid_geometry(W, H, cfg)
+    """Cell of each point in the weak-texture pass's grid (one weak corner per cell)."""
+    cell, _ = weak_grid_geometry(W, H, cfg)
     return (uv[:, 1] // cell).astype(int) * 1000 + (uv[:, 0] // cell).astype(int)
 
 
@@ -90,7 +98,10 @@ def test_weak_image_gets_well_conditioned_corners_up_to_the_shortfall():
     np.testing.assert_array_equal(uv[: len(strong)], strong)  # the strong corners stay, first
     weak = uv[len(strong) :]
     assert np.all(track_std_px(img, weak, cfg.lk_window_px) <= cfg.weak_max_track_std_px + 1e-6)
-    assert len(np.unique(cells_of(uv, cfg))) == len(uv)  # one per cell
+    weak_cells, strong_cells = cells_of(weak, cfg), cells_of(strong, cfg)
+    assert len(np.unique(weak_cells)) == len(weak)  # one per cell of the weak pass's grid
+    assert not np.isin(weak_cells, strong_cells).any()  # only in cells without a strong corner
+    assert weak_grid_geometry(W, H, cfg)[0] > grid_geometry(W, H, cfg)[0]  # coarser than the strong one
     b = cfg.border_px
     assert np.all((uv >= b) & (uv < np.array([W - b, H - b])))
     # Existing tracks count towards the target and keep their distance.

@@ -149,13 +149,15 @@ def test_grid_detection_respects_cells_border_and_existing_tracks():
 
 
 def test_grid_cells_shrink_on_small_images_only():
-    cfg = FrontendConfig()  # auto: 30 px cells, at least 400 of them, 10 px from existing tracks
-    assert grid_geometry(1241, 376, cfg) == (30, 10.0)  # KITTI 00-02: 546 cells
-    assert grid_geometry(1226, 370, cfg) == (30, 10.0)  # KITTI 04-10: 533 cells
+    cfg = FrontendConfig()  # auto: 30 px cells, at least 800 of them, 10 px from existing tracks
+    assert grid_geometry(1241, 376, cfg) == (24, 8.0)  # KITTI 00-02: 546 cells at 30 px, 832 at 24
+    assert grid_geometry(1226, 370, cfg) == (23, pytest.approx(10.0 * 23 / 30))  # KITTI 04-10
+    assert grid_geometry(1920, 1080, cfg) == (30, 10.0)  # 2304 cells: the 30 px side stays
     cell, dist = grid_geometry(620, 188, cfg)  # half resolution: 147 cells at 30 px
-    assert cell == 17 and -(-620 // cell) * -(-188 // cell) >= 400
-    assert dist == pytest.approx(10.0 * 17 / 30)
+    assert cell == 12 and -(-620 // cell) * -(-188 // cell) >= 800
+    assert dist == pytest.approx(10.0 * 12 / 30)
     assert grid_geometry(620, 188, FrontendConfig(grid_min_cells=100)) == (30, 10.0)
+    assert grid_geometry(1241, 376, FrontendConfig(grid_min_cells=400)) == (30, 10.0)
     # An explicit cell side is the side that runs, on any image (issue 9: a sweep measures its values).
     for side in (20, 30, 40, 50, 60):
         assert grid_geometry(1241, 376, FrontendConfig(grid_cell_px=side)) == (side, 10.0)
@@ -171,7 +173,7 @@ def test_grid_cells_shrink_on_small_images_only():
     cell, _ = grid_geometry(W, H, cfg)
     assert cell < 30 and len(scaled) > 3 * len(fixed)
     cells = (scaled[:, 1] // cell).astype(int) * 1000 + (scaled[:, 0] // cell).astype(int)
-    assert len(np.unique(cells)) == len(cells)
+    assert np.bincount(np.unique(cells, return_inverse=True)[1]).max() == cfg.corners_per_cell
 
 
 def test_an_explicit_cell_side_is_never_overridden():

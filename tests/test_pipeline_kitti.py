@@ -91,8 +91,8 @@ def test_stereo_outputs_follow_the_contract(kitti_snippet, stereo_run):
     assert set(f["ms"]) >= {"load", "track", "pnp", "total"}
     assert stats["totals"]["lost_frames"] == 0 and stats["totals"]["keyframes"] >= 5
     assert stats["config"]["frontend"]["grid_cell_px"] is None  # auto, and what ran:
-    assert stats["effective"]["frontend"]["grid_cell_px"] == 30
-    assert stats["effective"]["frontend"]["grid_cells"] == 41 * 13
+    assert stats["effective"]["frontend"]["grid_cell_px"] == 23  # 800 cells or more
+    assert stats["effective"]["frontend"]["grid_cells"] == 54 * 17
     assert min(fr["inliers"] for fr in stats["frames"][1:]) >= 50
 
 

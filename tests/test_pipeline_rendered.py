@@ -23,7 +23,7 @@ def test_stereo_vo_at_half_resolution_loses_no_frame(short_street_half):
     assert grid_geometry(620, 188, cfg.frontend)[0] < 30  # the finer grid is used
     res = run_sequence(ds, cfg, "stereo")
     grid = res.stats_dict()["effective"]["frontend"]  # and recorded as what ran
-    assert grid["grid_cell_px"] == 17 and grid["grid_cells"] >= 400 and grid["grid_cell_px_auto"]
+    assert grid["grid_cell_px"] == 12 and grid["grid_cells"] >= 800 and grid["grid_cell_px_auto"]
     gt = read_kitti_poses(half_res / "poses" / "00.txt")
     assert res.T_c0_ci.shape == gt.shape and len(gt) > 40
     assert not res.lost.any(), [f.index for f in res.frames if f.lost]

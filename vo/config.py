@@ -29,8 +29,8 @@ class FrontendConfig:
     """Corner selection and Lucas-Kanade tracking (``--mode stereo``)."""
 
     grid_cell_px: int | None = None  # None: auto (``vo.frontend.detect.grid_geometry``)
-    grid_min_cells: int | None = None  # only with an auto grid_cell_px; None: 400
-    corners_per_cell: int = 1
+    grid_min_cells: int | None = None  # only with an auto grid_cell_px; None: 800
+    corners_per_cell: int = 3
     fast_threshold: int = 20
     fast_min_threshold: int = 7
     weak_min_corners: int = 160

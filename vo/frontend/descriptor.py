@@ -81,17 +81,17 @@ def weak_keypoints(image: np.ndarray, strong: list, weak: list, orb, cfg: VOConf
     from vo.frontend.detect import (
         QUANTISATION_NOISE_DN,
         cell_index,
-        grid_geometry,
         grid_shape,
         noise_sigma_dn,
         track_std_px,
+        weak_grid_geometry,
     )
 
     if not weak:
         return []
     f = cfg.frontend
     h, w = image.shape[:2]
-    cell, _ = grid_geometry(w, h, f)
+    cell, _ = weak_grid_geometry(w, h, f)
     n_cols, n_cells = grid_shape(w, h, cell)
     held = np.zeros(n_cells, bool)
     if strong:

@@ -28,6 +28,7 @@ corners are needed; no per-corner Python.
 from __future__ import annotations
 
 import logging
+from dataclasses import replace
 
 import numpy as np
 
@@ -122,7 +123,7 @@ def cell_index(uv: np.ndarray, cell_px: int, n_cols: int) -> np.ndarray:
 AUTO_CELL_PX = 30
 """Cell side of the automatic grid on images big enough for it (Basalt's KITTI value)."""
 
-AUTO_MIN_CELLS = 400
+AUTO_MIN_CELLS = 800
 """Cells the automatic grid keeps at least (``frontend.grid_min_cells`` when that is left auto)."""
 
 
@@ -151,6 +152,22 @@ def grid_geometry(width: int, height: int, cfg: FrontendConfig) -> tuple[int, fl
         while cell > 4 and n_cells(cell) < min_cells:
             cell -= 1
     return cell, cfg.min_track_distance_px * cell / AUTO_CELL_PX
+
+
+WEAK_MIN_CELLS = 400
+"""Cells of the weak-texture pass's grid (automatic ``grid_cell_px``): one weak corner per cell."""
+
+
+def weak_grid_geometry(width: int, height: int, cfg: FrontendConfig) -> tuple[int, float]:
+    """Cell side (px) and minimum distance (px) of the weak-texture pass (stereo ``detect_grid`` and the
+    descriptor's ``weak_keypoints``): one corner per cell of the grid that ``grid_geometry`` gives
+    with ``WEAK_MIN_CELLS`` cells (30 px at KITTI size), whatever ``grid_min_cells`` and
+    ``corners_per_cell`` are. An image short of corners has little texture, and the finer grid of the
+    strong corners would put all of its few weak ones on that little; an explicit ``grid_cell_px``
+    is used as given."""
+    if cfg.grid_cell_px is not None:
+        return grid_geometry(width, height, cfg)
+    return grid_geometry(width, height, replace(cfg, grid_min_cells=WEAK_MIN_CELLS))
 
 
 def grid_summary(width: int, height: int, cfg: FrontendConfig) -> dict:
@@ -212,7 +229,12 @@ def detect_grid(
     n_have = int(existing.shape[0]) + int(pts.shape[0])
     if cfg.weak_min_corners > n_have:
         taken = pts if not existing.size else np.concatenate([existing, pts]).astype(np.float32)
-        weak = _weak_corners(image, taken, occupied, cell, n_cols, min_dist_px, cfg)
+        wcell, wdist = weak_grid_geometry(w, h, cfg)
+        w_cols, w_cells = grid_shape(w, h, wcell)
+        w_occupied = np.zeros(w_cells, dtype=np.int64)
+        inside = (taken[:, 0] >= 0) & (taken[:, 0] < w) & (taken[:, 1] >= 0) & (taken[:, 1] < h)
+        np.add.at(w_occupied, cell_index(taken[inside], wcell, w_cols), 1)
+        weak = _weak_corners(image, taken, w_occupied, wcell, w_cols, wdist, cfg)
         weak = weak[: cfg.weak_min_corners - n_have]
         log.debug("%d points, %d weak corners added", n_have, len(weak))
         pts = np.concatenate([pts, weak])
@@ -250,7 +272,7 @@ def _weak_corners(
     pts = np.stack([u, v], axis=1).astype(np.float32)
     score = lam[v, u]
     cells = cell_index(pts, cell, n_cols)
-    keep = occupied[cells] < cfg.corners_per_cell
+    keep = occupied[cells] < 1
     pts, cells, score = pts[keep], cells[keep], score[keep]
     if taken.size and min_dist_px > 0 and pts.size:
         from scipy.spatial import cKDTree
@@ -260,5 +282,5 @@ def _weak_corners(
         pts, cells, score = pts[keep], cells[keep], score[keep]
     if pts.size == 0:
         return np.empty((0, 2), np.float32)
-    sel, rank = _best_per_cell(cells, -score, cfg.corners_per_cell - occupied)
+    sel, rank = _best_per_cell(cells, -score, 1 - occupied)
     return pts[sel[np.lexsort((-score[sel], rank))]]  # every cell's best first, best-conditioned first
