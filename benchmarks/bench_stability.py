@@ -97,15 +97,12 @@ def score_run(dataset, gt: np.ndarray, config, mode: str = "stereo") -> tuple[Ru
 def detect_on(clean) -> Iterator[None]:
     """Within the block, the stereo front end detects new corners on ``clean.load(i).left`` (the
     unperturbed sequence) instead of the image it tracks on: a diagnostic of ``--kind noise-track``."""
-    from vo.frontend import Tracks
-    from vo.frontend.detect import detect_grid
     from vo.frontend.flow import FlowFrontend
 
     original = FlowFrontend.detect
 
     def detect(self, cur, tracks):
-        uv = detect_grid(clean.load(cur.frame.index).left, tracks.uv, self.cfg.frontend)
-        return Tracks(np.full(len(uv), -1, np.int64), uv, np.full(len(uv), np.nan))
+        return original(self, replace(cur, frame=clean.load(cur.frame.index)), tracks)
 
     FlowFrontend.detect = detect
     try:

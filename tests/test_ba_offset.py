@@ -126,7 +126,7 @@ def test_reduced_system_and_sigma_match_the_dense_schur_complement():
     b_dense = g[keep] - H[np.ix_(keep, lm)] @ Hll_inv @ g[lm]
     np.testing.assert_allclose(S, S_dense, rtol=1e-7, atol=1e-5)
     np.testing.assert_allclose(b, b_dense, rtol=1e-7, atol=1e-5)
-    sigma = ba_schur.offset_sigma_px(prob, R, t, pts, use, delta)
+    _, sigma = ba_schur.offset_newton(prob, R, t, pts, use, delta)
     assert sigma == pytest.approx(np.sqrt(np.linalg.inv(H)[-1, -1]), rel=1e-5)
 
 

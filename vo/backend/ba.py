@@ -391,21 +391,23 @@ def _bundle_adjust_schur(
         len(R_cw), offset_fixed, len(pts), obs_kf, obs_pt, meas, stereo, cam, huber_px, offset_sigma,
         offset_obs,
     )
-    r, valid, _ = step.residuals(R_cw, t_cw, pts, delta)
-    inl = chi2_inliers(r.T, valid, step.stereo, sigma_px)
-    est, sigma = ba_schur.offset_newton(step, R_cw, t_cw, pts, inl, delta)
+    est, sigma = _offset_newton(step, R_cw, t_cw, pts, delta, sigma_px)
     return R_cw, t_cw, pts, delta, est, sigma, n1 + n2
+
+
+def _offset_newton(prob, R_cw, t_cw, pts, delta, sigma_px):
+    """``ba_schur.offset_newton`` (the offset's Gauss-Newton step and sigma) at a solution, on its
+    chi-square inliers."""
+    from vo.backend import ba_schur
+
+    r, valid, _ = prob.residuals(R_cw, t_cw, pts, delta)
+    inl = chi2_inliers(r.T, valid, prob.stereo, sigma_px)
+    return ba_schur.offset_newton(prob, R_cw, t_cw, pts, inl, delta)
 
 
 def _offset_sigma(prob, R_cw, t_cw, pts, delta, sigma_px):
     """The disparity offset's sigma at a solution, on its chi-square inliers (None when fixed)."""
-    from vo.backend import ba_schur
-
-    if not prob.offset_free:
-        return None
-    r, valid, _ = prob.residuals(R_cw, t_cw, pts, delta)
-    inl = chi2_inliers(r.T, valid, prob.stereo, sigma_px)
-    return ba_schur.offset_sigma_px(prob, R_cw, t_cw, pts, inl, delta)
+    return _offset_newton(prob, R_cw, t_cw, pts, delta, sigma_px)[1] if prob.offset_free else None
 
 
 def _bundle_adjust_external(
@@ -670,7 +672,7 @@ def bundle_adjust(
         cost_initial=cost0,
         cost_final=cost1,
         iterations=int(iters),
-        disparity_offset_px=offset0 + (float(estimate) if offset_sigma is not None else 0.0),
+        disparity_offset_px=offset0 + float(estimate),  # 0 when held fixed
         disparity_offset_sigma_px=None if offset_sigma is None else float(sigma),
     )
 

@@ -430,13 +430,6 @@ def offset_newton(prob: WindowProblem, R_cw, t_cw, pts, use, delta) -> tuple[flo
     return float(delta - sol[-1, 0]), float(np.sqrt(var))
 
 
-def offset_sigma_px(prob: WindowProblem, R_cw, t_cw, pts, use, delta) -> float:
-    """Standard deviation (px) of the disparity offset at this state: the square root of the
-    offset's entry of the inverse of the undamped reduced system (poses and landmarks marginalised;
-    fixed keyframes held), i.e. its Gauss-Newton marginal covariance with the prior included."""
-    return offset_newton(prob, R_cw, t_cw, pts, use, delta)[1]
-
-
 def lm_pose(R, t, pts_T, meas_T, stereo, cam, k, use, max_iters, lam, function_tolerance):
     """LM on one pose (6 parameters) against fixed landmarks ``pts_T`` (3, n), ``meas_T`` (3, n).
 

@@ -197,11 +197,8 @@ def detect_grid(
     h, w = image.shape[:2]
     cell, min_dist_px = grid_geometry(w, h, cfg)
     n_cols, n_cells = grid_shape(w, h, cell)
-    occupied = np.zeros(n_cells, dtype=np.int64)
     existing = np.empty((0, 2)) if existing_uv is None else np.asarray(existing_uv, float).reshape(-1, 2)
-    if existing.size:
-        inside = (existing[:, 0] >= 0) & (existing[:, 0] < w) & (existing[:, 1] >= 0) & (existing[:, 1] < h)
-        np.add.at(occupied, cell_index(existing[inside], cell, n_cols), 1)
+    occupied = _occupancy(existing, w, h, cell)
     free = occupied < cfg.corners_per_cell
     if not free.any():
         return np.empty((0, 2), np.float32)
@@ -230,15 +227,23 @@ def detect_grid(
     if cfg.weak_min_corners > n_have:
         taken = pts if not existing.size else np.concatenate([existing, pts]).astype(np.float32)
         wcell, wdist = weak_grid_geometry(w, h, cfg)
-        w_cols, w_cells = grid_shape(w, h, wcell)
-        w_occupied = np.zeros(w_cells, dtype=np.int64)
-        inside = (taken[:, 0] >= 0) & (taken[:, 0] < w) & (taken[:, 1] >= 0) & (taken[:, 1] < h)
-        np.add.at(w_occupied, cell_index(taken[inside], wcell, w_cols), 1)
-        weak = _weak_corners(image, taken, w_occupied, wcell, w_cols, wdist, cfg)
+        weak = _weak_corners(image, taken, _occupancy(taken, w, h, wcell), wcell, grid_shape(w, h, wcell)[0],
+                             wdist, cfg)
         weak = weak[: cfg.weak_min_corners - n_have]
         log.debug("%d points, %d weak corners added", n_have, len(weak))
         pts = np.concatenate([pts, weak])
     return pts.astype(np.float32)
+
+
+def _occupancy(uv: np.ndarray, width: int, height: int, cell_px: int) -> np.ndarray:
+    """Points ``uv`` (n, 2) per cell of the ``cell_px`` grid of a ``width`` x ``height`` image (points
+    outside the image left out): (cells,) int64."""
+    n_cols, n_cells = grid_shape(width, height, cell_px)
+    counts = np.zeros(n_cells, dtype=np.int64)
+    if uv.size:
+        inside = (uv[:, 0] >= 0) & (uv[:, 0] < width) & (uv[:, 1] >= 0) & (uv[:, 1] < height)
+        np.add.at(counts, cell_index(uv[inside], cell_px, n_cols), 1)
+    return counts
 
 
 def _best_per_cell(cells: np.ndarray, cost: np.ndarray, room: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -257,8 +262,9 @@ def _weak_corners(
     min_dist_px: float, cfg: FrontendConfig,
 ) -> np.ndarray:
     """Shi-Tomasi corners (local maxima of the structure tensor's smaller eigenvalue over the LK
-    window) in the cells with room left, away from ``taken``, whose predicted LK standard deviation
-    is at most ``weak_max_track_std_px``; every cell's best first, best-conditioned first."""
+    window), one in each cell that ``occupied`` counts empty, away from ``taken``, whose predicted
+    LK standard deviation is at most ``weak_max_track_std_px``; every cell's best first,
+    best-conditioned first."""
     import cv2
 
     h, w = image.shape[:2]
@@ -272,7 +278,7 @@ def _weak_corners(
     pts = np.stack([u, v], axis=1).astype(np.float32)
     score = lam[v, u]
     cells = cell_index(pts, cell, n_cols)
-    keep = occupied[cells] < 1
+    keep = occupied[cells] == 0
     pts, cells, score = pts[keep], cells[keep], score[keep]
     if taken.size and min_dist_px > 0 and pts.size:
         from scipy.spatial import cKDTree

@@ -203,6 +203,12 @@ MAX_GAIN_POINTS = 100
 """``global_gain`` tracks and measures at most this many of the points (evenly spread over them)."""
 
 
+def well_exposed(*gray: np.ndarray) -> np.ndarray:
+    """Where every one of the arrays ``gray`` (gray levels, same shape) is neither (nearly) black
+    nor saturated: within 8 < g < 247, where a brightness ratio means a gain."""
+    return np.logical_and.reduce([(g > 8) & (g < 247) for g in gray])
+
+
 def scaled(image: np.ndarray, gain: float) -> np.ndarray:
     """``image`` (8-bit) times ``gain``, rounded to the nearest gray level and saturated; the image
     itself at a gain of exactly 1."""
@@ -273,7 +279,7 @@ def patch_gains(src: Pyramid, dst: Pyramid, uv_src: np.ndarray, uv_dst: np.ndarr
     rhs = np.stack([np.einsum("np,np->n", c, d) for c in cols], axis=1)
     good = (in_image(uv_src, src.width, src.height, half_px + 1)
             & in_image(uv_dst, dst.width, dst.height, half_px + 1)
-            & (t.min(axis=1) > 8) & (d.min(axis=1) > 8) & (t.max(axis=1) < 247) & (d.max(axis=1) < 247)
+            & well_exposed(t.min(axis=1), t.max(axis=1), d.min(axis=1), d.max(axis=1))
             & (np.linalg.det(m) > 1e-9 * np.einsum("nkk->n", m) ** 3))
     if good.any():
         a = -np.linalg.solve(m[good], -rhs[good][:, :, None])[:, 2, 0]
@@ -297,7 +303,7 @@ def photometric_gain(src: Pyramid, dst: Pyramid, uv_src: np.ndarray, uv_dst: np.
         return cv2.remap(img, e[:, 0:1], e[:, 1:2], cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)[:, 0]
 
     bs, bd = brightness(src.eighth_mean3, uv_src), brightness(dst.eighth_mean3, uv_dst)
-    good = (bs > 8) & (bd > 8) & (bs < 247) & (bd < 247)
+    good = well_exposed(bs, bd)
     if good.sum() < MIN_GAIN_POINTS:
         return 1.0
     return float(np.median(bd[good] / bs[good]))
