@@ -71,26 +71,34 @@ class RunScore:
 
 def score_run(dataset, gt: np.ndarray, config, mode: str = "stereo") -> tuple[RunScore, object]:
     """Run the VO on ``dataset`` and score it against ``gt`` (n, 4, 4) as ``vo eval --align se3`` does."""
-    from vo.eval.evaluate import evaluate
     from vo.pipeline import run_sequence
 
     t0 = time.perf_counter()
     res = run_sequence(dataset, config, mode)
     wall = time.perf_counter() - t0
-    ev = evaluate(gt[: len(dataset)], res.T_c0_ci, "se3")
+    tot = res.stats_dict()["totals"]
+    score = score_poses(gt, res.T_c0_ci, wall, int(tot["lost_frames"]), int(tot["keyframes"]))
+    return score, res
+
+
+def score_poses(gt: np.ndarray, T_c0_ci: np.ndarray, wall_s: float, lost: int,
+                keyframes: int = 0) -> RunScore:
+    """Score a trajectory (n, 4, 4) against the first n poses of ``gt`` as ``vo eval --align se3``
+    does; ``wall_s`` is the run's wall time (frames per second = n / wall_s)."""
+    from vo.eval.evaluate import evaluate
+
+    ev = evaluate(gt[: len(T_c0_ci)], T_c0_ci, "se3")
     mean = ev.rel["mean"]
     rot = mean["r_err_deg_per_m"]
-    tot = res.stats_dict()["totals"]
-    score = RunScore(
+    return RunScore(
         ate_m=float(ev.ate.rmse),
         drift_pct=mean["t_err_pct"],
         rot_drift_deg_per_100m=None if rot is None else 100.0 * rot,
-        lost=int(tot["lost_frames"]),
-        keyframes=int(tot["keyframes"]),
-        frames_per_s=len(dataset) / wall,
-        wall_s=wall,
+        lost=lost,
+        keyframes=keyframes,
+        frames_per_s=len(T_c0_ci) / wall_s,
+        wall_s=wall_s,
     )
-    return score, res
 
 
 @contextlib.contextmanager
