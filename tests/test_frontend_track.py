@@ -246,6 +246,39 @@ def test_stereo_lk_mean_disparity_error_is_below_a_hundredth_of_a_pixel():
     assert bias[worst] < 0.01, (worst, bias[worst])
 
 
+def test_stereo_points_with_a_disparity_guess_are_matched_on_fewer_levels_to_the_same_pixel():
+    """``fcfg.stereo_guess_pyramid_levels``: a point with a guessed disparity (a landmark's) is
+    matched on 2 pyramid levels, one without (a new corner) on all 4. At a 37.6 px disparity, beyond
+    what 2 levels reach from a zero guess, the guessed points (guess 1.5 px off) land where the full
+    pyramid puts them (< 0.01 px) and the unguessed ones of the same call are still matched."""
+    base = texture(np.random.default_rng(21))
+    disparity = 37.6
+    left, right = to_u8(base, shifted(base, -disparity, 0.0))
+    scfg = StereoConfig(min_depth_m=1.0, max_depth_m=60.0)
+    uv = grid_points(step=16, margin=56)
+    guess = np.where(np.arange(len(uv)) % 2 == 0, disparity + 1.5, np.nan)
+    full = FrontendConfig(stereo_guess_pyramid_levels=4)
+    pyr_full = build_pyramid(left, full), build_pyramid(right, full)
+    u_full = match_stereo_lk(*pyr_full, uv, CAM, full, scfg, guess)
+    fcfg = FrontendConfig()
+    assert fcfg.stereo_guess_pyramid_levels == 2 and fcfg.pyramid_levels == 4
+    u_two = match_stereo_lk(build_pyramid(left, fcfg), build_pyramid(right, fcfg), uv, CAM, fcfg, scfg, guess)
+    guessed = np.isfinite(guess)
+    for sel in (guessed, ~guessed):
+        ok = np.isfinite(u_two[sel])
+        assert ok.mean() > 0.9
+        assert np.median(np.abs(uv[sel][ok, 0] - u_two[sel][ok] - disparity)) < 0.03
+    both = guessed & np.isfinite(u_full) & np.isfinite(u_two)
+    assert both.sum() > 0.9 * guessed.sum()
+    assert np.abs(u_two[both] - u_full[both]).max() < 0.01
+    assert np.array_equal(u_two[~guessed], u_full[~guessed], equal_nan=True)
+    # the same points from a zero guess on 2 levels: mostly out of reach (so the guess is what works)
+    two = FrontendConfig(pyramid_levels=2)
+    u_near = match_stereo_lk(build_pyramid(left, two), build_pyramid(right, two), uv, CAM, two, scfg)
+    right_px = np.abs(uv[:, 0] - u_near - disparity) < 0.05
+    assert right_px.mean() < 0.3
+
+
 def test_stereo_rejects_vertical_offset_and_wrong_sign():
     rng = np.random.default_rng(10)
     base = texture(rng)

@@ -38,6 +38,7 @@ class FrontendConfig:
     min_track_distance_px: float = 10.0
     border_px: int = 10
     pyramid_levels: int = 4
+    stereo_guess_pyramid_levels: int = 2
     lk_window_px: int = 11
     lk_max_iters: int = 10
     lk_eps_px: float = 0.01
@@ -282,6 +283,7 @@ def _validate(cfg: VOConfig) -> None:
     need(f.min_track_distance_px >= 0, "frontend.min_track_distance_px", "must be >= 0")
     need(f.border_px >= 0, "frontend.border_px", "must be >= 0")
     need(1 <= f.pyramid_levels <= 8, "frontend.pyramid_levels", "must be in 1..8")
+    need(1 <= f.stereo_guess_pyramid_levels <= 8, "frontend.stereo_guess_pyramid_levels", "must be in 1..8")
     need(f.lk_window_px >= 5 and f.lk_window_px % 2 == 1, "frontend.lk_window_px", "must be odd and >= 5")
     need(f.lk_max_iters >= 1, "frontend.lk_max_iters", "must be >= 1")
     need(f.lk_eps_px > 0, "frontend.lk_eps_px", "must be > 0")

@@ -42,16 +42,27 @@ def match_stereo_lk(
     """Right-image u (n,) of each left point ``uv_left`` (n, 2); NaN where no valid match.
 
     ``disparity_guess_px`` (n,): expected disparities (e.g. from a landmark's depth), NaN for none.
+    Points with a guess are tracked on ``fcfg.stereo_guess_pyramid_levels`` pyramid levels, the
+    others (new corners, whose disparity may be anything) on ``fcfg.pyramid_levels``.
     """
     uv_left = np.asarray(uv_left, dtype=np.float32).reshape(-1, 2)
     u_right = np.full(uv_left.shape[0], np.nan)
     if uv_left.shape[0] == 0:
         return u_right
     guess = uv_left.copy()
+    guessed = np.zeros(uv_left.shape[0], bool)
     if disparity_guess_px is not None:
         dg = np.asarray(disparity_guess_px, dtype=np.float32)
-        guess[:, 0] -= np.where(np.isfinite(dg), dg, 0.0)
-    uv_right, ok = track_points(left, right, uv_left, fcfg, guess, fcfg.lk_photometric_stereo)
+        guessed = np.isfinite(dg)
+        guess[:, 0] -= np.where(guessed, dg, 0.0)
+    uv_right = np.empty_like(uv_left)
+    ok = np.zeros(uv_left.shape[0], bool)
+    levels = min(fcfg.pyramid_levels, fcfg.stereo_guess_pyramid_levels)
+    for sel, n_levels in ((guessed, levels), (~guessed, fcfg.pyramid_levels)):
+        if sel.any():
+            uv_right[sel], ok[sel] = track_points(
+                left, right, uv_left[sel], fcfg, guess[sel], fcfg.lk_photometric_stereo, n_levels
+            )
     ok &= check_stereo(uv_left, uv_right, cam, scfg)
     u_right[ok] = uv_right[ok, 0]
     return u_right

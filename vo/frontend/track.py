@@ -119,6 +119,7 @@ def track_points(
     cfg: FrontendConfig,
     uv_guess: np.ndarray | None = None,
     photometric: str | None = None,
+    levels: int | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Track ``uv_src`` (n, 2) from ``src`` into ``dst``.
 
@@ -127,7 +128,8 @@ def track_points(
     the image. ``uv_guess`` (n, 2): initial positions in ``dst`` (e.g. a motion prediction); rows
     that are not finite or fall outside the image start from ``uv_src``. ``photometric``: the
     brightness model (``"none"``, ``"global"``, ``"gain"``, ``"affine"``; see the module docstring),
-    by default ``cfg.lk_photometric``.
+    by default ``cfg.lk_photometric``. ``levels``: pyramid levels of OpenCV's LK in both directions
+    (``"none"`` and ``"global"``), by default ``cfg.pyramid_levels``; fewer suit good guesses.
     """
     model = cfg.lk_photometric if photometric is None else photometric
     if model not in PHOTOMETRIC_MODELS:
@@ -148,8 +150,9 @@ def track_points(
             gain = global_gain(src, dst, uv_src, guess, cfg)
             if gain != 1.0:
                 src_img = scaled(src.image, gain)
-        fwd, ok_f = _lk(src_img, dst.image, uv_src, guess, cfg, cfg.pyramid_levels - 1)
-        back, ok_b = _lk(dst.image, src_img, fwd, uv_src, cfg, cfg.pyramid_levels - 1)
+        max_level = (cfg.pyramid_levels if levels is None else int(levels)) - 1
+        fwd, ok_f = _lk(src_img, dst.image, uv_src, guess, cfg, max_level)
+        back, ok_b = _lk(dst.image, src_img, fwd, uv_src, cfg, max_level)
     else:
         gain = photometric_gain(src, dst, uv_src, guess)
         fwd, ok_f = _track_photometric(src, dst, uv_src, guess, cfg, gain, model)
