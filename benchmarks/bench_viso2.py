@@ -1,8 +1,8 @@
 """VISO2-S (libviso2, stereo) beside our default stereo VO on issue 11's rows, in the same run.
 
     .venv/bin/python benchmarks/bench_viso2.py --viso2-lib DIR/libviso2_wrapper.so [--renders DIR]
-        [--snippet ROOT] [--repeat N] [--only FOLDER ...] [--on-failure {last,constant_velocity}]
-        [--poses-out DIR] [--json FILE]
+        [--snippet ROOT] [--repeat N] [--noise] [--only FOLDER ...]
+        [--on-failure {last,constant_velocity}] [--poses-out DIR] [--json FILE]
 
 The rows are bench_stereo_table.py's: the real KITTI snippet (``$SYNTHVO_REFDATA/kitti-snippet``)
 and the shipped renders under ``--renders`` (kitti_urban, exposure_change, fast_rotation_blur first
@@ -23,6 +23,10 @@ se3``) of both and their ratio, frames per second with image loading (wall time 
 median of the repeats) of both and the ratio ours / VISO2-S (>= 1: we are faster), VISO2-S's failed
 frames, and issue 11's VISO2-S ATE for comparison. The load average is printed before and after:
 frames per second are only comparable within one run on an otherwise idle machine.
+
+``--noise``: repeat r runs both sides on the images with seeded +-1 gray-level noise (seed r + 1,
+``vo.faults``, as ``bench_stereo_table.py --runs``), so that the ATE is the median over ``--repeat``
+noise samples with its min..max: VISO2-S's ATE moves by up to 2x under such noise (docs/baselines.md).
 """
 
 from __future__ import annotations
@@ -106,6 +110,10 @@ class Viso2:
         return poses, failed, time.perf_counter() - t0
 
 
+def span(scores) -> str:
+    return f"{min(s.ate_m for s in scores):.4f}..{max(s.ate_m for s in scores):.4f}"
+
+
 def parse_args(argv=None) -> argparse.Namespace:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--viso2-lib", type=Path, default=os.environ.get("SYNTHVO_VISO2_LIB"),
@@ -114,6 +122,8 @@ def parse_args(argv=None) -> argparse.Namespace:
     refdata = Path(os.environ.get("SYNTHVO_REFDATA", REPO.parent / "shared" / "data"))
     ap.add_argument("--snippet", type=Path, default=refdata / "kitti-snippet")
     ap.add_argument("--repeat", type=int, default=3, help="runs of each side per row (median fps)")
+    ap.add_argument("--noise", action="store_true",
+                    help="repeat r on +-1 gray-level noise of seed r + 1 (both sides): ATE median and range")
     ap.add_argument("--only", nargs="+", default=None, help="folders of the rows to run (default: all)")
     ap.add_argument("--on-failure", choices=("last", "constant_velocity"), default="last",
                     help="VISO2-S pose of a frame whose process() fails (libviso2's demo: last)")
@@ -142,6 +152,7 @@ def main(argv=None) -> int:
 
     from vo.config import load_config
     from vo.eval.io import write_kitti_poses, write_text_atomic
+    from vo.faults import Faults, apply_faults
 
     config = load_config(None, [])
     extrapolate = args.on_failure == "constant_velocity"
@@ -168,18 +179,20 @@ def main(argv=None) -> int:
     score_run(warm, rows[0][2], config)
 
     print(f"{'data':<24} {'frames':>6} {'ATE ours':>9} {'ATE viso2':>9} {'ratio':>6} {'issue':>7} "
-          f"{'fps ours':>8} {'fps viso2':>9} {'ratio':>6} {'fails':>5}")
+          f"{'fps ours':>8} {'fps viso2':>9} {'ratio':>6} {'fails':>5}"
+          + (f" {'ATE ours min..max':>17} {'ATE viso2 min..max':>18}" if args.noise else ""))
     out = []
     for row, ds, gt in rows:
         ours, theirs = [], []
         fails = 0
         T_viso2 = None
         for r in range(args.repeat):
+            run_ds = apply_faults(ds, Faults(input_noise_dn=1, noise_seed=r + 1)) if args.noise else ds
             for side in (("viso2", "ours") if r % 2 == 0 else ("ours", "viso2")):
                 if side == "ours":
-                    ours.append(score_run(ds, gt, config)[0])
+                    ours.append(score_run(run_ds, gt, config)[0])
                 else:
-                    T_viso2, fails, wall = viso2.run(ds, extrapolate)
+                    T_viso2, fails, wall = viso2.run(run_ds, extrapolate)
                     theirs.append(score_poses(gt, T_viso2, wall, fails))
         if args.poses_out is not None:
             args.poses_out.mkdir(parents=True, exist_ok=True)
@@ -190,7 +203,7 @@ def main(argv=None) -> int:
         fps_viso2 = float(np.median([s.frames_per_s for s in theirs]))
         print(f"{row.name:<24} {len(ds):6d} {ate_ours:9.4f} {ate_viso2:9.4f} {ate_ours / ate_viso2:6.2f} "
               f"{row.viso2_ate_m:7.4f} {fps_ours:8.1f} {fps_viso2:9.1f} {fps_ours / fps_viso2:6.2f} "
-              f"{fails:5d}", flush=True)
+              f"{fails:5d}" + (f" {span(ours):>17} {span(theirs):>18}" if args.noise else ""), flush=True)
         out.append({
             "data": row.name, "folder": row.folder, "frames": len(ds),
             "ate_m": {"ours": ate_ours, "viso2": ate_viso2, "ratio": ate_ours / ate_viso2,
@@ -203,7 +216,8 @@ def main(argv=None) -> int:
     print(f"load average after:  {load1[0]:.2f} {load1[1]:.2f} {load1[2]:.2f}")
     if args.json:
         write_text_atomic(args.json, json.dumps({
-            "repeat": args.repeat, "on_failure": args.on_failure, "viso2_lib": str(args.viso2_lib),
+            "repeat": args.repeat, "noise": args.noise, "on_failure": args.on_failure,
+            "viso2_lib": str(args.viso2_lib),
             "load_average_before": load0, "load_average_after": load1, "rows": out}, indent=1) + "\n")
     return 0
 
