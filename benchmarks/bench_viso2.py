@@ -98,8 +98,8 @@ class Viso2:
                     if frame is None:
                         failed += 1
                     else:
-                        left = np.ascontiguousarray(frame.left)
-                        right = np.ascontiguousarray(frame.right)
+                        left = np.ascontiguousarray(frame.left, dtype=np.uint8)
+                        right = np.ascontiguousarray(frame.right, dtype=np.uint8)
                         ok = self.lib.viso2_process(
                             handle, left.ctypes.data, right.ctypes.data, left.shape[1], left.shape[0],
                             int(extrapolate), pose.ctypes.data_as(ctypes.POINTER(ctypes.c_double)), None)
