@@ -42,6 +42,7 @@ class FrontendConfig:
     lk_max_iters: int = 10
     lk_eps_px: float = 0.01
     fb_max_px: float = 0.2
+    fb_weight_px: float = 0.0
     lk_photometric: str = "global"
     lk_photometric_stereo: str = "none"
     lk_min_eig_per_px: float = 1e-4
@@ -286,6 +287,7 @@ def _validate(cfg: VOConfig) -> None:
     need(f.lk_max_iters >= 1, "frontend.lk_max_iters", "must be >= 1")
     need(f.lk_eps_px > 0, "frontend.lk_eps_px", "must be > 0")
     need(f.fb_max_px > 0, "frontend.fb_max_px", "must be > 0")
+    need(f.fb_weight_px >= 0, "frontend.fb_weight_px", "must be >= 0 (0: every track weighs 1)")
     for key in ("lk_photometric", "lk_photometric_stereo"):
         need(getattr(f, key) in LK_PHOTOMETRIC, f"frontend.{key}",
              f"must be one of {', '.join(LK_PHOTOMETRIC)}")

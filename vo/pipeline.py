@@ -299,9 +299,10 @@ class Estimator(KeyframeRelativeTrajectory):
             from vo.frontend.stereo import triangulate
 
             pts_w = transform_points(T_w_c, triangulate(self.cam, new.uv, self._corrected(new.u_right)))
-            new = self._trusted(Tracks(self.landmarks.add(pts_w), new.uv, new.u_right, new.desc))
+            new = self._trusted(replace(new, ids=self.landmarks.add(pts_w)))
         allt = tracks.concat(new)
-        self.window.add(Keyframe(index, T_w_c.copy(), allt.ids.copy(), allt.uv.astype(float), allt.u_right))
+        self.window.add(Keyframe(index, T_w_c.copy(), allt.ids.copy(), allt.uv.astype(float), allt.u_right,
+                                 None if allt.weight is None else allt.weight.copy()))
         self.kf_index = index
         if b.ba_enabled:
             s = self.cfg.stereo
@@ -357,6 +358,7 @@ class Estimator(KeyframeRelativeTrajectory):
                     nearest_rigid(T_kf @ self.T_ref_f[index]), self.landmarks.points_w[tr.ids[sel]],
                     tr.uv[sel].astype(float), self._corrected(tr.u_right[sel]), self.cam,
                     huber_px=b.refine_huber_px, max_iters=b.refine_max_iters,
+                    weight=None if tr.weight is None else tr.weight[sel],
                 )
                 if inl.sum() >= b.min_inliers and np.all(np.isfinite(T_new)):
                     self.T_ref_f[index] = inv_T(T_kf) @ nearest_rigid(T_new)
@@ -432,7 +434,7 @@ class Estimator(KeyframeRelativeTrajectory):
             far = ~(tracks.uv[:, 0] - self._corrected(tracks.u_right) >= d_min)
         if not far.any():
             return tracks
-        return Tracks(tracks.ids, tracks.uv, np.where(far, np.nan, tracks.u_right), tracks.desc)
+        return replace(tracks, u_right=np.where(far, np.nan, tracks.u_right))
 
     def _disparity_guess(self, T_w_c: np.ndarray, tracks: Tracks) -> np.ndarray:
         p_c = transform_points(inv_T(T_w_c), self.landmarks.points_w[tracks.ids])
@@ -493,7 +495,7 @@ class Estimator(KeyframeRelativeTrajectory):
                     timer.lap("stereo")
                 est = estimate_pose(
                     self.landmarks.points_w[cur.ids], cur.uv, self._corrected(cur.u_right), self.cam, b,
-                    T_pred, rng=self._rng(index),
+                    T_pred, rng=self._rng(index), weight=cur.weight,
                 )
                 timer.lap("pnp")
 
@@ -527,7 +529,7 @@ class Estimator(KeyframeRelativeTrajectory):
         from vo.frontend.stereo import triangulate
 
         pts_w = transform_points(T_init, triangulate(self.cam, new.uv, self._corrected(new.u_right)))
-        new = self._trusted(Tracks(self.landmarks.add(pts_w), new.uv, new.u_right, new.desc))
+        new = self._trusted(replace(new, ids=self.landmarks.add(pts_w)))
         self.window.add(Keyframe(index, T_init.copy(), new.ids.copy(), new.uv.astype(float), new.u_right))
         self.kf_index = index
         self.kf_tracks = len(new)

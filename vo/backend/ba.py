@@ -263,9 +263,13 @@ def stereo_residuals(
     return r, valid, pose_jacobian(p_c, J_proj), J_proj @ R_c_w
 
 
-def robust_cost_sq(s: np.ndarray, valid: np.ndarray, k: float, use: np.ndarray | None = None) -> float:
-    """``0.5 * sum rho(s)`` over squared residual norms ``s`` (o,); invalid ones pay the penalty."""
+def robust_cost_sq(s: np.ndarray, valid: np.ndarray, k: float, use: np.ndarray | None = None,
+                   weight: np.ndarray | None = None) -> float:
+    """``0.5 * sum w rho(s)`` over squared residual norms ``s`` (o,) with observation weights ``w``
+    (``weight``, None: 1); invalid ones pay the penalty."""
     rho = np.where(valid, huber_rho(s, k), huber_rho(BEHIND_PENALTY_PX**2, k))
+    if weight is not None:
+        rho = rho * weight
     if use is not None:
         rho = rho[use]
     return 0.5 * float(rho.sum())
@@ -358,7 +362,7 @@ def _split_iters(max_iters: int) -> tuple[int, int]:
 
 def _bundle_adjust_schur(
     R_cw, t_cw, pts, fixed, obs_kf, obs_pt, meas, stereo, cam, huber_px, sigma_px, max_iters, offset_sigma,
-    offset_obs=None, offset_fixed=None,
+    offset_obs=None, offset_fixed=None, obs_weight=None,
 ):
     """Both rounds in the default backend; returns the state, the offset's correction in it, the
     offset's estimate and sigma (both None when it is held fixed) and the iterations.
@@ -369,7 +373,8 @@ def _bundle_adjust_schur(
     from vo.backend import ba_schur
 
     prob = ba_schur.WindowProblem(
-        len(R_cw), fixed, len(pts), obs_kf, obs_pt, meas, stereo, cam, huber_px, offset_sigma, offset_obs
+        len(R_cw), fixed, len(pts), obs_kf, obs_pt, meas, stereo, cam, huber_px, offset_sigma, offset_obs,
+        obs_weight,
     )
     _, use, _ = prob.residuals(R_cw, t_cw, pts)
     it1, _ = _split_iters(max_iters)
@@ -389,7 +394,7 @@ def _bundle_adjust_schur(
         return R_cw, t_cw, pts, delta, delta, _offset_sigma(prob, R_cw, t_cw, pts, delta, sigma_px), n1 + n2
     step = ba_schur.WindowProblem(
         len(R_cw), offset_fixed, len(pts), obs_kf, obs_pt, meas, stereo, cam, huber_px, offset_sigma,
-        offset_obs,
+        offset_obs, obs_weight,
     )
     est, sigma = _offset_newton(step, R_cw, t_cw, pts, delta, sigma_px)
     return R_cw, t_cw, pts, delta, est, sigma, n1 + n2
@@ -505,6 +510,7 @@ def bundle_adjust(
     disparity_offset_sigma_px: float | None = None,
     disparity_offset_max_disparity_px: float | None = None,
     disparity_offset_gauge_keyframes: int | None = None,
+    obs_weight: np.ndarray | None = None,
 ) -> BAResult:
     """Jointly refine keyframe poses and landmarks by minimising the robust stereo reprojection error.
 
@@ -540,6 +546,9 @@ def bundle_adjust(
         (``ba_schur.offset_newton``), so that the errors of the other fixed poses (earlier windows'
         estimates, made with an earlier offset) do not pull it: it is what the window's own data
         say. The returned poses and landmarks are the solution's; the step moves the estimate only.
+    obs_weight : (o,) positive weight of each observation's robust cost (its information relative
+        to a unit-weight one), or None (all 1; backend ``schur`` only otherwise). The chi-square
+        test stays on the unweighted residuals.
 
     Landmarks without observations are returned unchanged. Raises InputError on malformed input.
     """
@@ -564,6 +573,14 @@ def bundle_adjust(
     obs_pt = _check_index("obs_pt", obs_pt, n_obs, len(points_w), "landmarks")
     huber_px = _check_positive("huber_px", huber_px)
     sigma_px = _check_positive("sigma_px", sigma_px)
+    if obs_weight is not None:
+        obs_weight = np.asarray(obs_weight, dtype=float)
+        if obs_weight.shape != (n_obs,) or not np.all(np.isfinite(obs_weight) & (obs_weight > 0)):
+            raise InputError(
+                f"bundle adjustment: obs_weight must be ({n_obs},) positive, got {obs_weight.shape}"
+            )
+        if backend != "schur":
+            raise InputError("bundle adjustment: obs_weight needs backend 'schur'")
     if int(max_iters) < 0:
         raise InputError(f"bundle adjustment: max_iters must be >= 0, got {max_iters}")
     max_iters = int(max_iters)
@@ -603,7 +620,8 @@ def bundle_adjust(
         r, valid = residuals_soa(p_c, meas_T, stereo, cam)
         r[2] += delta * (offset_obs & valid)
         s = (r * r).sum(axis=0)
-        return robust_cost_sq(s, valid, huber_px) + 0.5 * prior_info * delta * delta, r.T, valid
+        cost = robust_cost_sq(s, valid, huber_px, None, obs_weight)
+        return cost + 0.5 * prior_info * delta * delta, r.T, valid
 
     offset_fixed = None
     if offset_sigma is not None and disparity_offset_gauge_keyframes is not None:
@@ -631,7 +649,8 @@ def bundle_adjust(
         args = (fixed, obs_kf[core], remap[obs_pt[core]], meas[core], stereo[core], cam, huber_px, sigma_px)
         if backend == "schur":
             R_cw, t_cw, p_core, delta, est, sig, iters = _bundle_adjust_schur(
-                R_cw, t_cw, pts[core_pts], *args, max_iters, offset_sigma, offset_obs[core], offset_fixed
+                R_cw, t_cw, pts[core_pts], *args, max_iters, offset_sigma, offset_obs[core], offset_fixed,
+                None if obs_weight is None else obs_weight[core],
             )
         else:
             R_cw, t_cw, p_core, delta, sig, iters = _bundle_adjust_external(
@@ -687,6 +706,7 @@ def refine_pose(
     max_iters: int = 10,
     *,
     sigma_px: float = 1.0,
+    weight: np.ndarray | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Motion-only refinement of one camera pose against fixed landmarks (same error model as BA).
 
@@ -694,6 +714,8 @@ def refine_pose(
     u_right : (n,) right-image u (NaN for mono rows) or None (all mono).
     Returns the refined ``T_w_c`` (4, 4) and ``inlier`` (n,) bool (chi-square test at the solution).
     Two rounds: Huber LM on all points, then on the chi-square inliers of the first round.
+    ``weight`` (n,): positive weight of each point's robust cost, or None (all 1); the chi-square
+    test stays on the unweighted residuals.
     """
     T_w_c = np.asarray(T_w_c, dtype=float)
     if T_w_c.shape != (4, 4) or not np.all(np.isfinite(T_w_c)):
@@ -710,6 +732,10 @@ def refine_pose(
         raise InputError(f"pose refinement: u_right must be ({n},) finite or NaN, got {u_right.shape}")
     huber_px = _check_positive("huber_px", huber_px)
     sigma_px = _check_positive("sigma_px", sigma_px)
+    if weight is not None:
+        weight = np.asarray(weight, dtype=float)
+        if weight.shape != (n,) or not np.all(np.isfinite(weight) & (weight > 0)):
+            raise InputError(f"pose refinement: weight must be ({n},) positive, got {weight.shape}")
     stereo = np.isfinite(u_right)
     meas = np.column_stack([uv, np.where(stereo, u_right, 0.0)])
     T_c_w = inv_T(T_w_c[None])[0]
@@ -728,10 +754,10 @@ def refine_pose(
 
     _, use = inliers(R, t)
     tol = REFINE_FUNCTION_TOLERANCE
-    R, t, n1, lam, converged = lm_pose(R, t, *args, use, it1, INITIAL_DAMPING, tol)
+    R, t, n1, lam, converged = lm_pose(R, t, *args, use, it1, INITIAL_DAMPING, tol, weight)
     inl, _ = inliers(R, t)
     if max_iters - n1 > 0 and (np.any(use & ~inl) or not converged) and inl.sum() >= 3:
-        R, t, _, _, _ = lm_pose(R, t, *args, inl, max_iters - n1, lam, tol)
+        R, t, _, _, _ = lm_pose(R, t, *args, inl, max_iters - n1, lam, tol, weight)
         inl, _ = inliers(R, t)
     T_c_w = np.eye(4)
     T_c_w[:3, :3], T_c_w[:3, 3] = R, t

@@ -43,7 +43,7 @@ class WindowProblem:
 
     def __init__(
         self, n_kf, fixed, n_pt, obs_kf, obs_pt, meas, stereo, cam, huber_px, offset_sigma_px=None,
-        offset_obs=None,
+        offset_obs=None, obs_weight=None,
     ):
         self.offset_free = offset_sigma_px is not None
         self.offset_info = 0.0 if offset_sigma_px is None else 1.0 / float(offset_sigma_px) ** 2
@@ -57,6 +57,8 @@ class WindowProblem:
         self.obs_pt = obs_pt[order]
         self.meas = np.ascontiguousarray(meas[order].T)  # (3, o)
         self.stereo = stereo[order]
+        # each observation's weight (None: all 1), multiplying its robust cost and IRLS weight
+        self.obs_w = None if obs_weight is None else np.asarray(obs_weight, float)[order]
         self.n_kf, self.n_pt = n_kf, n_pt
         n_obs = len(order)
         self.n_obs = n_obs
@@ -105,7 +107,7 @@ class WindowProblem:
     def cost(self, R_cw, t_cw, pts, use, delta=0.0):
         """The robust cost on ``use`` (plus the offset's prior) and the ``(r, valid, p_c)`` it came from."""
         state = self.residuals(R_cw, t_cw, pts, delta)
-        return robust_cost(state[0], state[1], self.k, use) + self.prior_cost(delta), state
+        return robust_cost(state[0], state[1], self.k, use, self.obs_w) + self.prior_cost(delta), state
 
     def scatter(self, buf, blocks):
         """Write per-observation (6, 3) blocks, given as (6, 3, o), into a W-shaped buffer."""
@@ -117,9 +119,10 @@ class WindowProblem:
         return buf[: self.w_size].reshape(6 * self.n_free, 3 * self.n_pt)
 
 
-def robust_cost(r, valid, k, use):
-    """0.5 * sum of Huber(|r|^2) over the observations ``use``; ``r`` is (3, o)."""
-    return model.robust_cost_sq((r * r).sum(axis=0), valid, k, use)
+def robust_cost(r, valid, k, use, weight=None):
+    """0.5 * sum of w Huber(|r|^2) over the observations ``use`` (weights ``weight``, None: 1);
+    ``r`` is (3, o)."""
+    return model.robust_cost_sq((r * r).sum(axis=0), valid, k, use, weight)
 
 
 def pose_rows(p_c, terms, sw):
@@ -163,6 +166,8 @@ def linearize(prob: WindowProblem, R_cw, t_cw, pts, use, state=None, delta=0.0):
     """
     r, valid, p_c = prob.residuals(R_cw, t_cw, pts, delta) if state is None else state
     w = model.huber_weight((r * r).sum(axis=0), prob.k) * (use & valid)
+    if prob.obs_w is not None:
+        w = w * prob.obs_w
     terms = model.jacobian_terms(p_c, valid, prob.stereo, prob.cam)
     a, d, c0, c1, c2, s = terms
     n = len(w)
@@ -430,8 +435,9 @@ def offset_newton(prob: WindowProblem, R_cw, t_cw, pts, use, delta) -> tuple[flo
     return float(delta - sol[-1, 0]), float(np.sqrt(var))
 
 
-def lm_pose(R, t, pts_T, meas_T, stereo, cam, k, use, max_iters, lam, function_tolerance):
-    """LM on one pose (6 parameters) against fixed landmarks ``pts_T`` (3, n), ``meas_T`` (3, n).
+def lm_pose(R, t, pts_T, meas_T, stereo, cam, k, use, max_iters, lam, function_tolerance, weight=None):
+    """LM on one pose (6 parameters) against fixed landmarks ``pts_T`` (3, n), ``meas_T`` (3, n);
+    ``weight`` (n,): each point's weight (None: 1).
 
     Returns R, t, iterations, damping, converged.
     """
@@ -444,9 +450,11 @@ def lm_pose(R, t, pts_T, meas_T, stereo, cam, k, use, max_iters, lam, function_t
         return r, valid, p_c
 
     r, valid, p_c = residuals(R, t)
-    cost = robust_cost(r, valid, k, use)
+    cost = robust_cost(r, valid, k, use, weight)
     while iters < max_iters:
         w = model.huber_weight((r * r).sum(axis=0), k) * (use & valid)
+        if weight is not None:
+            w = w * weight
         sw = np.sqrt(w)
         Jp = pose_rows(p_c, model.jacobian_terms(p_c, valid, stereo, cam), sw)
         rw = r * sw
@@ -469,7 +477,7 @@ def lm_pose(R, t, pts_T, meas_T, stereo, cam, k, use, max_iters, lam, function_t
             R_new, t_new = model._apply_pose_increment(R[None], t[None], d[None])
             R_new, t_new = R_new[0], t_new[0]
             r_new, valid_new, p_c_new = residuals(R_new, t_new)
-            cost_new = robust_cost(r_new, valid_new, k, use)
+            cost_new = robust_cost(r_new, valid_new, k, use, weight)
             pred = 0.5 * (-(g @ d) + lam * (D * d * d).sum())
             gain = (cost - cost_new) / pred if pred > 0 else -1.0
             if gain > 0:

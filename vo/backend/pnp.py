@@ -66,6 +66,7 @@ def estimate_pose(
     cfg: BackendConfig,
     T_w_c_prior: np.ndarray,
     rng: np.random.Generator | None = None,
+    weight: np.ndarray | None = None,
 ) -> PoseEstimate:
     """Pose of a camera that sees landmarks ``points_w`` (n, 3) at left pixels ``uv`` (n, 2).
 
@@ -73,6 +74,8 @@ def estimate_pose(
     ``rng`` draws RANSAC's samples: OpenCV's RANSAC samples with a fixed internal seed (``RNG(-1)``
     in ptsetreg.cpp; ``cv2.setRNGSeed`` does not reach it), so the matches are handed to it in an
     order shuffled by ``rng``. Without ``rng`` the samples are a fixed function of the input order.
+    ``weight`` (n,): each match's weight in the refinement (None: 1); RANSAC and the inlier test
+    do not use it.
     """
     import cv2
 
@@ -124,6 +127,7 @@ def estimate_pose(
             cam,
             huber_px=cfg.refine_huber_px,
             max_iters=cfg.refine_max_iters,
+            weight=None if weight is None else np.asarray(weight, float)[inlier],
         )
         new = reprojection_errors_px(T_w_c, points_w, uv, ur, cam) <= thr
         if new.sum() < cfg.min_inliers:

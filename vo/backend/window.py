@@ -59,6 +59,7 @@ class Keyframe:
     """A keyframe: its frame index, pose and the landmarks it observes.
 
     ids : (n,) int landmark ids. uv : (n, 2) left pixels. u_right : (n,) right-image u, NaN if mono.
+    weight : (n,) weight of each observation in the bundle adjustment, or None (all 1).
     """
 
     frame_index: int
@@ -66,6 +67,10 @@ class Keyframe:
     ids: np.ndarray
     uv: np.ndarray
     u_right: np.ndarray
+    weight: np.ndarray | None = None
+
+    def weights(self) -> np.ndarray:
+        return np.ones(len(self.ids)) if self.weight is None else np.asarray(self.weight, float)
 
 
 @dataclass(frozen=True)
@@ -146,6 +151,9 @@ class SlidingWindow:
         obs_kf = np.concatenate([np.full(int(s.sum()), k, np.int64) for k, s in enumerate(sel)])
         obs_uv = np.concatenate([kf.uv[s] for kf, s in zip(kfs, sel, strict=True)])
         obs_ur = np.concatenate([kf.u_right[s] for kf, s in zip(kfs, sel, strict=True)])
+        weighted = any(kf.weight is not None for kf in kfs)
+        obs_w = (np.concatenate([kf.weights()[s] for kf, s in zip(kfs, sel, strict=True)])
+                 if weighted else None)
         # A landmark seen by one keyframe only does not tie poses together (its position just fits
         # its own measurements): it stays out of the optimisation, which keeps the problem small.
         n_kf = np.bincount(obs_pt, minlength=uniq.size)
@@ -176,6 +184,7 @@ class SlidingWindow:
                 disparity_offset_sigma_px=disparity_offset_sigma_px,
                 disparity_offset_max_disparity_px=disparity_offset_max_disparity_px,
                 disparity_offset_gauge_keyframes=disparity_offset_gauge_keyframes,
+                obs_weight=None if obs_w is None else obs_w[in_ba],
             )
             offset, offset_sigma = res.disparity_offset_px, res.disparity_offset_sigma_px
             landmarks.points_w[uniq[pt_ba]] = res.points_w
@@ -219,7 +228,8 @@ class SlidingWindow:
             start += n_k
             idx = np.flatnonzero(s)[keep]
             new = dataclasses.replace(
-                kf, T_w_c=T_new[k].copy(), ids=kf.ids[idx], uv=kf.uv[idx], u_right=kf.u_right[idx]
+                kf, T_w_c=T_new[k].copy(), ids=kf.ids[idx], uv=kf.uv[idx], u_right=kf.u_right[idx],
+                weight=None if kf.weight is None else kf.weight[idx],
             )
             new_kfs.append(new)
             self.final_poses[kf.frame_index] = new.T_w_c.copy()

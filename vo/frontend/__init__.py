@@ -21,12 +21,16 @@ class Tracks:
     uv : (n, 2) float32 left-image pixel in the current frame.
     u_right : (n,) float64 right-image u of the same point, NaN when not matched in the right image.
     desc : (n, 32) uint8 ORB descriptors (descriptor mode) or None.
+    weight : (n,) float64 weight of the current observation in pose estimation and bundle adjustment
+        (the inverse of its variance relative to a perfect track, ``frontend.fb_weight_px``), or None
+        (every observation 1).
     """
 
     ids: np.ndarray
     uv: np.ndarray
     u_right: np.ndarray
     desc: np.ndarray | None = None
+    weight: np.ndarray | None = None
 
     def __len__(self) -> int:
         return int(self.ids.shape[0])
@@ -42,8 +46,13 @@ class Tracks:
 
     def subset(self, sel: np.ndarray) -> Tracks:
         return Tracks(
-            self.ids[sel], self.uv[sel], self.u_right[sel], None if self.desc is None else self.desc[sel]
+            self.ids[sel], self.uv[sel], self.u_right[sel], None if self.desc is None else self.desc[sel],
+            None if self.weight is None else self.weight[sel],
         )
+
+    def weights(self) -> np.ndarray:
+        """The observation weights (n,), ones where none were given."""
+        return np.ones(len(self)) if self.weight is None else np.asarray(self.weight, float)
 
     def concat(self, other: Tracks) -> Tracks:
         desc = None
@@ -54,4 +63,6 @@ class Tracks:
             np.concatenate([self.uv, other.uv]).astype(np.float32),
             np.concatenate([self.u_right, other.u_right]),
             desc,
+            None if self.weight is None and other.weight is None
+            else np.concatenate([self.weights(), other.weights()]),
         )

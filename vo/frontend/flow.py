@@ -36,6 +36,20 @@ class FlowView:
         return self._right
 
 
+def fb_weight(fb_px: np.ndarray, scale_px: float) -> np.ndarray | None:
+    """Weight of a track's new observation from its forward-backward distance ``fb_px``:
+    ``(s / (s + fb))^2`` with ``s = scale_px``, the inverse variance of a track error that grows as
+    ``s + fb`` (relative to a perfect track); None (all 1) when ``scale_px`` is 0.
+
+    Measured on the demo render against the ground truth (one-frame tracks, their distance from
+    the true epipolar line, median): forward-backward distance 0-0.02 / 0.02-0.05 / 0.05-0.1 /
+    0.1-0.2 px, error 0.047 / 0.078 / 0.136 / 0.21 px: about 0.042 px + 1.2 fb."""
+    if not scale_px > 0:
+        return None
+    s = float(scale_px)
+    return (s / (s + np.asarray(fb_px, float))) ** 2
+
+
 class FlowFrontend:
     """FAST per grid cell + pyramidal LK with forward-backward check + stereo LK (``--mode stereo``)."""
 
@@ -49,9 +63,11 @@ class FlowFrontend:
         return FlowView(frame, build_pyramid(frame.left, self.cfg.frontend))
 
     def track(self, prev: FlowView, cur: FlowView, tracks: Tracks, guess_uv: np.ndarray | None) -> Tracks:
-        uv, ok = track_points(prev.left, cur.left, tracks.uv, self.cfg.frontend, guess_uv)
+        f = self.cfg.frontend
+        uv, ok, fb = track_points(prev.left, cur.left, tracks.uv, f, guess_uv, with_fb=True)
         out = tracks.subset(ok)
-        return replace(out, uv=uv[ok], u_right=np.full(int(ok.sum()), np.nan))
+        return replace(out, uv=uv[ok], u_right=np.full(int(ok.sum()), np.nan),
+                       weight=fb_weight(fb[ok], f.fb_weight_px))
 
     def stereo(self, cur: FlowView, tracks: Tracks, disparity_guess_px: np.ndarray | None) -> Tracks:
         u_right = match_stereo_lk(

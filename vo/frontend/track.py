@@ -119,7 +119,8 @@ def track_points(
     cfg: FrontendConfig,
     uv_guess: np.ndarray | None = None,
     photometric: str | None = None,
-) -> tuple[np.ndarray, np.ndarray]:
+    with_fb: bool = False,
+) -> tuple[np.ndarray, np.ndarray] | tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Track ``uv_src`` (n, 2) from ``src`` into ``dst``.
 
     Returns the tracked positions (n, 2) float32 and a mask (n,) of points that LK tracked in both
@@ -127,7 +128,8 @@ def track_points(
     the image. ``uv_guess`` (n, 2): initial positions in ``dst`` (e.g. a motion prediction); rows
     that are not finite or fall outside the image start from ``uv_src``. ``photometric``: the
     brightness model (``"none"``, ``"global"``, ``"gain"``, ``"affine"``; see the module docstring),
-    by default ``cfg.lk_photometric``.
+    by default ``cfg.lk_photometric``. ``with_fb``: also return each point's forward-backward
+    distance (n,) px (inf where LK failed).
     """
     model = cfg.lk_photometric if photometric is None else photometric
     if model not in PHOTOMETRIC_MODELS:
@@ -135,7 +137,8 @@ def track_points(
     uv_src = np.ascontiguousarray(uv_src, dtype=np.float32).reshape(-1, 2)
     n = uv_src.shape[0]
     if n == 0:
-        return np.empty((0, 2), np.float32), np.empty(0, bool)
+        empty = np.empty((0, 2), np.float32), np.empty(0, bool)
+        return (*empty, np.empty(0)) if with_fb else empty
     if uv_guess is None:
         guess = uv_src.copy()
     else:
@@ -156,6 +159,8 @@ def track_points(
         back, ok_b = _track_photometric(dst, src, fwd, uv_src, cfg, 1.0 / gain, model)
     fb = np.linalg.norm(back - uv_src, axis=1)
     ok = ok_f & ok_b & (fb <= cfg.fb_max_px) & in_image(fwd, dst.width, dst.height)
+    if with_fb:
+        return fwd.astype(np.float32), ok, np.where(ok_f & ok_b, fb, np.inf)
     return fwd.astype(np.float32), ok
 
 
