@@ -2,7 +2,7 @@
 
     .venv/bin/python benchmarks/bench_stability.py DATA [DATA ...] [--runs 10] [--kind noise seed]
         [--amplitude 1] [--frames N] [--mode stereo] [--set KEY=VALUE ...] [--json FILE]
-        [--kind noise noise-track seed]
+        [--kind noise noise-track seed] [--decisions]
 
 For each dataset (a root in the KITTI layout with ground truth) the VO runs ``--runs`` times:
 ``noise``: seeded integer noise of +-``amplitude`` gray levels (uniform on -a..a) added to every
@@ -16,6 +16,12 @@ the share of the spread that comes from which corners the detector picks;
 max and max/min of the ATE (SE3 alignment, as evo_ape -a) and of the drift (translation error over
 10..50 % of the path length, the rel protocol of ``vo eval``), and the lost frames. An estimator
 whose error depends on a pixel has a fragile decision somewhere; a max/min near 1 says it has none.
+
+``--decisions`` (a diagnostic) compares what each run decided with run 1's: the keyframe indices
+(same in how many runs, the first frame where one differs), the lost frames, and the tracks: at
+each frame the share of run 1's tracks that the other run also follows (same birth frame, birth
+pixel within 0.6 px), and at the keyframes both share the share of run 1's new corners the other
+run picked too (docs/vo_config.md, "Stability under noise", has what it showed).
 """
 
 from __future__ import annotations
@@ -111,6 +117,68 @@ def detect_on(clean) -> Iterator[None]:
         FlowFrontend.detect = original
 
 
+class DecisionLog:
+    """Within the block, every ``Estimator`` records per frame its keyframe flag and its tracks'
+    birth keys (birth frame, birth pixel): ``runs`` gets one list of frames per run."""
+
+    def __init__(self):
+        self.runs: list[list[tuple[bool, bool, np.ndarray]]] = []
+
+    @contextlib.contextmanager
+    def recording(self) -> Iterator[None]:
+        from vo.pipeline import Estimator
+
+        original = Estimator.process
+        frames: list[tuple[bool, bool, np.ndarray]] = []
+        births: dict[int, tuple[float, float, float]] = {}
+
+        def process(est, index, *a, **k):
+            st = original(est, index, *a, **k)
+            keys = np.empty((0, 3))
+            if est.tracks is not None and len(est.tracks):
+                for i, uv in zip(est.tracks.ids.tolist(), est.tracks.uv.tolist(), strict=True):
+                    births.setdefault(i, (float(index), uv[0], uv[1]))
+                keys = np.array([births[i] for i in est.tracks.ids.tolist()])
+            frames.append((bool(st.keyframe), bool(st.lost), keys))
+            return st
+
+        Estimator.process = process
+        try:
+            yield
+        finally:
+            Estimator.process = original
+            self.runs.append(frames)
+
+    def summary(self, tol_px: float = 0.6) -> dict:
+        """Run 1 against each other run: keyframes, lost frames, shared tracks and new corners."""
+        from scipy.spatial import cKDTree
+
+        def shared(a: np.ndarray, b: np.ndarray) -> float:
+            if len(a) == 0 or len(b) == 0:
+                return float("nan")
+            s = np.array([1e4, 1.0, 1.0])  # the birth frame must be equal
+            d, _ = cKDTree(b * s).query(a * s, k=1)
+            return float((d <= tol_px).mean())
+
+        ref = self.runs[0]
+        kf_ref = [i for i, f in enumerate(ref) if f[0]]
+        out = {"runs": len(self.runs), "same_keyframes": 1, "first_keyframe_difference": [],
+               "lost": [sum(f[1] for f in r) for r in self.runs], "tracks_shared": [], "new_shared": []}
+        for run in self.runs[1:]:
+            kf = [i for i, f in enumerate(run) if f[0]]
+            out["same_keyframes"] += kf == kf_ref
+            diff = [a for a, b in zip(kf_ref, kf, strict=False) if a != b]
+            out["first_keyframe_difference"].append(diff[0] if diff else None)
+            n = min(len(ref), len(run))
+            out["tracks_shared"].append(float(np.nanmedian([shared(ref[i][2], run[i][2]) for i in range(n)])))
+            new = []
+            for i in sorted(set(kf_ref) & set(kf)):
+                a, b = ref[i][2], run[i][2]
+                new.append(shared(a[a[:, 0] == i], b[b[:, 0] == i]) if len(a) and len(b) else float("nan"))
+            out["new_shared"].append(float(np.nanmedian(new)) if new else float("nan"))
+        return out
+
+
 def spread(values) -> dict:
     """mean, std, min, max and max/min of ``values`` (Nones dropped)."""
     v = np.array([x for x in values if x is not None], dtype=float)
@@ -149,6 +217,8 @@ def main() -> int:
     ap.add_argument("--set", dest="assignments", action="append", default=[], metavar="KEY=VALUE")
     ap.add_argument("--json", type=Path, help="write every run's figures here")
     ap.add_argument("--verbose", action="store_true", help="one line per run")
+    ap.add_argument("--decisions", action="store_true",
+                    help="compare each run's keyframes, lost frames and tracks with run 1's")
     args = ap.parse_args()
     if "noise-track" in args.kind and args.mode != "stereo":
         ap.error("--kind noise-track needs --mode stereo (it replaces the flow front end's detector)")
@@ -167,6 +237,7 @@ def main() -> int:
         report["data"][name] = {}
         for kind in args.kind:
             scores = []
+            log = DecisionLog()
             for r in range(args.runs):
                 guard = contextlib.nullcontext()
                 if kind.startswith("noise"):
@@ -178,7 +249,8 @@ def main() -> int:
                 else:
                     run_ds = ds
                     run_cfg = replace(cfg, seed=r + 1)
-                with guard:
+                record = log.recording() if args.decisions else contextlib.nullcontext()
+                with guard, record:
                     s, _ = score_run(run_ds, gt, run_cfg, args.mode)
                 scores.append(s)
                 if args.verbose:
@@ -195,6 +267,16 @@ def main() -> int:
             print(f"{name:<22} {kind:<11} {a['mean']:9.4f} {a['std']:7.4f} {a['min']:7.4f} {a['max']:7.4f} "
                   f"{a['max_over_min']:7.2f} {d.get('mean', float('nan')):11.3f} "
                   f"{d.get('max_over_min', float('nan')):7.2f} {lost:5d}", flush=True)
+            if args.decisions and args.runs > 1:
+                dec = log.summary()
+                report["data"][name][kind]["decisions"] = dec
+                print(f"  decisions: same keyframes in {dec['same_keyframes']}/{dec['runs']} runs "
+                      f"(first difference at frame {dec['first_keyframe_difference']}), lost {dec['lost']}; "
+                      f"run 1's tracks shared, median over frames: "
+                      f"{' '.join(f'{x:.2f}' for x in dec['tracks_shared'])}; "
+                      "its new corners at common keyframes: "
+                      f"{' '.join(f'{x:.2f}' for x in dec['new_shared'])}",
+                      flush=True)
     if args.json:
         args.json.write_text(json.dumps(report, indent=1) + "\n")
     return 0
