@@ -211,7 +211,10 @@ def test_a_failing_run_is_recorded_and_the_sweep_goes_on(tmp_path, capsys, cache
 
 @pytest.mark.slow
 def test_ctrl_c_loses_nothing_finished(tmp_path, cache):
-    spec = _spec(tmp_path, repeats=2)
+    # 16 runs: Ctrl-C goes out when the first is in runs.jsonl; with 4 the worker had finished them
+    # all before the signal arrived once, on a machine at load 9 (exit 0, a race of the test)
+    total = 16
+    spec = _spec(tmp_path, repeats=total // 2)
     out = tmp_path / "o"
     proc = subprocess.Popen(
         [str(BIN / "vo"), "ablate", str(spec), "--out", str(out), "--workers", "1", "--cache", str(cache),
@@ -224,13 +227,13 @@ def test_ctrl_c_loses_nothing_finished(tmp_path, cache):
     _, err = proc.communicate(timeout=120)
     done = _lines(out / "runs.jsonl")
     assert proc.returncode == 130 and "interrupted" in err, err
-    assert 1 <= done < 4
+    assert 1 <= done < total
     assert len(_rows(out)) == done  # runs.csv holds every finished run
     from vo.ablate import load_spec, run_sweep
 
     res = run_sweep(load_spec(spec), out, workers=1, cache_dir=cache)
-    assert (res.skipped, res.ran, res.failed) == (done, 4 - done, 0)
-    assert len(_rows(out)) == 4
+    assert (res.skipped, res.ran, res.failed) == (done, total - done, 0)
+    assert len(_rows(out)) == total
 
 
 @pytest.mark.parametrize("spec", sorted((SCENES / "ablations").glob("*.yaml")), ids=lambda p: p.stem)
