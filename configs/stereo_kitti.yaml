@@ -11,10 +11,12 @@ frontend:
   min_track_distance_px: 10.0
   border_px: 10
   pyramid_levels: 4
+  stereo_guess_pyramid_levels: 2   # tracked points' left -> right match; new corners use all levels
   lk_window_px: 11
   lk_max_iters: 10
   lk_eps_px: 0.01
   fb_max_px: 0.2
+  fb_weight_px: 0.0      # 0: every track weighs 1 (docs/vo_config.md)
   lk_photometric: global
   lk_photometric_stereo: none
   lk_min_eig_per_px: 0.0001
@@ -49,7 +51,7 @@ backend:
   min_inliers: 12
   refine_huber_px: 1.0
   refine_max_iters: 10
-  stereo_every_frame: true
+  stereo_every_frame: false
   keyframe_min_tracked_fraction: 0.5
   keyframe_min_tracks: 80
   keyframe_max_interval_frames: 5

@@ -95,7 +95,7 @@ class BackendConfig:
     min_inliers: int = 12
     refine_huber_px: float = 1.0
     refine_max_iters: int = 10
-    stereo_every_frame: bool = True
+    stereo_every_frame: bool = False
     keyframe_min_tracked_fraction: float = 0.5
     keyframe_min_tracks: int = 80
     keyframe_max_interval_frames: int = 5
