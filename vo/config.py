@@ -43,6 +43,7 @@ class FrontendConfig:
     lk_max_iters: int = 10
     lk_eps_px: float = 0.01
     fb_max_px: float = 0.2
+    fb_weight_px: float = 0.0
     lk_photometric: str = "global"
     lk_photometric_stereo: str = "none"
     lk_min_eig_per_px: float = 1e-4
@@ -94,7 +95,7 @@ class BackendConfig:
     min_inliers: int = 12
     refine_huber_px: float = 1.0
     refine_max_iters: int = 10
-    stereo_every_frame: bool = True
+    stereo_every_frame: bool = False
     keyframe_min_tracked_fraction: float = 0.5
     keyframe_min_tracks: int = 80
     keyframe_max_interval_frames: int = 5
@@ -288,6 +289,7 @@ def _validate(cfg: VOConfig) -> None:
     need(f.lk_max_iters >= 1, "frontend.lk_max_iters", "must be >= 1")
     need(f.lk_eps_px > 0, "frontend.lk_eps_px", "must be > 0")
     need(f.fb_max_px > 0, "frontend.fb_max_px", "must be > 0")
+    need(f.fb_weight_px >= 0, "frontend.fb_weight_px", "must be >= 0 (0: every track weighs 1)")
     for key in ("lk_photometric", "lk_photometric_stereo"):
         need(getattr(f, key) in LK_PHOTOMETRIC, f"frontend.{key}",
              f"must be one of {', '.join(LK_PHOTOMETRIC)}")
