@@ -216,9 +216,13 @@ def test_ctrl_c_loses_nothing_finished(tmp_path, cache):
     total = 16
     spec = _spec(tmp_path, repeats=total // 2)
     out = tmp_path / "o"
+    # Ctrl-C as in a terminal: a shell without job control starts background commands with SIGINT
+    # ignored, the child inherits that and Python then installs no KeyboardInterrupt handler (so
+    # `bash .ci/run &` ran the sweep to its end and exited 0): the child starts with the default
     proc = subprocess.Popen(
         [str(BIN / "vo"), "ablate", str(spec), "--out", str(out), "--workers", "1", "--cache", str(cache),
          "--quiet"], env=_env(), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),
     )
     deadline = time.monotonic() + 600
     while proc.poll() is None and _lines(out / "runs.jsonl") < 1 and time.monotonic() < deadline:
