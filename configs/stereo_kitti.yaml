@@ -51,7 +51,7 @@ backend:
   min_inliers: 12
   refine_huber_px: 1.0
   refine_max_iters: 10
-  stereo_every_frame: false
+  stereo_every_frame: auto   # auto: on in --mode descriptor, off in --mode stereo
   keyframe_min_tracked_fraction: 0.5
   keyframe_min_tracks: 80
   keyframe_max_interval_frames: 5

@@ -161,6 +161,22 @@ def test_config_defaults_yaml_and_overrides(tmp_path):
         load_config(path)
 
 
+def test_stereo_every_frame_is_auto_by_mode_and_explicit_values_hold_in_every_mode():
+    from vo.config import stereo_every_frame_for
+
+    auto = VOConfig().backend
+    assert auto.stereo_every_frame is None
+    assert stereo_every_frame_for("descriptor", auto) and not stereo_every_frame_for("stereo", auto)
+    for text, value in (("true", True), ("false", False), ("auto", None)):
+        b = load_config(None, [f"backend.stereo_every_frame={text}"]).backend
+        assert b.stereo_every_frame is value
+        if value is not None:
+            assert stereo_every_frame_for("stereo", b) is value
+            assert stereo_every_frame_for("descriptor", b) is value
+    with pytest.raises(InputError, match="backend.stereo_every_frame: expected true, false or auto"):
+        load_config(None, ["backend.stereo_every_frame=1"])
+
+
 def test_shipped_config_file_is_the_defaults_and_every_key_is_documented():
     from pathlib import Path
 

@@ -95,7 +95,7 @@ class BackendConfig:
     min_inliers: int = 12
     refine_huber_px: float = 1.0
     refine_max_iters: int = 10
-    stereo_every_frame: bool = False
+    stereo_every_frame: bool | None = None  # None: auto (``stereo_every_frame_for``)
     keyframe_min_tracked_fraction: float = 0.5
     keyframe_min_tracks: int = 80
     keyframe_max_interval_frames: int = 5
@@ -180,9 +180,27 @@ SECTIONS = {
 OPTIONAL_INT_KEYS = ("frontend.grid_cell_px", "frontend.grid_min_cells")
 """Integer keys whose default is None ("auto"); they accept an integer, null or the word auto."""
 
+OPTIONAL_BOOL_KEYS = ("backend.stereo_every_frame",)
+"""Boolean keys whose default is None ("auto"); they accept true, false, null or the word auto."""
+
+
+def stereo_every_frame_for(mode: str, cfg: BackendConfig) -> bool:
+    """Whether the tracked points are matched in the right image at every frame in ``mode``:
+    ``backend.stereo_every_frame`` when set, else (auto) on for ``descriptor``, off for ``stereo``
+    (docs/vo_config.md, the key's row: what each mode gains and costs)."""
+    if cfg.stereo_every_frame is not None:
+        return bool(cfg.stereo_every_frame)
+    return mode == "descriptor"
+
 
 def _coerce(source: str, key: str, value: Any, default: Any) -> Any:
     """Check ``value`` against the type of the default; ints are accepted for floats."""
+    if key in OPTIONAL_BOOL_KEYS:
+        if value is None or value == "auto":
+            return None
+        if not isinstance(value, bool):
+            raise InputError(f"{source}: key {key}: expected true, false or auto, got {value!r}")
+        return value
     if key in OPTIONAL_INT_KEYS:
         if value is None or value == "auto":
             return None

@@ -42,7 +42,7 @@ import numpy as np
 from vo.backend.camera import StereoCamera, project
 from vo.backend.pnp import estimate_pose
 from vo.backend.window import Keyframe, LandmarkMap, SlidingWindow
-from vo.config import VOConfig
+from vo.config import VOConfig, stereo_every_frame_for
 from vo.errors import InputError
 from vo.frontend import Tracks
 from vo.geometry import inv_T, nearest_rigid, transform_points
@@ -128,8 +128,12 @@ class VOResult:
 def effective_settings(mode: str, config: VOConfig, image_size: tuple[int, int]) -> dict[str, Any]:
     """The values that run where the configuration leaves them to the data (``auto``), by section:
     for the flow front end the grid (``vo.frontend.detect.grid_summary``) on ``image_size`` (w, h)."""
-    if mode != "stereo":
+    if mode not in ("stereo", "descriptor"):
         return {}
+    every = {"backend": {"stereo_every_frame": stereo_every_frame_for(mode, config.backend),
+                         "stereo_every_frame_auto": config.backend.stereo_every_frame is None}}
+    if mode != "stereo":
+        return every
     from vo.frontend.detect import grid_summary
 
     grid = grid_summary(int(image_size[0]), int(image_size[1]), config.frontend)
@@ -138,7 +142,7 @@ def effective_settings(mode: str, config: VOConfig, image_size: tuple[int, int])
         grid["grid_cell_px"], "auto" if grid["grid_cell_px_auto"] else "as configured", grid["grid_cells"],
         *grid["image_size_px"],
     )
-    return {"frontend": grid}
+    return {"frontend": grid, **every}
 
 
 def make_frontend(mode: str, config: VOConfig, cam: StereoCamera):
@@ -259,6 +263,7 @@ class Estimator(KeyframeRelativeTrajectory):
         self.cam = cam
         self.mode = mode
         self.frontend = make_frontend(mode, config, cam)
+        self.stereo_every_frame = stereo_every_frame_for(mode, config.backend)
         self.landmarks = LandmarkMap()
         self.window = SlidingWindow(config.backend.window_keyframes)
         self.prev_view = None
@@ -490,7 +495,7 @@ class Estimator(KeyframeRelativeTrajectory):
                 )
                 if is_kf:
                     cur, new = self._detect_stereo(view, cur, self._disparity_guess(T_pred, cur), timer)
-                elif b.stereo_every_frame:
+                elif self.stereo_every_frame:
                     cur = self._trusted(self._stereo(view, cur, self._disparity_guess(T_pred, cur)))
                     timer.lap("stereo")
                 est = estimate_pose(
