@@ -336,6 +336,17 @@ def _check_index(name: str, a, n_obs: int, upper: int, what: str) -> np.ndarray:
     return arr
 
 
+def _check_weights(where: str, name: str, weight, n: int) -> np.ndarray | None:
+    """``weight`` as a float array of ``n`` finite positive weights, or None (all 1);
+    ``InputError`` naming ``where`` and ``name`` otherwise."""
+    if weight is None:
+        return None
+    weight = np.asarray(weight, dtype=float)
+    if weight.shape != (n,) or not np.all(np.isfinite(weight) & (weight > 0)):
+        raise InputError(f"{where}: {name} must be ({n},) positive, got {weight.shape}")
+    return weight
+
+
 def _check_positive(name: str, value: float) -> float:
     value = float(value)
     if not (np.isfinite(value) and value > 0):
@@ -573,14 +584,9 @@ def bundle_adjust(
     obs_pt = _check_index("obs_pt", obs_pt, n_obs, len(points_w), "landmarks")
     huber_px = _check_positive("huber_px", huber_px)
     sigma_px = _check_positive("sigma_px", sigma_px)
-    if obs_weight is not None:
-        obs_weight = np.asarray(obs_weight, dtype=float)
-        if obs_weight.shape != (n_obs,) or not np.all(np.isfinite(obs_weight) & (obs_weight > 0)):
-            raise InputError(
-                f"bundle adjustment: obs_weight must be ({n_obs},) positive, got {obs_weight.shape}"
-            )
-        if backend != "schur":
-            raise InputError("bundle adjustment: obs_weight needs backend 'schur'")
+    obs_weight = _check_weights("bundle adjustment", "obs_weight", obs_weight, n_obs)
+    if obs_weight is not None and backend != "schur":
+        raise InputError("bundle adjustment: obs_weight needs backend 'schur'")
     if int(max_iters) < 0:
         raise InputError(f"bundle adjustment: max_iters must be >= 0, got {max_iters}")
     max_iters = int(max_iters)
@@ -732,10 +738,7 @@ def refine_pose(
         raise InputError(f"pose refinement: u_right must be ({n},) finite or NaN, got {u_right.shape}")
     huber_px = _check_positive("huber_px", huber_px)
     sigma_px = _check_positive("sigma_px", sigma_px)
-    if weight is not None:
-        weight = np.asarray(weight, dtype=float)
-        if weight.shape != (n,) or not np.all(np.isfinite(weight) & (weight > 0)):
-            raise InputError(f"pose refinement: weight must be ({n},) positive, got {weight.shape}")
+    weight = _check_weights("pose refinement", "weight", weight, n)
     stereo = np.isfinite(u_right)
     meas = np.column_stack([uv, np.where(stereo, u_right, 0.0)])
     T_c_w = inv_T(T_w_c[None])[0]
