@@ -73,13 +73,7 @@ class Viso2:
         and keeps the last pose (counted as failed)."""
         from concurrent.futures import ThreadPoolExecutor
 
-        from vo.errors import InputError
-
-        def load(i):
-            try:
-                return dataset.load(i)
-            except InputError:
-                return None
+        from vo.pipeline import _load  # the reader run_sequence's prefetch thread calls
 
         P0 = dataset.calib.P0
         n = len(dataset)
@@ -90,11 +84,11 @@ class Viso2:
         handle = self.lib.viso2_create(P0[0, 0], P0[0, 2], P0[1, 2], dataset.calib.baseline_m)
         try:
             with ThreadPoolExecutor(max_workers=1) as pool:
-                pending = pool.submit(load, 0)
+                pending = pool.submit(_load, dataset, 0)
                 for i in range(n):
-                    frame = pending.result()
+                    frame = pending.result()[0]
                     if i + 1 < n:
-                        pending = pool.submit(load, i + 1)
+                        pending = pool.submit(_load, dataset, i + 1)
                     if frame is None:
                         failed += 1
                     else:
