@@ -9,7 +9,7 @@ import pytest
 from vo.backend.camera import project, stereo_camera, triangulate_rectified
 from vo.config import FrontendConfig, StereoConfig
 from vo.frontend.detect import detect_grid, grid_geometry, grid_summary
-from vo.frontend.stereo import match_stereo_lk
+from vo.frontend.stereo import coarse_disparity_guess, match_stereo_lk
 from vo.frontend.track import build_pyramid, track_points
 
 H, W = 240, 320
@@ -273,10 +273,70 @@ def test_stereo_points_with_a_disparity_guess_are_matched_on_fewer_levels_to_the
     assert np.abs(u_two[both] - u_full[both]).max() < 0.01
     assert np.array_equal(u_two[~guessed], u_full[~guessed], equal_nan=True)
     # the same points from a zero guess on 2 levels: mostly out of reach (so the guess is what works)
-    two = FrontendConfig(pyramid_levels=2)
+    two = FrontendConfig(pyramid_levels=2, stereo_coarse_guess=False)
     u_near = match_stereo_lk(build_pyramid(left, two), build_pyramid(right, two), uv, CAM, two, scfg)
     right_px = np.abs(uv[:, 0] - u_near - disparity) < 0.05
     assert right_px.mean() < 0.3
+
+
+def test_new_corners_stereo_iterations_are_capped_without_moving_the_matches():
+    """``fcfg.stereo_new_lk_max_iters`` (default 5, the other LK calls 10): the stereo match of new
+    corners stops after 5 iterations per level. Where a zero start reaches the disparity (12 and 38
+    px) the capped matches are the same points within 0.005 px of 10 iterations (measured at most
+    0.0013 px); at 61 px, where the coarsest level has to travel 7.6 px, 10 iterations match more
+    points: the documented price (docs/vo_config.md) of 1.15x the snippet's frames per CPU second."""
+    scfg = StereoConfig(min_depth_m=1.0, max_depth_m=60.0)
+    uv = grid_points(step=16, margin=100)
+    assert FrontendConfig().stereo_new_lk_max_iters == 5 and FrontendConfig().lk_max_iters == 10
+    for seed in (4, 21):
+        base = texture(np.random.default_rng(seed))
+        for disparity in (12.4, 37.6, 61.2):
+            left, right = to_u8(base, shifted(base, -disparity, 0.0))
+            u = {}
+            for iters in (5, 10):
+                f = FrontendConfig(stereo_new_lk_max_iters=iters)
+                u[iters] = match_stereo_lk(build_pyramid(left, f), build_pyramid(right, f), uv, CAM, f, scfg)
+            ok5, ok10 = np.isfinite(u[5]), np.isfinite(u[10])
+            if disparity < 40:
+                assert ok5.all() and ok10.all()
+                assert np.abs(u[5] - u[10]).max() < 0.005
+            else:
+                assert ok5.sum() < ok10.sum()
+                both = ok5 & ok10
+                assert np.abs(u[5][both] - u[10][both]).max() < 0.005
+
+
+def test_new_corners_start_from_the_coarse_block_matching_disparity():
+    """``fcfg.stereo_coarse_guess``: new corners (no landmark) start their left -> right LK from the
+    quarter-resolution block matching's disparity (``coarse_disparity_guess``) instead of zero. At
+    61 and 91 px (0.5 and 0.45 of ``CAM``'s 200 px at 1 m), where a zero start leaves LK's coarsest
+    level too far to travel, it matches many more points, at the same sub-pixel accuracy; at 12 and
+    38 px, which a zero start reaches, the matches are those of the zero start (< 0.001 px)."""
+    scfg = StereoConfig(min_depth_m=1.0, max_depth_m=60.0)
+    uv = grid_points(step=16, margin=100)
+    for seed in (4, 21):
+        base = texture(np.random.default_rng(seed))
+        for disparity in (12.4, 37.6, 61.2, 90.7):
+            left, right = to_u8(base, shifted(base, -disparity, 0.0))
+            u = {}
+            for guess in (False, True):
+                f = FrontendConfig(stereo_coarse_guess=guess)
+                u[guess] = match_stereo_lk(build_pyramid(left, f), build_pyramid(right, f), uv, CAM, f, scfg)
+            ok0, ok1 = np.isfinite(u[False]), np.isfinite(u[True])
+            assert np.median(np.abs(uv[ok1, 0] - u[True][ok1] - disparity)) < 0.02
+            if disparity < 40:
+                assert ok1.mean() == ok0.mean() == 1.0
+                assert np.abs(u[True] - u[False]).max() < 1e-3
+            else:
+                assert ok1.mean() >= 0.6 and ok1.mean() >= ok0.mean() + 0.15, (seed, disparity)
+    # the guess itself: within a few pixels where the blocks match, NaN on a blank pair
+    left, right = to_u8(base, shifted(base, -61.2, 0.0))
+    f = FrontendConfig()
+    g = coarse_disparity_guess(build_pyramid(left, f), build_pyramid(right, f), uv, 200.0)
+    assert np.isfinite(g).mean() > 0.5 and np.nanmax(np.abs(g - 61.2)) < 4.0
+    blank = np.full_like(left, 128)
+    assert np.isnan(coarse_disparity_guess(build_pyramid(blank, FrontendConfig()),
+                                           build_pyramid(blank, FrontendConfig()), uv, 200.0)).all()
 
 
 def test_stereo_rejects_vertical_offset_and_wrong_sign():

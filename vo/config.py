@@ -39,6 +39,8 @@ class FrontendConfig:
     border_px: int = 10
     pyramid_levels: int = 4
     stereo_guess_pyramid_levels: int = 2
+    stereo_new_lk_max_iters: int = 5
+    stereo_coarse_guess: bool = False
     lk_window_px: int = 11
     lk_max_iters: int = 10
     lk_eps_px: float = 0.01
@@ -303,6 +305,7 @@ def _validate(cfg: VOConfig) -> None:
     need(f.border_px >= 0, "frontend.border_px", "must be >= 0")
     need(1 <= f.pyramid_levels <= 8, "frontend.pyramid_levels", "must be in 1..8")
     need(1 <= f.stereo_guess_pyramid_levels <= 8, "frontend.stereo_guess_pyramid_levels", "must be in 1..8")
+    need(f.stereo_new_lk_max_iters >= 1, "frontend.stereo_new_lk_max_iters", "must be >= 1")
     need(f.lk_window_px >= 5 and f.lk_window_px % 2 == 1, "frontend.lk_window_px", "must be odd and >= 5")
     need(f.lk_max_iters >= 1, "frontend.lk_max_iters", "must be >= 1")
     need(f.lk_eps_px > 0, "frontend.lk_eps_px", "must be > 0")

@@ -8,6 +8,8 @@ when the forward-backward check passes, ``|v_right - v_left| <= epipolar_max_dy_
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 
 from vo.backend.camera import StereoCamera, triangulate_rectified
@@ -43,7 +45,9 @@ def match_stereo_lk(
 
     ``disparity_guess_px`` (n,): expected disparities (e.g. from a landmark's depth), NaN for none.
     Points with a guess are tracked on ``fcfg.stereo_guess_pyramid_levels`` pyramid levels, the
-    others (new corners, whose disparity may be anything) on ``fcfg.pyramid_levels``.
+    others (new corners, whose disparity may be anything) on ``fcfg.pyramid_levels``, with at most
+    ``fcfg.stereo_new_lk_max_iters`` LK iterations per level, starting (``fcfg.stereo_coarse_guess``)
+    from the disparity of a block matching at quarter resolution (``coarse_disparity_guess``).
     """
     uv_left = np.asarray(uv_left, dtype=np.float32).reshape(-1, 2)
     u_right = np.full(uv_left.shape[0], np.nan)
@@ -55,17 +59,65 @@ def match_stereo_lk(
         dg = np.asarray(disparity_guess_px, dtype=np.float32)
         guessed = np.isfinite(dg)
         guess[:, 0] -= np.where(guessed, dg, 0.0)
+    if fcfg.stereo_coarse_guess and not guessed.all():
+        new = ~guessed
+        coarse = coarse_disparity_guess(left, right, uv_left[new], disparity_bounds_px(cam, scfg)[1])
+        guess[new, 0] -= np.where(np.isfinite(coarse), coarse, 0.0).astype(np.float32)
     uv_right = np.empty_like(uv_left)
     ok = np.zeros(uv_left.shape[0], bool)
     levels = min(fcfg.pyramid_levels, fcfg.stereo_guess_pyramid_levels)
-    for sel, n_levels in ((guessed, levels), (~guessed, fcfg.pyramid_levels)):
+    new_cfg = replace(fcfg, lk_max_iters=fcfg.stereo_new_lk_max_iters)
+    for sel, n_levels, cfg in ((guessed, levels, fcfg), (~guessed, fcfg.pyramid_levels, new_cfg)):
         if sel.any():
             uv_right[sel], ok[sel] = track_points(
-                left, right, uv_left[sel], fcfg, guess[sel], fcfg.lk_photometric_stereo, n_levels
+                left, right, uv_left[sel], cfg, guess[sel], fcfg.lk_photometric_stereo, n_levels
             )
     ok &= check_stereo(uv_left, uv_right, cam, scfg)
     u_right[ok] = uv_right[ok, 0]
     return u_right
+
+
+COARSE_BLOCK_PX = 7
+"""Block side (quarter-resolution px, 28 full-resolution px) of ``coarse_disparity_guess``'s matching."""
+
+COARSE_MAX_DISPARITIES = 32
+"""Disparities ``coarse_disparity_guess`` searches (quarter-resolution px: up to 128 full-resolution
+px, a depth of 3 m on KITTI's rig); nearer points keep a zero guess."""
+
+
+def coarse_disparity_guess(left: Pyramid, right: Pyramid, uv_left: np.ndarray,
+                           max_disparity_px: float) -> np.ndarray:
+    """Disparity guesses (n,) in full-resolution px for the left points ``uv_left`` (n, 2), NaN where
+    there is none: OpenCV's block matching (``cv2.StereoBM``, ``COARSE_BLOCK_PX`` blocks, its
+    uniqueness and texture tests) on the quarter-resolution pair, read at the nearest quarter-pixel.
+
+    The left -> right LK of a new corner otherwise starts at a zero disparity, and its coarsest level
+    (an eighth of the resolution) has to travel an eighth of the disparity: on a textured pair 10
+    iterations per level matched half of the points at 61 px and almost none at 91 px
+    (tests/test_frontend_track.py), the near points that fix translation best. From a guess a few
+    pixels off every level converges in a few iterations. The guess only starts LK, which makes the
+    match; where the block matching has no answer (too little texture, not unique, a disparity
+    beyond ``max_disparity_px`` or ``COARSE_MAX_DISPARITIES``, the left border that the search
+    range hides) the point starts at zero as before. About 1 ms per keyframe at 1241x376.
+    """
+    import cv2
+
+    uv_left = np.asarray(uv_left, dtype=np.float64).reshape(-1, 2)
+    out = np.full(uv_left.shape[0], np.nan)
+    lq, rq = left.quarter, right.quarter
+    h, w = lq.shape
+    n_disp = 16 * int(np.ceil(min(max_disparity_px / 4.0, COARSE_MAX_DISPARITIES) / 16.0))
+    n_disp = min(n_disp, 16 * ((w - COARSE_BLOCK_PX) // 16))
+    if uv_left.shape[0] == 0 or n_disp < 16 or h < COARSE_BLOCK_PX:
+        return out
+    d = cv2.StereoBM_create(numDisparities=n_disp, blockSize=COARSE_BLOCK_PX).compute(lq, rq)
+    inside = np.isfinite(uv_left).all(axis=1)
+    c = np.clip(np.rint(np.where(inside, uv_left[:, 0], 0.0) / 4.0).astype(np.int64), 0, w - 1)
+    r = np.clip(np.rint(np.where(inside, uv_left[:, 1], 0.0) / 4.0).astype(np.int64), 0, h - 1)
+    dq = d[r, c].astype(np.float64) / 16.0  # StereoBM's fixed point; invalid: < 0
+    good = inside & (dq > 0)
+    out[good] = 4.0 * dq[good]
+    return out
 
 
 def triangulate(cam: StereoCamera, uv_left: np.ndarray, u_right: np.ndarray) -> np.ndarray:

@@ -70,12 +70,20 @@ class Pyramid:
         return cv2.pyrDown(self.image)
 
     @cached_property
+    def quarter(self) -> np.ndarray:
+        """The image at a quarter of the resolution (``cv2.pyrDown`` twice), for the coarse block
+        matching of ``vo.frontend.stereo.coarse_disparity_guess``."""
+        import cv2
+
+        return cv2.pyrDown(self.half)
+
+    @cached_property
     def eighth_mean3(self) -> np.ndarray:
         """The image at an eighth of the resolution (float32), each pixel the mean of its 3x3
         neighbourhood (edges replicated), for ``photometric_gain``."""
         import cv2
 
-        eighth = cv2.pyrDown(cv2.pyrDown(self.half)).astype(np.float32)
+        eighth = cv2.pyrDown(self.quarter).astype(np.float32)
         return cv2.blur(eighth, (3, 3), borderType=cv2.BORDER_REPLICATE)
 
 
