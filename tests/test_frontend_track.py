@@ -280,14 +280,14 @@ def test_stereo_points_with_a_disparity_guess_are_matched_on_fewer_levels_to_the
 
 
 def test_new_corners_stereo_iterations_are_capped_without_moving_the_matches():
-    """``fcfg.stereo_new_lk_max_iters`` (default 5, the other LK calls 10): the stereo match of new
+    """``fcfg.stereo_new_lk_max_iters`` (default 10, as every LK call): with 5, the stereo match of new
     corners stops after 5 iterations per level. Where a zero start reaches the disparity (12 and 38
     px) the capped matches are the same points within 0.005 px of 10 iterations (measured at most
     0.0013 px); at 61 px, where the coarsest level has to travel 7.6 px, 10 iterations match more
-    points: the documented price (docs/vo_config.md) of 1.15x the snippet's frames per CPU second."""
+    points: the price (docs/vo_config.md) of 1.15x the snippet's frames per CPU second."""
     scfg = StereoConfig(min_depth_m=1.0, max_depth_m=60.0)
     uv = grid_points(step=16, margin=100)
-    assert FrontendConfig().stereo_new_lk_max_iters == 5 and FrontendConfig().lk_max_iters == 10
+    assert FrontendConfig().stereo_new_lk_max_iters == FrontendConfig().lk_max_iters == 10
     for seed in (4, 21):
         base = texture(np.random.default_rng(seed))
         for disparity in (12.4, 37.6, 61.2):

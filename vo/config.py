@@ -39,7 +39,7 @@ class FrontendConfig:
     border_px: int = 10
     pyramid_levels: int = 4
     stereo_guess_pyramid_levels: int = 2
-    stereo_new_lk_max_iters: int = 5
+    stereo_new_lk_max_iters: int = 10
     stereo_coarse_guess: bool = False
     lk_window_px: int = 11
     lk_max_iters: int = 10
