@@ -279,6 +279,41 @@ def test_stereo_points_with_a_disparity_guess_are_matched_on_fewer_levels_to_the
     assert right_px.mean() < 0.3
 
 
+def test_backward_track_runs_only_on_accepted_forward_tracks(monkeypatch):
+    """``track_points(accept=...)``: the backward LK of the forward-backward check runs only on the
+    points whose forward track succeeded and passes ``accept`` (the stereo match's epipolar and
+    disparity test), and every result is the one of the full call with ``accept`` applied after it:
+    LK's points are independent."""
+    import vo.frontend.track as track
+
+    base = texture(np.random.default_rng(5))
+    left, right = to_u8(base, shifted(base, -9.3, 0.0))
+    fcfg = FrontendConfig()
+    uv = grid_points(step=10)
+    pl, pr = build_pyramid(left, fcfg), build_pyramid(right, fcfg)
+
+    def accept(uv_src, fwd):
+        return fwd[:, 0] < 200.0  # an arbitrary test that rejects part of the points
+
+    full = track_points(pl, pr, uv, fcfg, with_fb=True)
+    sizes = []
+    real_lk = track._lk
+
+    def counting_lk(src, dst, pts, guess, cfg, max_level):
+        sizes.append(len(pts))
+        return real_lk(src, dst, pts, guess, cfg, max_level)
+
+    monkeypatch.setattr(track, "_lk", counting_lk)
+    part = track_points(pl, pr, uv, fcfg, with_fb=True, accept=accept)
+    keep = full[1] & accept(uv, full[0])
+    assert 0 < keep.sum() < len(uv)
+    assert len(sizes) == 2 and sizes[0] == len(uv)
+    assert keep.sum() <= sizes[1] <= accept(uv, full[0]).sum() < len(uv)
+    assert np.array_equal(part[0], full[0])
+    assert np.array_equal(part[1], keep)
+    assert np.array_equal(part[2][keep], full[2][keep]) and np.isinf(part[2][~accept(uv, full[0])]).all()
+
+
 def test_new_corners_stereo_iterations_are_capped_without_moving_the_matches():
     """``fcfg.stereo_new_lk_max_iters`` (default 10, as every LK call): with 5, the stereo match of new
     corners stops after 5 iterations per level. Where a zero start reaches the disparity (12 and 38

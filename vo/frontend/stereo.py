@@ -70,7 +70,8 @@ def match_stereo_lk(
     for sel, n_levels, cfg in ((guessed, levels, fcfg), (~guessed, fcfg.pyramid_levels, new_cfg)):
         if sel.any():
             uv_right[sel], ok[sel] = track_points(
-                left, right, uv_left[sel], cfg, guess[sel], fcfg.lk_photometric_stereo, n_levels
+                left, right, uv_left[sel], cfg, guess[sel], fcfg.lk_photometric_stereo, n_levels,
+                accept=lambda uv, fwd: check_stereo(uv, fwd, cam, scfg),
             )
     ok &= check_stereo(uv_left, uv_right, cam, scfg)
     u_right[ok] = uv_right[ok, 0]

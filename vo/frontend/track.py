@@ -129,6 +129,7 @@ def track_points(
     photometric: str | None = None,
     levels: int | None = None,
     with_fb: bool = False,
+    accept=None,
 ) -> tuple[np.ndarray, np.ndarray] | tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Track ``uv_src`` (n, 2) from ``src`` into ``dst``.
 
@@ -140,6 +141,11 @@ def track_points(
     by default ``cfg.lk_photometric``. ``levels``: pyramid levels of OpenCV's LK in both directions
     (``"none"`` and ``"global"``), by default ``cfg.pyramid_levels``; fewer suit good guesses.
     ``with_fb``: also return each point's forward-backward distance (n,) px (inf where LK failed).
+    ``accept``: a test ``accept(uv_src, fwd) -> (n,) bool`` that the caller applies to the forward
+    tracks anyway (the stereo match's epipolar and disparity check); the backward track, which
+    costs as much as the forward one, runs only on the points whose forward track succeeded and
+    passes it (each LK point is independent, so the others' results are unchanged), and the rest
+    are rejected. On the snippet 52 % of the new corners' stereo matches fail there.
     """
     model = cfg.lk_photometric if photometric is None else photometric
     if model not in PHOTOMETRIC_MODELS:
@@ -163,11 +169,19 @@ def track_points(
                 src_img = scaled(src.image, gain)
         max_level = (cfg.pyramid_levels if levels is None else int(levels)) - 1
         fwd, ok_f = _lk(src_img, dst.image, uv_src, guess, cfg, max_level)
-        back, ok_b = _lk(dst.image, src_img, fwd, uv_src, cfg, max_level)
     else:
         gain = photometric_gain(src, dst, uv_src, guess)
         fwd, ok_f = _track_photometric(src, dst, uv_src, guess, cfg, gain, model)
-        back, ok_b = _track_photometric(dst, src, fwd, uv_src, cfg, 1.0 / gain, model)
+    if accept is not None:
+        ok_f = ok_f & np.asarray(accept(uv_src, fwd), bool)
+    back = np.full_like(uv_src, np.nan)
+    ok_b = np.zeros(n, bool)
+    sel = np.flatnonzero(ok_f)
+    if sel.size:
+        if model in ("none", "global"):
+            back[sel], ok_b[sel] = _lk(dst.image, src_img, fwd[sel], uv_src[sel], cfg, max_level)
+        else:
+            back[sel], ok_b[sel] = _track_photometric(dst, src, fwd[sel], uv_src[sel], cfg, 1.0 / gain, model)
     fb = np.linalg.norm(back - uv_src, axis=1)
     ok = ok_f & ok_b & (fb <= cfg.fb_max_px) & in_image(fwd, dst.width, dst.height)
     if with_fb:
