@@ -19,7 +19,7 @@ from vo.dataset import StereoFrame
 from vo.frontend import Tracks
 from vo.frontend.detect import detect_grid
 from vo.frontend.stereo import match_stereo_lk
-from vo.frontend.track import Pyramid, build_pyramid, in_image, track_points
+from vo.frontend.track import Pyramid, build_pyramid, track_points
 
 
 @dataclass
@@ -64,10 +64,7 @@ class FlowFrontend:
 
     def track(self, prev: FlowView, cur: FlowView, tracks: Tracks, guess_uv: np.ndarray | None) -> Tracks:
         f = self.cfg.frontend
-        w, h = cur.left.width, cur.left.height
-        # a forward track that leaves the image is rejected anyway: no backward track for it
-        uv, ok, fb = track_points(prev.left, cur.left, tracks.uv, f, guess_uv, with_fb=True,
-                                  accept=lambda _, fwd: in_image(fwd, w, h))
+        uv, ok, fb = track_points(prev.left, cur.left, tracks.uv, f, guess_uv, with_fb=True)
         out = tracks.subset(ok)
         return replace(out, uv=uv[ok], u_right=np.full(int(ok.sum()), np.nan),
                        weight=fb_weight(fb[ok], f.fb_weight_px))

@@ -67,13 +67,16 @@ def match_stereo_lk(
     ok = np.zeros(uv_left.shape[0], bool)
     levels = min(fcfg.pyramid_levels, fcfg.stereo_guess_pyramid_levels)
     new_cfg = replace(fcfg, lk_max_iters=fcfg.stereo_new_lk_max_iters)
+
+    def epipolar(uv, fwd):  # checked on the forward match, before its backward one
+        return check_stereo(uv, fwd, cam, scfg)
+
     for sel, n_levels, cfg in ((guessed, levels, fcfg), (~guessed, fcfg.pyramid_levels, new_cfg)):
         if sel.any():
             uv_right[sel], ok[sel] = track_points(
                 left, right, uv_left[sel], cfg, guess[sel], fcfg.lk_photometric_stereo, n_levels,
-                accept=lambda uv, fwd: check_stereo(uv, fwd, cam, scfg),
+                accept=epipolar,
             )
-    ok &= check_stereo(uv_left, uv_right, cam, scfg)
     u_right[ok] = uv_right[ok, 0]
     return u_right
 

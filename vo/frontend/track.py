@@ -140,12 +140,13 @@ def track_points(
     brightness model (``"none"``, ``"global"``, ``"gain"``, ``"affine"``; see the module docstring),
     by default ``cfg.lk_photometric``. ``levels``: pyramid levels of OpenCV's LK in both directions
     (``"none"`` and ``"global"``), by default ``cfg.pyramid_levels``; fewer suit good guesses.
-    ``with_fb``: also return each point's forward-backward distance (n,) px (inf where LK failed).
-    ``accept``: a test ``accept(uv_src, fwd) -> (n,) bool`` that the caller applies to the forward
-    tracks anyway (the stereo match's epipolar and disparity check); the backward track, which
-    costs as much as the forward one, runs only on the points whose forward track succeeded and
-    passes it (each LK point is independent, so the others' results are unchanged), and the rest
-    are rejected. On the snippet 52 % of the new corners' stereo matches fail there.
+    ``with_fb``: also return each point's forward-backward distance (n,) px (inf where LK failed
+    or the forward track was rejected). ``accept``: a further test ``accept(uv_src, fwd) -> (n,)
+    bool`` of the forward tracks (the stereo match's epipolar and disparity check). The backward
+    track, which costs as much as the forward one, runs only on the points whose forward track
+    succeeded, stayed in the image and passes ``accept`` (each LK point is independent, so the
+    others' results are unchanged); the rest are rejected. On the snippet 52 % of the new corners'
+    stereo matches and 6.6 % of the temporal tracks fail there.
     """
     model = cfg.lk_photometric if photometric is None else photometric
     if model not in PHOTOMETRIC_MODELS:
@@ -172,8 +173,9 @@ def track_points(
     else:
         gain = photometric_gain(src, dst, uv_src, guess)
         fwd, ok_f = _track_photometric(src, dst, uv_src, guess, cfg, gain, model)
+    ok_f = ok_f & in_image(fwd, dst.width, dst.height)
     if accept is not None:
-        ok_f = ok_f & np.asarray(accept(uv_src, fwd), bool)
+        ok_f &= np.asarray(accept(uv_src, fwd), bool)
     back = np.full_like(uv_src, np.nan)
     ok_b = np.zeros(n, bool)
     sel = np.flatnonzero(ok_f)
@@ -183,7 +185,7 @@ def track_points(
         else:
             back[sel], ok_b[sel] = _track_photometric(dst, src, fwd[sel], uv_src[sel], cfg, 1.0 / gain, model)
     fb = np.linalg.norm(back - uv_src, axis=1)
-    ok = ok_f & ok_b & (fb <= cfg.fb_max_px) & in_image(fwd, dst.width, dst.height)
+    ok = ok_f & ok_b & (fb <= cfg.fb_max_px)
     if with_fb:
         return fwd.astype(np.float32), ok, np.where(ok_f & ok_b, fb, np.inf)
     return fwd.astype(np.float32), ok
