@@ -99,7 +99,7 @@ def test_offset_blocks_match_the_dense_normal_equations():
     prob, meas, stereo, R, t = _problem(w)
     pts, delta = w.points_w_init, 0.07
     use = np.ones(len(meas), bool)
-    _, _, _, _, _, off = ba_schur.linearize(prob, R, t, pts, use, None, delta)
+    _, _, _, _, _, off = ba_schur.linearize(prob, R, t, pts, use, delta)
     H, g, nf, m = _dense(w, prob, meas, stereo, R, t, pts, delta)
     assert off.Hdd == pytest.approx(H[-1, -1], rel=1e-9)
     assert off.gd == pytest.approx(g[-1], rel=1e-9)
@@ -114,7 +114,7 @@ def test_reduced_system_and_sigma_match_the_dense_schur_complement():
     prob, meas, stereo, R, t = _problem(w)
     pts, delta = w.points_w_init, 0.03
     use = np.ones(len(meas), bool)
-    Hpp, gp, Hll, gl, B, off = ba_schur.linearize(prob, R, t, pts, use, None, delta)
+    Hpp, gp, Hll, gl, B, off = ba_schur.linearize(prob, R, t, pts, use, delta)
     Ui = ba_schur.upper_cholesky_inverse_soa(Hll)
     z = ba_schur.lower_solve_soa(Ui, gl)
     S, b, _, _ = ba_schur.reduced_system(prob, Hpp, gp, B, off, Ui, z, 0.0, np.zeros((prob.n_free, 6)), 0.0)

@@ -42,8 +42,9 @@ Optimisation is in two rounds, as in ORB-SLAM's local BA: Levenberg-Marquardt on
 with the Huber kernel; then the observations that fail the chi-square test are dropped and LM goes
 on with the rest (Huber still on), so that gross outliers do not keep their bounded but non-zero pull.
 
-The default backend (``"schur"``, in ``ba_schur.py``) is a Levenberg-Marquardt written in numpy:
-analytic Jacobians written out per observation; the 3x3 landmark blocks of the normal equations are
+The default backend (``"schur"``, in ``ba_schur.py``) is a Levenberg-Marquardt with analytic
+Jacobians written out per observation, linearised by compiled kernels (``kernels.py``, numba; the
+numpy reference stays for the tests); the 3x3 landmark blocks of the normal equations are
 eliminated (Schur complement), leaving a dense 6k x 6k system in the free poses.
 ``docs/optimiser.md`` gives the measurements (``benchmarks/bench_ba.py``) that made it the default
 over ``scipy`` (sparse ``least_squares``, ``ba_scipy.py``), ``gtsam`` (stereo factors and its

@@ -1,11 +1,13 @@
 """The default BA backend: Levenberg-Marquardt with the landmarks eliminated (Schur complement).
 
-Everything per observation is held as columns (structure of arrays: ``(k, o)`` with one column per
-observation), so that each step of the linearisation is a handful of contiguous numpy vector
-operations or one small GEMM per keyframe, never a generic batched small-matrix product
-(``einsum`` or ``matmul`` of 3x6 blocks over 3000 observations took 0.5-0.8 ms each, and an
-iteration needed several). Observations are sorted by keyframe once, so that a keyframe's
-observations are one contiguous slice.
+The linearisation (residuals, Jacobians and the normal-equation blocks, one pass over the
+observations), the cost and the rows of ``V`` below are compiled kernels (``vo.backend.kernels``,
+numba): 0.40 instead of 1.74 ms per linearisation of a 4700 observation window (indoor_handheld,
+line profile), the per-iteration cost 4x lower. :func:`linearize_reference` and
+``WindowProblem.cost_reference`` are the same in numpy, column-wise (structure of arrays: one column
+per observation, observations sorted by keyframe so that a keyframe's are one contiguous slice),
+kept as the kernels' reference in the tests. The dense algebra (``V V^T``, the reduced solve) stays
+in numpy / LAPACK.
 
 With the projection Jacobian rows ``(a, 0, c0)``, ``(0, d, c1)``, ``s (a, 0, c2)``
 (:func:`vo.backend.ba.jacobian_terms`), the IRLS weight ``w``, ``M = w J^T J`` (camera frame) and
@@ -19,7 +21,8 @@ With the projection Jacobian rows ``(a, 0, c0)``, ``(0, d, c1)``, ``s (a, 0, c2)
 The reduced system ``S = Hpp - W Hll^-1 W^T`` is dense ``(6 n_free)^2``. With ``Hll_j = U_j^T U_j``
 (3x3 Cholesky, closed form on columns) it is ``S = Hpp - V V^T`` for ``V = W U^-1``, which is
 formed per observation (``B_o U_j^-1``) in a dense ``6 n_free x 3 m`` buffer whose non-zero
-positions are fixed for the problem, so it is written in place and never re-zeroed.
+positions are fixed for the problem, so it is written in place and never re-zeroed; ``V V^T`` is
+one BLAS product.
 Damping: ``H + lambda diag(H)`` (diagonal clipped to [1e-6, 1e32], as Ceres), Nielsen's update.
 """
 
@@ -30,6 +33,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from vo.backend import ba as model
+from vo.backend import kernels
 
 
 class WindowProblem:
@@ -69,20 +73,23 @@ class WindowProblem:
         free_of_kf = np.full(n_kf, -1, dtype=np.intp)
         free_of_kf[self.free] = np.arange(nf)
         fo = free_of_kf[self.obs_kf]
-        on_free = fo >= 0
         m = n_pt
-        # per-landmark sums of 12 rows (9 of Hll, 3 of gl) in one bincount
-        self.sum_idx = (self.obs_pt[None, :] + m * np.arange(12)[:, None]).ravel()
-        # W buffer, layout (n_free, 6, 3, m) + one dummy slot for observations of fixed keyframes
-        size = nf * 18 * m
-        c = np.arange(6)[:, None, None]
-        dd = np.arange(3)[None, :, None]
-        idx = fo[None, None, :] * (18 * m) + c * (3 * m) + dd * m + self.obs_pt[None, None, :]
-        self.w_idx = np.where(on_free[None, None, :], idx, size).ravel()  # (6 * 3 * o,)
-        pair = fo[on_free] * m + self.obs_pt[on_free]
-        self.duplicate_pairs = bool(pair.size) and int(np.bincount(pair).max()) > 1
-        self.w_size = size
-        self.W_buf = np.zeros(size + 1)
+        # the dense V = W U^-1 (6 n_free, 3 m): observation o of free keyframe f and landmark j writes
+        # rows 6 f .. 6 f + 5 of columns j, m + j, 2 m + j, always the same entries for this problem,
+        # so the buffer is allocated once and never re-zeroed (kernels.schur_rows)
+        self.Vm = np.zeros((6 * nf, 3 * m))
+        self.free_of_kf = free_of_kf
+        self.obs_free = np.ascontiguousarray(fo, dtype=np.intp)
+        # the compiled kernels' inputs: contiguous, weights always given, the camera as scalars
+        self.obs_kf = np.ascontiguousarray(self.obs_kf, dtype=np.intp)
+        self.obs_pt = np.ascontiguousarray(self.obs_pt, dtype=np.intp)
+        self.stereo = np.ascontiguousarray(self.stereo, dtype=bool)
+        self.offset_obs = np.ascontiguousarray(self.offset_obs, dtype=bool)
+        self.weight = np.ones(n_obs) if self.obs_w is None else np.ascontiguousarray(self.obs_w)
+        self.kernel_args = (
+            cam.fx, cam.fy, cam.cx, cam.cy, cam.baseline_m, float(huber_px), model.MIN_DEPTH_M,
+        )
+        self.penalty_rho = float(model.huber_rho(model.BEHIND_PENALTY_PX**2, float(huber_px)))
 
     def transform(self, R_cw, t_cw, pts):
         """Landmarks in their observing camera, (3, o)."""
@@ -104,20 +111,19 @@ class WindowProblem:
         """0.5 (delta / sigma)^2: the disparity offset's prior (0 when it is held fixed)."""
         return 0.5 * self.offset_info * delta * delta
 
-    def cost(self, R_cw, t_cw, pts, use, delta=0.0):
-        """The robust cost on ``use`` (plus the offset's prior) and the ``(r, valid, p_c)`` it came from."""
-        state = self.residuals(R_cw, t_cw, pts, delta)
-        return robust_cost(state[0], state[1], self.k, use, self.obs_w) + self.prior_cost(delta), state
+    def cost(self, R_cw, t_cw, pts, use, delta=0.0) -> float:
+        """The robust cost on ``use`` plus the offset's prior (compiled: ``kernels.window_cost``)."""
+        c = kernels.window_cost(
+            np.ascontiguousarray(R_cw), np.ascontiguousarray(t_cw), np.ascontiguousarray(pts),
+            self.obs_kf, self.obs_pt, self.meas, self.stereo, self.offset_obs, self.weight,
+            np.ascontiguousarray(use, bool), float(delta), *self.kernel_args, self.penalty_rho,
+        )
+        return c + self.prior_cost(delta)
 
-    def scatter(self, buf, blocks):
-        """Write per-observation (6, 3) blocks, given as (6, 3, o), into a W-shaped buffer."""
-        if self.duplicate_pairs:
-            buf[:] = 0.0
-            np.add.at(buf, self.w_idx, blocks.ravel())
-        else:
-            buf[self.w_idx] = blocks.ravel()
-        return buf[: self.w_size].reshape(6 * self.n_free, 3 * self.n_pt)
-
+    def cost_reference(self, R_cw, t_cw, pts, use, delta=0.0) -> float:
+        """:meth:`cost` in numpy, from the error model of ``vo.backend.ba`` (the kernels' reference)."""
+        r, valid, _ = self.residuals(R_cw, t_cw, pts, delta)
+        return robust_cost(r, valid, self.k, use, self.obs_w) + self.prior_cost(delta)
 
 def robust_cost(r, valid, k, use, weight=None):
     """0.5 * sum of w Huber(|r|^2) over the observations ``use`` (weights ``weight``, None: 1);
@@ -154,17 +160,35 @@ class OffsetBlocks:
     Wd: np.ndarray
 
 
-def linearize(prob: WindowProblem, R_cw, t_cw, pts, use, state=None, delta=0.0):
-    """Normal-equation blocks at the current state.
+def linearize(prob: WindowProblem, R_cw, t_cw, pts, use, delta=0.0):
+    """Normal-equation blocks at the current state, by the compiled kernel
+    (``kernels.window_normal_equations``); :func:`linearize_reference` is the same in numpy.
+
+    Returns ``Hpp`` (n_free, 6, 6), ``gp`` (n_free, 6), ``Hll`` (9, m) and ``gl`` (3, m) as columns,
+    ``B`` (6, 3, o), the pose-landmark block of every observation (0 for fixed keyframes), and
+    the disparity offset's ``OffsetBlocks`` (None when it is held fixed).
+    """
+    Hpp, gp, Hll, gl, B, Hdd, gd, Hdp, Wd = kernels.window_normal_equations(
+        np.ascontiguousarray(R_cw), np.ascontiguousarray(t_cw), np.ascontiguousarray(pts), prob.obs_kf,
+        prob.obs_pt, prob.meas, prob.stereo, prob.offset_obs, prob.weight, np.ascontiguousarray(use, bool),
+        float(delta), *prob.kernel_args, prob.free_of_kf, prob.n_free, prob.offset_free,
+    )
+    off = None
+    if prob.offset_free:
+        off = OffsetBlocks(Hdd=Hdd + prob.offset_info, gd=gd + prob.offset_info * delta, Hdp=Hdp, Wd=Wd)
+    return Hpp, gp, Hll, gl, B, off
+
+
+def linearize_reference(prob: WindowProblem, R_cw, t_cw, pts, use, delta=0.0):
+    """Normal-equation blocks at the current state, in numpy (the reference of :func:`linearize`).
 
     Returns ``Hpp`` (n_free, 6, 6), ``gp`` (n_free, 6), ``Hll`` (9, m) and ``gl`` (3, m) as columns,
     ``B`` (6, 3, o), the pose-landmark block of every observation (unused for fixed keyframes), and
     the disparity offset's ``OffsetBlocks`` (None when it is held fixed). The offset enters every
     stereo observation's right-image residual with derivative 1, so its blocks are the sums of
     ``w s`` (``Hdd``), ``w s r_2`` (``gd``) and ``w s`` times row 2 of the pose and landmark Jacobians.
-    ``state``: the ``(r, valid, p_c)`` of ``prob.residuals`` at this state, when already known.
     """
-    r, valid, p_c = prob.residuals(R_cw, t_cw, pts, delta) if state is None else state
+    r, valid, p_c = prob.residuals(R_cw, t_cw, pts, delta)
     w = model.huber_weight((r * r).sum(axis=0), prob.k) * (use & valid)
     if prob.obs_w is not None:
         w = w * prob.obs_w
@@ -198,7 +222,8 @@ def linearize(prob: WindowProblem, R_cw, t_cw, pts, use, state=None, delta=0.0):
             sums[9:, sl] = R.T @ gc[:, sl]
             MR[:, :, sl] = R.T @ M[:, :, sl]  # row i of M R, for each i: (M R)[i, j] = (R^T M[i])[j]
     m = prob.n_pt
-    per_pt = np.bincount(prob.sum_idx, weights=sums.ravel(), minlength=12 * m).reshape(12, m)
+    sum_idx = (prob.obs_pt[None, :] + m * np.arange(12)[:, None]).ravel()  # 12 rows per landmark
+    per_pt = np.bincount(sum_idx, weights=sums.ravel(), minlength=12 * m).reshape(12, m)
     Hll, gl = per_pt[:9], per_pt[9:]
     # A landmark without an active observation (none, all outliers or behind the camera) has a zero
     # block and gradient: make the block the identity so that its step is exactly 0.
@@ -236,7 +261,7 @@ def linearize(prob: WindowProblem, R_cw, t_cw, pts, use, state=None, delta=0.0):
             if sl.stop > sl.start:
                 rows = np.vstack([ws[sl] * a[sl], np.zeros(sl.stop - sl.start), ws[sl] * c2[sl]])
                 bd[:, sl] = R_cw[k].T @ rows
-        idx = prob.sum_idx[: 3 * n]  # rows 0..2 of the per-landmark sums
+        idx = sum_idx[: 3 * n]  # rows 0..2 of the per-landmark sums
         Wd = np.bincount(idx, weights=bd.ravel(), minlength=3 * m).reshape(3, m)
         off = OffsetBlocks(
             Hdd=float(ws.sum()) + prob.offset_info,
@@ -300,12 +325,8 @@ def reduced_system(prob: WindowProblem, Hpp, gp, B, off, Ui, z, lam, dpp, ddd):
     b = np.zeros(n_sys)
     Vm = Vd = None
     if nf:
-        u = Ui[:, prob.obs_pt]
-        V = np.empty_like(B)
-        V[:, 0] = B[:, 0] * u[0]
-        V[:, 1] = B[:, 0] * u[1] + B[:, 1] * u[3]
-        V[:, 2] = B[:, 0] * u[2] + B[:, 1] * u[4] + B[:, 2] * u[5]
-        Vm = prob.scatter(prob.W_buf, V)
+        Vm = prob.Vm
+        kernels.schur_rows(B, np.ascontiguousarray(Ui), prob.obs_pt, prob.obs_free, Vm)
         S[: 6 * nf, : 6 * nf] = -(Vm @ Vm.T)
         for i in range(nf):
             blk = S[6 * i : 6 * i + 6, 6 * i : 6 * i + 6]
@@ -337,9 +358,9 @@ def lm_window(prob: WindowProblem, R_cw, t_cw, pts, use, max_iters, lam, functio
     iters = 0
     nu = 2.0
     diag3 = [0, 4, 8]
-    cost, state = prob.cost(R_cw, t_cw, pts, use, delta)
+    cost = prob.cost(R_cw, t_cw, pts, use, delta)
     while iters < max_iters:
-        Hpp, gp, Hll, gl, B, off = linearize(prob, R_cw, t_cw, pts, use, state, delta)
+        Hpp, gp, Hll, gl, B, off = linearize(prob, R_cw, t_cw, pts, use, delta)
         gd = 0.0 if off is None else off.gd
         if max(np.abs(gl).max(initial=0.0), np.abs(gp).max(initial=0.0), abs(gd)) < 1e-12:
             return R_cw, t_cw, pts, delta, iters, lam, True
@@ -380,7 +401,7 @@ def lm_window(prob: WindowProblem, R_cw, t_cw, pts, use, max_iters, lam, functio
                 )
             pts_new = pts + dl.T
             delta_new = delta + dd
-            cost_new, state_new = prob.cost(R_new, t_new, pts_new, use, delta_new)
+            cost_new = prob.cost(R_new, t_new, pts_new, use, delta_new)
             # decrease predicted by the damped quadratic model: 0.5 (-g.d + lam d^T D d)
             pred = 0.5 * (
                 -(gp * dp).sum() - (gl * dl).sum() - gd * dd
@@ -389,7 +410,7 @@ def lm_window(prob: WindowProblem, R_cw, t_cw, pts, use, max_iters, lam, functio
             gain = (cost - cost_new) / pred if pred > 0 else -1.0
             if gain > 0:
                 rel = (cost - cost_new) / max(cost, 1e-300)
-                R_cw, t_cw, pts, delta, cost, state = R_new, t_new, pts_new, delta_new, cost_new, state_new
+                R_cw, t_cw, pts, delta, cost = R_new, t_new, pts_new, delta_new, cost_new
                 lam *= max(1.0 / 3.0, 1.0 - (2.0 * gain - 1.0) ** 3)
                 nu = 2.0
                 if rel < function_tolerance:
@@ -413,7 +434,7 @@ def offset_newton(prob: WindowProblem, R_cw, t_cw, pts, use, delta) -> tuple[flo
     at the optimum of a problem with more keyframes fixed, or with the offset held, it is the
     offset the window's own data (and the prior) say once those are freed.
     Returns ``(delta + step, sigma)``; the prior alone (``delta``, its sigma) when singular."""
-    Hpp, gp, Hll, gl, B, off = linearize(prob, R_cw, t_cw, pts, use, None, delta)
+    Hpp, gp, Hll, gl, B, off = linearize(prob, R_cw, t_cw, pts, use, delta)
     Hd = Hll.copy()
     Hd[[0, 4, 8]] *= 1.0 + 1e-9  # round-off only
     Ui = upper_cholesky_inverse_soa(Hd)
@@ -437,30 +458,28 @@ def offset_newton(prob: WindowProblem, R_cw, t_cw, pts, use, delta) -> tuple[flo
 
 def lm_pose(R, t, pts_T, meas_T, stereo, cam, k, use, max_iters, lam, function_tolerance, weight=None):
     """LM on one pose (6 parameters) against fixed landmarks ``pts_T`` (3, n), ``meas_T`` (3, n);
-    ``weight`` (n,): each point's weight (None: 1).
+    ``weight`` (n,): each point's weight (None: 1). The cost and the normal equations come from the
+    compiled kernels (``kernels.pose_cost``, ``kernels.pose_normal_equations``).
 
     Returns R, t, iterations, damping, converged.
     """
     iters = 0
     nu = 2.0
+    n = pts_T.shape[1]
+    weight = np.ones(n) if weight is None else np.ascontiguousarray(weight, dtype=float)
+    kargs = (cam.fx, cam.fy, cam.cx, cam.cy, cam.baseline_m, float(k), model.MIN_DEPTH_M)
+    data = (
+        np.ascontiguousarray(pts_T, dtype=float), np.ascontiguousarray(meas_T, dtype=float),
+        np.ascontiguousarray(stereo, dtype=bool), np.ascontiguousarray(use, dtype=bool), weight,
+    )
+    penalty = float(model.huber_rho(model.BEHIND_PENALTY_PX**2, float(k)))
 
-    def residuals(R, t):
-        p_c = R @ pts_T + t[:, None]
-        r, valid = model.residuals_soa(p_c, meas_T, stereo, cam)
-        return r, valid, p_c
+    def cost_of(R, t):
+        return kernels.pose_cost(np.ascontiguousarray(R), np.ascontiguousarray(t), *data, *kargs, penalty)
 
-    r, valid, p_c = residuals(R, t)
-    cost = robust_cost(r, valid, k, use, weight)
+    cost = cost_of(R, t)
     while iters < max_iters:
-        w = model.huber_weight((r * r).sum(axis=0), k) * (use & valid)
-        if weight is not None:
-            w = w * weight
-        sw = np.sqrt(w)
-        Jp = pose_rows(p_c, model.jacobian_terms(p_c, valid, stereo, cam), sw)
-        rw = r * sw
-        J0, J1, J2 = Jp[:, 0], Jp[:, 1], Jp[:, 2]
-        H = J0 @ J0.T + J1 @ J1.T + J2 @ J2.T
-        g = J0 @ rw[0] + J1 @ rw[1] + J2 @ rw[2]
+        H, g = kernels.pose_normal_equations(np.ascontiguousarray(R), np.ascontiguousarray(t), *data, *kargs)
         if np.abs(g).max() < 1e-12:
             return R, t, iters, lam, True
         D = np.clip(np.diag(H), 1e-6, 1e32)
@@ -476,13 +495,12 @@ def lm_pose(R, t, pts_T, meas_T, stereo, cam, k, use, max_iters, lam, function_t
                 continue
             R_new, t_new = model._apply_pose_increment(R[None], t[None], d[None])
             R_new, t_new = R_new[0], t_new[0]
-            r_new, valid_new, p_c_new = residuals(R_new, t_new)
-            cost_new = robust_cost(r_new, valid_new, k, use, weight)
+            cost_new = cost_of(R_new, t_new)
             pred = 0.5 * (-(g @ d) + lam * (D * d * d).sum())
             gain = (cost - cost_new) / pred if pred > 0 else -1.0
             if gain > 0:
                 rel = (cost - cost_new) / max(cost, 1e-300)
-                R, t, cost, r, valid, p_c = R_new, t_new, cost_new, r_new, valid_new, p_c_new
+                R, t, cost = R_new, t_new, cost_new
                 lam *= max(1.0 / 3.0, 1.0 - (2.0 * gain - 1.0) ** 3)
                 nu = 2.0
                 if rel < function_tolerance:

@@ -1,0 +1,306 @@
+"""Compiled kernels (numba) of the default BA backend and of the motion-only refinement.
+
+The window BA (``ba_schur.lm_window``) and the refinement of every frame's pose (``ba_schur.lm_pose``)
+spend their time in the linearisation: per observation a projection, a 3x3 camera-frame Jacobian,
+the landmark and pose Jacobians and their outer products, accumulated per landmark and per
+keyframe. In numpy that is some hundred whole-array operations per iteration, each a pass over a
+few thousand columns with its own temporary and Python call: 1.7 ms per iteration on a 4700
+observation window, 0.25 ms on a 400 point pose. Here it is one loop over the observations, with
+every quantity in registers.
+
+The kernels compute exactly the error model of ``vo.backend.ba`` (``residuals_soa``,
+``jacobian_terms``, ``huber_weight``, ``robust_cost_sq``) and the normal-equation blocks of
+``ba_schur.linearize``; ``tests/test_ba_kernels.py`` checks them against those numpy
+definitions (which stay the reference) to 1e-12 relative. Only the order of summation differs
+(sequential here, pairwise or BLAS in numpy), so results agree to rounding, not bit for bit.
+
+Compiled on first use and cached next to this file (``cache=True``; numba falls back to a
+per-user cache directory when the package directory is read-only): the first run of a fresh
+checkout spends a few seconds compiling, later processes load the cache. ``nogil`` lets another
+thread run meanwhile. IEEE semantics are kept (no ``fastmath``): no contraction into fused
+multiply-adds, so the same input gives the same bits on every x86-64 machine.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+_JIT = {"cache": True, "nogil": True, "fastmath": False, "error_model": "numpy"}
+
+
+@njit(**_JIT)
+def _huber_rho(s, k):
+    kk = k * k
+    if s <= kk:
+        return s
+    return 2.0 * k * np.sqrt(s) - kk
+
+
+@njit(**_JIT)
+def _huber_weight(s, k):
+    if s <= k * k:
+        return 1.0
+    return k / np.sqrt(s)
+
+
+@njit(**_JIT)
+def _observe(R, t, kf, X, Y, Z, m0, m1, m2, stereo, fx, fy, cx, cy, bl, min_depth):
+    """Point (X, Y, Z) in keyframe ``kf``'s camera and its residual against (m0, m1, m2):
+    (x, y, z, r0, r1, r2, valid); r2 is 0 for a mono observation, residuals 0 when not valid."""
+    x = R[kf, 0, 0] * X + R[kf, 0, 1] * Y + R[kf, 0, 2] * Z + t[kf, 0]
+    y = R[kf, 1, 0] * X + R[kf, 1, 1] * Y + R[kf, 1, 2] * Z + t[kf, 1]
+    z = R[kf, 2, 0] * X + R[kf, 2, 1] * Y + R[kf, 2, 2] * Z + t[kf, 2]
+    if not z >= min_depth:
+        return x, y, z, 0.0, 0.0, 0.0, False
+    iz = 1.0 / z
+    u = fx * x * iz + cx
+    r0 = u - m0
+    r1 = fy * y * iz + cy - m1
+    r2 = 0.0
+    if stereo:
+        r2 = u - fx * bl * iz - m2
+    return x, y, z, r0, r1, r2, True
+
+
+@njit(**_JIT)
+def _pose_jacobian(x, y, z, stereo, fx, fy, bl, Jp):
+    """Fill ``Jp`` (3, 6) with ``d r / d (rho, phi)`` of an observation at ``(x, y, z)`` in its camera
+    (``z`` valid): ``J [I, -[p_c]_x]`` with the camera-frame rows ``(a, 0, c0)``, ``(0, d, c1)``,
+    ``(a s, 0, c2)`` of ``ba.jacobian_terms``; its first three columns are ``J`` itself. Returns
+    the rows in use (3 for stereo, 2 for mono)."""
+    iz = 1.0 / z
+    a = fx * iz
+    d = fy * iz
+    s = 1.0 if stereo else 0.0
+    Jp[0, 0], Jp[0, 1], Jp[0, 2] = a, 0.0, -a * x * iz
+    Jp[1, 0], Jp[1, 1], Jp[1, 2] = 0.0, d, -d * y * iz
+    Jp[2, 0], Jp[2, 1], Jp[2, 2] = a * s, 0.0, -a * (x - bl) * iz * s
+    for i in range(3):  # row q of J times -[p]_x is p x q
+        q0, q1, q2 = Jp[i, 0], Jp[i, 1], Jp[i, 2]
+        Jp[i, 3] = y * q2 - z * q1
+        Jp[i, 4] = z * q0 - x * q2
+        Jp[i, 5] = x * q1 - y * q0
+    return 3 if stereo else 2
+
+
+@njit(**_JIT)
+def _add_pose_block(Jp, r, w, n_rows, H, g):
+    """``H += w Jp^T Jp`` (upper triangle only) and ``g += w Jp^T r`` over the first ``n_rows`` rows."""
+    for a_ in range(6):
+        gg = 0.0
+        for i in range(n_rows):
+            gg += Jp[i, a_] * r[i]
+        g[a_] += w * gg
+        for b_ in range(a_, 6):
+            h = 0.0
+            for i in range(n_rows):
+                h += Jp[i, a_] * Jp[i, b_]
+            H[a_, b_] += w * h
+
+
+@njit(**_JIT)
+def window_cost(R, t, pts, obs_kf, obs_pt, meas, stereo, offset_obs, obs_w, use, delta,
+                fx, fy, cx, cy, bl, k, min_depth, penalty_rho):
+    """``0.5 * sum w rho(|r|^2)`` over the observations ``use`` (``ba_schur.WindowProblem.cost``
+    without the offset's prior): ``R`` (n_kf, 3, 3), ``t`` (n_kf, 3), ``pts`` (m, 3), ``meas``
+    (3, o), ``obs_w`` (o,) weights; ``delta`` is added to the right-image residual of the
+    ``offset_obs`` observations; an invalid observation costs ``penalty_rho``."""
+    total = 0.0
+    for o in range(obs_kf.shape[0]):
+        if not use[o]:
+            continue
+        j = obs_pt[o]
+        x, y, z, r0, r1, r2, valid = _observe(
+            R, t, obs_kf[o], pts[j, 0], pts[j, 1], pts[j, 2], meas[0, o], meas[1, o], meas[2, o],
+            stereo[o], fx, fy, cx, cy, bl, min_depth,
+        )
+        if valid:
+            if offset_obs[o]:
+                r2 += delta
+            total += obs_w[o] * _huber_rho(r0 * r0 + r1 * r1 + r2 * r2, k)
+        else:
+            total += obs_w[o] * penalty_rho
+    return 0.5 * total
+
+
+@njit(**_JIT)
+def window_normal_equations(R, t, pts, obs_kf, obs_pt, meas, stereo, offset_obs, obs_w, use, delta,
+                            fx, fy, cx, cy, bl, k, min_depth, free_of_kf, n_free, offset_free):
+    """The blocks of ``ba_schur.linearize`` in one pass over the observations.
+
+    Returns ``Hpp`` (n_free, 6, 6), ``gp`` (n_free, 6), ``Hll`` (9, m) and ``gl`` (3, m) as columns,
+    ``B`` (6, 3, o) (``w J_pose^T J_point`` of each observation of a free keyframe, 0 otherwise),
+    and the offset's sums ``Hdd`` (sum of ``w``), ``gd`` (of ``w r_2``), ``Hdp`` (n_free, 6) and
+    ``Wd`` (3, m) over the stereo ``offset_obs`` observations (zeros unless ``offset_free``; the
+    prior is the caller's). Weights are the IRLS ones (Huber) times ``obs_w``, 0 outside ``use``
+    and for invalid observations. Empty landmark and pose blocks are made the identity, as numpy's.
+    """
+    m = pts.shape[0]
+    n = obs_kf.shape[0]
+    Hpp = np.zeros((n_free, 6, 6))
+    gp = np.zeros((n_free, 6))
+    Hll = np.zeros((9, m))
+    gl = np.zeros((3, m))
+    B = np.zeros((6, 3, n))
+    Hdp = np.zeros((n_free, 6))
+    Wd = np.zeros((3, m))
+    Hdd = 0.0
+    gd = 0.0
+    Jl = np.empty((3, 3))
+    Jp = np.empty((3, 6))
+    r = np.empty(3)
+    for o in range(n):
+        if not use[o]:
+            continue
+        kf = obs_kf[o]
+        j = obs_pt[o]
+        x, y, z, r0, r1, r2, valid = _observe(
+            R, t, kf, pts[j, 0], pts[j, 1], pts[j, 2], meas[0, o], meas[1, o], meas[2, o],
+            stereo[o], fx, fy, cx, cy, bl, min_depth,
+        )
+        if not valid:
+            continue
+        on_offset = offset_obs[o]
+        if on_offset:
+            r2 += delta
+        w = _huber_weight(r0 * r0 + r1 * r1 + r2 * r2, k) * obs_w[o]
+        if w == 0.0:
+            continue
+        n_rows = _pose_jacobian(x, y, z, stereo[o], fx, fy, bl, Jp)
+        r[0], r[1], r[2] = r0, r1, r2
+        for col in range(3):  # J_point = J R
+            R0, R1, R2 = R[kf, 0, col], R[kf, 1, col], R[kf, 2, col]
+            for i in range(3):
+                Jl[i, col] = Jp[i, 0] * R0 + Jp[i, 1] * R1 + Jp[i, 2] * R2
+        for a_ in range(3):
+            g = 0.0
+            for i in range(n_rows):
+                g += Jl[i, a_] * r[i]
+            gl[a_, j] += w * g
+            for b_ in range(3):
+                h = 0.0
+                for i in range(n_rows):
+                    h += Jl[i, a_] * Jl[i, b_]
+                Hll[3 * a_ + b_, j] += w * h
+        f = free_of_kf[kf]
+        if f >= 0:
+            _add_pose_block(Jp, r, w, n_rows, Hpp[f], gp[f])
+            for a_ in range(6):
+                for b_ in range(3):
+                    h = 0.0
+                    for i in range(n_rows):
+                        h += Jp[i, a_] * Jl[i, b_]
+                    B[a_, b_, o] = w * h
+        if offset_free and on_offset and n_rows == 3:
+            Hdd += w
+            gd += w * r2
+            if f >= 0:
+                for a_ in range(6):
+                    Hdp[f, a_] += w * Jp[2, a_]
+            for b_ in range(3):
+                Wd[b_, j] += w * Jl[2, b_]
+    for f in range(n_free):
+        for a_ in range(6):
+            for b_ in range(a_):
+                Hpp[f, a_, b_] = Hpp[f, b_, a_]
+        tr = 0.0
+        for a_ in range(6):
+            tr += Hpp[f, a_, a_]
+        if not tr > 0.0:
+            for a_ in range(6):
+                for b_ in range(6):
+                    Hpp[f, a_, b_] = 1.0 if a_ == b_ else 0.0
+    for j in range(m):
+        if Hll[0, j] + Hll[4, j] + Hll[8, j] <= 0.0:
+            for e in range(9):
+                Hll[e, j] = 1.0 if e == 0 or e == 4 or e == 8 else 0.0
+    return Hpp, gp, Hll, gl, B, Hdd, gd, Hdp, Wd
+
+
+@njit(**_JIT)
+def _observe_column(R3, t3, pts_T, meas_T, stereo, o, fx, fy, cx, cy, bl, min_depth):
+    """:func:`_observe` of column ``o`` of ``pts_T`` / ``meas_T`` (3, n) in the one camera ``R3``, ``t3``."""
+    return _observe(R3, t3, 0, pts_T[0, o], pts_T[1, o], pts_T[2, o], meas_T[0, o], meas_T[1, o],
+                    meas_T[2, o], stereo[o], fx, fy, cx, cy, bl, min_depth)
+
+
+@njit(**_JIT)
+def pose_cost(R, t, pts_T, meas_T, stereo, use, weight, fx, fy, cx, cy, bl, k, min_depth, penalty_rho):
+    """The robust cost of one pose (``R`` (3, 3), ``t`` (3,)) against fixed points ``pts_T`` (3, n)
+    on the observations ``use``, weights ``weight`` (n,): ``ba_schur.lm_pose``'s cost."""
+    R3 = R.reshape(1, 3, 3)
+    t3 = t.reshape(1, 3)
+    total = 0.0
+    for o in range(pts_T.shape[1]):
+        if not use[o]:
+            continue
+        x, y, z, r0, r1, r2, valid = _observe_column(R3, t3, pts_T, meas_T, stereo, o, fx, fy, cx, cy, bl,
+                                                     min_depth)
+        if valid:
+            total += weight[o] * _huber_rho(r0 * r0 + r1 * r1 + r2 * r2, k)
+        else:
+            total += weight[o] * penalty_rho
+    return 0.5 * total
+
+
+@njit(**_JIT)
+def pose_normal_equations(R, t, pts_T, meas_T, stereo, use, weight, fx, fy, cx, cy, bl, k, min_depth):
+    """``H`` (6, 6) and ``g`` (6,) of one pose's Gauss-Newton system (IRLS Huber weights times
+    ``weight``, observations ``use``), as ``ba_schur.lm_pose`` forms them."""
+    R3 = R.reshape(1, 3, 3)
+    t3 = t.reshape(1, 3)
+    H = np.zeros((6, 6))
+    g = np.zeros(6)
+    Jp = np.empty((3, 6))
+    r = np.empty(3)
+    for o in range(pts_T.shape[1]):
+        if not use[o]:
+            continue
+        x, y, z, r0, r1, r2, valid = _observe_column(R3, t3, pts_T, meas_T, stereo, o, fx, fy, cx, cy, bl,
+                                                     min_depth)
+        if not valid:
+            continue
+        w = _huber_weight(r0 * r0 + r1 * r1 + r2 * r2, k) * weight[o]
+        if w == 0.0:
+            continue
+        n_rows = _pose_jacobian(x, y, z, stereo[o], fx, fy, bl, Jp)
+        r[0], r[1], r[2] = r0, r1, r2
+        _add_pose_block(Jp, r, w, n_rows, H, g)
+    for a_ in range(6):
+        for b_ in range(a_):
+            H[a_, b_] = H[b_, a_]
+    return H, g
+
+
+@njit(**_JIT)
+def schur_rows(B, Ui, obs_pt, obs_free, Vm):
+    """``V_o = B_o U_j^-1`` of every observation of a free keyframe, summed into ``Vm`` (6 n_free, 3 m)
+    at row ``6 f + a`` (``f = obs_free[o]``, -1 for a fixed keyframe: skipped) and column ``c m + j``
+    (``j = obs_pt[o]``): ``ba_schur.reduced_system``'s ``V`` and ``scatter``. ``B`` (6, 3, o),
+    ``Ui`` (6, m) the rows i00, i01, i02, i11, i12, i22 of each ``U_j^-1``. Only the entries that
+    observations touch are written (zeroed first, so observations sharing a keyframe and a landmark
+    add up); the rest of ``Vm`` is left as it is."""
+    m = Ui.shape[1]
+    for o in range(obs_pt.shape[0]):
+        f = obs_free[o]
+        if f < 0:
+            continue
+        j = obs_pt[o]
+        for a in range(6):
+            row = 6 * f + a
+            Vm[row, j] = 0.0
+            Vm[row, m + j] = 0.0
+            Vm[row, 2 * m + j] = 0.0
+    for o in range(obs_pt.shape[0]):
+        f = obs_free[o]
+        if f < 0:
+            continue
+        j = obs_pt[o]
+        u0, u1, u2, u3, u4, u5 = Ui[0, j], Ui[1, j], Ui[2, j], Ui[3, j], Ui[4, j], Ui[5, j]
+        for a in range(6):
+            row = 6 * f + a
+            b0, b1, b2 = B[a, 0, o], B[a, 1, o], B[a, 2, o]
+            Vm[row, j] += b0 * u0
+            Vm[row, m + j] += b0 * u1 + b1 * u3
+            Vm[row, 2 * m + j] += b0 * u2 + b1 * u4 + b2 * u5
