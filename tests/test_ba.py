@@ -338,7 +338,7 @@ def test_schur_blocks_match_the_dense_normal_equations():
         if f.size:
             c = 6 * nf + 3 * order_pt[o]
             np.testing.assert_allclose(
-                B[:, :, o], H[6 * f[0] : 6 * f[0] + 6, c : c + 3], rtol=1e-9, atol=1e-6
+                B[o], H[6 * f[0] : 6 * f[0] + 6, c : c + 3], rtol=1e-9, atol=1e-6
             )
 
 

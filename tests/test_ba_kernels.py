@@ -69,8 +69,8 @@ def test_window_kernels_match_the_numpy_reference(seed, offset_sigma, weighted, 
     for name, a, b in zip(("Hpp", "gp", "Hll", "gl"), got[:4], want[:4], strict=True):
         _assert_close(a, b, name)
     on_free = prob.obs_free >= 0
-    _assert_close(got[4][:, :, on_free], want[4][:, :, on_free], "B")
-    assert not got[4][:, :, ~on_free].any()  # fixed keyframes' blocks are zero
+    _assert_close(got[4][on_free], want[4][on_free], "B")
+    assert not got[4][~on_free].any()  # fixed keyframes' blocks are zero
     if offset_sigma is None:
         assert got[5] is None and want[5] is None
     else:
@@ -88,7 +88,7 @@ def test_window_kernels_match_the_numpy_reference(seed, offset_sigma, weighted, 
     for o in np.flatnonzero(on_free):
         j, f = prob.obs_pt[o], prob.obs_free[o]
         U_inv = np.array([[Ui[0, j], Ui[1, j], Ui[2, j]], [0.0, Ui[3, j], Ui[4, j]], [0.0, 0.0, Ui[5, j]]])
-        V[6 * f : 6 * f + 6, [j, m + j, 2 * m + j]] += B[:, :, o] @ U_inv
+        V[6 * f : 6 * f + 6, [j, m + j, 2 * m + j]] += B[o] @ U_inv
     Vm = np.full_like(V, np.nan)
     Vm[V == 0.0] = 0.0  # entries no observation touches are left as they are
     kernels.schur_rows(B, np.ascontiguousarray(Ui), prob.obs_pt, prob.obs_free, Vm)

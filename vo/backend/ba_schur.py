@@ -165,7 +165,7 @@ def linearize(prob: WindowProblem, R_cw, t_cw, pts, use, delta=0.0):
     (``kernels.window_normal_equations``); :func:`linearize_reference` is the same in numpy.
 
     Returns ``Hpp`` (n_free, 6, 6), ``gp`` (n_free, 6), ``Hll`` (9, m) and ``gl`` (3, m) as columns,
-    ``B`` (6, 3, o), the pose-landmark block of every observation (0 for fixed keyframes), and
+    ``B`` (o, 6, 3), the pose-landmark block of every observation (0 for fixed keyframes), and
     the disparity offset's ``OffsetBlocks`` (None when it is held fixed).
     """
     Hpp, gp, Hll, gl, B, Hdd, gd, Hdp, Wd = kernels.window_normal_equations(
@@ -175,15 +175,16 @@ def linearize(prob: WindowProblem, R_cw, t_cw, pts, use, delta=0.0):
     )
     off = None
     if prob.offset_free:
-        off = OffsetBlocks(Hdd=Hdd + prob.offset_info, gd=gd + prob.offset_info * delta, Hdp=Hdp, Wd=Wd)
-    return Hpp, gp, Hll, gl, B, off
+        off = OffsetBlocks(Hdd=Hdd + prob.offset_info, gd=gd + prob.offset_info * delta, Hdp=Hdp,
+                           Wd=np.ascontiguousarray(Wd.T))
+    return Hpp, gp, np.ascontiguousarray(Hll.T), np.ascontiguousarray(gl.T), B, off
 
 
 def linearize_reference(prob: WindowProblem, R_cw, t_cw, pts, use, delta=0.0):
     """Normal-equation blocks at the current state, in numpy (the reference of :func:`linearize`).
 
     Returns ``Hpp`` (n_free, 6, 6), ``gp`` (n_free, 6), ``Hll`` (9, m) and ``gl`` (3, m) as columns,
-    ``B`` (6, 3, o), the pose-landmark block of every observation (unused for fixed keyframes), and
+    ``B`` (o, 6, 3), the pose-landmark block of every observation (unused for fixed keyframes), and
     the disparity offset's ``OffsetBlocks`` (None when it is held fixed). The offset enters every
     stereo observation's right-image residual with derivative 1, so its blocks are the sums of
     ``w s`` (``Hdd``), ``w s r_2`` (``gd``) and ``w s`` times row 2 of the pose and landmark Jacobians.
@@ -269,7 +270,7 @@ def linearize_reference(prob: WindowProblem, R_cw, t_cw, pts, use, delta=0.0):
             Hdp=Hdp,
             Wd=Wd,
         )
-    return Hpp, gp, Hll, gl, B, off
+    return Hpp, gp, Hll, gl, np.ascontiguousarray(B.transpose(2, 0, 1)), off
 
 
 def upper_cholesky_inverse_soa(H):

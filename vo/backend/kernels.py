@@ -67,8 +67,9 @@ def _observe(R, t, kf, X, Y, Z, m0, m1, m2, stereo, fx, fy, cx, cy, bl, min_dept
 def _pose_jacobian(x, y, z, stereo, fx, fy, bl, Jp):
     """Fill ``Jp`` (3, 6) with ``d r / d (rho, phi)`` of an observation at ``(x, y, z)`` in its camera
     (``z`` valid): ``J [I, -[p_c]_x]`` with the camera-frame rows ``(a, 0, c0)``, ``(0, d, c1)``,
-    ``(a s, 0, c2)`` of ``ba.jacobian_terms``; its first three columns are ``J`` itself. Returns
-    the rows in use (3 for stereo, 2 for mono)."""
+    ``(a s, 0, c2)`` of ``ba.jacobian_terms``; its first three columns are ``J`` itself. A mono
+    observation's third row is zero (as its residual), so every sum below runs over three rows:
+    the zeros add exactly nothing, and the fixed trip counts let the compiler unroll the loops."""
     iz = 1.0 / z
     a = fx * iz
     d = fy * iz
@@ -81,22 +82,15 @@ def _pose_jacobian(x, y, z, stereo, fx, fy, bl, Jp):
         Jp[i, 3] = y * q2 - z * q1
         Jp[i, 4] = z * q0 - x * q2
         Jp[i, 5] = x * q1 - y * q0
-    return 3 if stereo else 2
 
 
 @njit(**_JIT)
-def _add_pose_block(Jp, r, w, n_rows, H, g):
-    """``H += w Jp^T Jp`` (upper triangle only) and ``g += w Jp^T r`` over the first ``n_rows`` rows."""
+def _add_pose_block(Jp, r, w, H, g):
+    """``H += w Jp^T Jp`` (upper triangle only) and ``g += w Jp^T r``."""
     for a_ in range(6):
-        gg = 0.0
-        for i in range(n_rows):
-            gg += Jp[i, a_] * r[i]
-        g[a_] += w * gg
+        g[a_] += w * (Jp[0, a_] * r[0] + Jp[1, a_] * r[1] + Jp[2, a_] * r[2])
         for b_ in range(a_, 6):
-            h = 0.0
-            for i in range(n_rows):
-                h += Jp[i, a_] * Jp[i, b_]
-            H[a_, b_] += w * h
+            H[a_, b_] += w * (Jp[0, a_] * Jp[0, b_] + Jp[1, a_] * Jp[1, b_] + Jp[2, a_] * Jp[2, b_])
 
 
 @njit(**_JIT)
@@ -129,22 +123,24 @@ def window_normal_equations(R, t, pts, obs_kf, obs_pt, meas, stereo, offset_obs,
                             fx, fy, cx, cy, bl, k, min_depth, free_of_kf, n_free, offset_free):
     """The blocks of ``ba_schur.linearize`` in one pass over the observations.
 
-    Returns ``Hpp`` (n_free, 6, 6), ``gp`` (n_free, 6), ``Hll`` (9, m) and ``gl`` (3, m) as columns,
-    ``B`` (6, 3, o) (``w J_pose^T J_point`` of each observation of a free keyframe, 0 otherwise),
-    and the offset's sums ``Hdd`` (sum of ``w``), ``gd`` (of ``w r_2``), ``Hdp`` (n_free, 6) and
-    ``Wd`` (3, m) over the stereo ``offset_obs`` observations (zeros unless ``offset_free``; the
-    prior is the caller's). Weights are the IRLS ones (Huber) times ``obs_w``, 0 outside ``use``
-    and for invalid observations. Empty landmark and pose blocks are made the identity, as numpy's.
+    Returns ``Hpp`` (n_free, 6, 6), ``gp`` (n_free, 6), ``Hll`` (m, 9) (row-major 3x3 blocks) and
+    ``gl`` (m, 3) per landmark, ``B`` (o, 6, 3) (``w J_pose^T J_point`` of each observation of a free
+    keyframe, 0 otherwise), and the offset's sums ``Hdd`` (of ``w``), ``gd`` (of ``w r_2``), ``Hdp``
+    (n_free, 6) and ``Wd`` (m, 3) over the stereo ``offset_obs`` observations (zeros unless
+    ``offset_free``; the prior is the caller's). Weights are the IRLS ones (Huber) times ``obs_w``,
+    0 outside ``use`` and for invalid observations. Empty landmark and pose blocks are made the
+    identity, as numpy's. Everything an observation writes is contiguous (one row per landmark or
+    observation), the layout that suits a scatter from a loop over observations.
     """
     m = pts.shape[0]
     n = obs_kf.shape[0]
     Hpp = np.zeros((n_free, 6, 6))
     gp = np.zeros((n_free, 6))
-    Hll = np.zeros((9, m))
-    gl = np.zeros((3, m))
-    B = np.zeros((6, 3, n))
+    Hll = np.zeros((m, 9))
+    gl = np.zeros((m, 3))
+    B = np.zeros((n, 6, 3))
     Hdp = np.zeros((n_free, 6))
-    Wd = np.zeros((3, m))
+    Wd = np.zeros((m, 3))
     Hdd = 0.0
     gd = 0.0
     Jl = np.empty((3, 3))
@@ -167,39 +163,32 @@ def window_normal_equations(R, t, pts, obs_kf, obs_pt, meas, stereo, offset_obs,
         w = _huber_weight(r0 * r0 + r1 * r1 + r2 * r2, k) * obs_w[o]
         if w == 0.0:
             continue
-        n_rows = _pose_jacobian(x, y, z, stereo[o], fx, fy, bl, Jp)
+        _pose_jacobian(x, y, z, stereo[o], fx, fy, bl, Jp)
         r[0], r[1], r[2] = r0, r1, r2
-        for col in range(3):  # J_point = J R
-            R0, R1, R2 = R[kf, 0, col], R[kf, 1, col], R[kf, 2, col]
-            for i in range(3):
-                Jl[i, col] = Jp[i, 0] * R0 + Jp[i, 1] * R1 + Jp[i, 2] * R2
+        for i in range(3):  # J_point = J R
+            J0, J1, J2 = Jp[i, 0], Jp[i, 1], Jp[i, 2]
+            for col in range(3):
+                Jl[i, col] = J0 * R[kf, 0, col] + J1 * R[kf, 1, col] + J2 * R[kf, 2, col]
         for a_ in range(3):
-            g = 0.0
-            for i in range(n_rows):
-                g += Jl[i, a_] * r[i]
-            gl[a_, j] += w * g
+            gl[j, a_] += w * (Jl[0, a_] * r[0] + Jl[1, a_] * r[1] + Jl[2, a_] * r[2])
             for b_ in range(3):
-                h = 0.0
-                for i in range(n_rows):
-                    h += Jl[i, a_] * Jl[i, b_]
-                Hll[3 * a_ + b_, j] += w * h
+                h = Jl[0, a_] * Jl[0, b_] + Jl[1, a_] * Jl[1, b_] + Jl[2, a_] * Jl[2, b_]
+                Hll[j, 3 * a_ + b_] += w * h
         f = free_of_kf[kf]
         if f >= 0:
-            _add_pose_block(Jp, r, w, n_rows, Hpp[f], gp[f])
+            _add_pose_block(Jp, r, w, Hpp[f], gp[f])
             for a_ in range(6):
                 for b_ in range(3):
-                    h = 0.0
-                    for i in range(n_rows):
-                        h += Jp[i, a_] * Jl[i, b_]
-                    B[a_, b_, o] = w * h
-        if offset_free and on_offset and n_rows == 3:
+                    h = Jp[0, a_] * Jl[0, b_] + Jp[1, a_] * Jl[1, b_] + Jp[2, a_] * Jl[2, b_]
+                    B[o, a_, b_] = w * h
+        if offset_free and on_offset and stereo[o]:
             Hdd += w
             gd += w * r2
             if f >= 0:
                 for a_ in range(6):
                     Hdp[f, a_] += w * Jp[2, a_]
             for b_ in range(3):
-                Wd[b_, j] += w * Jl[2, b_]
+                Wd[j, b_] += w * Jl[2, b_]
     for f in range(n_free):
         for a_ in range(6):
             for b_ in range(a_):
@@ -212,9 +201,9 @@ def window_normal_equations(R, t, pts, obs_kf, obs_pt, meas, stereo, offset_obs,
                 for b_ in range(6):
                     Hpp[f, a_, b_] = 1.0 if a_ == b_ else 0.0
     for j in range(m):
-        if Hll[0, j] + Hll[4, j] + Hll[8, j] <= 0.0:
+        if Hll[j, 0] + Hll[j, 4] + Hll[j, 8] <= 0.0:
             for e in range(9):
-                Hll[e, j] = 1.0 if e == 0 or e == 4 or e == 8 else 0.0
+                Hll[j, e] = 1.0 if e == 0 or e == 4 or e == 8 else 0.0
     return Hpp, gp, Hll, gl, B, Hdd, gd, Hdp, Wd
 
 
@@ -264,9 +253,9 @@ def pose_normal_equations(R, t, pts_T, meas_T, stereo, use, weight, fx, fy, cx, 
         w = _huber_weight(r0 * r0 + r1 * r1 + r2 * r2, k) * weight[o]
         if w == 0.0:
             continue
-        n_rows = _pose_jacobian(x, y, z, stereo[o], fx, fy, bl, Jp)
+        _pose_jacobian(x, y, z, stereo[o], fx, fy, bl, Jp)
         r[0], r[1], r[2] = r0, r1, r2
-        _add_pose_block(Jp, r, w, n_rows, H, g)
+        _add_pose_block(Jp, r, w, H, g)
     for a_ in range(6):
         for b_ in range(a_):
             H[a_, b_] = H[b_, a_]
@@ -277,7 +266,7 @@ def pose_normal_equations(R, t, pts_T, meas_T, stereo, use, weight, fx, fy, cx, 
 def schur_rows(B, Ui, obs_pt, obs_free, Vm):
     """``V_o = B_o U_j^-1`` of every observation of a free keyframe, summed into ``Vm`` (6 n_free, 3 m)
     at row ``6 f + a`` (``f = obs_free[o]``, -1 for a fixed keyframe: skipped) and column ``c m + j``
-    (``j = obs_pt[o]``): ``ba_schur.reduced_system``'s ``V`` and ``scatter``. ``B`` (6, 3, o),
+    (``j = obs_pt[o]``): ``ba_schur.reduced_system``'s ``V``. ``B`` (o, 6, 3),
     ``Ui`` (6, m) the rows i00, i01, i02, i11, i12, i22 of each ``U_j^-1``. Only the entries that
     observations touch are written (zeroed first, so observations sharing a keyframe and a landmark
     add up); the rest of ``Vm`` is left as it is."""
@@ -300,7 +289,7 @@ def schur_rows(B, Ui, obs_pt, obs_free, Vm):
         u0, u1, u2, u3, u4, u5 = Ui[0, j], Ui[1, j], Ui[2, j], Ui[3, j], Ui[4, j], Ui[5, j]
         for a in range(6):
             row = 6 * f + a
-            b0, b1, b2 = B[a, 0, o], B[a, 1, o], B[a, 2, o]
+            b0, b1, b2 = B[o, a, 0], B[o, a, 1], B[o, a, 2]
             Vm[row, j] += b0 * u0
             Vm[row, m + j] += b0 * u1 + b1 * u3
             Vm[row, 2 * m + j] += b0 * u2 + b1 * u4 + b2 * u5
