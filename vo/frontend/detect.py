@@ -21,8 +21,9 @@ noise alone never passes 0.2 px, while a weak but real texture does as soon as i
 An image with enough FAST corners (every KITTI frame, the other shipped scenes at keyframes) never
 reaches this pass and detects exactly what it did without it; an image of weak texture (low
 contrast, dim light, blur) gets the corners its LK can follow rather than too few to initialise.
-Everything is vectorised: one FAST call per image, plus a few whole-image filters when weak
-corners are needed; no per-corner Python.
+Everything is vectorised: one FAST call per image, the distance to existing tracks by a compiled
+bucket search (``vo.frontend.kernels.near_any``), plus a few
+whole-image filters when weak corners are needed; no per-corner Python.
 """
 
 from __future__ import annotations
@@ -33,6 +34,7 @@ from dataclasses import replace
 import numpy as np
 
 from vo.config import FrontendConfig
+from vo.frontend.kernels import near_any
 
 log = logging.getLogger(__name__)
 
@@ -214,10 +216,7 @@ def detect_grid(
     keep = free[cells]
     pts, resp, cells = pts[keep], resp[keep], cells[keep]
     if existing.size and min_dist_px > 0 and pts.size:
-        from scipy.spatial import cKDTree
-
-        d, _ = cKDTree(existing).query(pts, k=1, distance_upper_bound=min_dist_px)
-        keep = ~np.isfinite(d)
+        keep = ~near_any(existing, pts.astype(np.float64), float(min_dist_px))
         pts, resp, cells = pts[keep], resp[keep], cells[keep]
     if pts.size:
         best, _ = _best_per_cell(cells, -resp, cfg.corners_per_cell - occupied)
@@ -281,10 +280,7 @@ def _weak_corners(
     keep = occupied[cells] == 0
     pts, cells, score = pts[keep], cells[keep], score[keep]
     if taken.size and min_dist_px > 0 and pts.size:
-        from scipy.spatial import cKDTree
-
-        d, _ = cKDTree(taken).query(pts, k=1, distance_upper_bound=min_dist_px)
-        keep = ~np.isfinite(d)
+        keep = ~near_any(np.asarray(taken, np.float64), pts.astype(np.float64), float(min_dist_px))
         pts, cells, score = pts[keep], cells[keep], score[keep]
     if pts.size == 0:
         return np.empty((0, 2), np.float32)
