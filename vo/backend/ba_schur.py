@@ -459,56 +459,21 @@ def offset_newton(prob: WindowProblem, R_cw, t_cw, pts, use, delta) -> tuple[flo
 
 def lm_pose(R, t, pts_T, meas_T, stereo, cam, k, use, max_iters, lam, function_tolerance, weight=None):
     """LM on one pose (6 parameters) against fixed landmarks ``pts_T`` (3, n), ``meas_T`` (3, n);
-    ``weight`` (n,): each point's weight (None: 1). The cost and the normal equations come from the
-    compiled kernels (``kernels.pose_cost``, ``kernels.pose_normal_equations``).
+    ``weight`` (n,): each point's weight (None: 1); ``k`` the Huber scale, ``use`` (n,) the
+    observations in the cost, ``lam`` the initial damping. Compiled whole (``kernels.lm_pose``,
+    with the cost and normal equations of ``kernels.pose_cost`` / ``kernels.pose_normal_equations``):
+    it runs on every frame, where a Python loop of small numpy calls cost more than the arithmetic.
 
     Returns R, t, iterations, damping, converged.
     """
-    iters = 0
-    nu = 2.0
     n = pts_T.shape[1]
     weight = np.ones(n) if weight is None else np.ascontiguousarray(weight, dtype=float)
-    kargs = (cam.fx, cam.fy, cam.cx, cam.cy, cam.baseline_m, float(k), model.MIN_DEPTH_M)
-    data = (
+    R, t, iters, lam, converged = kernels.lm_pose(
+        np.ascontiguousarray(R, dtype=float), np.ascontiguousarray(t, dtype=float),
         np.ascontiguousarray(pts_T, dtype=float), np.ascontiguousarray(meas_T, dtype=float),
         np.ascontiguousarray(stereo, dtype=bool), np.ascontiguousarray(use, dtype=bool), weight,
+        cam.fx, cam.fy, cam.cx, cam.cy, cam.baseline_m, float(k), model.MIN_DEPTH_M,
+        float(model.huber_rho(model.BEHIND_PENALTY_PX**2, float(k))), int(max_iters), float(lam),
+        float(function_tolerance),
     )
-    penalty = float(model.huber_rho(model.BEHIND_PENALTY_PX**2, float(k)))
-
-    def cost_of(R, t):
-        return kernels.pose_cost(np.ascontiguousarray(R), np.ascontiguousarray(t), *data, *kargs, penalty)
-
-    cost = cost_of(R, t)
-    while iters < max_iters:
-        H, g = kernels.pose_normal_equations(np.ascontiguousarray(R), np.ascontiguousarray(t), *data, *kargs)
-        if np.abs(g).max() < 1e-12:
-            return R, t, iters, lam, True
-        D = np.clip(np.diag(H), 1e-6, 1e32)
-        while iters < max_iters:
-            iters += 1
-            try:
-                d = -np.linalg.solve(H + np.diag(lam * D), g)
-            except np.linalg.LinAlgError:
-                d = np.full(6, np.nan)
-            if not np.all(np.isfinite(d)):
-                lam *= nu
-                nu *= 2.0
-                continue
-            R_new, t_new = model._apply_pose_increment(R[None], t[None], d[None])
-            R_new, t_new = R_new[0], t_new[0]
-            cost_new = cost_of(R_new, t_new)
-            pred = 0.5 * (-(g @ d) + lam * (D * d * d).sum())
-            gain = (cost - cost_new) / pred if pred > 0 else -1.0
-            if gain > 0:
-                rel = (cost - cost_new) / max(cost, 1e-300)
-                R, t, cost = R_new, t_new, cost_new
-                lam *= max(1.0 / 3.0, 1.0 - (2.0 * gain - 1.0) ** 3)
-                nu = 2.0
-                if rel < function_tolerance:
-                    return R, t, iters, lam, True
-                break
-            lam *= nu
-            nu *= 2.0
-            if lam > 1e16:
-                return R, t, iters, lam, True
-    return R, t, iters, lam, False
+    return R, t, int(iters), float(lam), bool(converged)

@@ -293,3 +293,77 @@ def schur_rows(B, Ui, obs_pt, obs_free, Vm):
             Vm[row, j] += b0 * u0
             Vm[row, m + j] += b0 * u1 + b1 * u3
             Vm[row, 2 * m + j] += b0 * u2 + b1 * u4 + b2 * u5
+
+
+@njit(**_JIT)
+def _apply_increment(R, t, d):
+    """``T_c_w <- Exp(d) T_c_w`` for one pose, ``d = (rho, phi)``: ``ba._apply_pose_increment``
+    (Rodrigues' formula as ``ba.so3_exp_batch``, with its series below 1e-6 rad)."""
+    p0, p1, p2 = d[3], d[4], d[5]
+    theta2 = p0 * p0 + p1 * p1 + p2 * p2
+    theta = np.sqrt(theta2)
+    if theta < 1e-6:
+        a = 1.0 - theta2 / 6.0
+        b = 0.5 - theta2 / 24.0
+    else:
+        a = np.sin(theta) / theta
+        b = (1.0 - np.cos(theta)) / (theta * theta)
+    K = np.zeros((3, 3))
+    K[0, 1], K[0, 2], K[1, 2] = -p2, p1, -p0
+    K[1, 0], K[2, 0], K[2, 1] = p2, -p1, p0
+    dR = np.eye(3) + a * K + b * (K @ K)
+    return dR @ R, dR @ t + d[:3]
+
+
+@njit(**_JIT)
+def lm_pose(R, t, pts_T, meas_T, stereo, use, weight, fx, fy, cx, cy, bl, k, min_depth, penalty_rho,
+            max_iters, lam, function_tolerance):
+    """Levenberg-Marquardt on one pose against fixed points (``ba_schur.lm_pose``, which documents
+    the arguments): Nielsen's damping on ``H + lam diag(H)`` (diagonal clipped to [1e-6, 1e32]),
+    a step accepted when it lowers the cost, stopping when an accepted step lowers it by less than
+    ``function_tolerance`` (relative), when the gradient vanishes, when the damping passes 1e16 or
+    after ``max_iters`` iterations (accepted and rejected steps). Returns R, t, iterations, damping,
+    converged."""
+    iters = 0
+    nu = 2.0
+    data = (pts_T, meas_T, stereo, use, weight, fx, fy, cx, cy, bl, k, min_depth)
+    cost = pose_cost(R, t, *data, penalty_rho)
+    while iters < max_iters:
+        H, g = pose_normal_equations(R, t, *data)
+        if np.abs(g).max() < 1e-12:
+            return R, t, iters, lam, True
+        D = np.empty(6)
+        for i in range(6):
+            D[i] = min(max(H[i, i], 1e-6), 1e32)
+        while iters < max_iters:
+            iters += 1
+            A = H.copy()
+            for i in range(6):
+                A[i, i] += lam * D[i]
+            solved = True
+            d = np.zeros(6)
+            try:
+                d = -np.linalg.solve(A, g)
+            except Exception:  # noqa: BLE001 (numba raises LinAlgError for a singular system)
+                solved = False
+            if not (solved and np.all(np.isfinite(d))):
+                lam *= nu
+                nu *= 2.0
+                continue
+            R_new, t_new = _apply_increment(R, t, d)
+            cost_new = pose_cost(R_new, t_new, *data, penalty_rho)
+            pred = 0.5 * (-(g @ d) + lam * (D * d * d).sum())
+            gain = (cost - cost_new) / pred if pred > 0 else -1.0
+            if gain > 0:
+                rel = (cost - cost_new) / max(cost, 1e-300)
+                R, t, cost = R_new, t_new, cost_new
+                lam *= max(1.0 / 3.0, 1.0 - (2.0 * gain - 1.0) ** 3)
+                nu = 2.0
+                if rel < function_tolerance:
+                    return R, t, iters, lam, True
+                break
+            lam *= nu
+            nu *= 2.0
+            if lam > 1e16:
+                return R, t, iters, lam, True
+    return R, t, iters, lam, False
