@@ -96,23 +96,30 @@ def test_window_kernels_match_the_numpy_reference(seed, offset_sigma, weighted, 
     _assert_close(Vm, V, "V")
 
 
-def test_the_default_backend_solves_to_the_reference_solution():
-    """A whole LM round with the kernels lands where the numpy linearisation does."""
-    prob, R, t, pts, use = _window_problem(5, 0.3, True, False)
-    got = ba_schur.lm_window(prob, R, t, pts, use, 8, model.INITIAL_DAMPING, 1e-12)
+@pytest.mark.parametrize("offset_sigma", [None, 0.3])
+def test_the_compiled_lm_loop_is_the_reference_loop(offset_sigma):
+    """kernels.lm_window against ba_schur.lm_window_reference, itself on the numpy linearisation:
+    the same iterations, damping and state."""
+    prob, R, t, pts, use = _window_problem(5, offset_sigma, True, False)
+    delta = 0.0 if offset_sigma is None else 0.05
+    got = ba_schur.lm_window(prob, R, t, pts, use, 8, model.INITIAL_DAMPING, 1e-12, delta)
 
     saved = ba_schur.linearize, ba_schur.WindowProblem.cost
     try:
         ba_schur.linearize = ba_schur.linearize_reference
         ba_schur.WindowProblem.cost = ba_schur.WindowProblem.cost_reference
-        want = ba_schur.lm_window(prob, R, t, pts, use, 8, model.INITIAL_DAMPING, 1e-12)
+        want = ba_schur.lm_window_reference(prob, R, t, pts, use, 8, model.INITIAL_DAMPING, 1e-12, delta)
     finally:
         ba_schur.linearize, ba_schur.WindowProblem.cost = saved
-    assert got[4] == want[4]  # the same iterations
-    np.testing.assert_allclose(got[0], want[0], atol=1e-9)
-    np.testing.assert_allclose(got[1], want[1], atol=1e-9)
-    np.testing.assert_allclose(got[2], want[2], atol=1e-8)
-    assert got[3] == pytest.approx(want[3], abs=1e-9)
+    assert got[4] == want[4] == 8  # the same iterations, all used
+    assert got[5] == pytest.approx(want[5], rel=1e-9)  # and the same damping at the end
+    assert np.abs(got[0] - R).max() > 1e-4  # the poses really moved
+    np.testing.assert_allclose(got[0], want[0], atol=1e-10)
+    np.testing.assert_allclose(got[1], want[1], atol=1e-10)
+    np.testing.assert_allclose(got[2], want[2], atol=1e-9)
+    assert got[3] == pytest.approx(want[3], abs=1e-10)
+    if offset_sigma is not None:
+        assert got[3] != delta
 
 
 def test_pose_kernels_match_the_numpy_reference():

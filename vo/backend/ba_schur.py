@@ -353,8 +353,22 @@ def lm_window(prob: WindowProblem, R_cw, t_cw, pts, use, max_iters, lam, functio
 
     ``delta``: the disparity offset's correction at the start (an unknown when ``prob.offset_free``).
     Returns the new state ``(R_cw, t_cw, pts, delta)``, the iterations done, the final damping and
-    whether it converged.
+    whether it converged. Compiled whole (``kernels.lm_window``); :func:`lm_window_reference` is the
+    same loop in Python, on :func:`linearize` and :func:`reduced_system`.
     """
+    R, t, p, d, iters, lam, converged = kernels.lm_window(
+        np.ascontiguousarray(R_cw, dtype=float), np.ascontiguousarray(t_cw, dtype=float),
+        np.ascontiguousarray(pts, dtype=float), prob.obs_kf, prob.obs_pt, prob.meas, prob.stereo,
+        prob.offset_obs, prob.weight, np.ascontiguousarray(use, bool), float(delta), *prob.kernel_args,
+        prob.penalty_rho, prob.free_of_kf, prob.obs_free, prob.n_free, prob.offset_free,
+        float(prob.offset_info), prob.Vm, int(max_iters), float(lam), float(function_tolerance),
+    )
+    return R, t, p, float(d), int(iters), float(lam), bool(converged)
+
+
+def lm_window_reference(prob: WindowProblem, R_cw, t_cw, pts, use, max_iters, lam, function_tolerance,
+                        delta=0.0):
+    """:func:`lm_window` as a Python loop (the compiled kernel's reference in the tests)."""
     nf, m = prob.n_free, prob.n_pt
     iters = 0
     nu = 2.0

@@ -296,9 +296,45 @@ def schur_rows(B, Ui, obs_pt, obs_free, Vm):
 
 
 @njit(**_JIT)
+def _cholesky_solve(A, b):
+    """``(x, ok)``: the solution of ``A x = b`` for a symmetric positive definite ``A`` (n, n) by
+    Cholesky (``A`` is left as it is); ``ok`` False when ``A`` is not positive definite (a pivot
+    not above 0 or not finite). The damped LM systems here are positive definite; where one is not,
+    the step is rejected and the damping raised. A hand-written solver rather than
+    ``np.linalg.solve``, whose LAPACK binding took numba some 10 s to compile."""
+    n = A.shape[0]
+    L = np.zeros((n, n))
+    x = np.zeros(n)
+    for j in range(n):
+        s = A[j, j]
+        for q in range(j):
+            s -= L[j, q] * L[j, q]
+        if not (s > 0.0 and s < np.inf):
+            return x, False
+        L[j, j] = np.sqrt(s)
+        for i in range(j + 1, n):
+            s = A[i, j]
+            for q in range(j):
+                s -= L[i, q] * L[j, q]
+            L[i, j] = s / L[j, j]
+    for i in range(n):  # L y = b
+        s = b[i]
+        for q in range(i):
+            s -= L[i, q] * x[q]
+        x[i] = s / L[i, i]
+    for i in range(n - 1, -1, -1):  # L^T x = y
+        s = x[i]
+        for q in range(i + 1, n):
+            s -= L[q, i] * x[q]
+        x[i] = s / L[i, i]
+    return x, True
+
+
+@njit(**_JIT)
 def _apply_increment(R, t, d):
     """``T_c_w <- Exp(d) T_c_w`` for one pose, ``d = (rho, phi)``: ``ba._apply_pose_increment``
-    (Rodrigues' formula as ``ba.so3_exp_batch``, with its series below 1e-6 rad)."""
+    (Rodrigues' formula as ``ba.so3_exp_batch``, with its series below 1e-6 rad). Written out
+    (no ``@``): numba compiles a BLAS binding per matrix product, a second each."""
     p0, p1, p2 = d[3], d[4], d[5]
     theta2 = p0 * p0 + p1 * p1 + p2 * p2
     theta = np.sqrt(theta2)
@@ -311,8 +347,56 @@ def _apply_increment(R, t, d):
     K = np.zeros((3, 3))
     K[0, 1], K[0, 2], K[1, 2] = -p2, p1, -p0
     K[1, 0], K[2, 0], K[2, 1] = p2, -p1, p0
-    dR = np.eye(3) + a * K + b * (K @ K)
-    return dR @ R, dR @ t + d[:3]
+    dR = np.zeros((3, 3))
+    for i in range(3):
+        for j in range(3):
+            kk = K[i, 0] * K[0, j] + K[i, 1] * K[1, j] + K[i, 2] * K[2, j]
+            dR[i, j] = (1.0 if i == j else 0.0) + a * K[i, j] + b * kk
+    R_new = np.empty((3, 3))
+    t_new = np.empty(3)
+    for i in range(3):
+        for j in range(3):
+            R_new[i, j] = dR[i, 0] * R[0, j] + dR[i, 1] * R[1, j] + dR[i, 2] * R[2, j]
+        t_new[i] = dR[i, 0] * t[0] + dR[i, 1] * t[1] + dR[i, 2] * t[2] + d[i]
+    return R_new, t_new
+
+
+@njit(**_JIT)
+def _dot(a, b):
+    s = 0.0
+    for i in range(a.shape[0]):
+        s += a[i] * b[i]
+    return s
+
+
+@njit(**_JIT)
+def _matvec(A, x):
+    """``A @ x`` for a C-contiguous (n, p) ``A``."""
+    out = np.zeros(A.shape[0])
+    for i in range(A.shape[0]):
+        s = 0.0
+        for j in range(A.shape[1]):
+            s += A[i, j] * x[j]
+        out[i] = s
+    return out
+
+
+@njit(**_JIT)
+def _abs_max(x):
+    """Largest absolute entry of ``x`` (0 when empty)."""
+    best = 0.0
+    for v in x.ravel():
+        best = max(best, abs(v))
+    return best
+
+
+@njit(**_JIT)
+def _finite(x):
+    """Every entry of the 1-D or 2-D array ``x`` is finite."""
+    for v in x.ravel():
+        if not np.isfinite(v):
+            return False
+    return True
 
 
 @njit(**_JIT)
@@ -330,7 +414,10 @@ def lm_pose(R, t, pts_T, meas_T, stereo, use, weight, fx, fy, cx, cy, bl, k, min
     cost = pose_cost(R, t, *data, penalty_rho)
     while iters < max_iters:
         H, g = pose_normal_equations(R, t, *data)
-        if np.abs(g).max() < 1e-12:
+        gmax = 0.0
+        for i in range(6):
+            gmax = max(gmax, abs(g[i]))
+        if gmax < 1e-12:
             return R, t, iters, lam, True
         D = np.empty(6)
         for i in range(6):
@@ -340,19 +427,20 @@ def lm_pose(R, t, pts_T, meas_T, stereo, use, weight, fx, fy, cx, cy, bl, k, min
             A = H.copy()
             for i in range(6):
                 A[i, i] += lam * D[i]
-            solved = True
-            d = np.zeros(6)
-            try:
-                d = -np.linalg.solve(A, g)
-            except Exception:  # noqa: BLE001 (numba raises LinAlgError for a singular system)
-                solved = False
-            if not (solved and np.all(np.isfinite(d))):
+            d, solved = _cholesky_solve(A, g)
+            d = -d
+            if not (solved and _finite(d)):
                 lam *= nu
                 nu *= 2.0
                 continue
             R_new, t_new = _apply_increment(R, t, d)
             cost_new = pose_cost(R_new, t_new, *data, penalty_rho)
-            pred = 0.5 * (-(g @ d) + lam * (D * d * d).sum())
+            gd_ = 0.0
+            dq = 0.0
+            for i in range(6):
+                gd_ += g[i] * d[i]
+                dq += D[i] * d[i] * d[i]
+            pred = 0.5 * (-gd_ + lam * dq)
             gain = (cost - cost_new) / pred if pred > 0 else -1.0
             if gain > 0:
                 rel = (cost - cost_new) / max(cost, 1e-300)
@@ -367,3 +455,173 @@ def lm_pose(R, t, pts_T, meas_T, stereo, use, weight, fx, fy, cx, cy, bl, k, min
             if lam > 1e16:
                 return R, t, iters, lam, True
     return R, t, iters, lam, False
+
+
+@njit(**_JIT)
+def _upper_cholesky_inverse(H, j, out):
+    """``ba_schur.upper_cholesky_inverse_soa`` of landmark ``j``'s block ``H[j]`` (row-major 3x3):
+    ``out[j]`` = (i00, i01, i02, i11, i12, i22) of ``U^-1``, ``H = U^T U``; NaN when not positive
+    definite."""
+    u00 = np.sqrt(H[j, 0])
+    u01 = H[j, 1] / u00
+    u02 = H[j, 2] / u00
+    u11 = np.sqrt(H[j, 4] - u01 * u01)
+    u12 = (H[j, 5] - u01 * u02) / u11
+    u22 = np.sqrt(H[j, 8] - u02 * u02 - u12 * u12)
+    i00 = 1.0 / u00
+    i11 = 1.0 / u11
+    i22 = 1.0 / u22
+    out[j, 0] = i00
+    out[j, 3] = i11
+    out[j, 5] = i22
+    out[j, 1] = -u01 * i00 * i11
+    out[j, 4] = -u12 * i11 * i22
+    out[j, 2] = (u01 * u12 - u02 * u11) * i00 * i11 * i22
+
+
+@njit(**_JIT)
+def lm_window(R, t, pts, obs_kf, obs_pt, meas, stereo, offset_obs, obs_w, use, delta,
+              fx, fy, cx, cy, bl, k, min_depth, penalty_rho, free_of_kf, obs_free, n_free, offset_free,
+              offset_info, Vm, max_iters, lam, function_tolerance):
+    """``ba_schur.lm_window`` compiled whole (``ba_schur.lm_window_reference`` is the same loop in
+    Python): Levenberg-Marquardt on the window with the landmarks eliminated, ``Vm`` the problem's
+    dense ``V`` buffer (6 n_free, 3 m). The reduced system is solved by Cholesky; one that is not
+    positive definite (the reference falls back to least squares) rejects the step and raises the
+    damping. Returns R, t, pts, delta, iterations, damping, converged."""
+    m = pts.shape[0]
+    nf = n_free
+    n_sys = 6 * nf + (1 if offset_free else 0)
+    iters = 0
+    nu = 2.0
+    cost = window_cost(R, t, pts, obs_kf, obs_pt, meas, stereo, offset_obs, obs_w, use, delta,
+                       fx, fy, cx, cy, bl, k, min_depth, penalty_rho) + 0.5 * offset_info * delta * delta
+    Ui = np.empty((m, 6))
+    z = np.empty(3 * m)  # column c m + j, as Vm's
+    y = np.empty(3 * m)
+    dl = np.empty((m, 3))
+    while iters < max_iters:
+        Hpp, gp, Hll, gl, B, Hdd, gd, Hdp, Wd = window_normal_equations(
+            R, t, pts, obs_kf, obs_pt, meas, stereo, offset_obs, obs_w, use, delta,
+            fx, fy, cx, cy, bl, k, min_depth, free_of_kf, nf, offset_free,
+        )
+        if offset_free:
+            Hdd += offset_info
+            gd += offset_info * delta
+        else:
+            gd = 0.0
+        if max(_abs_max(gl), _abs_max(gp), abs(gd)) < 1e-12:
+            return R, t, pts, delta, iters, lam, True
+        dpp = np.empty((nf, 6))
+        for f in range(nf):
+            for a in range(6):
+                dpp[f, a] = min(max(Hpp[f, a, a], 1e-6), 1e32)
+        dll = np.empty((m, 3))
+        for j in range(m):
+            for c in range(3):
+                dll[j, c] = min(max(Hll[j, 4 * c], 1e-6), 1e32)
+        ddd = min(max(Hdd, 1e-6), 1e32) if offset_free else 0.0
+        while iters < max_iters:
+            iters += 1
+            Hd = Hll.copy()
+            for j in range(m):
+                for c in range(3):
+                    Hd[j, 4 * c] += lam * dll[j, c]
+                _upper_cholesky_inverse(Hd, j, Ui)
+                # z_j = U_j^-T gl_j
+                z[j] = Ui[j, 0] * gl[j, 0]
+                z[m + j] = Ui[j, 1] * gl[j, 0] + Ui[j, 3] * gl[j, 1]
+                z[2 * m + j] = Ui[j, 2] * gl[j, 0] + Ui[j, 4] * gl[j, 1] + Ui[j, 5] * gl[j, 2]
+            S = np.zeros((n_sys, n_sys))
+            b = np.zeros(n_sys)
+            UiT = np.ascontiguousarray(Ui.T)
+            if nf:
+                schur_rows(B, UiT, obs_pt, obs_free, Vm)
+                VVt = Vm @ Vm.T  # the one BLAS product: 6 n_free x 3 m x 6 n_free
+                Vz = _matvec(Vm, z)
+                for r_ in range(6 * nf):
+                    for c_ in range(6 * nf):
+                        S[r_, c_] = -VVt[r_, c_]
+                    b[r_] = gp[r_ // 6, r_ % 6] - Vz[r_]
+                for f in range(nf):
+                    for a in range(6):
+                        for c in range(6):
+                            S[6 * f + a, 6 * f + c] += Hpp[f, a, c]
+                        S[6 * f + a, 6 * f + a] += lam * dpp[f, a]
+            Vd = np.zeros(3 * m)
+            if offset_free:
+                for j in range(m):  # the row vector W_d,j U_j^-1 of every landmark
+                    w0, w1, w2 = Wd[j, 0], Wd[j, 1], Wd[j, 2]
+                    Vd[j] = w0 * Ui[j, 0]
+                    Vd[m + j] = w0 * Ui[j, 1] + w1 * Ui[j, 3]
+                    Vd[2 * m + j] = w0 * Ui[j, 2] + w1 * Ui[j, 4] + w2 * Ui[j, 5]
+                S[n_sys - 1, n_sys - 1] = Hdd + lam * ddd - _dot(Vd, Vd)
+                b[n_sys - 1] = gd - _dot(Vd, z)
+                if nf:
+                    VmVd = _matvec(Vm, Vd)
+                    for r_ in range(6 * nf):
+                        S[n_sys - 1, r_] = Hdp[r_ // 6, r_ % 6] - VmVd[r_]
+                        S[r_, n_sys - 1] = S[n_sys - 1, r_]
+            dx, solved = _cholesky_solve(S, b)
+            dx = -dx
+            if not solved:  # not positive definite: too little damping
+                lam *= nu
+                nu *= 2.0
+                continue
+            dd = dx[n_sys - 1] if offset_free else 0.0
+            for i in range(3 * m):
+                y[i] = z[i]
+            if nf:
+                for r_ in range(6 * nf):  # y += Vm^T dp
+                    dr = dx[r_]
+                    for c_ in range(3 * m):
+                        y[c_] += Vm[r_, c_] * dr
+            if offset_free:
+                y += Vd * dd
+            finite = _finite(dx)
+            for j in range(m):  # dl_j = -U_j^-1 y_j
+                y0, y1, y2 = y[j], y[m + j], y[2 * m + j]
+                dl[j, 0] = -(Ui[j, 0] * y0 + Ui[j, 1] * y1 + Ui[j, 2] * y2)
+                dl[j, 1] = -(Ui[j, 3] * y1 + Ui[j, 4] * y2)
+                dl[j, 2] = -(Ui[j, 5] * y2)
+            if not (finite and _finite(dl)):
+                lam *= nu
+                nu *= 2.0
+                continue
+            R_new = R.copy()
+            t_new = t.copy()
+            for kf in range(R.shape[0]):
+                f = free_of_kf[kf]
+                if f >= 0:
+                    R_new[kf], t_new[kf] = _apply_increment(R[kf], t[kf], dx[6 * f : 6 * f + 6])
+            pts_new = pts + dl
+            delta_new = delta + dd
+            cost_new = window_cost(R_new, t_new, pts_new, obs_kf, obs_pt, meas, stereo, offset_obs, obs_w,
+                                   use, delta_new, fx, fy, cx, cy, bl, k, min_depth, penalty_rho)
+            cost_new += 0.5 * offset_info * delta_new * delta_new
+            # decrease predicted by the damped quadratic model: 0.5 (-g.d + lam d^T D d)
+            gdp = 0.0
+            dq = 0.0
+            for f in range(nf):
+                for a in range(6):
+                    d_ = dx[6 * f + a]
+                    gdp += gp[f, a] * d_
+                    dq += dpp[f, a] * d_ * d_
+            for j in range(m):
+                for c in range(3):
+                    gdp += gl[j, c] * dl[j, c]
+                    dq += dll[j, c] * dl[j, c] * dl[j, c]
+            pred = 0.5 * (-gdp - gd * dd + lam * (dq + ddd * dd * dd))
+            gain = (cost - cost_new) / pred if pred > 0 else -1.0
+            if gain > 0:
+                rel = (cost - cost_new) / max(cost, 1e-300)
+                R, t, pts, delta, cost = R_new, t_new, pts_new, delta_new, cost_new
+                lam *= max(1.0 / 3.0, 1.0 - (2.0 * gain - 1.0) ** 3)
+                nu = 2.0
+                if rel < function_tolerance:
+                    return R, t, pts, delta, iters, lam, True
+                break
+            lam *= nu
+            nu *= 2.0
+            if lam > 1e16:
+                return R, t, pts, delta, iters, lam, True
+    return R, t, pts, delta, iters, lam, False
