@@ -3,11 +3,12 @@
 The linearisation (residuals, Jacobians and the normal-equation blocks, one pass over the
 observations), the cost and the rows of ``V`` below are compiled kernels (``vo.backend.kernels``,
 numba): 0.40 instead of 1.74 ms per linearisation of a 4700 observation window (indoor_handheld,
-line profile), the per-iteration cost 4x lower. :func:`linearize_reference` and
-``WindowProblem.cost_reference`` are the same in numpy, column-wise (structure of arrays: one column
-per observation, observations sorted by keyframe so that a keyframe's are one contiguous slice),
-kept as the kernels' reference in the tests. The dense algebra (``V V^T``, the reduced solve) stays
-in numpy / LAPACK.
+line profile), the per-iteration cost 4x lower; so is the whole LM loop (``kernels.lm_window``:
+``V V^T`` one BLAS product, the reduced system solved by Cholesky). :func:`linearize_reference`,
+``WindowProblem.cost_reference`` and :func:`lm_window_reference` are the same in numpy, column-wise
+(structure of arrays: one column per observation, observations sorted by keyframe so that a
+keyframe's are one contiguous slice), kept as the kernels' reference in the tests;
+:func:`reduced_system` also serves :func:`offset_newton`.
 
 With the projection Jacobian rows ``(a, 0, c0)``, ``(0, d, c1)``, ``s (a, 0, c2)``
 (:func:`vo.backend.ba.jacobian_terms`), the IRLS weight ``w``, ``M = w J^T J`` (camera frame) and
@@ -34,6 +35,16 @@ import numpy as np
 
 from vo.backend import ba as model
 from vo.backend import kernels
+
+
+def kernel_args(cam, huber_px: float) -> tuple:
+    """The error model's scalars as the kernels take them: ``fx, fy, cx, cy, baseline, k, min_depth``."""
+    return cam.fx, cam.fy, cam.cx, cam.cy, cam.baseline_m, float(huber_px), model.MIN_DEPTH_M
+
+
+def penalty_rho(huber_px: float) -> float:
+    """The robust cost an invalid (behind-camera) observation is charged, ``rho(BEHIND_PENALTY_PX^2)``."""
+    return float(model.huber_rho(model.BEHIND_PENALTY_PX**2, float(huber_px)))
 
 
 class WindowProblem:
@@ -86,10 +97,8 @@ class WindowProblem:
         self.stereo = np.ascontiguousarray(self.stereo, dtype=bool)
         self.offset_obs = np.ascontiguousarray(self.offset_obs, dtype=bool)
         self.weight = np.ones(n_obs) if self.obs_w is None else np.ascontiguousarray(self.obs_w)
-        self.kernel_args = (
-            cam.fx, cam.fy, cam.cx, cam.cy, cam.baseline_m, float(huber_px), model.MIN_DEPTH_M,
-        )
-        self.penalty_rho = float(model.huber_rho(model.BEHIND_PENALTY_PX**2, float(huber_px)))
+        self.kernel_args = kernel_args(cam, huber_px)
+        self.penalty_rho = penalty_rho(huber_px)
 
     def transform(self, R_cw, t_cw, pts):
         """Landmarks in their observing camera, (3, o)."""
@@ -422,17 +431,12 @@ def lm_window_reference(prob: WindowProblem, R_cw, t_cw, pts, use, max_iters, la
                 -(gp * dp).sum() - (gl * dl).sum() - gd * dd
                 + lam * ((dpp * dp * dp).sum() + (dll * dl * dl).sum() + ddd * dd * dd)
             )
-            gain = (cost - cost_new) / pred if pred > 0 else -1.0
-            if gain > 0:
-                rel = (cost - cost_new) / max(cost, 1e-300)
+            accepted, rel, lam, nu = kernels.lm_verdict(cost, cost_new, float(pred), lam, nu)
+            if accepted:
                 R_cw, t_cw, pts, delta, cost = R_new, t_new, pts_new, delta_new, cost_new
-                lam *= max(1.0 / 3.0, 1.0 - (2.0 * gain - 1.0) ** 3)
-                nu = 2.0
                 if rel < function_tolerance:
                     return R_cw, t_cw, pts, delta, iters, lam, True
                 break
-            lam *= nu
-            nu *= 2.0
             if lam > 1e16:
                 return R_cw, t_cw, pts, delta, iters, lam, True
     return R_cw, t_cw, pts, delta, iters, lam, False
@@ -486,8 +490,6 @@ def lm_pose(R, t, pts_T, meas_T, stereo, cam, k, use, max_iters, lam, function_t
         np.ascontiguousarray(R, dtype=float), np.ascontiguousarray(t, dtype=float),
         np.ascontiguousarray(pts_T, dtype=float), np.ascontiguousarray(meas_T, dtype=float),
         np.ascontiguousarray(stereo, dtype=bool), np.ascontiguousarray(use, dtype=bool), weight,
-        cam.fx, cam.fy, cam.cx, cam.cy, cam.baseline_m, float(k), model.MIN_DEPTH_M,
-        float(model.huber_rho(model.BEHIND_PENALTY_PX**2, float(k))), int(max_iters), float(lam),
-        float(function_tolerance),
+        *kernel_args(cam, k), penalty_rho(k), int(max_iters), float(lam), float(function_tolerance),
     )
     return R, t, int(iters), float(lam), bool(converged)

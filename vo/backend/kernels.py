@@ -296,6 +296,22 @@ def schur_rows(B, Ui, obs_pt, obs_free, Vm):
 
 
 @njit(**_JIT)
+def lm_verdict(cost, cost_new, pred, lam, nu):
+    """Judge one Levenberg-Marquardt step with Nielsen's damping update: ``(accepted, rel, lam,
+    nu)``. The step is accepted when its gain ratio (the actual decrease of the cost over ``pred``,
+    the decrease its damped quadratic model predicted; -1 when that predicted none) is positive;
+    then ``rel`` is the cost's relative decrease, the damping shrinks by ``max(1/3, 1 - (2 gain -
+    1)^3)`` and ``nu`` resets to 2. A rejected step multiplies the damping by ``nu`` and doubles
+    ``nu`` (``rel`` 0). The one rule of every LM loop here (``lm_pose``, ``lm_window`` and
+    ``ba_schur.lm_window_reference``)."""
+    gain = (cost - cost_new) / pred if pred > 0 else -1.0
+    if gain > 0:
+        shrink = max(1.0 / 3.0, 1.0 - (2.0 * gain - 1.0) ** 3)
+        return True, (cost - cost_new) / max(cost, 1e-300), lam * shrink, 2.0
+    return False, 0.0, lam * nu, nu * 2.0
+
+
+@njit(**_JIT)
 def _cholesky_solve(A, b):
     """``(x, ok)``: the solution of ``A x = b`` for a symmetric positive definite ``A`` (n, n) by
     Cholesky (``A`` is left as it is); ``ok`` False when ``A`` is not positive definite (a pivot
@@ -440,18 +456,12 @@ def lm_pose(R, t, pts_T, meas_T, stereo, use, weight, fx, fy, cx, cy, bl, k, min
             for i in range(6):
                 gd_ += g[i] * d[i]
                 dq += D[i] * d[i] * d[i]
-            pred = 0.5 * (-gd_ + lam * dq)
-            gain = (cost - cost_new) / pred if pred > 0 else -1.0
-            if gain > 0:
-                rel = (cost - cost_new) / max(cost, 1e-300)
+            accepted, rel, lam, nu = lm_verdict(cost, cost_new, 0.5 * (-gd_ + lam * dq), lam, nu)
+            if accepted:
                 R, t, cost = R_new, t_new, cost_new
-                lam *= max(1.0 / 3.0, 1.0 - (2.0 * gain - 1.0) ** 3)
-                nu = 2.0
                 if rel < function_tolerance:
                     return R, t, iters, lam, True
                 break
-            lam *= nu
-            nu *= 2.0
             if lam > 1e16:
                 return R, t, iters, lam, True
     return R, t, iters, lam, False
@@ -611,17 +621,12 @@ def lm_window(R, t, pts, obs_kf, obs_pt, meas, stereo, offset_obs, obs_w, use, d
                     gdp += gl[j, c] * dl[j, c]
                     dq += dll[j, c] * dl[j, c] * dl[j, c]
             pred = 0.5 * (-gdp - gd * dd + lam * (dq + ddd * dd * dd))
-            gain = (cost - cost_new) / pred if pred > 0 else -1.0
-            if gain > 0:
-                rel = (cost - cost_new) / max(cost, 1e-300)
+            accepted, rel, lam, nu = lm_verdict(cost, cost_new, pred, lam, nu)
+            if accepted:
                 R, t, pts, delta, cost = R_new, t_new, pts_new, delta_new, cost_new
-                lam *= max(1.0 / 3.0, 1.0 - (2.0 * gain - 1.0) ** 3)
-                nu = 2.0
                 if rel < function_tolerance:
                     return R, t, pts, delta, iters, lam, True
                 break
-            lam *= nu
-            nu *= 2.0
             if lam > 1e16:
                 return R, t, pts, delta, iters, lam, True
     return R, t, pts, delta, iters, lam, False
