@@ -46,6 +46,7 @@ class FrontendConfig:
     lk_eps_px: float = 0.01
     fb_max_px: float = 0.2
     fb_weight_px: float = 0.0
+    lk_warp_correction: bool = True
     lk_photometric: str = "global"
     lk_photometric_stereo: str = "none"
     lk_min_eig_per_px: float = 1e-4

@@ -13,11 +13,12 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-from vo.backend.camera import StereoCamera
+from vo.backend.camera import StereoCamera, camera_matrix
 from vo.config import VOConfig
 from vo.dataset import StereoFrame
 from vo.frontend import Tracks
 from vo.frontend.detect import detect_grid
+from vo.frontend.kernels import warp_bias
 from vo.frontend.stereo import match_stereo_lk
 from vo.frontend.track import Pyramid, build_pyramid, track_points
 
@@ -50,6 +51,36 @@ def fb_weight(fb_px: np.ndarray, scale_px: float) -> np.ndarray | None:
     return (s / (s + np.asarray(fb_px, float))) ** 2
 
 
+def predicted_warps(cam: StereoCamera, uv_prev: np.ndarray, z_prev_m: np.ndarray,
+                    T_cur_prev: np.ndarray) -> np.ndarray:
+    """(n, 2, 2): the local affine map of the image around each point ``uv_prev`` (n, 2) from the
+    previous image to the current one, for a surface through the point parallel to the previous
+    image plane at its depth ``z_prev_m`` (n,) (not finite or not positive: at infinity), under the
+    camera motion ``T_cur_prev`` (4, 4; previous camera to current).
+
+    That plane maps by the homography ``K (R + t n^T / z) K^-1`` with ``n = (0, 0, 1)``, i.e.
+    ``K R K^-1`` plus ``K t / z`` in its third column; the map is its Jacobian at the point. The
+    fronto-parallel plane is the assumption SVO makes for its patch warps (Forster et al., ICRA
+    2014): it has the growth of a patch as the camera approaches (the depth ratio) and the rotation
+    and shear of the camera's own rotation, not the slant of the surface."""
+    K = camera_matrix(cam)
+    Ki = np.linalg.inv(K)
+    uv = np.asarray(uv_prev, float).reshape(-1, 2)
+    z = np.asarray(z_prev_m, float).reshape(-1)
+    inv_z = np.where(np.isfinite(z) & (z > 0), 1.0 / np.where(z > 0, z, 1.0), 0.0)
+    H0 = K @ T_cur_prev[:3, :3] @ Ki  # (3, 3), the homography at infinity
+    Kt = K @ T_cur_prev[:3, 3]
+    H = np.broadcast_to(H0, (uv.shape[0], 3, 3)).copy()
+    H[:, :, 2] += Kt[None, :] * inv_z[:, None]
+    x = H[:, :, 0] * uv[:, 0:1] + H[:, :, 1] * uv[:, 1:2] + H[:, :, 2]  # (n, 3)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        u1 = x[:, :2] / x[:, 2:3]
+        A = (H[:, :2, :2] - u1[:, :, None] * H[:, 2:3, :2]) / x[:, 2, None, None]
+    bad = ~np.isfinite(A).all(axis=(1, 2)) | ~(x[:, 2] > 0)
+    A[bad] = np.eye(2)
+    return A
+
+
 class FlowFrontend:
     """FAST per grid cell + pyramidal LK with forward-backward check + stereo LK (``--mode stereo``)."""
 
@@ -62,9 +93,21 @@ class FlowFrontend:
     def prepare(self, frame: StereoFrame) -> FlowView:
         return FlowView(frame, build_pyramid(frame.left, self.cfg.frontend))
 
-    def track(self, prev: FlowView, cur: FlowView, tracks: Tracks, guess_uv: np.ndarray | None) -> Tracks:
+    def track(self, prev: FlowView, cur: FlowView, tracks: Tracks, guess_uv: np.ndarray | None,
+              warps: np.ndarray | None = None) -> Tracks:
+        """Track ``tracks`` from ``prev`` into ``cur``. ``warps`` (n, 2, 2, optional): each patch's
+        predicted affine map (``predicted_warps``); with ``frontend.lk_warp_correction`` the tracked
+        positions are corrected by the shift that map causes translation-only LK to make
+        (``vo.frontend.kernels.warp_bias``), after the forward-backward check (which does not see
+        it: the backward track makes the opposite shift)."""
         f = self.cfg.frontend
         uv, ok, fb = track_points(prev.left, cur.left, tracks.uv, f, guess_uv, with_fb=True)
+        if warps is not None and f.lk_warp_correction and ok.any():
+            sel = np.flatnonzero(ok)
+            bias = warp_bias(prev.left.image, tracks.uv[sel].astype(np.float64),
+                             np.ascontiguousarray(warps[sel]), f.lk_window_px // 2)
+            uv = uv.copy()
+            uv[sel] = (uv[sel] - bias).astype(np.float32)
         out = tracks.subset(ok)
         return replace(out, uv=uv[ok], u_right=np.full(int(ok.sum()), np.nan),
                        weight=fb_weight(fb[ok], f.fb_weight_px))

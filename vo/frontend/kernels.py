@@ -77,3 +77,80 @@ def near_any(existing, pts, radius):
                 break
         out[i] = hit
     return out
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
+def warp_bias(image, uv, A, half):
+    """``(n, 2)``: where translation-only Lucas-Kanade ends up, relative to the true match, when the
+    patch around ``uv[i]`` in ``image`` (the source) reappears in the destination image warped by
+    the 2x2 affine map ``A[i]`` (destination offsets = ``A[i]`` source offsets), to first order.
+
+    LK over the ``(2 half + 1)^2`` window minimises ``sum_x (I1(p1 + x) - I0(p0 + x))^2``; with
+    ``I1(p1* + A y) = I0(p0 + y)`` and ``I1(p1* + d + x) = I0(p0 + A^-1 (d + x))``, linearised about
+    ``p0 + x`` with ``g(x) = grad I0(p0 + x)``, the minimiser is ``d = A e``,
+    ``e = -H^-1 sum_x g g^T (A^-1 - I) x``, ``H = sum_x g g^T``: a shift along the patch's
+    gradient-energy moment that grows with the warp (a patch that grows by 6 % between frames and
+    whose corner sits 2 px from its texture's centroid ends 0.12 px off, every frame, always the
+    same way). The gradient is OpenCV's (Scharr, on the bilinearly interpolated patch, which equals
+    interpolating the Scharr image); its scale cancels. Rows whose window leaves the image, or whose
+    ``H`` is singular, give 0."""
+    n = uv.shape[0]
+    h, w = image.shape
+    side = 2 * half + 3
+    out = np.zeros((n, 2))
+    patch = np.empty((side, side))
+    for i in range(n):
+        u = uv[i, 0] - half - 1.0
+        v = uv[i, 1] - half - 1.0
+        if not (u >= 0.0 and v >= 0.0 and u + side < w - 1 and v + side < h - 1):
+            continue
+        iu = int(np.floor(u))
+        iv = int(np.floor(v))
+        a = u - iu
+        b = v - iv
+        w00 = (1.0 - a) * (1.0 - b)
+        w01 = a * (1.0 - b)
+        w10 = (1.0 - a) * b
+        w11 = a * b
+        for y in range(side):
+            for x in range(side):
+                patch[y, x] = (w00 * image[iv + y, iu + x] + w01 * image[iv + y, iu + x + 1]
+                               + w10 * image[iv + y + 1, iu + x] + w11 * image[iv + y + 1, iu + x + 1])
+        a00, a01, a10, a11 = A[i, 0, 0], A[i, 0, 1], A[i, 1, 0], A[i, 1, 1]
+        det = a00 * a11 - a01 * a10
+        if not abs(det) > 1e-12:
+            continue
+        # B = A^-1 - I
+        b00 = a11 / det - 1.0
+        b01 = -a01 / det
+        b10 = -a10 / det
+        b11 = a00 / det - 1.0
+        hxx = 0.0
+        hxy = 0.0
+        hyy = 0.0
+        sx = 0.0
+        sy = 0.0
+        for y in range(1, side - 1):
+            oy = y - half - 1.0
+            for x in range(1, side - 1):
+                ox = x - half - 1.0
+                gx = (3.0 * (patch[y - 1, x + 1] - patch[y - 1, x - 1])
+                      + 3.0 * (patch[y + 1, x + 1] - patch[y + 1, x - 1])
+                      + 10.0 * (patch[y, x + 1] - patch[y, x - 1]))
+                gy = (3.0 * (patch[y + 1, x - 1] - patch[y - 1, x - 1])
+                      + 3.0 * (patch[y + 1, x + 1] - patch[y - 1, x + 1])
+                      + 10.0 * (patch[y + 1, x] - patch[y - 1, x]))
+                hxx += gx * gx
+                hxy += gx * gy
+                hyy += gy * gy
+                s = gx * (b00 * ox + b01 * oy) + gy * (b10 * ox + b11 * oy)
+                sx += gx * s
+                sy += gy * s
+        dh = hxx * hyy - hxy * hxy
+        if not dh > 1e-9 * (hxx + hyy) * (hxx + hyy):
+            continue
+        ex = -(hyy * sx - hxy * sy) / dh
+        ey = -(hxx * sy - hxy * sx) / dh
+        out[i, 0] = a00 * ex + a01 * ey
+        out[i, 1] = a10 * ex + a11 * ey
+    return out
