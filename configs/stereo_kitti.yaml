@@ -16,7 +16,7 @@ frontend:
   lk_max_iters: 10
   lk_eps_px: 0.01
   fb_max_px: 0.2
-  fb_weight_px: 0.0      # 0: every track weighs 1 (docs/vo_config.md)
+  fb_weight_px: 0.035    # weight (s / (s + fb))^2 of each track; 0: every track weighs 1 (docs/vo_config.md)
   lk_warp_correction: true   # correct LK for each patch's predicted growth and turn (docs/vo_config.md)
   lk_photometric: global
   lk_photometric_stereo: none

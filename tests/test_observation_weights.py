@@ -126,7 +126,7 @@ def test_weights_follow_subset_and_concat():
 
 
 def test_config_key():
-    assert load_config(None, []).frontend.fb_weight_px == 0.0
-    assert load_config(None, ["frontend.fb_weight_px=0.035"]).frontend.fb_weight_px == 0.035
+    assert load_config(None, []).frontend.fb_weight_px == 0.035
+    assert load_config(None, ["frontend.fb_weight_px=0"]).frontend.fb_weight_px == 0.0
     with pytest.raises(InputError, match="fb_weight_px"):
         load_config(None, ["frontend.fb_weight_px=-0.1"])

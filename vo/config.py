@@ -45,7 +45,7 @@ class FrontendConfig:
     lk_max_iters: int = 10
     lk_eps_px: float = 0.01
     fb_max_px: float = 0.2
-    fb_weight_px: float = 0.0
+    fb_weight_px: float = 0.035
     lk_warp_correction: bool = True
     lk_photometric: str = "global"
     lk_photometric_stereo: str = "none"
