@@ -200,7 +200,8 @@ class DescriptorFrontend:
             u_right[~check_stereo_u(uv_l, u_right, self.cam, self.cfg.stereo)] = np.nan
         return DescriptorView(frame, uv_l, desc_l, u_right, np.zeros(uv_l.shape[0], bool))
 
-    def track(self, prev: DescriptorView, cur: DescriptorView, tracks: Tracks, guess_uv, warps=None) -> Tracks:
+    def track(self, prev: DescriptorView, cur: DescriptorView, tracks: Tracks, guess_uv,
+              warps=None) -> Tracks:
         """Match ``tracks`` in ``cur`` by descriptor within ``descriptor.search_radius_px`` of
         ``guess_uv``. ``warps`` (the flow front end's predicted patch warps) is not used: a matched
         keypoint is where ORB found it, not where a patch was aligned."""
