@@ -246,6 +246,22 @@ class MonoLidarEstimator(KeyframeRelativeTrajectory):
         ok = has & in_image(uv, self.width, self.height)
         return uv, ok
 
+    def _warp_corrected(self, fs: FeatureSet, act: np.ndarray, uv_t: np.ndarray, ok_t: np.ndarray,
+                        T_pred: np.ndarray) -> np.ndarray:
+        """The tracks ``uv_t`` of the features ``act`` corrected for their patches' predicted warp
+        (``frontend.lk_warp_correction``, as the stereo front end: ``vo.frontend.flow``), with each
+        landmark's depth in the previous frame; features without a landmark at infinity."""
+        from vo.frontend.flow import predicted_warps, warp_corrected
+
+        lm = fs.landmark[act]
+        has = lm >= 0
+        has[has] = self.landmarks.alive[lm[has]]
+        z_prev = np.full(len(act), np.nan)
+        if has.any():
+            z_prev[has] = transform_points(inv_T(self.T_w_last), self.landmarks.points_w[lm[has]])[:, 2]
+        warps = predicted_warps(self.cam, fs.uv[act], z_prev, inv_T(T_pred) @ self.T_w_last)
+        return warp_corrected(self.prev_pyr.image, fs.uv[act], uv_t, ok_t, warps, self.cfg.frontend)
+
     def _pose_aged(self, pts_w, uv, u_right, age, T_prior) -> PoseEstimate:
         """PnP RANSAC whose hypothesis the oldest features choose, refined on every inlier."""
         from vo.backend.ba import refine_pose
@@ -316,6 +332,8 @@ class MonoLidarEstimator(KeyframeRelativeTrajectory):
             lm_uv, lm_ok = self._landmark_prediction(fs, T_pred)
             guess = np.where(lm_ok[act, None], lm_uv[act], guess)
             uv_t, ok_t = track_points(self.prev_pyr, pyr, fs.uv[act], self.cfg.frontend, guess)
+            if self.cfg.frontend.lk_warp_correction and index - self.last_good == 1:
+                uv_t = self._warp_corrected(fs, act, uv_t, ok_t, T_pred)
             uv_all = fs.uv.copy()
             ok_all = np.zeros(len(fs), bool)
             uv_all[act] = uv_t

@@ -81,6 +81,21 @@ def predicted_warps(cam: StereoCamera, uv_prev: np.ndarray, z_prev_m: np.ndarray
     return A
 
 
+def warp_corrected(src_image: np.ndarray, uv_src: np.ndarray, uv_dst: np.ndarray, ok: np.ndarray,
+                   warps: np.ndarray, cfg) -> np.ndarray:
+    """``uv_dst`` (n, 2) float32, LK's tracks of ``uv_src`` from ``src_image``, with the rows ``ok``
+    moved back by the shift that each patch's predicted warp ``warps`` (n, 2, 2) makes LK take
+    (``vo.frontend.kernels.warp_bias`` over ``cfg.lk_window_px``); the other rows as they are."""
+    sel = np.flatnonzero(ok)
+    if not sel.size:
+        return uv_dst
+    bias = warp_bias(src_image, np.asarray(uv_src, np.float64)[sel],
+                     np.ascontiguousarray(warps[sel], np.float64), cfg.lk_window_px // 2)
+    out = np.array(uv_dst, np.float32, copy=True)
+    out[sel] = (out[sel] - bias).astype(np.float32)
+    return out
+
+
 class FlowFrontend:
     """FAST per grid cell + pyramidal LK with forward-backward check + stereo LK (``--mode stereo``)."""
 
@@ -102,12 +117,8 @@ class FlowFrontend:
         it: the backward track makes the opposite shift)."""
         f = self.cfg.frontend
         uv, ok, fb = track_points(prev.left, cur.left, tracks.uv, f, guess_uv, with_fb=True)
-        if warps is not None and f.lk_warp_correction and ok.any():
-            sel = np.flatnonzero(ok)
-            bias = warp_bias(prev.left.image, tracks.uv[sel].astype(np.float64),
-                             np.ascontiguousarray(warps[sel]), f.lk_window_px // 2)
-            uv = uv.copy()
-            uv[sel] = (uv[sel] - bias).astype(np.float32)
+        if warps is not None and f.lk_warp_correction:
+            uv = warp_corrected(prev.left.image, tracks.uv, uv, ok, warps, f)
         out = tracks.subset(ok)
         return replace(out, uv=uv[ok], u_right=np.full(int(ok.sum()), np.nan),
                        weight=fb_weight(fb[ok], f.fb_weight_px))
