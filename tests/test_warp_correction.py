@@ -159,3 +159,50 @@ def test_flow_frontend_applies_the_correction_after_the_forward_backward_check(o
         assert err < 0.35 * np.median(np.linalg.norm(plain_uv[plain_ok] - truth[plain_ok], axis=1))
     else:
         np.testing.assert_array_equal(out.uv, plain_uv[plain_ok])
+
+
+def test_on_a_shipped_scene_render_the_correction_removes_most_of_the_looming_error(short_street):
+    """On kitti_urban as rendered (exact depth and poses): FAST corners of every 6th frame tracked by
+    the front end's LK into the next frame, against their true matches. Where the depth changes by
+    3 % or more per frame, the correction with the predicted warp (exact depth and motion here) cuts
+    the median error by more than half (measured: 0.12-0.34 -> 0.05-0.11 px, docs/vo_config.md
+    "Patch warp"); where it hardly changes it does no harm."""
+    import cv2
+
+    from vo.dataset import open_sequence
+    from vo.eval.io import read_kitti_poses
+    from vo.kitti_format import read_depth
+
+    ds = open_sequence(short_street, "00")
+    cam = ds.camera
+    gt = read_kitti_poses(short_street / "poses" / "00.txt")
+    cfg = FrontendConfig()
+    errs, corr, growth = [], [], []
+    for k in range(0, len(gt) - 1, 6):
+        a, b = ds.load(k), ds.load(k + 1)
+        depth = read_depth(short_street / "sequences" / "00" / "depth_0" / f"{k:06d}.png")
+        uv = np.array([p.pt for p in cv2.FastFeatureDetector_create(20).detect(a.left)])
+        h, w = a.left.shape
+        uv = uv[(uv[:, 0] > 16) & (uv[:, 0] < w - 17) & (uv[:, 1] > 16) & (uv[:, 1] < h - 17)]
+        iu, iv = uv[:, 0].astype(int), uv[:, 1].astype(int)
+        patch = np.stack([depth[iv + dy, iu + dx] for dy in (-5, 0, 5) for dx in (-5, 0, 5)])
+        z = depth[iv, iu]
+        smooth = (patch.min(0) > 0) & (patch.max(0) - patch.min(0) < 0.02 * z) & (z < 60)
+        uv, z = uv[smooth], z[smooth]
+        T = np.linalg.inv(gt[k + 1]) @ gt[k]
+        X = np.column_stack([(uv[:, 0] - cam.cx) / cam.fx * z, (uv[:, 1] - cam.cy) / cam.fy * z, z])
+        Y = X @ T[:3, :3].T + T[:3, 3]
+        truth = np.column_stack([cam.fx * Y[:, 0] / Y[:, 2] + cam.cx, cam.fy * Y[:, 1] / Y[:, 2] + cam.cy])
+        p0, p1 = build_pyramid(a.left, cfg), build_pyramid(b.left, cfg)
+        uv1, ok = track_points(p0, p1, uv, cfg, truth + 0.4)
+        fixed = uv1 - warp_bias(a.left, uv, predicted_warps(cam, uv, z, T), 5)
+        errs.append(np.linalg.norm(uv1 - truth, axis=1)[ok])
+        corr.append(np.linalg.norm(fixed - truth, axis=1)[ok])
+        growth.append((z / Y[:, 2] - 1.0)[ok])
+    e, c, g = np.concatenate(errs), np.concatenate(corr), np.concatenate(growth)
+    looming = np.abs(g) >= 0.03
+    steady = np.abs(g) < 0.01
+    assert looming.sum() > 100 and steady.sum() > 100
+    assert np.median(e[looming]) > 0.08
+    assert np.median(c[looming]) < 0.5 * np.median(e[looming])
+    assert np.median(c[steady]) < np.median(e[steady]) + 0.005
