@@ -124,6 +124,10 @@ def test_predicted_warps_are_the_jacobian_of_a_fronto_parallel_plane():
                 p = _project(K, T, X)
             cols.append((p[0] - p[1]) / (2 * h))
         np.testing.assert_allclose(A[i], np.column_stack(cols), atol=1e-6)
+    # a patch that would grow more than 2x (4x its area) in one frame: no warp predicted
+    near = predicted_warps(cam, np.array([[cam.cx, cam.cy]]), np.array([1.5]), np.block(
+        [[np.eye(3), np.array([[0.0], [0.0], [-0.9]])], [np.zeros((1, 3)), np.ones((1, 1))]]))
+    np.testing.assert_array_equal(near[0], np.eye(2))
     # the depth ratio is the growth of a patch straight ahead: z / (z - 0.9)
     forward = np.eye(4)
     forward[2, 3] = -0.9

@@ -62,7 +62,8 @@ def predicted_warps(cam: StereoCamera, uv_prev: np.ndarray, z_prev_m: np.ndarray
     ``K R K^-1`` plus ``K t / z`` in its third column; the map is its Jacobian at the point. The
     fronto-parallel plane is the assumption SVO makes for its patch warps (Forster et al., ICRA
     2014): it has the growth of a patch as the camera approaches (the depth ratio) and the rotation
-    and shear of the camera's own rotation, not the slant of the surface."""
+    and shear of the camera's own rotation, not the slant of the surface. Rows whose point falls
+    behind the camera, or whose map changes the area by more than 4x, are the identity."""
     K = camera_matrix(cam)
     Ki = np.linalg.inv(K)
     uv = np.asarray(uv_prev, float).reshape(-1, 2)
@@ -76,7 +77,10 @@ def predicted_warps(cam: StereoCamera, uv_prev: np.ndarray, z_prev_m: np.ndarray
     with np.errstate(divide="ignore", invalid="ignore"):
         u1 = x[:, :2] / x[:, 2:3]
         A = (H[:, :2, :2] - u1[:, :, None] * H[:, 2:3, :2]) / x[:, 2, None, None]
-    bad = ~np.isfinite(A).all(axis=(1, 2)) | ~(x[:, 2] > 0)
+        det = A[:, 0, 0] * A[:, 1, 1] - A[:, 0, 1] * A[:, 1, 0]
+    # Behind the camera, or a patch predicted to change its area more than 4x in one frame (a
+    # first-order answer means nothing there): no warp, so no correction.
+    bad = ~np.isfinite(A).all(axis=(1, 2)) | ~(x[:, 2] > 0) | ~((det > 0.25) & (det < 4.0))
     A[bad] = np.eye(2)
     return A
 
