@@ -1,4 +1,4 @@
-"""Compiled kernels (numba) of the front end's corner selection.
+"""Compiled kernels (numba) of the front end: corner selection and the patch-warp correction of LK.
 
 ``near_any``: whether each candidate corner lies closer than a radius to any existing track, the
 test ``detect_grid`` makes of every FAST corner in an empty cell against the points already tracked
@@ -6,6 +6,8 @@ test ``detect_grid`` makes of every FAST corner in an empty cell against the poi
 2.3 ms per keyframe on the KITTI snippet, mostly building the tree and its Python calls; this
 bucket grid answers the same question, with the same strict ``<`` on the same squared distance
 (``tests/test_detect.py`` checks them against each other).
+``warp_bias``: the shift that a patch's affine warp makes translation-only LK take, per track and
+frame (``frontend.lk_warp_correction``, ``vo.frontend.flow.warp_corrected``), about 1 us a point.
 Compiled on first use and cached (``cache=True``), as ``vo.backend.kernels``.
 """
 
