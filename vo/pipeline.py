@@ -264,8 +264,6 @@ class Estimator(KeyframeRelativeTrajectory):
         self.mode = mode
         self.frontend = make_frontend(mode, config, cam)
         self.stereo_every_frame = stereo_every_frame_for(mode, config.backend)
-        # The flow front end corrects its tracks for the predicted patch warp (frontend.lk_warp_correction).
-        self.frontend_warps = mode == "stereo" and config.frontend.lk_warp_correction
         self.landmarks = LandmarkMap()
         self.window = SlidingWindow(config.backend.window_keyframes)
         self.prev_view = None
@@ -486,12 +484,7 @@ class Estimator(KeyframeRelativeTrajectory):
         if self.tracks is not None and len(self.tracks) >= b.min_inliers:
             pts_w = self.landmarks.points_w[self.tracks.ids]
             uv_guess, _ = project(self.cam, transform_points(inv_T(T_pred), pts_w))
-            warps = None
-            if self.frontend_warps:
-                z_prev = transform_points(inv_T(self.T_w_last), pts_w)[:, 2]
-                from vo.frontend.flow import predicted_warps
-
-                warps = predicted_warps(self.cam, self.tracks.uv, z_prev, inv_T(T_pred) @ self.T_w_last)
+            warps = self.frontend.warps(self.tracks.uv, pts_w, self.T_w_last, T_pred)
             cur = self.frontend.track(self.prev_view, view, self.tracks, uv_guess, warps)
             n_tracked = len(cur)
             timer.lap("track")

@@ -234,11 +234,16 @@ class MonoLidarEstimator(KeyframeRelativeTrajectory):
         with np.errstate(divide="ignore", invalid="ignore"):
             return np.where(np.isfinite(z) & (z > 0), uv[:, 0] - self.fb_virtual / z, np.nan)
 
+    def _has_landmark(self, landmark: np.ndarray) -> np.ndarray:
+        """(n,) bool: which of the landmark ids ``landmark`` (n,; -1 for none) are alive."""
+        has = landmark >= 0
+        has[has] = self.landmarks.alive[landmark[has]]
+        return has
+
     def _landmark_prediction(self, fs: FeatureSet, T_w_c: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Projection of every feature's landmark under ``T_w_c`` (n, 2) and a validity mask."""
         lm = fs.landmark
-        has = lm >= 0
-        has[has] = self.landmarks.alive[lm[has]]
+        has = self._has_landmark(lm)
         uv = np.full((len(fs), 2), np.nan)
         if has.any():
             p_c = transform_points(inv_T(T_w_c), self.landmarks.points_w[lm[has]])
@@ -254,8 +259,7 @@ class MonoLidarEstimator(KeyframeRelativeTrajectory):
         from vo.frontend.flow import predicted_warps, warp_corrected
 
         lm = fs.landmark[act]
-        has = lm >= 0
-        has[has] = self.landmarks.alive[lm[has]]
+        has = self._has_landmark(lm)
         z_prev = np.full(len(act), np.nan)
         if has.any():
             z_prev[has] = transform_points(inv_T(self.T_w_last), self.landmarks.points_w[lm[has]])[:, 2]
@@ -371,8 +375,7 @@ class MonoLidarEstimator(KeyframeRelativeTrajectory):
             T_w_c, method = self.T_w_last.copy(), "stop"
         elif not first:
             lm = fs.landmark
-            use = act & (lm >= 0)
-            use[use] = self.landmarks.alive[lm[use]]
+            use = act & self._has_landmark(lm)
             if m.flow_filter_enabled and use.any():
                 e = np.linalg.norm(fs.uv - fs.ref_uv, axis=1)
                 has_ref = use & np.isfinite(e)
@@ -517,8 +520,7 @@ class MonoLidarEstimator(KeyframeRelativeTrajectory):
             if todo.any():
                 depth[todo] = feature_depth(scan, fs.uv[todo], self.K, self.depth_params)
         lmk = fs.landmark.copy()
-        has = lmk >= 0
-        has[has] = self.landmarks.alive[lmk[has]]
+        has = self._has_landmark(lmk)
         lmk[~has] = -1
         need = act & ~has & np.isfinite(depth) & (depth >= m.lidar_min_depth_m)
         if need.any():
@@ -554,9 +556,7 @@ class MonoLidarEstimator(KeyframeRelativeTrajectory):
                 fixed_keyframes=b.window_fixed_keyframes,
             )
             T_w_c = nearest_rigid(self.window.latest.T_w_c)
-            alive = np.zeros(len(fs), bool)
-            alive[lmk >= 0] = self.landmarks.alive[lmk[lmk >= 0]]
-            lmk[~alive] = -1
+            lmk[~self._has_landmark(lmk)] = -1
         ref_uv = np.where(act[:, None], fs.uv, np.nan).astype(np.float32)
         self.fs = replace(fs, landmark=lmk, ref_uv=ref_uv)
         self.kf_index = index

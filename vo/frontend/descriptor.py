@@ -200,11 +200,14 @@ class DescriptorFrontend:
             u_right[~check_stereo_u(uv_l, u_right, self.cam, self.cfg.stereo)] = np.nan
         return DescriptorView(frame, uv_l, desc_l, u_right, np.zeros(uv_l.shape[0], bool))
 
+    def warps(self, uv_prev, points_w, T_w_prev, T_w_pred) -> None:
+        """No patch warps: a matched keypoint is where ORB found it, not where a patch was aligned."""
+        return None
+
     def track(self, prev: DescriptorView, cur: DescriptorView, tracks: Tracks, guess_uv,
               warps=None) -> Tracks:
         """Match ``tracks`` in ``cur`` by descriptor within ``descriptor.search_radius_px`` of
-        ``guess_uv``. ``warps`` (the flow front end's predicted patch warps) is not used: a matched
-        keypoint is where ORB found it, not where a patch was aligned."""
+        ``guess_uv``. ``warps`` is always None here (``warps``)."""
         guess = tracks.uv if guess_uv is None else np.where(np.isfinite(guess_uv), guess_uv, tracks.uv)
         r = self.cfg.descriptor.search_radius_px
         near = np.sum((guess[:, None, :] - cur.uv[None, :, :]) ** 2, axis=2) <= r * r

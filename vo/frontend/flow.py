@@ -21,6 +21,7 @@ from vo.frontend.detect import detect_grid
 from vo.frontend.kernels import warp_bias
 from vo.frontend.stereo import match_stereo_lk
 from vo.frontend.track import Pyramid, build_pyramid, track_points
+from vo.geometry import inv_T, transform_points
 
 
 @dataclass
@@ -111,6 +112,16 @@ class FlowFrontend:
 
     def prepare(self, frame: StereoFrame) -> FlowView:
         return FlowView(frame, build_pyramid(frame.left, self.cfg.frontend))
+
+    def warps(self, uv_prev: np.ndarray, points_w: np.ndarray, T_w_prev: np.ndarray,
+              T_w_pred: np.ndarray) -> np.ndarray | None:
+        """The predicted warps (``predicted_warps``) of the patches at ``uv_prev`` (n, 2) in the
+        previous image, whose landmarks are ``points_w`` (n, 3), from the previous pose to the
+        predicted one; None with ``frontend.lk_warp_correction`` off."""
+        if not self.cfg.frontend.lk_warp_correction:
+            return None
+        z_prev = transform_points(inv_T(T_w_prev), points_w)[:, 2]
+        return predicted_warps(self.cam, uv_prev, z_prev, inv_T(T_w_pred) @ T_w_prev)
 
     def track(self, prev: FlowView, cur: FlowView, tracks: Tracks, guess_uv: np.ndarray | None,
               warps: np.ndarray | None = None) -> Tracks:
