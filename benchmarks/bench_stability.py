@@ -44,22 +44,48 @@ REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
 
-class FirstFrames:
-    """The first ``frames`` frames of a sequence (all of them when None); everything else is the
-    wrapped sequence's."""
+class _View:
+    """A view of the sequence ``base``: what the subclass does not define is the base's."""
 
-    def __init__(self, base, frames: int | None = None):
+    def __init__(self, base):
         self.base = base
-        n = len(base) if frames is None else min(int(frames), len(base))
-        self.times_s = np.asarray(base.times_s)[:n]
 
     def __getattr__(self, name: str):
         if name == "base":
             raise AttributeError(name)
         return getattr(self.base, name)
 
+
+class FirstFrames(_View):
+    """The first ``frames`` frames of a sequence (all of them when None); everything else is the
+    wrapped sequence's."""
+
+    def __init__(self, base, frames: int | None = None):
+        super().__init__(base)
+        n = len(base) if frames is None else min(int(frames), len(base))
+        self.times_s = np.asarray(base.times_s)[:n]
+
     def __len__(self) -> int:
         return len(self.times_s)
+
+
+class EveryKth(_View):
+    """Every ``k``-th frame of a sequence (frames 0, k, 2k, ...): the same rig at 1/k of its frame
+    rate, with its own timestamps; ``indices`` are the wrapped sequence's frames (for the ground
+    truth: ``gt[indices]``). Everything else is the wrapped sequence's."""
+
+    def __init__(self, base, k: int):
+        if int(k) < 1:
+            raise ValueError(f"every {k}-th frame: k must be at least 1")
+        super().__init__(base)
+        self.indices = np.arange(0, len(base), int(k))
+        self.times_s = np.asarray(base.times_s)[self.indices]
+
+    def __len__(self) -> int:
+        return len(self.indices)
+
+    def load(self, index: int):
+        return replace(self.base.load(int(self.indices[index])), index=int(index))
 
 
 @dataclass(frozen=True)

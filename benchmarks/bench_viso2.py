@@ -1,7 +1,7 @@
 """VISO2-S (libviso2, stereo) beside our default stereo VO on issue 11's rows, in the same run.
 
     .venv/bin/python benchmarks/bench_viso2.py --viso2-lib DIR/libviso2_wrapper.so [--renders DIR]
-        [--snippet ROOT] [--repeat N] [--noise] [--only FOLDER ...]
+        [--snippet ROOT] [--repeat N] [--noise] [--only FOLDER ...] [--data ROOT ...] [--every K]
         [--on-failure {last,constant_velocity}] [--poses-out DIR] [--json FILE]
 
 The rows are bench_stereo_table.py's: the real KITTI snippet (``$SYNTHVO_REFDATA/kitti-snippet``)
@@ -10,6 +10,13 @@ and the shipped renders under ``--renders`` (kitti_urban, exposure_change, fast_
 repository: ``--viso2-lib`` is the shared library built by ``benchmarks/build_viso2.sh`` from its
 public source and ``benchmarks/viso2_wrapper.cpp`` (docs/baselines.md), run with libviso2's default
 parameters and the sequence's calibration (f, cu, cv from P0, the baseline from P1).
+
+``--data ROOT ...`` adds rows: any KITTI-layout root with ``poses/SS.txt`` (``--sequence``, 00 by
+default), named by its folder, with ``--only`` selecting among them too; with ``--data`` and no
+``--only`` only those rows run. ``--every K`` runs each row on every K-th frame (frames 0, K, 2K,
+...; the ground truth likewise): the same rig at 1/K of its frame rate, K times the motion between
+frames. Both are for judging the two on data and rates nobody tuned for (docs/baselines.md has
+what they showed).
 
 Both sides read the images the same way: ``StereoSequence.load`` (``vo.kitti_format.read_gray``) on
 a prefetch thread that decodes the next pair while the current one is processed, as
@@ -47,8 +54,8 @@ REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 sys.path.insert(0, str(REPO / "benchmarks"))
 
-from bench_stability import FirstFrames, open_with_gt, score_poses, score_run  # noqa: E402
-from bench_stereo_table import ROWS  # noqa: E402
+from bench_stability import EveryKth, FirstFrames, open_with_gt, score_poses, score_run  # noqa: E402
+from bench_stereo_table import ROWS, Row  # noqa: E402
 
 BUILD_HINT = "build it with benchmarks/build_viso2.sh DIR from libviso2's public source (docs/baselines.md)"
 WARMUP_FRAMES = 10
@@ -119,6 +126,10 @@ def parse_args(argv=None) -> argparse.Namespace:
     ap.add_argument("--noise", action="store_true",
                     help="repeat r on +-1 gray-level noise of seed r + 1 (both sides): ATE median and range")
     ap.add_argument("--only", nargs="+", default=None, help="folders of the rows to run (default: all)")
+    ap.add_argument("--data", nargs="+", type=Path, default=[],
+                    help="more rows: KITTI-layout roots with ground truth (alone unless --only)")
+    ap.add_argument("--sequence", default="00", help="sequence of the --data rows")
+    ap.add_argument("--every", type=int, default=1, help="every K-th frame of each row (1/K the frame rate)")
     ap.add_argument("--on-failure", choices=("last", "constant_velocity"), default="last",
                     help="VISO2-S pose of a frame whose process() fails (libviso2's demo: last)")
     ap.add_argument("--poses-out", type=Path, help="write VISO2-S's KITTI poses to DIR/FOLDER_viso2.txt")
@@ -138,6 +149,14 @@ def main(argv=None) -> int:
     if args.repeat < 1:
         print(f"error: --repeat {args.repeat}: must be at least 1", file=sys.stderr)
         return 2
+    if args.every < 1:
+        print(f"error: --every {args.every}: must be at least 1", file=sys.stderr)
+        return 2
+    for root in args.data:
+        if not (root / "poses" / f"{args.sequence}.txt").is_file():
+            print(f"error: {root}: no ground truth poses/{args.sequence}.txt (--data needs a KITTI-layout "
+                  "root with poses)", file=sys.stderr)
+            return 2
     try:
         viso2 = Viso2(args.viso2_lib)
     except (OSError, AttributeError) as e:
@@ -147,20 +166,27 @@ def main(argv=None) -> int:
     from vo.config import load_config
     from vo.eval.io import write_kitti_poses, write_text_atomic
     from vo.faults import Faults, apply_faults
+    from vo.pipeline import run_sequence
 
     config = load_config(None, [])
     extrapolate = args.on_failure == "constant_velocity"
     rows = []
-    for row in ROWS:
+    shipped = [(row, args.snippet if row.folder == "kitti-snippet" else args.renders / row.folder, "00")
+               for row in ROWS if args.only or not args.data]
+    extra = [(Row(root.name, root.name, None, float("nan"), ""), root, args.sequence) for root in args.data]
+    for row, root, seq in shipped + extra:
         if args.only and row.folder not in args.only:
             continue
-        root = args.snippet if row.folder == "kitti-snippet" else args.renders / row.folder
         if not (root / "poses").is_dir():
             print(f"{row.name:<24} missing: {root} "
                   "(render it: bench_stereo_table.py --print-render-commands)")
             continue
-        ds, gt = open_with_gt(root, "00")
-        rows.append((row, FirstFrames(ds, row.frames), gt))
+        ds, gt = open_with_gt(root, seq)
+        ds = FirstFrames(ds, row.frames)
+        if args.every > 1:
+            ds = EveryKth(ds, args.every)
+            gt = gt[ds.indices]
+        rows.append((row, ds, gt))
     if not rows:
         print("error: no dataset found (see --renders and --snippet)", file=sys.stderr)
         return 2
@@ -170,7 +196,7 @@ def main(argv=None) -> int:
           f"{args.repeat} repeats, VISO2-S on failure: {args.on_failure}")
     warm = FirstFrames(rows[0][1], WARMUP_FRAMES)  # imports, caches, first calls: not timed
     viso2.run(warm, extrapolate)
-    score_run(warm, rows[0][2], config)
+    run_sequence(warm, config)  # not scored: a few frames of a straight road cannot be aligned
 
     print(f"{'data':<24} {'frames':>6} {'ATE ours':>9} {'ATE viso2':>9} {'ratio':>6} {'issue':>7} "
           f"{'fps ours':>8} {'fps viso2':>9} {'ratio':>6} {'fails':>5}"
@@ -210,7 +236,7 @@ def main(argv=None) -> int:
     print(f"load average after:  {load1[0]:.2f} {load1[1]:.2f} {load1[2]:.2f}")
     if args.json:
         write_text_atomic(args.json, json.dumps({
-            "repeat": args.repeat, "noise": args.noise, "on_failure": args.on_failure,
+            "repeat": args.repeat, "noise": args.noise, "on_failure": args.on_failure, "every": args.every,
             "viso2_lib": str(args.viso2_lib),
             "load_average_before": load0, "load_average_after": load1, "rows": out}, indent=1) + "\n")
     return 0

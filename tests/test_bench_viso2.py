@@ -8,9 +8,18 @@ import subprocess
 import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 SCRIPT = Path(__file__).resolve().parents[1] / "benchmarks" / "bench_viso2.py"
+
+
+@pytest.fixture
+def lib(tmp_path) -> Path:
+    """A file where the library should be: the argument checks come before it is loaded."""
+    path = tmp_path / "libviso2_wrapper.so"
+    path.write_text("")
+    return path
 
 
 def run(*args: str) -> subprocess.CompletedProcess:
@@ -42,8 +51,48 @@ def test_file_that_is_not_a_shared_library_is_refused(tmp_path):
 
 
 @pytest.mark.parametrize("repeat", ["0", "-1"])
-def test_repeat_below_one_is_refused(tmp_path, repeat):
-    lib = tmp_path / "libviso2_wrapper.so"
-    lib.write_text("")
+def test_repeat_below_one_is_refused(lib, repeat):
     p = run("--viso2-lib", str(lib), "--repeat", repeat)
     assert p.returncode == 2 and "--repeat" in p.stderr
+
+
+@pytest.mark.parametrize("every", ["0", "-2"])
+def test_every_below_one_is_refused(lib, every):
+    p = run("--viso2-lib", str(lib), "--every", every)
+    assert p.returncode == 2 and "--every" in p.stderr
+
+
+def test_data_root_without_ground_truth_is_named(lib, tmp_path):
+    root = tmp_path / "mine"
+    (root / "sequences" / "00").mkdir(parents=True)
+    p = run("--viso2-lib", str(lib), "--data", str(root))
+    assert p.returncode == 2
+    assert len(p.stderr.strip().splitlines()) == 1 and str(root) in p.stderr and "poses/00.txt" in p.stderr
+
+
+def test_every_kth_frame_keeps_indices_times_and_frame_numbers():
+    sys.path.insert(0, str(SCRIPT.parent))
+    from bench_stability import EveryKth, FirstFrames
+
+    from vo.dataset import StereoFrame
+
+    class Base:
+        times_s = np.arange(10) * 0.1
+        calib = "calib of the base"
+
+        def __len__(self):
+            return 10
+
+        def load(self, i):
+            img = np.full((2, 3), i, np.uint8)
+            return StereoFrame(index=i, t_s=float(self.times_s[i]), left=img, right=img)
+
+    ds = EveryKth(Base(), 3)
+    assert len(ds) == 4 and ds.indices.tolist() == [0, 3, 6, 9]
+    np.testing.assert_allclose(ds.times_s, [0.0, 0.3, 0.6, 0.9], rtol=0, atol=1e-12)
+    f = ds.load(2)
+    assert f.index == 2 and f.t_s == pytest.approx(0.6) and int(f.left[0, 0]) == 6
+    assert ds.calib == "calib of the base"
+    assert len(FirstFrames(ds, 2)) == 2 and FirstFrames(ds, 2).load(1).left[0, 0] == 3
+    with pytest.raises(ValueError, match="at least 1"):
+        EveryKth(Base(), 0)
