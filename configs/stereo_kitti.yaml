@@ -19,9 +19,10 @@ frontend:
   fb_weight_px: 0.035    # weight (s / (s + fb))^2 of each track; 0: every track weighs 1 (docs/vo_config.md)
   lk_warp_correction: true   # correct LK for each patch's predicted growth and turn (docs/vo_config.md)
   lk_photometric: global
-  lk_photometric_stereo: none
+  lk_photometric_stereo: rig     # the rig's right / left gain, measured at every stereo match (docs/vo_config.md)
   lk_min_eig_per_px: 0.0001
   lk_gain_deadband: 0.02
+  lk_rig_gain_deadband: 0.01
 stereo:
   epipolar_max_dy_px: 1.0
   min_disparity_px: 1.0

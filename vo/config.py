@@ -21,6 +21,7 @@ from vo.overrides import apply_overrides
 PNP_METHODS = ("p3p", "ap3p", "sqpnp", "epnp")
 LOST_POSE_POLICIES = ("constant_velocity", "last")
 LK_PHOTOMETRIC = ("none", "global", "gain", "affine")
+LK_PHOTOMETRIC_STEREO = (*LK_PHOTOMETRIC, "rig")
 DISPARITY_OFFSET_FUSION = ("average", "window")
 
 
@@ -48,9 +49,10 @@ class FrontendConfig:
     fb_weight_px: float = 0.035
     lk_warp_correction: bool = True
     lk_photometric: str = "global"
-    lk_photometric_stereo: str = "none"
+    lk_photometric_stereo: str = "rig"
     lk_min_eig_per_px: float = 1e-4
     lk_gain_deadband: float = 0.02
+    lk_rig_gain_deadband: float = 0.01
 
 
 @dataclass(frozen=True)
@@ -312,11 +314,11 @@ def _validate(cfg: VOConfig) -> None:
     need(f.lk_eps_px > 0, "frontend.lk_eps_px", "must be > 0")
     need(f.fb_max_px > 0, "frontend.fb_max_px", "must be > 0")
     need(f.fb_weight_px >= 0, "frontend.fb_weight_px", "must be >= 0 (0: every track weighs 1)")
-    for key in ("lk_photometric", "lk_photometric_stereo"):
-        need(getattr(f, key) in LK_PHOTOMETRIC, f"frontend.{key}",
-             f"must be one of {', '.join(LK_PHOTOMETRIC)}")
+    for key, models in (("lk_photometric", LK_PHOTOMETRIC), ("lk_photometric_stereo", LK_PHOTOMETRIC_STEREO)):
+        need(getattr(f, key) in models, f"frontend.{key}", f"must be one of {', '.join(models)}")
     need(f.lk_min_eig_per_px >= 0, "frontend.lk_min_eig_per_px", "must be >= 0")
     need(0 <= f.lk_gain_deadband < 1, "frontend.lk_gain_deadband", "must be in [0, 1)")
+    need(0 <= f.lk_rig_gain_deadband < 1, "frontend.lk_rig_gain_deadband", "must be in [0, 1)")
     need(s.epipolar_max_dy_px > 0, "stereo.epipolar_max_dy_px", "must be > 0")
     need(s.min_disparity_px > 0, "stereo.min_disparity_px", "must be > 0")
     need(0 < s.min_depth_m < s.max_depth_m, "stereo.max_depth_m", "need 0 < min_depth_m < max_depth_m")

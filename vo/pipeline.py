@@ -673,6 +673,14 @@ def _run_sequence(dataset, config: VOConfig, mode: str, *, quiet: bool, prefetch
         if pool:
             pool.shutdown(wait=True)
     est.finish()
+    rig_gain = getattr(est.frontend, "rig_gain", None)
+    if rig_gain is not None:
+        effective = {**effective, "frontend": {
+            **effective.get("frontend", {}),
+            "rig_gain": round(rig_gain, 5),
+            "rig_gain_applied": est.frontend.applied_rig_gain() != 1.0,
+            "rig_gain_measurements": len(est.frontend.rig_gains),
+        }}
     if mode != "mono_lidar" and config.stereo.estimate_disparity_offset:
         effective = {**effective, "stereo": {
             "disparity_offset_px": round(est.disparity_offset_px, 5),

@@ -20,7 +20,14 @@ from vo.frontend import Tracks
 from vo.frontend.detect import detect_grid
 from vo.frontend.kernels import warp_bias
 from vo.frontend.stereo import match_stereo_lk
-from vo.frontend.track import Pyramid, build_pyramid, track_points
+from vo.frontend.track import (
+    MIN_GAIN_POINTS,
+    Pyramid,
+    build_pyramid,
+    patch_gains,
+    track_points,
+    well_exposed,
+)
 from vo.geometry import inv_T, transform_points
 
 
@@ -101,14 +108,74 @@ def warp_corrected(src_image: np.ndarray, uv_src: np.ndarray, uv_dst: np.ndarray
     return out
 
 
+RIG_GAIN_MATCHES = 9
+"""The rig's right / left gain (``frontend.lk_photometric_stereo: rig``) is the median of the last
+this many stereo matches' measurements."""
+
+RIG_GAIN_POINTS = 50
+"""Matched points each stereo match measures the rig's gain at (evenly spread over them): with the
+median of ``RIG_GAIN_MATCHES`` matches, 450 patch gains; about 0.6 ms a keyframe at 1241x376."""
+
+
+def rig_gain_of_match(left: Pyramid, right: Pyramid, uv_left: np.ndarray, u_right: np.ndarray,
+                      half_px: int) -> float | None:
+    """The right / left brightness ratio of one stereo match: the median of ``patch_gains`` (the gain
+    solved with a small shift, so that the match's own error does not enter) over at most
+    ``RIG_GAIN_POINTS`` of the matched points (finite ``u_right``, evenly spread); None with fewer
+    than ``MIN_GAIN_POINTS`` usable patches."""
+    sel = np.flatnonzero(np.isfinite(u_right))
+    sel = sel[:: max(1, -(-sel.size // RIG_GAIN_POINTS))]
+    if sel.size < MIN_GAIN_POINTS:
+        return None
+    uv_right = np.column_stack([u_right[sel], uv_left[sel, 1]])
+    a = patch_gains(left, right, uv_left[sel], uv_right, half_px)
+    a = a[np.isfinite(a)]
+    return float(np.median(a)) if a.size >= MIN_GAIN_POINTS else None
+
+
+def image_gain(left: Pyramid, right: Pyramid) -> float:
+    """The right / left ratio of the two images' brightness (their eighth-resolution means over the
+    pixels well exposed in both): the first guess of a rig's gain, before any match could measure
+    it. Most of a rectified pair's content is in both images, so the disparities hardly move it;
+    1.0 on (nearly) black or saturated pairs."""
+    a, b = left.eighth_mean3, right.eighth_mean3
+    good = well_exposed(a, b)
+    if good.sum() < MIN_GAIN_POINTS:
+        return 1.0
+    return float(b[good].sum(dtype=np.float64) / a[good].sum(dtype=np.float64))
+
+
 class FlowFrontend:
-    """FAST per grid cell + pyramidal LK with forward-backward check + stereo LK (``--mode stereo``)."""
+    """FAST per grid cell + pyramidal LK with forward-backward check + stereo LK (``--mode stereo``).
+
+    With ``frontend.lk_photometric_stereo: rig`` the front end keeps the rig's right / left
+    brightness ratio: every stereo match measures it (``rig_gain_of_match``), ``rig_gain`` is the
+    median of the last ``RIG_GAIN_MATCHES`` measurements, and each match scales the left image by it
+    (unless it is within ``frontend.lk_rig_gain_deadband`` of 1, where the images are left as they
+    are and the matches are exactly those of ``none``). The first match, with nothing measured yet,
+    starts from the ratio of the images' brightness (``image_gain``) and is made again with its own
+    measurement when the two differ (outside the deadband): a gain 10 % off leaves too few matches
+    to measure on some textures."""
 
     with_desc = False
 
     def __init__(self, cfg: VOConfig, cam: StereoCamera):
         self.cfg = cfg
         self.cam = cam
+        self.rig_gains: list[float] = []  # one per stereo match that could measure it
+
+    @property
+    def rig_gain(self) -> float | None:
+        """The running estimate of the rig's right / left gain; None before the first measurement."""
+        if not self.rig_gains:
+            return None
+        return float(np.median(self.rig_gains[-RIG_GAIN_MATCHES:]))
+
+    def applied_rig_gain(self, guess: float = 1.0) -> float:
+        """The gain the next stereo match applies: ``rig_gain`` (``guess`` before the first
+        measurement), or 1.0 within the deadband."""
+        g = guess if self.rig_gain is None else self.rig_gain
+        return 1.0 if abs(g - 1.0) <= self.cfg.frontend.lk_rig_gain_deadband else g
 
     def prepare(self, frame: StereoFrame) -> FlowView:
         return FlowView(frame, build_pyramid(frame.left, self.cfg.frontend))
@@ -139,10 +206,23 @@ class FlowFrontend:
                        weight=fb_weight(fb[ok], f.fb_weight_px))
 
     def stereo(self, cur: FlowView, tracks: Tracks, disparity_guess_px: np.ndarray | None) -> Tracks:
-        u_right = match_stereo_lk(
-            cur.left, cur.right(self.cfg.frontend), tracks.uv, self.cam, self.cfg.frontend, self.cfg.stereo,
-            disparity_guess_px,
-        )
+        f = self.cfg.frontend
+        right = cur.right(f)
+
+        def match(gain: float | None) -> np.ndarray:
+            return match_stereo_lk(cur.left, right, tracks.uv, self.cam, f, self.cfg.stereo,
+                                   disparity_guess_px, gain)
+
+        if f.lk_photometric_stereo != "rig":
+            return replace(tracks, u_right=match(None))
+        first = not self.rig_gains
+        gain = self.applied_rig_gain(image_gain(cur.left, right) if first else 1.0)
+        u_right = match(gain)
+        measured = rig_gain_of_match(cur.left, right, tracks.uv, u_right, f.lk_window_px // 2)
+        if measured is not None:
+            self.rig_gains.append(measured)
+            if first and self.applied_rig_gain() != gain:
+                u_right = match(self.applied_rig_gain())
         return replace(tracks, u_right=u_right)
 
     def detect(self, cur: FlowView, tracks: Tracks) -> Tracks:

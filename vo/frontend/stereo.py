@@ -40,8 +40,13 @@ def match_stereo_lk(
     fcfg: FrontendConfig,
     scfg: StereoConfig,
     disparity_guess_px: np.ndarray | None = None,
+    gain: float | None = None,
 ) -> np.ndarray:
     """Right-image u (n,) of each left point ``uv_left`` (n, 2); NaN where no valid match.
+
+    ``gain``: the rig's right / left brightness ratio, applied to the left image (the ``"global"``
+    model with that gain, ``FlowFrontend.stereo``), instead of ``fcfg.lk_photometric_stereo``;
+    without it ``"rig"`` matches as ``"none"`` (the rig's gain is the front end's running estimate).
 
     ``disparity_guess_px`` (n,): expected disparities (e.g. from a landmark's depth), NaN for none.
     Points with a guess are tracked on ``fcfg.stereo_guess_pyramid_levels`` pyramid levels, the
@@ -71,11 +76,13 @@ def match_stereo_lk(
     def epipolar(uv, fwd):  # checked on the forward match, before its backward one
         return check_stereo(uv, fwd, cam, scfg)
 
+    model = fcfg.lk_photometric_stereo
+    if gain is not None or model == "rig":  # "rig" without the front end's estimate: as "none"
+        model = "global" if gain is not None else "none"
     for sel, n_levels, cfg in ((guessed, levels, fcfg), (~guessed, fcfg.pyramid_levels, new_cfg)):
         if sel.any():
             uv_right[sel], ok[sel] = track_points(
-                left, right, uv_left[sel], cfg, guess[sel], fcfg.lk_photometric_stereo, n_levels,
-                accept=epipolar,
+                left, right, uv_left[sel], cfg, guess[sel], model, n_levels, accept=epipolar, gain=gain,
             )
     u_right[ok] = uv_right[ok, 0]
     return u_right

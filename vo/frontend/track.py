@@ -130,6 +130,7 @@ def track_points(
     levels: int | None = None,
     with_fb: bool = False,
     accept=None,
+    gain: float | None = None,
 ) -> tuple[np.ndarray, np.ndarray] | tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Track ``uv_src`` (n, 2) from ``src`` into ``dst``.
 
@@ -141,11 +142,14 @@ def track_points(
     by default ``cfg.lk_photometric``. ``levels``: pyramid levels of OpenCV's LK in both directions
     (``"none"`` and ``"global"``), by default ``cfg.pyramid_levels``; fewer suit good guesses.
     ``with_fb``: also return each point's forward-backward distance (n,) px (inf where LK failed
-    or the forward track was rejected). ``accept``: a further test ``accept(uv_src, fwd) -> (n,)
-    bool`` of the forward tracks (the stereo match's epipolar and disparity check). The backward
-    track, which costs as much as the forward one, runs only on the points whose forward track
-    succeeded, stayed in the image and passes ``accept`` (each LK point is independent, so the
-    others' results are unchanged); the rest are rejected. On the snippet 52 % of the new corners'
+    or the forward track was rejected). ``gain`` (``"global"`` only): the brightness ratio dst / src
+    to use, known beforehand (the stereo rig's, ``FlowFrontend.stereo``), instead of measuring it
+    per call with ``global_gain``; 1.0 gives exactly the tracks of ``"none"``. ``accept``: a
+    further test ``accept(uv_src, fwd) -> (n,) bool`` of the forward tracks (the stereo match's
+    epipolar and disparity check). The backward track, which costs as much as the forward one,
+    runs only on the points whose forward track succeeded, stayed in the image and passes
+    ``accept`` (each LK point is independent, so the others' results are unchanged); the rest are
+    rejected. On the snippet 52 % of the new corners'
     stereo matches and 6.6 % of the temporal tracks fail there.
     """
     model = cfg.lk_photometric if photometric is None else photometric
@@ -165,7 +169,7 @@ def track_points(
     if model in ("none", "global"):
         src_img = src.image
         if model == "global":
-            gain = global_gain(src, dst, uv_src, guess, cfg)
+            gain = global_gain(src, dst, uv_src, guess, cfg) if gain is None else float(gain)
             if gain != 1.0:
                 src_img = scaled(src.image, gain)
         max_level = (cfg.pyramid_levels if levels is None else int(levels)) - 1

@@ -1,0 +1,91 @@
+"""The stereo rig's right / left brightness ratio (``frontend.lk_photometric_stereo: rig``, the
+default): measured at every stereo match, applied to the next ones, so that a right camera that is
+darker than the left one does not bias the disparities (docs/vo_config.md, "Left / right gain")."""
+
+from __future__ import annotations
+
+from dataclasses import replace
+
+import numpy as np
+import pytest
+from test_frontend_track import CAM, grid_points, shifted, texture
+
+from vo.config import FrontendConfig, StereoConfig, VOConfig
+from vo.dataset import StereoFrame
+from vo.frontend import Tracks
+from vo.frontend.flow import FlowFrontend, FlowView
+from vo.frontend.track import build_pyramid
+
+DISPARITY = 12.35
+
+
+def pair(right_gain: float, seed: int = 9) -> tuple[np.ndarray, np.ndarray]:
+    """A textured left image and its right image at DISPARITY px, the right one times ``right_gain``
+    (before 8-bit rounding, as a camera with another gain or exposure would record it)."""
+    base = texture(np.random.default_rng(seed))
+    right = shifted(base, -DISPARITY, 0.0)
+    lo, hi = float(base.min()), float(base.max())
+
+    def u8(img: np.ndarray, gain: float) -> np.ndarray:
+        return np.clip(((img - lo) / (hi - lo) * 200 + 30) * gain, 0, 255).round().astype(np.uint8)
+
+    return u8(base, 1.0), u8(right, right_gain)
+
+
+def match(frontend: FlowFrontend, left: np.ndarray, right: np.ndarray) -> np.ndarray:
+    """The front end's stereo match of the grid points (their disparities, NaN where unmatched)."""
+    frame = StereoFrame(index=0, t_s=0.0, left=left, right=right)
+    view = FlowView(frame, build_pyramid(left, frontend.cfg.frontend))
+    uv = grid_points()
+    tracks = Tracks(np.arange(len(uv)), uv, np.full(len(uv), np.nan))
+    return uv[:, 0] - frontend.stereo(view, tracks, None).u_right
+
+
+def frontend(photometric: str = "rig") -> FlowFrontend:
+    cfg = VOConfig(frontend=replace(FrontendConfig(), lk_photometric_stereo=photometric),
+                   stereo=StereoConfig(min_depth_m=1.0, max_depth_m=60.0))
+    return FlowFrontend(cfg, CAM)
+
+
+@pytest.mark.parametrize("gain", [0.9, 0.95, 1.08])
+def test_a_darker_or_brighter_right_camera_does_not_bias_the_disparities(gain):
+    left, right = pair(gain)
+    rig, plain = frontend("rig"), frontend("none")
+    for _ in range(3):  # keyframes: the first measures the gain (and matches again with it)
+        d_rig = match(rig, left, right)
+    d_plain = match(plain, left, right)
+    assert rig.rig_gain == pytest.approx(gain, abs=0.004) and rig.applied_rig_gain() == rig.rig_gain
+    assert np.isfinite(d_rig).mean() > 0.9
+    err_rig = np.nanmedian(np.abs(d_rig - DISPARITY))
+    err_plain = np.nanmedian(np.abs(d_plain - DISPARITY))
+    # measured: 0.006-0.009 px with the rig's gain, 0.06-0.14 px without it
+    assert err_rig < 0.02
+    assert err_plain > 3 * err_rig
+    # the same accuracy as a pair without any gain difference
+    assert err_rig < np.nanmedian(np.abs(match(frontend("none"), *pair(1.0)) - DISPARITY)) + 0.01
+
+
+def test_within_the_deadband_the_matches_are_exactly_those_of_none():
+    left, right = pair(1.004)
+    rig, plain = frontend("rig"), frontend("none")
+    for _ in range(2):
+        np.testing.assert_array_equal(match(rig, left, right), match(plain, left, right))
+    assert rig.rig_gain == pytest.approx(1.004, abs=0.004) and rig.applied_rig_gain() == 1.0
+
+
+def test_the_running_gain_is_the_median_of_the_last_matches():
+    rig = frontend("rig")
+    assert rig.rig_gain is None and rig.applied_rig_gain() == 1.0
+    rig.rig_gains = [0.5] * 4 + [0.9] * 9  # older outliers fall out of the window
+    assert rig.rig_gain == 0.9
+    rig.rig_gains = [0.9] * 5 + [2.0] * 4  # a minority of wrong measurements does not move it
+    assert rig.rig_gain == 0.9
+
+
+def test_rig_is_a_stereo_model_only():
+    from vo.config import load_config
+    from vo.errors import InputError
+
+    assert load_config(None, ["frontend.lk_photometric_stereo=rig"]).frontend.lk_photometric_stereo == "rig"
+    with pytest.raises(InputError, match="frontend.lk_photometric"):
+        load_config(None, ["frontend.lk_photometric=rig"])
