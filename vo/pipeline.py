@@ -673,14 +673,16 @@ def _run_sequence(dataset, config: VOConfig, mode: str, *, quiet: bool, prefetch
         if pool:
             pool.shutdown(wait=True)
     est.finish()
-    rig_gain = getattr(est.frontend, "rig_gain", None)
-    if rig_gain is not None:
-        effective = {**effective, "frontend": {
-            **effective.get("frontend", {}),
-            "rig_gain": round(rig_gain, 5),
-            "rig_gain_applied": est.frontend.applied_rig_gain() != 1.0,
-            "rig_gain_measurements": len(est.frontend.rig_gains),
-        }}
+    rig: dict = {}
+    if getattr(est.frontend, "rig_gain", None) is not None:
+        rig.update(rig_gain=round(est.frontend.rig_gain, 5),
+                   rig_gain_applied=est.frontend.applied_rig_gain() != 1.0,
+                   rig_gain_measurements=len(est.frontend.rig_gains))
+    if getattr(est.frontend, "rig_dy", None) is not None:
+        rig.update(rig_dy_px=round(est.frontend.rig_dy, 4),
+                   rig_dy_applied=est.frontend.applied_rig_dy() != 0.0)
+    if rig:
+        effective = {**effective, "frontend": {**effective.get("frontend", {}), **rig}}
     if mode != "mono_lidar" and config.stereo.estimate_disparity_offset:
         effective = {**effective, "stereo": {
             "disparity_offset_px": round(est.disparity_offset_px, 5),

@@ -112,6 +112,14 @@ RIG_GAIN_MATCHES = 9
 """The rig's right / left gain (``frontend.lk_photometric_stereo: rig``) is the median of the last
 this many stereo matches' measurements."""
 
+RIG_DY_SEARCH_PX = 4.0
+"""The first stereo match of a run accepts row offsets (right v - left v) up to this, to measure the
+rig's row offset; every match after it checks ``stereo.epipolar_max_dy_px`` around that offset."""
+
+RIG_DY_DEADBAND_PX = 0.05
+"""A measured row offset within this of 0 is taken as 0 (a rectified pair: the matches are exactly
+those of a check centred on 0)."""
+
 RIG_GAIN_POINTS = 50
 """Matched points each stereo match measures the rig's gain at (evenly spread over them): with the
 median of ``RIG_GAIN_MATCHES`` matches, 450 patch gains; about 0.6 ms a keyframe at 1241x376."""
@@ -163,6 +171,7 @@ class FlowFrontend:
         self.cfg = cfg
         self.cam = cam
         self.rig_gains: list[float] = []  # one per stereo match that could measure it
+        self.rig_dys: list[float] = []  # the median row offset of each stereo match with matches
 
     @property
     def rig_gain(self) -> float | None:
@@ -176,6 +185,20 @@ class FlowFrontend:
         measurement), or 1.0 within the deadband."""
         g = guess if self.rig_gain is None else self.rig_gain
         return 1.0 if abs(g - 1.0) <= self.cfg.frontend.lk_rig_gain_deadband else g
+
+    @property
+    def rig_dy(self) -> float | None:
+        """The running estimate of the rig's row offset (px, right v - left v of a match): the median
+        of the last ``RIG_GAIN_MATCHES`` stereo matches' medians; None before the first."""
+        if not self.rig_dys:
+            return None
+        return float(np.median(self.rig_dys[-RIG_GAIN_MATCHES:]))
+
+    def applied_rig_dy(self) -> float:
+        """The row offset the next stereo match is checked around: ``rig_dy``, or 0.0 within
+        ``RIG_DY_DEADBAND_PX`` of 0 (or before the first measurement)."""
+        dy = self.rig_dy
+        return 0.0 if dy is None or abs(dy) <= RIG_DY_DEADBAND_PX else dy
 
     def prepare(self, frame: StereoFrame) -> FlowView:
         return FlowView(frame, build_pyramid(frame.left, self.cfg.frontend))
@@ -206,23 +229,50 @@ class FlowFrontend:
                        weight=fb_weight(fb[ok], f.fb_weight_px))
 
     def stereo(self, cur: FlowView, tracks: Tracks, disparity_guess_px: np.ndarray | None) -> Tracks:
-        f = self.cfg.frontend
+        """The right-image u of ``tracks`` (NaN where no valid match), matched with the rig's
+        running row offset and (``lk_photometric_stereo: rig``) gain, both measured again here.
+
+        The first match of a run accepts row offsets up to ``RIG_DY_SEARCH_PX`` and then keeps the
+        matches within ``stereo.epipolar_max_dy_px`` of their median: a pair rectified one or two
+        pixels off (the right image a row lower) keeps its stereo points instead of losing them all
+        to the epipolar check. Each point's LK runs alone, so on a rectified pair the first match
+        keeps exactly the points a check around 0 would have."""
+        f, s = self.cfg.frontend, self.cfg.stereo
         right = cur.right(f)
+        rig = f.lk_photometric_stereo == "rig"
 
-        def match(gain: float | None) -> np.ndarray:
-            return match_stereo_lk(cur.left, right, tracks.uv, self.cam, f, self.cfg.stereo,
-                                   disparity_guess_px, gain)
+        def match(gain: float | None, dy: float, scfg) -> tuple[np.ndarray, np.ndarray]:
+            return match_stereo_lk(cur.left, right, tracks.uv, self.cam, f, scfg, disparity_guess_px,
+                                   gain, dy, with_dy=True)
 
-        if f.lk_photometric_stereo != "rig":
-            return replace(tracks, u_right=match(None))
-        first = not self.rig_gains
-        gain = self.applied_rig_gain(image_gain(cur.left, right) if first else 1.0)
-        u_right = match(gain)
-        measured = rig_gain_of_match(cur.left, right, tracks.uv, u_right, f.lk_window_px // 2)
-        if measured is not None:
-            self.rig_gains.append(measured)
-            if first and self.applied_rig_gain() != gain:
-                u_right = match(self.applied_rig_gain())
+        def measure_gain(u_right: np.ndarray) -> None:
+            if rig:
+                g = rig_gain_of_match(cur.left, right, tracks.uv, u_right, f.lk_window_px // 2)
+                if g is not None:
+                    self.rig_gains.append(g)
+
+        if self.rig_dys:
+            gain = self.applied_rig_gain() if rig else None
+            u_right, dy = match(gain, self.applied_rig_dy(), s)
+            if np.isfinite(dy).any():
+                self.rig_dys.append(float(np.nanmedian(dy)))
+            measure_gain(u_right)
+            return replace(tracks, u_right=u_right)
+
+        wide = replace(s, epipolar_max_dy_px=max(s.epipolar_max_dy_px, RIG_DY_SEARCH_PX))
+
+        def first_match(gain: float | None) -> np.ndarray:
+            u_right, dy = match(gain, 0.0, wide)
+            if np.isfinite(dy).any() and not self.rig_dys:
+                self.rig_dys.append(float(np.nanmedian(dy)))
+            keep = np.abs(dy - self.applied_rig_dy()) <= s.epipolar_max_dy_px
+            return np.where(keep, u_right, np.nan)
+
+        gain = self.applied_rig_gain(image_gain(cur.left, right)) if rig else None
+        u_right = first_match(gain)
+        measure_gain(u_right)
+        if rig and self.rig_gains and self.applied_rig_gain() != gain:
+            u_right = first_match(self.applied_rig_gain())
         return replace(tracks, u_right=u_right)
 
     def detect(self, cur: FlowView, tracks: Tracks) -> Tracks:

@@ -24,12 +24,14 @@ def disparity_bounds_px(cam: StereoCamera, cfg: StereoConfig) -> tuple[float, fl
 
 
 def check_stereo(
-    uv_left: np.ndarray, uv_right: np.ndarray, cam: StereoCamera, cfg: StereoConfig
+    uv_left: np.ndarray, uv_right: np.ndarray, cam: StereoCamera, cfg: StereoConfig, dy_px: float = 0.0
 ) -> np.ndarray:
-    """Mask of matches that satisfy the rectified epipolar, disparity and depth constraints."""
+    """Mask of matches that satisfy the rectified epipolar, disparity and depth constraints; the
+    epipolar one within ``cfg.epipolar_max_dy_px`` of the rig's row offset ``dy_px`` (right v - left v)."""
     d = uv_left[:, 0] - uv_right[:, 0]
     lo, hi = disparity_bounds_px(cam, cfg)
-    return (np.abs(uv_right[:, 1] - uv_left[:, 1]) <= cfg.epipolar_max_dy_px) & (d >= lo) & (d <= hi)
+    dy = uv_right[:, 1] - uv_left[:, 1] - dy_px
+    return (np.abs(dy) <= cfg.epipolar_max_dy_px) & (d >= lo) & (d <= hi)
 
 
 def match_stereo_lk(
@@ -41,12 +43,17 @@ def match_stereo_lk(
     scfg: StereoConfig,
     disparity_guess_px: np.ndarray | None = None,
     gain: float | None = None,
-) -> np.ndarray:
+    dy_px: float = 0.0,
+    with_dy: bool = False,
+) -> np.ndarray | tuple[np.ndarray, np.ndarray]:
     """Right-image u (n,) of each left point ``uv_left`` (n, 2); NaN where no valid match.
 
     ``gain``: the rig's right / left brightness ratio, applied to the left image (the ``"global"``
     model with that gain, ``FlowFrontend.stereo``), instead of ``fcfg.lk_photometric_stereo``;
     without it ``"rig"`` matches as ``"none"`` (the rig's gain is the front end's running estimate).
+    ``dy_px``: the rig's row offset (right v - left v of a match, 0 in a perfectly rectified pair):
+    the guesses start there and the epipolar check is centred on it. ``with_dy``: also return each
+    match's row offset (n,) (NaN where no valid match).
 
     ``disparity_guess_px`` (n,): expected disparities (e.g. from a landmark's depth), NaN for none.
     Points with a guess are tracked on ``fcfg.stereo_guess_pyramid_levels`` pyramid levels, the
@@ -57,8 +64,10 @@ def match_stereo_lk(
     uv_left = np.asarray(uv_left, dtype=np.float32).reshape(-1, 2)
     u_right = np.full(uv_left.shape[0], np.nan)
     if uv_left.shape[0] == 0:
-        return u_right
+        return (u_right, u_right.copy()) if with_dy else u_right
     guess = uv_left.copy()
+    if dy_px:
+        guess[:, 1] += np.float32(dy_px)
     guessed = np.zeros(uv_left.shape[0], bool)
     if disparity_guess_px is not None:
         dg = np.asarray(disparity_guess_px, dtype=np.float32)
@@ -74,7 +83,7 @@ def match_stereo_lk(
     new_cfg = replace(fcfg, lk_max_iters=fcfg.stereo_new_lk_max_iters)
 
     def epipolar(uv, fwd):  # checked on the forward match, before its backward one
-        return check_stereo(uv, fwd, cam, scfg)
+        return check_stereo(uv, fwd, cam, scfg, dy_px)
 
     model = fcfg.lk_photometric_stereo
     if gain is not None or model == "rig":  # "rig" without the front end's estimate: as "none"
@@ -85,6 +94,10 @@ def match_stereo_lk(
                 left, right, uv_left[sel], cfg, guess[sel], model, n_levels, accept=epipolar, gain=gain,
             )
     u_right[ok] = uv_right[ok, 0]
+    if with_dy:
+        dy = np.full(uv_left.shape[0], np.nan)
+        dy[ok] = uv_right[ok, 1] - uv_left[ok, 1]
+        return u_right, dy
     return u_right
 
 

@@ -1,6 +1,8 @@
-"""The stereo rig's right / left brightness ratio (``frontend.lk_photometric_stereo: rig``, the
-default): measured at every stereo match, applied to the next ones, so that a right camera that is
-darker than the left one does not bias the disparities (docs/vo_config.md, "Left / right gain")."""
+"""What the stereo front end measures of the rig at every match and applies to the next ones: the
+right / left brightness ratio (``frontend.lk_photometric_stereo: rig``, the default), so that a
+right camera darker than the left one does not bias the disparities, and the row offset of the
+matches, so that a pair rectified a pixel or two off keeps its stereo points (docs/vo_config.md,
+"Left / right gain" and "Row offset")."""
 
 from __future__ import annotations
 
@@ -13,17 +15,19 @@ from test_frontend_track import CAM, grid_points, shifted, texture
 from vo.config import FrontendConfig, StereoConfig, VOConfig
 from vo.dataset import StereoFrame
 from vo.frontend import Tracks
-from vo.frontend.flow import FlowFrontend, FlowView
+from vo.frontend.flow import RIG_DY_DEADBAND_PX, FlowFrontend, FlowView
+from vo.frontend.stereo import match_stereo_lk
 from vo.frontend.track import build_pyramid
 
 DISPARITY = 12.35
 
 
-def pair(right_gain: float, seed: int = 9) -> tuple[np.ndarray, np.ndarray]:
+def pair(right_gain: float, seed: int = 9, dy: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
     """A textured left image and its right image at DISPARITY px, the right one times ``right_gain``
-    (before 8-bit rounding, as a camera with another gain or exposure would record it)."""
+    (before 8-bit rounding, as a camera with another gain or exposure would record it) and ``dy`` px
+    lower (a pair rectified that far off)."""
     base = texture(np.random.default_rng(seed))
-    right = shifted(base, -DISPARITY, 0.0)
+    right = shifted(base, -DISPARITY, dy)
     lo, hi = float(base.min()), float(base.max())
 
     def u8(img: np.ndarray, gain: float) -> np.ndarray:
@@ -89,3 +93,30 @@ def test_rig_is_a_stereo_model_only():
     assert load_config(None, ["frontend.lk_photometric_stereo=rig"]).frontend.lk_photometric_stereo == "rig"
     with pytest.raises(InputError, match="frontend.lk_photometric"):
         load_config(None, ["frontend.lk_photometric=rig"])
+
+
+@pytest.mark.parametrize("dy", [1.5, -2.0, 3.25])
+def test_a_pair_rectified_pixels_off_keeps_its_stereo_points(dy):
+    left, right = pair(1.0, dy=dy)
+    fe = frontend()
+    first = match(fe, left, right)
+    assert fe.rig_dy == pytest.approx(dy, abs=0.02) and fe.applied_rig_dy() == fe.rig_dy
+    later = match(fe, left, right)
+    for d in (first, later):
+        assert np.isfinite(d).mean() > 0.9
+        assert np.nanmedian(np.abs(d - DISPARITY)) < 0.02
+    # the check around 0 alone (what ran before) loses most of them
+    fcfg, scfg = fe.cfg.frontend, fe.cfg.stereo
+    u = match_stereo_lk(build_pyramid(left, fcfg), build_pyramid(right, fcfg), grid_points(), CAM, fcfg, scfg)
+    assert np.isfinite(u).mean() < 0.5
+
+
+def test_on_a_rectified_pair_the_wide_first_match_keeps_exactly_the_points_of_the_check_around_0():
+    left, right = pair(1.0)
+    fe = frontend("none")
+    d = match(fe, left, right)
+    assert abs(fe.rig_dy) < RIG_DY_DEADBAND_PX and fe.applied_rig_dy() == 0.0
+    fcfg, scfg = fe.cfg.frontend, fe.cfg.stereo
+    uv = grid_points()
+    u = match_stereo_lk(build_pyramid(left, fcfg), build_pyramid(right, fcfg), uv, CAM, fcfg, scfg)
+    np.testing.assert_array_equal(d, uv[:, 0] - u)
