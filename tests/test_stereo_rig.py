@@ -120,3 +120,50 @@ def test_on_a_rectified_pair_the_wide_first_match_keeps_exactly_the_points_of_th
     uv = grid_points()
     u = match_stereo_lk(build_pyramid(left, fcfg), build_pyramid(right, fcfg), uv, CAM, fcfg, scfg)
     np.testing.assert_array_equal(d, uv[:, 0] - u)
+
+
+def test_the_rig_perturbations_change_only_the_right_image():
+    """``Faults.right_gain`` / ``right_row_shift_px`` (benchmarks/bench_rig_faults.py): the right
+    image times the gain (rounded, clipped), moved down by whole rows with the edge row repeated."""
+    from vo.errors import InputError
+    from vo.faults import Faults, apply_faults
+
+    rng = np.random.default_rng(1)
+    left = rng.integers(0, 256, (6, 5), dtype=np.uint8)
+    right = rng.integers(0, 256, (6, 5), dtype=np.uint8)
+
+    class Base:
+        calib = None
+        times_s = np.zeros(1)
+
+        def __len__(self):
+            return 1
+
+        def load(self, i):
+            return StereoFrame(index=i, t_s=0.0, left=left, right=right)
+
+    from vo.kitti_format import Calib
+
+    Base.calib = Calib(np.eye(3, 4), np.eye(3, 4) - np.array([[0, 0, 0, 0.5], [0] * 4, [0] * 4]))
+    f = apply_faults(Base(), Faults(right_gain=0.9, right_row_shift_px=2)).load(0)
+    np.testing.assert_array_equal(f.left, left)
+    scaled = np.clip(np.rint(right * 0.9), 0, 255).astype(np.uint8)
+    np.testing.assert_array_equal(f.right[2:], scaled[:-2])
+    np.testing.assert_array_equal(f.right[:2], np.repeat(scaled[:1], 2, axis=0))
+    up = apply_faults(Base(), Faults(right_row_shift_px=-1)).load(0)
+    np.testing.assert_array_equal(up.right[:-1], right[1:])
+    np.testing.assert_array_equal(up.right[-1], right[-1])
+    for bad in (dict(right_gain=0.0), dict(right_gain=float("nan")), dict(right_row_shift_px=1.5)):
+        with pytest.raises(InputError, match="right_"):
+            Faults(**bad)
+
+
+def test_bench_rig_faults_refuses_an_unknown_key(capsys):
+    import sys
+    from pathlib import Path
+
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
+    import bench_rig_faults
+
+    assert bench_rig_faults.main(["nowhere", "--set", "frontend.no_such_key=1"]) == 2
+    assert "frontend.no_such_key" in capsys.readouterr().err

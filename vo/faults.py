@@ -22,6 +22,12 @@ assignments carried by the same ``Faults`` value (``config_assignments``).
   horizontally, along facades whose depth changes slowly, so the error it causes is small;
 - ``lidar_ranges_2pct``: every LIDAR range 2 % too long (points scaled about the LIDAR origin).
 
+``Faults.right_gain`` and ``Faults.right_row_shift_px`` are not faults either but imperfections of
+real rigs that the stereo VO measures and corrects (``vo.frontend.flow.FlowFrontend.stereo``), for
+``benchmarks/bench_rig_faults.py``: the right image times a gain (a camera with another gain or
+exposure), and the right image moved down by whole rows (a pair rectified that far off; the rows
+that come in repeat the edge row).
+
 ``Faults.input_noise_dn`` (with ``noise_seed``) is not a fault but the seeded perturbation that
 makes the repeats of ``vo ablate`` differ, the one of the stability benchmark (issue 7): integer
 noise uniform on -a..a gray levels added to every pixel of every image the estimator reads, drawn
@@ -49,6 +55,8 @@ class Faults:
 
     baseline_scale: float = 1.0
     right_delay_frames: int = 0
+    right_gain: float = 1.0
+    right_row_shift_px: int = 0
     tr_rotation_deg: float = 0.0
     tr_rotation_axis_c0: tuple[float, float, float] = (1.0, 0.0, 0.0)
     lidar_range_scale: float = 1.0
@@ -61,6 +69,11 @@ class Faults:
             raise InputError("faults: baseline_scale and lidar_range_scale must be > 0")
         if self.right_delay_frames < 0:
             raise InputError("faults: right_delay_frames must be >= 0")
+        if not (np.isfinite(self.right_gain) and 0.1 <= self.right_gain <= 10.0):
+            raise InputError(f"faults: right_gain: expected a number in 0.1..10, got {self.right_gain!r}")
+        if not (isinstance(self.right_row_shift_px, int) and abs(self.right_row_shift_px) <= 64):
+            got = self.right_row_shift_px
+            raise InputError(f"faults: right_row_shift_px: expected an integer in -64..64, got {got!r}")
         if not (isinstance(self.input_noise_dn, int) and 0 <= self.input_noise_dn <= 64):
             got = self.input_noise_dn
             raise InputError(f"faults: input_noise_dn: expected an integer in 0..64, got {got!r}")
@@ -130,6 +143,20 @@ def scale_ranges(points: np.ndarray, scale: float) -> np.ndarray:
     return out
 
 
+def scale_gray(image: np.ndarray, gain: float) -> np.ndarray:
+    """``image`` (8-bit) times ``gain``, rounded to the nearest gray level and clipped to 0..255."""
+    return np.clip(np.rint(image.astype(np.float64) * gain), 0, 255).astype(np.uint8)
+
+
+def shift_rows(image: np.ndarray, rows: int) -> np.ndarray:
+    """``image`` moved down by ``rows`` (up when negative); the rows that come in repeat the edge row."""
+    if rows == 0:
+        return image
+    h = image.shape[0]
+    src = np.clip(np.arange(h) - rows, 0, h - 1)
+    return image[src]
+
+
 def add_noise(image: np.ndarray, amplitude_dn: int, rng: np.random.Generator) -> np.ndarray:
     """``image`` (8-bit) plus integer noise uniform on -amplitude_dn..amplitude_dn, clipped to 0..255."""
     noise = rng.integers(-amplitude_dn, amplitude_dn + 1, size=image.shape, dtype=np.int16)
@@ -183,6 +210,11 @@ class PerturbedSequence:
             late = max(0, index - f.right_delay_frames)
             if late != index:
                 changes["right"] = self.base.load(late).right
+        if (f.right_gain != 1.0 or f.right_row_shift_px) and hasattr(frame, "right"):
+            right = changes.get("right", frame.right)
+            if f.right_gain != 1.0:
+                right = scale_gray(right, f.right_gain)
+            changes["right"] = shift_rows(right, f.right_row_shift_px)
         if f.input_noise_dn > 0:
             for name, cam in self.IMAGE_FIELDS.items():
                 if getattr(frame, name, None) is not None:
