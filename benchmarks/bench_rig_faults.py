@@ -7,7 +7,8 @@ rectified a few rows off (data nobody here rendered, issue 11).
 For each dataset (a root in the KITTI layout with ground truth, sequence ``--sequence``) the VO runs
 once per level, on the images as ``vo.faults.PerturbedSequence`` presents them (the estimator is not
 touched): the right image times each of ``--gains`` (``Faults.right_gain``), then moved down by each
-of ``--rows`` whole rows (``Faults.right_row_shift_px``; the edge row repeats). Printed per run: ATE
+of ``--rows`` whole rows (``Faults.right_row_shift_px``; the edge row repeats; 0 rows is the gain-1
+run when there is one). Printed per run: ATE
 (SE3 alignment, as ``vo eval --align se3``), drift over 10..50 % of the path, lost frames and the
 rig's gain and row offset as the front end measured them (``effective.frontend`` of the stats). A
 degenerate alignment (every frame lost) prints as such. docs/vo_config.md, "Left / right gain" and
@@ -54,7 +55,7 @@ def main(argv=None) -> int:
     try:
         cfg = load_config(None, args.assignments)
         levels = [Faults(right_gain=g) for g in args.gains]
-        levels += [Faults(right_row_shift_px=r) for r in args.rows]
+        levels += [Faults(right_row_shift_px=r) for r in args.rows if r or 1.0 not in args.gains]
     except InputError as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
