@@ -69,8 +69,7 @@ def main(argv=None) -> int:
             return 2
         ds = FirstFrames(ds, args.frames)
         for f in levels:
-            what = f"gain {f.right_gain:g}" if f.right_gain != 1.0 or not f.right_row_shift_px else ""
-            what = what or f"{f.right_row_shift_px:+d} rows"
+            what = f"{f.right_row_shift_px:+d} rows" if f.right_row_shift_px else f"gain {f.right_gain:g}"
             res = run_sequence(apply_faults(ds, f), cfg, args.mode)
             tot = res.stats_dict()["totals"]
             fe = res.effective.get("frontend", {})

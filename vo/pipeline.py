@@ -673,14 +673,7 @@ def _run_sequence(dataset, config: VOConfig, mode: str, *, quiet: bool, prefetch
         if pool:
             pool.shutdown(wait=True)
     est.finish()
-    rig: dict = {}
-    if getattr(est.frontend, "rig_gain", None) is not None:
-        rig.update(rig_gain=round(est.frontend.rig_gain, 5),
-                   rig_gain_applied=est.frontend.applied_rig_gain() != 1.0,
-                   rig_gain_measurements=len(est.frontend.rig_gains))
-    if getattr(est.frontend, "rig_dy", None) is not None:
-        rig.update(rig_dy_px=round(est.frontend.rig_dy, 4),
-                   rig_dy_applied=est.frontend.applied_rig_dy() != 0.0)
+    rig = est.frontend.effective() if mode != "mono_lidar" else {}
     if rig:
         effective = {**effective, "frontend": {**effective.get("frontend", {}), **rig}}
     if mode != "mono_lidar" and config.stereo.estimate_disparity_offset:

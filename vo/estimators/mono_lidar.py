@@ -256,14 +256,13 @@ class MonoLidarEstimator(KeyframeRelativeTrajectory):
         """The tracks ``uv_t`` of the features ``act`` corrected for their patches' predicted warp
         (``frontend.lk_warp_correction``, as the stereo front end: ``vo.frontend.flow``), with each
         landmark's depth in the previous frame; features without a landmark at infinity."""
-        from vo.frontend.flow import predicted_warps, warp_corrected
+        from vo.frontend.flow import landmark_warps, warp_corrected
 
         lm = fs.landmark[act]
         has = self._has_landmark(lm)
-        z_prev = np.full(len(act), np.nan)
-        if has.any():
-            z_prev[has] = transform_points(inv_T(self.T_w_last), self.landmarks.points_w[lm[has]])[:, 2]
-        warps = predicted_warps(self.cam, fs.uv[act], z_prev, inv_T(T_pred) @ self.T_w_last)
+        points_w = np.full((len(act), 3), np.nan)
+        points_w[has] = self.landmarks.points_w[lm[has]]
+        warps = landmark_warps(self.cam, fs.uv[act], points_w, self.T_w_last, T_pred)
         return warp_corrected(self.prev_pyr.image, fs.uv[act], uv_t, ok_t, warps, self.cfg.frontend)
 
     def _pose_aged(self, pts_w, uv, u_right, age, T_prior) -> PoseEstimate:

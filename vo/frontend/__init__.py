@@ -4,7 +4,8 @@
 ``DescriptorFrontend`` (``--mode descriptor``, vo.frontend.descriptor): ORB matched by descriptor.
 Both expose ``prepare(frame)``, ``warps(uv_prev, points_w, T_w_prev, T_w_pred)`` (the predicted
 patch warps ``track`` corrects for, or None), ``track(prev, cur, tracks, guess_uv, warps)``,
-``stereo(cur, tracks, disparity_guess_px)`` and ``detect(cur, tracks)`` and feed the same back end.
+``stereo(cur, tracks, disparity_guess_px)``, ``detect(cur, tracks)`` and ``effective()`` (what
+they measured of the rig, for the stats) and feed the same back end.
 """
 
 from __future__ import annotations

@@ -200,6 +200,10 @@ class DescriptorFrontend:
             u_right[~check_stereo_u(uv_l, u_right, self.cam, self.cfg.stereo)] = np.nan
         return DescriptorView(frame, uv_l, desc_l, u_right, np.zeros(uv_l.shape[0], bool))
 
+    def effective(self) -> dict:
+        """Nothing measured of the rig (the flow front end's gain and row offset are not made here)."""
+        return {}
+
     def warps(self, uv_prev, points_w, T_w_prev, T_w_pred) -> None:
         """No patch warps: a matched keypoint is where ORB found it, not where a patch was aligned."""
         return None

@@ -93,6 +93,16 @@ def predicted_warps(cam: StereoCamera, uv_prev: np.ndarray, z_prev_m: np.ndarray
     return A
 
 
+def landmark_warps(cam: StereoCamera, uv_prev: np.ndarray, points_w: np.ndarray, T_w_prev: np.ndarray,
+                   T_w_pred: np.ndarray) -> np.ndarray:
+    """``predicted_warps`` of the patches at ``uv_prev`` (n, 2) in the previous image, whose landmarks
+    are ``points_w`` (n, 3; a NaN row: no landmark, the patch at infinity), from the previous camera
+    pose ``T_w_prev`` to the predicted one ``T_w_pred``: each landmark's depth in the previous frame
+    is its plane's."""
+    z_prev = transform_points(inv_T(T_w_prev), points_w)[:, 2]
+    return predicted_warps(cam, uv_prev, z_prev, inv_T(T_w_pred) @ T_w_prev)
+
+
 def warp_corrected(src_image: np.ndarray, uv_src: np.ndarray, uv_dst: np.ndarray, ok: np.ndarray,
                    warps: np.ndarray, cfg) -> np.ndarray:
     """``uv_dst`` (n, 2) float32, LK's tracks of ``uv_src`` from ``src_image``, with the rows ``ok``
@@ -200,18 +210,29 @@ class FlowFrontend:
         dy = self.rig_dy
         return 0.0 if dy is None or abs(dy) <= RIG_DY_DEADBAND_PX else dy
 
+    def effective(self) -> dict:
+        """What the front end measured of the rig, for ``effective.frontend`` of the stats
+        (docs/formats.md): the gain (``lk_photometric_stereo: rig``) and the row offset, where a
+        stereo match measured them."""
+        out: dict = {}
+        if self.rig_gain is not None:
+            out.update(rig_gain=round(self.rig_gain, 5), rig_gain_applied=self.applied_rig_gain() != 1.0,
+                       rig_gain_measurements=len(self.rig_gains))
+        if self.rig_dy is not None:
+            out.update(rig_dy_px=round(self.rig_dy, 4), rig_dy_applied=self.applied_rig_dy() != 0.0)
+        return out
+
     def prepare(self, frame: StereoFrame) -> FlowView:
         return FlowView(frame, build_pyramid(frame.left, self.cfg.frontend))
 
     def warps(self, uv_prev: np.ndarray, points_w: np.ndarray, T_w_prev: np.ndarray,
               T_w_pred: np.ndarray) -> np.ndarray | None:
-        """The predicted warps (``predicted_warps``) of the patches at ``uv_prev`` (n, 2) in the
+        """The predicted warps (``landmark_warps``) of the patches at ``uv_prev`` (n, 2) in the
         previous image, whose landmarks are ``points_w`` (n, 3), from the previous pose to the
         predicted one; None with ``frontend.lk_warp_correction`` off."""
         if not self.cfg.frontend.lk_warp_correction:
             return None
-        z_prev = transform_points(inv_T(T_w_prev), points_w)[:, 2]
-        return predicted_warps(self.cam, uv_prev, z_prev, inv_T(T_w_pred) @ T_w_prev)
+        return landmark_warps(self.cam, uv_prev, points_w, T_w_prev, T_w_pred)
 
     def track(self, prev: FlowView, cur: FlowView, tracks: Tracks, guess_uv: np.ndarray | None,
               warps: np.ndarray | None = None) -> Tracks:
@@ -251,11 +272,14 @@ class FlowFrontend:
                 if g is not None:
                     self.rig_gains.append(g)
 
+        def measure_dy(dy: np.ndarray) -> None:
+            if np.isfinite(dy).any():
+                self.rig_dys.append(float(np.nanmedian(dy)))
+
         if self.rig_dys:
             gain = self.applied_rig_gain() if rig else None
             u_right, dy = match(gain, self.applied_rig_dy(), s)
-            if np.isfinite(dy).any():
-                self.rig_dys.append(float(np.nanmedian(dy)))
+            measure_dy(dy)
             measure_gain(u_right)
             return replace(tracks, u_right=u_right)
 
@@ -263,8 +287,8 @@ class FlowFrontend:
 
         def first_match(gain: float | None) -> np.ndarray:
             u_right, dy = match(gain, 0.0, wide)
-            if np.isfinite(dy).any() and not self.rig_dys:
-                self.rig_dys.append(float(np.nanmedian(dy)))
+            if not self.rig_dys:
+                measure_dy(dy)
             keep = np.abs(dy - self.applied_rig_dy()) <= s.epipolar_max_dy_px
             return np.where(keep, u_right, np.nan)
 

@@ -149,8 +149,8 @@ def track_points(
     epipolar and disparity check). The backward track, which costs as much as the forward one,
     runs only on the points whose forward track succeeded, stayed in the image and passes
     ``accept`` (each LK point is independent, so the others' results are unchanged); the rest are
-    rejected. On the snippet 52 % of the new corners'
-    stereo matches and 6.6 % of the temporal tracks fail there.
+    rejected. On the snippet 52 % of the new corners' stereo matches and 6.6 % of the temporal
+    tracks fail there.
     """
     model = cfg.lk_photometric if photometric is None else photometric
     if model not in PHOTOMETRIC_MODELS:
