@@ -12,6 +12,7 @@ from vo.geometry import (
     make_T,
     quat_xyzw_from_R,
     rotation_angle,
+    se3_power,
     so3_exp,
     so3_log,
     transform_points,
@@ -68,3 +69,17 @@ def test_nearest_rigid_projects_a_drifted_rotation_back_onto_so3():
     flipped[:3, 2] *= -1.0
     assert np.linalg.det(nearest_rigid(flipped)[:3, :3]) > 0.999
 
+
+
+def test_se3_power_is_the_scaled_screw_motion():
+    rng = np.random.default_rng(4)
+    for _ in range(10):
+        T = make_T(so3_exp(rng.normal(size=3) * 0.5), rng.normal(size=3))
+        np.testing.assert_allclose(se3_power(T, 1.0), T, atol=1e-12)
+        np.testing.assert_allclose(se3_power(T, 2.0), T @ T, atol=1e-12)
+        np.testing.assert_allclose(se3_power(T, 3.0), T @ T @ T, atol=1e-12)
+        half = se3_power(T, 0.5)
+        np.testing.assert_allclose(half @ half, T, atol=1e-12)
+        np.testing.assert_allclose(se3_power(T, 0.0), np.eye(4), atol=1e-12)
+    pure = make_T(np.eye(3), np.array([0.3, -0.1, 2.0]))  # a translation scales as it is
+    np.testing.assert_allclose(se3_power(pure, 2.5)[:3, 3], 2.5 * pure[:3, 3], atol=1e-12)

@@ -59,6 +59,29 @@ def so3_log(R: np.ndarray) -> np.ndarray:
     return Rotation.from_matrix(np.asarray(R, dtype=float)).as_rotvec()
 
 
+def _so3_left_jacobian(rotvec: np.ndarray) -> np.ndarray:
+    """SO(3)'s left Jacobian ``J(w)``: the translation of ``exp`` of a twist ``(w, rho)`` is ``J(w) rho``."""
+    w = np.asarray(rotvec, dtype=float).reshape(3)
+    theta = float(np.linalg.norm(w))
+    K = hat(w)
+    if theta < 1e-8:
+        return np.eye(3) + 0.5 * K + K @ K / 6.0
+    return np.eye(3) + (1.0 - np.cos(theta)) / theta**2 * K + (theta - np.sin(theta)) / theta**3 * K @ K
+
+
+def se3_power(T: np.ndarray, r: float) -> np.ndarray:
+    """``T^r`` of a rigid transform (4, 4): ``exp(r log T)``, the same screw motion scaled by ``r``
+    (``r = 2``: ``T @ T``; ``r = 0.5``: the transform that applied twice gives ``T``). Rotations below
+    pi."""
+    T = np.asarray(T, dtype=float)
+    w = so3_log(T[:3, :3])
+    rho = np.linalg.solve(_so3_left_jacobian(w), T[:3, 3])
+    out = np.eye(4)
+    out[:3, :3] = so3_exp(r * w)
+    out[:3, 3] = _so3_left_jacobian(r * w) @ (r * rho)
+    return out
+
+
 def rotation_angle(R: np.ndarray) -> float:
     """Angle in radians of a rotation matrix, as evo computes it (arccos of (trace - 1) / 2, clipped)."""
     c = (np.trace(R) - 1.0) / 2.0

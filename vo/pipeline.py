@@ -45,7 +45,7 @@ from vo.backend.window import Keyframe, LandmarkMap, SlidingWindow
 from vo.config import VOConfig, stereo_every_frame_for
 from vo.errors import InputError
 from vo.frontend import Tracks
-from vo.geometry import inv_T, nearest_rigid, transform_points
+from vo.geometry import inv_T, nearest_rigid, se3_power, transform_points
 
 log = logging.getLogger(__name__)
 
@@ -180,6 +180,12 @@ class StageTimer:
         self._t = now
 
 
+PREDICT_TIME_TOL = 0.05
+"""``KeyframeRelativeTrajectory._predict``: the time since the last good frame counts as whole frame
+steps (the last step repeated) unless it is more than this fraction off them. KITTI's camera
+timestamps jitter by 0.3-0.5 % of a step, rendered ones not at all: both predict as whole steps."""
+
+
 class KeyframeRelativeTrajectory:
     """Poses of an estimator's frames, each kept relative to its reference keyframe, so that the
     trajectory picks up the keyframes' final (bundle-adjusted) poses; and the constant-velocity
@@ -189,12 +195,23 @@ class KeyframeRelativeTrajectory:
     def _init_trajectory(self) -> None:
         self.T_w_last = np.eye(4)
         self.V = np.eye(4)  # motion of the last good step: inv(T_w_prev) @ T_w_last
+        self.V_dt_s = float("nan")  # the time that step took (NaN: timestamps unknown)
+        self.t_last_s = float("nan")  # timestamp of the last good frame
         self.last_good = -1
         self.ref: list[int] = []  # per frame: reference keyframe index, or -1 (absolute pose)
         self.T_ref_f: list[np.ndarray] = []
 
-    def _predict(self, index: int) -> np.ndarray:
-        gap = max(1, index - self.last_good) if self.last_good >= 0 else 0
+    def _predict(self, index: int, t_s: float = float("nan")) -> np.ndarray:
+        """The constant-velocity pose of frame ``index`` (timestamp ``t_s``): the last good step
+        repeated once per frame since the last good frame, or, when the timestamps say that the
+        time since then is not that many steps' time (a dropped frame, a varying rate: more than
+        ``PREDICT_TIME_TOL`` off), the same screw motion scaled to that time (``se3_power``)."""
+        if self.last_good < 0:
+            return self.T_w_last.copy()
+        gap = max(1, index - self.last_good)
+        steps = float(t_s - self.t_last_s) / self.V_dt_s if self.V_dt_s > 0 else float("nan")
+        if steps > 0 and abs(steps - gap) > PREDICT_TIME_TOL * gap:
+            return self.T_w_last @ se3_power(self.V, steps)
         return self.T_w_last @ np.linalg.matrix_power(self.V, gap)
 
     def _record(self, T_w_c: np.ndarray, stats) -> None:
@@ -206,13 +223,15 @@ class KeyframeRelativeTrajectory:
             self.T_ref_f.append(T_w_c.copy())
         self.stats.append(stats)
 
-    def _step_to(self, index: int, T_w_c: np.ndarray) -> None:
-        """Frame ``index`` is good at ``T_w_c`` (made rigid): the last good pose, and the velocity
-        when it follows the previous good frame."""
+    def _step_to(self, index: int, T_w_c: np.ndarray, t_s: float = float("nan")) -> None:
+        """Frame ``index`` (timestamp ``t_s``) is good at ``T_w_c`` (made rigid): the last good
+        pose, and the velocity when it follows the previous good frame."""
         T_w_c = nearest_rigid(T_w_c)
         if self.last_good >= 0 and index - self.last_good == 1:
             self.V = nearest_rigid(inv_T(self.T_w_last) @ T_w_c)
+            self.V_dt_s = float(t_s - self.t_last_s)
         self.T_w_last = T_w_c
+        self.t_last_s = float(t_s)
         self.last_good = index
 
     def trajectory(self) -> np.ndarray:
@@ -446,8 +465,8 @@ class Estimator(KeyframeRelativeTrajectory):
         with np.errstate(divide="ignore", invalid="ignore"):
             return np.where(p_c[:, 2] > 0, self.cam.fx * self.cam.baseline_m / p_c[:, 2], np.nan)
 
-    def _accept(self, index: int, view, T_w_c: np.ndarray, tracks: Tracks) -> None:
-        self._step_to(index, T_w_c)
+    def _accept(self, index: int, view, T_w_c: np.ndarray, tracks: Tracks, t_s: float) -> None:
+        self._step_to(index, T_w_c, t_s)
         self.prev_view = view
         self.tracks = tracks
 
@@ -469,8 +488,8 @@ class Estimator(KeyframeRelativeTrajectory):
         timer = StageTimer(wait_ms=load_ms if wait_ms is None else wait_ms)
         timer.ms["load"] = load_ms
         b = self.cfg.backend
-        T_pred = self._predict(index)
         t_s = float(frame.t_s) if frame is not None else float(t_s)
+        T_pred = self._predict(index, t_s)
         if frame is None:
             self._lost(index, t_s, T_pred, load_error or "unreadable image", timer)
             return self.stats[-1]
@@ -511,7 +530,7 @@ class Estimator(KeyframeRelativeTrajectory):
             n_new = 0
             if is_kf:
                 T_w_c, cur, n_new = self._make_keyframe(index, T_w_c, cur, new, timer)
-            self._accept(index, view, T_w_c, cur)
+            self._accept(index, view, T_w_c, cur, t_s)
             timer.lap("total")
             stats = FrameStats(index, t_s, n_tracked, n_new, est.n_inliers, False, is_kf, None, timer.ms)
             self._record(T_w_c, stats)
@@ -540,7 +559,7 @@ class Estimator(KeyframeRelativeTrajectory):
         self.kf_index = index
         self.kf_tracks = len(new)
         self.V = self.V if not first else np.eye(4)
-        self._accept(index, view, T_init, new)
+        self._accept(index, view, T_init, new, t_s)
         timer.lap("total")
         lost = not first
         if lost:

@@ -312,8 +312,8 @@ class MonoLidarEstimator(KeyframeRelativeTrajectory):
         timer.ms["load"] = load_ms
         b = self.cfg.backend
         m = self.m
-        T_pred = self._predict(index)
         t_s = float(frame.t_s) if frame is not None else float(t_s)
+        T_pred = self._predict(index, t_s)
         if frame is None:
             T = T_pred if b.lost_pose == "constant_velocity" else self.T_w_last
             timer.lap("total")
@@ -424,7 +424,7 @@ class MonoLidarEstimator(KeyframeRelativeTrajectory):
                 self._record(T_w_c, st)
                 return st
             T_w_c = self._keyframe(index, T_w_c, scan, timer)
-            self._accept(index, pyr, T_w_c)
+            self._accept(index, pyr, T_w_c, t_s)
             timer.lap("total")
             st = MonoLidarFrameStats(index, t_s, n_tracked, n_new, 0, False, True, reason,
                                      timer.ms, lidar=True, lidar_features=int(np.isfinite(depth).sum()),
@@ -442,7 +442,7 @@ class MonoLidarEstimator(KeyframeRelativeTrajectory):
                 self.window.clear()
                 self.fs = replace(self.fs, landmark=np.full(len(self.fs), -1, np.int64))
                 T = self._keyframe(index, T, scan, timer)
-                self._accept(index, pyr, T)
+                self._accept(index, pyr, T, t_s)
                 is_kf = True
                 why += "; tracking re-initialised"
             else:
@@ -472,7 +472,7 @@ class MonoLidarEstimator(KeyframeRelativeTrajectory):
         if is_kf:
             T_w_c = self._keyframe(index, T_w_c, scan, timer)
         timer.lap("ba")
-        self._accept(index, pyr, T_w_c)  # a held pose makes the velocity zero
+        self._accept(index, pyr, T_w_c, t_s)  # a held pose makes the velocity zero
         timer.lap("total")
         st = MonoLidarFrameStats(
             index, t_s, n_tracked, n_new, n_inl, False, is_kf, reason,
@@ -565,8 +565,8 @@ class MonoLidarEstimator(KeyframeRelativeTrajectory):
     def _reproject(self, T_w_c: np.ndarray, p_w: np.ndarray) -> np.ndarray:
         return project(self.cam, transform_points(inv_T(T_w_c), p_w))[0]
 
-    def _accept(self, index: int, pyr, T_w_c: np.ndarray) -> None:
-        self._step_to(index, T_w_c)
+    def _accept(self, index: int, pyr, T_w_c: np.ndarray, t_s: float) -> None:
+        self._step_to(index, T_w_c, t_s)
         self.prev_pyr = pyr
 
 

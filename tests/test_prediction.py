@@ -1,0 +1,113 @@
+"""The constant-velocity prediction (``vo.pipeline.KeyframeRelativeTrajectory``) counts time, not
+frames, when the timestamps say that frames were dropped or the rate changed, and is exactly the
+whole-step prediction when they do not (every render, KITTI's jittered camera clock)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from vo.geometry import make_T, se3_power, so3_exp
+from vo.pipeline import PREDICT_TIME_TOL, KeyframeRelativeTrajectory
+
+
+def stepped(times_s) -> tuple[KeyframeRelativeTrajectory, np.ndarray]:
+    """A trajectory model that saw good frames 0, 1 at ``times_s`` moving by one step ``V``."""
+    V = make_T(so3_exp([0.01, 0.05, -0.002]), np.array([0.02, -0.01, 1.1]))
+    traj = KeyframeRelativeTrajectory()
+    traj._init_trajectory()
+    T0 = make_T(so3_exp([0.0, 0.3, 0.0]), np.array([1.0, 0.0, 2.0]))
+    traj._step_to(0, T0, times_s[0])
+    traj._step_to(1, T0 @ V, times_s[1])
+    return traj, V
+
+
+def test_whole_steps_predict_exactly_as_frame_counts():
+    traj, V = stepped([0.0, 0.1])
+    for index, t in ((2, 0.2), (3, 0.3), (2, 0.1 + 0.1 * (1 + 0.9 * PREDICT_TIME_TOL))):
+        want = traj.T_w_last @ np.linalg.matrix_power(traj.V, index - 1)
+        assert np.array_equal(traj._predict(index, t), want)
+    # Without timestamps (NaN): frame counts, as before timestamps were used.
+    assert np.array_equal(traj._predict(3), traj.T_w_last @ np.linalg.matrix_power(traj.V, 2))
+
+
+@pytest.mark.parametrize("t_next,steps", [(0.3, 2.0), (0.45, 3.5), (0.15, 0.5)])
+def test_a_dropped_frame_or_a_rate_change_scales_the_step_by_time(t_next, steps):
+    """The next frame (index 2) comes ``steps`` steps of time after frame 1: frames dropped by the
+    camera (or a slower rate), or a faster rate."""
+    traj, V = stepped([0.0, 0.1])
+    got = traj._predict(2, t_next)
+    np.testing.assert_allclose(got, traj.T_w_last @ se3_power(traj.V, steps), atol=1e-12)
+    if steps == 2.0:
+        np.testing.assert_allclose(got, traj.T_w_last @ V @ V, atol=1e-12)
+    assert not np.allclose(got, traj.T_w_last @ traj.V, atol=1e-6)
+
+
+def test_the_step_keeps_the_time_it_took():
+    """A step measured over two frames' time (a frame missing between consecutive indices) predicts
+    the next single step as half of it."""
+    traj, V = stepped([0.0, 0.2])
+    np.testing.assert_allclose(traj._predict(2, 0.3), traj.T_w_last @ se3_power(V, 0.5), atol=1e-12)
+    np.testing.assert_allclose(traj._predict(2, 0.4), traj.T_w_last @ V, atol=1e-12)
+
+
+class DroppedFrames:
+    """The frames ``keep`` of a stereo sequence, with their true timestamps: a camera that dropped
+    the others."""
+
+    def __init__(self, base, keep: np.ndarray):
+        self.base, self.keep = base, np.asarray(keep)
+        self.times_s = np.asarray(base.times_s)[self.keep]
+        self.camera, self.image_size = base.camera, base.image_size
+
+    def __len__(self) -> int:
+        return len(self.keep)
+
+    def load(self, index: int):
+        from dataclasses import replace
+
+        return replace(self.base.load(int(self.keep[index])), index=int(index))
+
+
+@pytest.fixture(scope="module")
+def fast_swings(tmp_path_factory) -> Path:
+    """80 frames (2.7 s) of fast_rotation_blur's swings (1.8-2.4 rad/s), at half resolution."""
+    import sys
+
+    from conftest import SCENES
+
+    from synth.cli import main as synth_main
+
+    sys.path.insert(0, str(Path(__file__).parent))
+    from test_vo_scenes import half_resolution
+
+    root = tmp_path_factory.mktemp("swings") / "data"
+    argv = ["render", str(SCENES / "fast_rotation_blur.yaml"), "--out", str(root), "--frames", "80",
+            "--quiet"]
+    for s in half_resolution("fast_rotation_blur"):
+        argv += ["--set", s]
+    assert synth_main(argv) == 0
+    return root
+
+
+def test_fast_swings_with_dropped_frames_lose_no_frame(fast_swings):
+    """A quarter of the frames dropped (seeded), up to 4 in a row: with the prediction counted in
+    frames, frame 16 was lost and the ATE was 0.0541 m; counted in time, no frame is lost and the ATE
+    is 0.0104 m (0.0082-0.0109 m over drop seeds 1-4; bound: the worst x 1.3)."""
+    from vo.config import VOConfig
+    from vo.dataset import open_sequence
+    from vo.eval.io import read_kitti_poses
+    from vo.eval.metrics import ate
+    from vo.pipeline import run_sequence
+
+    ds = open_sequence(fast_swings, "00")
+    n = len(ds)
+    keep = np.flatnonzero((np.random.default_rng(2).random(n) >= 0.25) | (np.arange(n) < 2))
+    assert np.diff(keep).max() >= 3 and len(keep) < 0.8 * n
+    res = run_sequence(DroppedFrames(ds, keep), VOConfig(), "stereo")
+    assert not res.lost.any(), [f.index for f in res.frames if f.lost]
+    gt = read_kitti_poses(fast_swings / "poses" / "00.txt")[keep]
+    e = ate(gt, res.T_c0_ci, align="se3").rmse
+    assert e <= 1.3 * 0.0109, f"ATE {e:.4f} m"
