@@ -113,6 +113,8 @@ def open_sequence(root: str | Path, sequence: str = "00") -> Sequence:
     if not seq_dir.is_dir():
         raise InputError(f"{seq_dir}: no such sequence folder")
     calib = read_calib(seq_dir / "calib.txt")
+    if calib.P1 is None:  # synth writes P0..P3; the stereo check needs P1
+        raise InputError(f"{seq_dir / 'calib.txt'}: missing key P1")
     left = sorted((seq_dir / "image_0").glob("*.png"))
     if not left:
         raise InputError(f"{seq_dir / 'image_0'}: no images")

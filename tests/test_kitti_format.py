@@ -60,11 +60,24 @@ def test_real_kitti_calib_without_tr(tmp_path):
     np.testing.assert_array_equal(back.K, calib.P0[:, :3])
 
 
+def test_a_single_camera_calib_has_no_p1_and_no_baseline(tmp_path):
+    path = tmp_path / "calib.txt"
+    path.write_text("P0: 700 0 600 0 0 700 180 0 0 0 1 0\n")
+    calib = read_calib(path)
+    assert calib.P1 is None and calib.K[0, 0] == 700.0
+    with pytest.raises(ValueError, match="no P1"):
+        _ = calib.baseline_m
+    again = tmp_path / "again.txt"
+    again.write_text(format_calib(calib))  # the absent keys stay absent
+    back = read_calib(again)
+    assert back.P1 is None and np.array_equal(back.P0, calib.P0)
+
+
 @pytest.mark.parametrize(
     "text, message",
     [
         ("P0: 1 2 3\n", "key P0: expected 12 numbers, got 3"),
-        ("P0: " + "1 " * 12 + "\n", "missing key P1"),
+        ("P1: " + "1 " * 12 + "\n", "missing key P0"),
         ("P0: " + "1 " * 12 + "\nP1: " + "x " * 12 + "\n", "key P1: not a list of numbers"),
         ("P0: " + "1 " * 12 + "\nP9: " + "1 " * 12 + "\n", "unknown key 'P9'"),
         ("P0: " + "1 " * 12 + "\nP0: " + "1 " * 12 + "\n", "duplicate key P0"),

@@ -219,6 +219,23 @@ def test_estimator_never_reads_ground_truth(stop_street, stop_out, tmp_path):
         assert (tmp_path / "out" / name).read_bytes() == (stop_out / name).read_bytes()
 
 
+def test_a_single_camera_with_lidar_needs_only_p0_and_tr(stop_street, stop_out, tmp_path, capsys):
+    """A mono camera + LIDAR dataset has no camera 1: calib.txt with P0 and Tr alone (no image_1)
+    gives the same poses, byte for byte; the stereo modes say what they miss."""
+    root = tmp_path / "data"
+    shutil.copytree(stop_street, root, ignore=shutil.ignore_patterns("depth_0", "image_1", "poses"))
+    calib = root / "sequences" / "00" / "calib.txt"
+    lines = calib.read_text().splitlines(True)
+    calib.write_text("".join(ln for ln in lines if ln.startswith(("P0:", "Tr:"))))
+    run_vo(root, tmp_path / "out")
+    for name in ("00.txt", "00_tum.txt"):
+        assert (tmp_path / "out" / name).read_bytes() == (stop_out / name).read_bytes()
+    capsys.readouterr()
+    assert vo_main(["run", str(root), "--mode", "stereo", "--out", str(tmp_path / "s"), "--quiet"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "missing key P1" in err[0] and "--mode stereo" in err[0], err
+
+
 def test_essential_matrix_and_triangulation_recover_a_known_motion():
     from vo.estimators.mono_lidar import essential_motion, triangulate_two_view
     from vo.geometry import inv_T, make_T, so3_exp, transform_points

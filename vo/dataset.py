@@ -119,8 +119,10 @@ def _read(cache: FrameCache | None, path: Path, decode: Callable[[Path], np.ndar
 
 
 def check_rectified(calib: Calib, path: Path) -> None:
-    """P1 must equal P0 except P1[0, 3] (= -fx * baseline), with a positive baseline."""
+    """P1 must be there and equal P0 except P1[0, 3] (= -fx * baseline), with a positive baseline."""
     P0, P1 = calib.P0, calib.P1
+    if P1 is None:
+        raise InputError(f"{path}: missing key P1 (camera 1), needed by --mode stereo and --mode descriptor")
     mask = np.ones((3, 4), dtype=bool)
     mask[0, 3] = False
     scale = max(1.0, float(np.abs(P0).max()))

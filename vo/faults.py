@@ -126,8 +126,10 @@ def rotation_about(axis: tuple[float, float, float], angle_rad: float) -> np.nda
 
 def faulty_calib(calib, faults: Faults):
     """``calib`` (``vo.kitti_format.Calib``) as the faults present it: baseline scaled, Tr rotated."""
-    P1 = np.array(calib.P1, dtype=float, copy=True)
-    P1[0, 3] = calib.P0[0, 3] + (calib.P1[0, 3] - calib.P0[0, 3]) * faults.baseline_scale
+    P1 = None
+    if calib.P1 is not None:  # a single camera (mono_lidar) has no baseline to scale
+        P1 = np.array(calib.P1, dtype=float, copy=True)
+        P1[0, 3] = calib.P0[0, 3] + (calib.P1[0, 3] - calib.P0[0, 3]) * faults.baseline_scale
     T = calib.T_c0_lidar
     if T is not None and faults.tr_rotation_deg != 0.0:
         R = np.eye(4)

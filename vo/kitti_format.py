@@ -45,12 +45,13 @@ def check_sequence_name(sequence: str) -> str:
 class Calib:
     """Projection matrices of a rectified rig (3x4 each) and the LIDAR -> camera 0 transform.
 
-    ``P1[0, 3] = -fx * baseline_m``. ``P2``, ``P3`` and ``Tr`` may be absent in real KITTI input.
-    ``Tr`` is stored as a 4x4 ``T_c0_lidar``.
+    ``P1[0, 3] = -fx * baseline_m``. ``P2``, ``P3`` and ``Tr`` may be absent in real KITTI input,
+    ``P1`` in a single camera's (``--mode mono_lidar`` needs only ``P0`` and ``Tr``; the stereo modes
+    refuse it, ``vo.dataset.check_rectified``). ``Tr`` is stored as a 4x4 ``T_c0_lidar``.
     """
 
     P0: np.ndarray
-    P1: np.ndarray
+    P1: np.ndarray | None
     P2: np.ndarray | None = None
     P3: np.ndarray | None = None
     T_c0_lidar: np.ndarray | None = None
@@ -62,6 +63,8 @@ class Calib:
     @property
     def baseline_m(self) -> float:
         """Stereo baseline between camera 0 and camera 1 (positive when camera 1 is to the right)."""
+        if self.P1 is None:
+            raise ValueError("no P1: a single camera has no baseline")
         return float(-(self.P1[0, 3] - self.P0[0, 3]) / self.P1[0, 0])
 
 
@@ -78,7 +81,8 @@ def _parse_numbers(path: Path, key: str, text: str, count: int) -> np.ndarray:
 
 
 def read_calib(path: str | os.PathLike) -> Calib:
-    """Read a KITTI odometry calib.txt. P0 and P1 are required; P2, P3, Tr are optional."""
+    """Read a KITTI odometry calib.txt. P0 is required; P1 (the stereo modes need it), P2, P3 and Tr
+    are optional."""
     path = Path(path)
     try:
         text = path.read_text()
@@ -100,14 +104,13 @@ def read_calib(path: str | os.PathLike) -> Calib:
         if key in entries:
             raise InputError(f"{path}:{lineno}: duplicate key {key}")
         entries[key] = _parse_numbers(path, key, rest, 12).reshape(3, 4)
-    for key in ("P0", "P1"):
-        if key not in entries:
-            raise InputError(f"{path}: missing key {key}")
+    if "P0" not in entries:
+        raise InputError(f"{path}: missing key P0")
     T = None
     if "Tr" in entries:
         T = np.eye(4)
         T[:3, :] = entries["Tr"]
-    return Calib(entries["P0"], entries["P1"], entries.get("P2"), entries.get("P3"), T)
+    return Calib(entries["P0"], entries.get("P1"), entries.get("P2"), entries.get("P3"), T)
 
 
 def format_calib(calib: Calib) -> str:
