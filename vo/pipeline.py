@@ -182,8 +182,9 @@ class StageTimer:
 
 PREDICT_TIME_TOL = 0.05
 """``KeyframeRelativeTrajectory._predict``: the time since the last good frame counts as whole frame
-steps (the last step repeated) unless it is more than this fraction off them. KITTI's camera
-timestamps jitter by 0.3-0.5 % of a step, rendered ones not at all: both predict as whole steps."""
+steps (the last step repeated) unless it is more than this fraction off them: a camera clock's jitter
+stays within it (the real snippet's steps are uniform to 1e-14 s, the renders' exactly), a dropped
+frame (100 % off) does not."""
 
 
 class KeyframeRelativeTrajectory:
