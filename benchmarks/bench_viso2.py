@@ -2,7 +2,7 @@
 
     .venv/bin/python benchmarks/bench_viso2.py --viso2-lib DIR/libviso2_wrapper.so [--renders DIR]
         [--snippet ROOT] [--repeat N] [--noise] [--only FOLDER ...] [--data ROOT ...] [--every K]
-        [--on-failure {last,constant_velocity}] [--poses-out DIR] [--json FILE]
+        [--drop P [--drop-seed S]] [--on-failure {last,constant_velocity}] [--poses-out DIR] [--json FILE]
 
 The rows are bench_stereo_table.py's: the real KITTI snippet (``$SYNTHVO_REFDATA/kitti-snippet``)
 and the shipped renders under ``--renders`` (kitti_urban, exposure_change, fast_rotation_blur first
@@ -15,8 +15,10 @@ parameters and the sequence's calibration (f, cu, cv from P0, the baseline from 
 default), named by its folder, with ``--only`` selecting among them too; with ``--data`` and no
 ``--only`` only those rows run. ``--every K`` runs each row on every K-th frame (frames 0, K, 2K,
 ...; the ground truth likewise): the same rig at 1/K of its frame rate, K times the motion between
-frames. Both are for judging the two on data and rates nobody tuned for (docs/baselines.md has
-what they showed).
+frames. ``--drop P`` then leaves out each frame with probability P (seeded by ``--drop-seed``,
+frames 0 and 1 kept; ``bench_dropped_frames.kept_frames``), the rest keeping their timestamps: a
+camera that drops frames. All three are for judging the two on data and rates nobody tuned for
+(docs/baselines.md has what they showed).
 
 Both sides read the images the same way: ``StereoSequence.load`` (``vo.kitti_format.read_gray``) on
 a prefetch thread that decodes the next pair while the current one is processed, as
@@ -54,6 +56,7 @@ REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 sys.path.insert(0, str(REPO / "benchmarks"))
 
+from bench_dropped_frames import Kept, kept_frames  # noqa: E402
 from bench_stability import EveryKth, FirstFrames, open_with_gt, score_poses, score_run  # noqa: E402
 from bench_stereo_table import ROWS, Row  # noqa: E402
 
@@ -130,6 +133,8 @@ def parse_args(argv=None) -> argparse.Namespace:
                     help="more rows: KITTI-layout roots with ground truth (alone unless --only)")
     ap.add_argument("--sequence", default="00", help="sequence of the --data rows")
     ap.add_argument("--every", type=int, default=1, help="every K-th frame of each row (1/K the frame rate)")
+    ap.add_argument("--drop", type=float, default=0.0, help="share of frames dropped at random (0..1)")
+    ap.add_argument("--drop-seed", type=int, default=1)
     ap.add_argument("--on-failure", choices=("last", "constant_velocity"), default="last",
                     help="VISO2-S pose of a frame whose process() fails (libviso2's demo: last)")
     ap.add_argument("--poses-out", type=Path, help="write VISO2-S's KITTI poses to DIR/FOLDER_viso2.txt")
@@ -151,6 +156,9 @@ def main(argv=None) -> int:
         return 2
     if args.every < 1:
         print(f"error: --every {args.every}: must be at least 1", file=sys.stderr)
+        return 2
+    if not 0.0 <= args.drop < 1.0:
+        print(f"error: --drop {args.drop}: a share in [0, 1)", file=sys.stderr)
         return 2
     for root in args.data:
         if not (root / "poses" / f"{args.sequence}.txt").is_file():
@@ -186,6 +194,10 @@ def main(argv=None) -> int:
         if args.every > 1:
             ds = EveryKth(ds, args.every)
             gt = gt[ds.indices]
+        if args.drop > 0.0:
+            keep = kept_frames(len(ds), args.drop, args.drop_seed)
+            ds = Kept(ds, keep)
+            gt = gt[keep]
         rows.append((row, ds, gt))
     if not rows:
         print("error: no dataset found (see --renders and --snippet)", file=sys.stderr)
@@ -237,6 +249,7 @@ def main(argv=None) -> int:
     if args.json:
         write_text_atomic(args.json, json.dumps({
             "repeat": args.repeat, "noise": args.noise, "on_failure": args.on_failure, "every": args.every,
+            "drop": args.drop, "drop_seed": args.drop_seed,
             "viso2_lib": str(args.viso2_lib),
             "load_average_before": load0, "load_average_after": load1, "rows": out}, indent=1) + "\n")
     return 0

@@ -70,6 +70,12 @@ def test_data_root_without_ground_truth_is_named(lib, tmp_path):
     assert len(p.stderr.strip().splitlines()) == 1 and str(root) in p.stderr and "poses/00.txt" in p.stderr
 
 
+@pytest.mark.parametrize("drop", ["1.0", "-0.1"])
+def test_drop_outside_a_share_is_refused(lib, drop):
+    p = run("--viso2-lib", str(lib), "--drop", drop)
+    assert p.returncode == 2 and len(p.stderr.strip().splitlines()) == 1 and "--drop" in p.stderr
+
+
 def test_every_kth_frame_keeps_indices_times_and_frame_numbers():
     sys.path.insert(0, str(SCRIPT.parent))
     from bench_stability import EveryKth, FirstFrames
