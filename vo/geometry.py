@@ -59,14 +59,20 @@ def so3_log(R: np.ndarray) -> np.ndarray:
     return Rotation.from_matrix(np.asarray(R, dtype=float)).as_rotvec()
 
 
-def _so3_left_jacobian(rotvec: np.ndarray) -> np.ndarray:
-    """SO(3)'s left Jacobian ``J(w)``: the translation of ``exp`` of a twist ``(w, rho)`` is ``J(w) rho``."""
-    w = np.asarray(rotvec, dtype=float).reshape(3)
-    theta = float(np.linalg.norm(w))
-    K = hat(w)
-    if theta < 1e-8:
-        return np.eye(3) + 0.5 * K + K @ K / 6.0
-    return np.eye(3) + (1.0 - np.cos(theta)) / theta**2 * K + (theta - np.sin(theta)) / theta**3 * K @ K
+def so3_left_jacobian(w: np.ndarray) -> np.ndarray:
+    """Left Jacobians (n, 3, 3) of SO(3) at rotation vectors ``w`` (n, 3): the translation of ``exp``
+    of a twist ``(w, rho)`` is ``J(w) rho``, and a rotation vector's increment moves the rotation by
+    ``J(w)`` times it (the BA backends' pose Jacobians)."""
+    theta2 = np.einsum("ni,ni->n", w, w)
+    theta = np.sqrt(theta2)
+    small = theta < 1e-5
+    ts = np.where(small, 1.0, theta)
+    a = np.where(small, 0.5 - theta2 / 24.0, (1.0 - np.cos(ts)) / (ts * ts))
+    b = np.where(small, 1.0 / 6.0 - theta2 / 120.0, (ts - np.sin(ts)) / (ts**3))
+    K = np.zeros((len(w), 3, 3))
+    K[:, 0, 1], K[:, 0, 2], K[:, 1, 2] = -w[:, 2], w[:, 1], -w[:, 0]
+    K[:, 1, 0], K[:, 2, 0], K[:, 2, 1] = w[:, 2], -w[:, 1], w[:, 0]
+    return np.eye(3) + a[:, None, None] * K + b[:, None, None] * (K @ K)
 
 
 def se3_power(T: np.ndarray, r: float) -> np.ndarray:
@@ -75,10 +81,10 @@ def se3_power(T: np.ndarray, r: float) -> np.ndarray:
     pi."""
     T = np.asarray(T, dtype=float)
     w = so3_log(T[:3, :3])
-    rho = np.linalg.solve(_so3_left_jacobian(w), T[:3, 3])
+    rho = np.linalg.solve(so3_left_jacobian(w[None])[0], T[:3, 3])
     out = np.eye(4)
     out[:3, :3] = so3_exp(r * w)
-    out[:3, 3] = _so3_left_jacobian(r * w) @ (r * rho)
+    out[:3, 3] = so3_left_jacobian(r * w[None])[0] @ (r * rho)
     return out
 
 

@@ -13,7 +13,7 @@ from __future__ import annotations
 import numpy as np
 
 from vo.backend.ba import pose_jacobian, project_residuals
-from vo.backend.ba_scipy import _so3_left_jacobian
+from vo.geometry import so3_left_jacobian
 
 
 def _make_cost_class():
@@ -43,7 +43,7 @@ def _make_cost_class():
             residuals[:] = r[0, :n]
             if jacobians is not None:
                 if jacobians[0] is not None:
-                    Jw = pose_jacobian(p_rot[None], J)[0, :, 3:] @ _so3_left_jacobian(pose[None, :3])[0]
+                    Jw = pose_jacobian(p_rot[None], J)[0, :, 3:] @ so3_left_jacobian(pose[None, :3])[0]
                     jacobians[0][:] = np.concatenate([Jw, J[0]], axis=1)[:n].reshape(-1)
                 if jacobians[1] is not None:
                     jacobians[1][:] = (J[0] @ R)[:n].reshape(-1)

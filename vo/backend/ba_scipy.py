@@ -12,20 +12,7 @@ from __future__ import annotations
 import numpy as np
 
 from vo.backend.ba import pose_jacobian, project_residuals, so3_exp_batch
-
-
-def _so3_left_jacobian(w: np.ndarray) -> np.ndarray:
-    """Left Jacobians (n, 3, 3) of SO(3) at rotation vectors ``w`` (n, 3)."""
-    theta2 = np.einsum("ni,ni->n", w, w)
-    theta = np.sqrt(theta2)
-    small = theta < 1e-5
-    ts = np.where(small, 1.0, theta)
-    a = np.where(small, 0.5 - theta2 / 24.0, (1.0 - np.cos(ts)) / (ts * ts))
-    b = np.where(small, 1.0 / 6.0 - theta2 / 120.0, (ts - np.sin(ts)) / (ts**3))
-    K = np.zeros((len(w), 3, 3))
-    K[:, 0, 1], K[:, 0, 2], K[:, 1, 2] = -w[:, 2], w[:, 1], -w[:, 0]
-    K[:, 1, 0], K[:, 2, 0], K[:, 2, 1] = w[:, 2], -w[:, 1], w[:, 0]
-    return np.eye(3) + a[:, None, None] * K + b[:, None, None] * (K @ K)
+from vo.geometry import so3_left_jacobian
 
 
 def _huber_irls(z: np.ndarray) -> np.ndarray:
@@ -144,7 +131,7 @@ def solve_scipy(
         if nf:
             # d p_c / d w = -[R p_w]_x J_l(w); d p_c / d t = I
             Jrot = pose_jacobian(p_rot, J)[:, :, 3:]  # J_proj (-[R p_w]_x)
-            Jleft = _so3_left_jacobian(x[: 6 * nf].reshape(nf, 6)[:, :3])
+            Jleft = so3_left_jacobian(x[: 6 * nf].reshape(nf, 6)[:, :3])
             fk = np.maximum(fo, 0)
             Jw = Jrot @ Jleft[fk]
             Jpose = np.concatenate([Jw, J], axis=2)[row_obs, row_comp]  # (rows, 6): w then t
