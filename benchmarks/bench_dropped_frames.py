@@ -22,7 +22,6 @@ import copy
 import json
 import os
 import sys
-from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -33,22 +32,7 @@ REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 sys.path.insert(0, str(REPO / "benchmarks"))
 
-from bench_stability import _View, open_with_gt, score_poses  # noqa: E402
-
-
-class Kept(_View):
-    """The frames ``keep`` of a stereo sequence, with their own timestamps."""
-
-    def __init__(self, base, keep: np.ndarray):
-        super().__init__(base)
-        self.keep = np.asarray(keep)
-        self.times_s = np.asarray(base.times_s)[self.keep]
-
-    def __len__(self) -> int:
-        return len(self.keep)
-
-    def load(self, index: int):
-        return replace(self.base.load(int(self.keep[index])), index=int(index))
+from bench_stability import Frames, open_with_gt, score_poses  # noqa: E402
 
 
 def kept_mono_lidar(base, keep: np.ndarray):
@@ -101,7 +85,7 @@ def run(data: Path, args, cfg, keep: np.ndarray, tol: float):
         else:
             from vo.dataset import open_sequence
 
-            res = pipeline.run_sequence(Kept(open_sequence(data, args.sequence), keep), cfg, args.mode)
+            res = pipeline.run_sequence(Frames(open_sequence(data, args.sequence), keep), cfg, args.mode)
     finally:
         pipeline.PREDICT_TIME_TOL = saved
     return res

@@ -69,16 +69,14 @@ class FirstFrames(_View):
         return len(self.times_s)
 
 
-class EveryKth(_View):
-    """Every ``k``-th frame of a sequence (frames 0, k, 2k, ...): the same rig at 1/k of its frame
-    rate, with its own timestamps; ``indices`` are the wrapped sequence's frames (for the ground
-    truth: ``gt[indices]``). Everything else is the wrapped sequence's."""
+class Frames(_View):
+    """The frames ``indices`` (increasing) of a sequence, each with its own timestamp: a camera that
+    delivered only those (dropped frames, a lower rate). ``indices`` are the wrapped sequence's
+    frames (for the ground truth: ``gt[indices]``). Everything else is the wrapped sequence's."""
 
-    def __init__(self, base, k: int):
-        if int(k) < 1:
-            raise ValueError(f"every {k}-th frame: k must be at least 1")
+    def __init__(self, base, indices):
         super().__init__(base)
-        self.indices = np.arange(0, len(base), int(k))
+        self.indices = np.asarray(indices, dtype=np.int64)
         self.times_s = np.asarray(base.times_s)[self.indices]
 
     def __len__(self) -> int:
@@ -86,6 +84,16 @@ class EveryKth(_View):
 
     def load(self, index: int):
         return replace(self.base.load(int(self.indices[index])), index=int(index))
+
+
+class EveryKth(Frames):
+    """Every ``k``-th frame of a sequence (frames 0, k, 2k, ...): the same rig at 1/k of its frame
+    rate, with its own timestamps."""
+
+    def __init__(self, base, k: int):
+        if int(k) < 1:
+            raise ValueError(f"every {k}-th frame: k must be at least 1")
+        super().__init__(base, np.arange(0, len(base), int(k)))
 
 
 @dataclass(frozen=True)

@@ -56,8 +56,8 @@ REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 sys.path.insert(0, str(REPO / "benchmarks"))
 
-from bench_dropped_frames import Kept, kept_frames  # noqa: E402
-from bench_stability import EveryKth, FirstFrames, open_with_gt, score_poses, score_run  # noqa: E402
+from bench_dropped_frames import kept_frames  # noqa: E402
+from bench_stability import EveryKth, FirstFrames, Frames, open_with_gt, score_poses, score_run  # noqa: E402
 from bench_stereo_table import ROWS, Row  # noqa: E402
 
 BUILD_HINT = "build it with benchmarks/build_viso2.sh DIR from libviso2's public source (docs/baselines.md)"
@@ -196,7 +196,7 @@ def main(argv=None) -> int:
             gt = gt[ds.indices]
         if args.drop > 0.0:
             keep = kept_frames(len(ds), args.drop, args.drop_seed)
-            ds = Kept(ds, keep)
+            ds = Frames(ds, keep)
             gt = gt[keep]
         rows.append((row, ds, gt))
     if not rows:

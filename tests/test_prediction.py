@@ -4,10 +4,13 @@ whole-step prediction when they do not (every render, KITTI's jittered camera cl
 
 from __future__ import annotations
 
+import sys
 from pathlib import Path
 
 import numpy as np
 import pytest
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
 
 from vo.geometry import make_T, se3_power, so3_exp
 from vo.pipeline import PREDICT_TIME_TOL, KeyframeRelativeTrajectory
@@ -53,29 +56,9 @@ def test_the_step_keeps_the_time_it_took():
     np.testing.assert_allclose(traj._predict(2, 0.4), traj.T_w_last @ V, atol=1e-12)
 
 
-class DroppedFrames:
-    """The frames ``keep`` of a stereo sequence, with their true timestamps: a camera that dropped
-    the others."""
-
-    def __init__(self, base, keep: np.ndarray):
-        self.base, self.keep = base, np.asarray(keep)
-        self.times_s = np.asarray(base.times_s)[self.keep]
-        self.camera, self.image_size = base.camera, base.image_size
-
-    def __len__(self) -> int:
-        return len(self.keep)
-
-    def load(self, index: int):
-        from dataclasses import replace
-
-        return replace(self.base.load(int(self.keep[index])), index=int(index))
-
-
 @pytest.fixture(scope="module")
 def fast_swings(tmp_path_factory) -> Path:
     """80 frames (2.7 s) of fast_rotation_blur's swings (1.8-2.4 rad/s), at half resolution."""
-    import sys
-
     from conftest import SCENES
 
     from synth.cli import main as synth_main
@@ -96,6 +79,9 @@ def test_fast_swings_with_dropped_frames_lose_no_frame(fast_swings):
     """A quarter of the frames dropped (seeded), up to 4 in a row: with the prediction counted in
     frames, frame 16 was lost and the ATE was 0.0541 m; counted in time, no frame is lost and the ATE
     is 0.0104 m (0.0082-0.0109 m over drop seeds 1-4; bound: the worst x 1.3)."""
+    from bench_dropped_frames import kept_frames  # benchmarks/: which frames a seeded camera keeps
+    from bench_stability import Frames
+
     from vo.config import VOConfig
     from vo.dataset import open_sequence
     from vo.eval.io import read_kitti_poses
@@ -104,9 +90,9 @@ def test_fast_swings_with_dropped_frames_lose_no_frame(fast_swings):
 
     ds = open_sequence(fast_swings, "00")
     n = len(ds)
-    keep = np.flatnonzero((np.random.default_rng(2).random(n) >= 0.25) | (np.arange(n) < 2))
+    keep = kept_frames(n, 0.25, 2)
     assert np.diff(keep).max() >= 3 and len(keep) < 0.8 * n
-    res = run_sequence(DroppedFrames(ds, keep), VOConfig(), "stereo")
+    res = run_sequence(Frames(ds, keep), VOConfig(), "stereo")
     assert not res.lost.any(), [f.index for f in res.frames if f.lost]
     gt = read_kitti_poses(fast_swings / "poses" / "00.txt")[keep]
     e = ate(gt, res.T_c0_ci, align="se3").rmse
