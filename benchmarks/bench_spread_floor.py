@@ -32,6 +32,7 @@ import numpy as np
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
+from vo.backend.ba import so3_exp_batch  # noqa: E402
 from vo.errors import InputError  # noqa: E402
 
 TARGET = 1.3
@@ -73,19 +74,6 @@ def read_path(path: Path) -> np.ndarray:
     return T
 
 
-def so3_exp_batch(w: np.ndarray) -> np.ndarray:
-    """Rotation matrices (..., 3, 3) of rotation vectors ``w`` (..., 3) (Rodrigues)."""
-    theta = np.linalg.norm(w, axis=-1)[..., None, None]
-    K = np.zeros(w.shape[:-1] + (3, 3))
-    K[..., 0, 1], K[..., 0, 2], K[..., 1, 2] = -w[..., 2], w[..., 1], -w[..., 0]
-    K[..., 1, 0], K[..., 2, 0], K[..., 2, 1] = w[..., 2], -w[..., 1], w[..., 0]
-    small = theta < 1e-12
-    safe = np.where(small, 1.0, theta)
-    a = np.where(small, 1.0, np.sin(safe) / safe)
-    b = np.where(small, 0.5, (1.0 - np.cos(safe)) / safe**2)
-    return np.eye(3) + a * K + b * (K @ K)
-
-
 def noisy_odometry(T: np.ndarray, rot_sigma_rad: float, trans_sigma_m: float, runs: int,
                    rng: np.random.Generator) -> np.ndarray:
     """``runs`` trajectories (runs, n, 4, 4): ``T``'s frame-to-frame motions, each times an error
@@ -107,27 +95,12 @@ def noisy_odometry(T: np.ndarray, rot_sigma_rad: float, trans_sigma_m: float, ru
     return out
 
 
-def ate_se3_batch(T_ref: np.ndarray, T_est: np.ndarray) -> np.ndarray:
-    """ATE RMSE (runs,) of each trajectory ``T_est[r]`` (runs, n, 4, 4) against ``T_ref`` (n, 4, 4)
-    after its own least-squares SE3 alignment of the positions (``vo.eval.align.umeyama`` without
-    scale, batched)."""
-    y = T_ref[:, :3, 3]
-    x = T_est[:, :, :3, 3]
-    mx = x.mean(axis=1, keepdims=True)
-    my = y.mean(axis=0)
-    cov = np.einsum("ni,rnj->rij", y - my, x - mx) / y.shape[0]
-    u, _, vt = np.linalg.svd(cov)
-    s = np.ones((len(x), 3))
-    s[:, 2] = np.sign(np.linalg.det(u) * np.linalg.det(vt))
-    R = u @ (s[:, :, None] * vt)
-    t = my - np.einsum("rij,rj->ri", R, mx[:, 0])
-    aligned = np.einsum("rij,rnj->rni", R, x) + t[:, None, :]
-    return np.sqrt(((aligned - y) ** 2).sum(axis=2).mean(axis=1))
-
-
 def spread(T: np.ndarray, rot_sigma_rad: float, trans_sigma_m: float, runs: int, trials: int,
            rng: np.random.Generator) -> dict:
-    ates = np.array([ate_se3_batch(T, noisy_odometry(T, rot_sigma_rad, trans_sigma_m, runs, rng))
+    from vo.eval.metrics import ate
+
+    ates = np.array([[ate(T, run, align="se3").rmse
+                      for run in noisy_odometry(T, rot_sigma_rad, trans_sigma_m, runs, rng)]
                      for _ in range(trials)])
     ratio = ates.max(axis=1) / ates.min(axis=1)
     cv = ates.std(axis=1) / ates.mean(axis=1)

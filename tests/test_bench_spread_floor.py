@@ -1,6 +1,6 @@
-"""benchmarks/bench_spread_floor.py: its batched ATE is ``vo eval``'s, its simulated odometry is
-exact without noise and its position errors linear in a translation noise, and its argument errors
-are one line, exit 2."""
+"""benchmarks/bench_spread_floor.py: its simulated odometry is exact without noise and its position
+errors linear in a translation noise, unbiased noise spreads beyond 1.3, and its argument errors are
+one line, exit 2."""
 
 from __future__ import annotations
 
@@ -17,28 +17,19 @@ sys.path.insert(0, str(REPO / "benchmarks"))
 
 import bench_spread_floor as bsf  # noqa: E402
 
+from vo.backend.ba import so3_exp_batch  # noqa: E402
 from vo.eval.io import write_kitti_poses  # noqa: E402
-from vo.eval.metrics import ate  # noqa: E402
 
 
 def curved_path(n: int = 40) -> np.ndarray:
     """A drive along a curve that climbs a little: poses (n, 4, 4), camera z forward."""
     T = np.tile(np.eye(4), (n, 1, 1))
     yaw = np.linspace(0.0, 0.8, n)
-    T[:, :3, :3] = bsf.so3_exp_batch(np.stack([np.zeros(n), yaw, np.zeros(n)], axis=1))
+    T[:, :3, :3] = so3_exp_batch(np.stack([np.zeros(n), yaw, np.zeros(n)], axis=1))
     T[:, 0, 3] = 10.0 * np.sin(yaw)
     T[:, 1, 3] = np.linspace(0.0, -0.5, n)
     T[:, 2, 3] = 12.0 * yaw
     return T
-
-
-def test_batched_ate_is_vo_eval_ate():
-    T = curved_path()
-    runs = bsf.noisy_odometry(T, np.deg2rad(0.05), 0.01, 4, np.random.default_rng(1))
-    got = bsf.ate_se3_batch(T, runs)
-    want = [ate(T, r, align="se3").rmse for r in runs]
-    assert np.allclose(got, want, rtol=0, atol=1e-12)
-    assert (got > 0.01).all()
 
 
 def test_odometry_is_exact_without_noise_and_linear_in_translation_noise():
