@@ -158,3 +158,50 @@ def test_window_moves_single_view_landmarks_with_their_keyframe():
     assert np.linalg.norm(T_ba[:3, 3] - true[2][:3, 3]) < 1e-3  # the BA corrected the keyframe...
     # ...and its single-view landmarks moved with it, back to their true positions.
     assert np.abs(lm.points_w[new_ids] - pts[100:]).max() < 0.05
+
+
+def _truck_frame(rng, n_world, n_truck):
+    """A static world and a truck ahead that moves with the camera: the camera went 1 m forward,
+    the truck's matches stand still in the image (its landmarks are where the previous frame, the
+    world frame here, saw them). Returns landmarks, observations and the true pose."""
+    T_true = make_T(so3_exp([0.0, 0.004, 0.0]), [0.02, 0.0, 1.0])
+    world = scene(rng, n_world)
+    truck = np.column_stack([rng.uniform(-2, 2, n_truck), rng.uniform(-1.5, 1.0, n_truck),
+                             rng.uniform(10, 11, n_truck)])
+    uv_w, ur_w = observe(T_true, world, rng)
+    uv_t, ur_t = observe(np.eye(4), truck, rng)
+    return (np.vstack([world, truck]), np.vstack([uv_w, uv_t]), np.concatenate([ur_w, ur_t]), T_true)
+
+
+def test_pnp_prefers_the_prior_group_over_an_object_that_outnumbers_the_world():
+    """A truck that fills most of the view and moves with the camera gives RANSAC its largest
+    consensus (a standing camera); the constant-velocity prior settles on the world's, which wins
+    (``backend.pnp_prior_group_fraction``); with the rule off, RANSAC's standing camera comes out."""
+    rng = np.random.default_rng(7)
+    pts, uv, ur, T_true = _truck_frame(rng, 80, 320)
+    T_prior = make_T(so3_exp([0.0, 0.003, 0.0]), [0.01, 0.0, 0.97])  # last step again
+    est = estimate_pose(pts, uv, ur, CAM, BackendConfig(), T_prior)
+    assert est.ok
+    assert np.linalg.norm(est.T_w_c[:3, 3] - T_true[:3, 3]) < 1e-3
+    assert est.inlier[:80].all() and not est.inlier[80:].any()
+    off = estimate_pose(pts, uv, ur, CAM, BackendConfig(pnp_prior_group_fraction=0.0), T_prior)
+    assert off.ok and np.linalg.norm(off.T_w_c[:3, 3]) < 0.1  # the truck's motion: standing still
+    assert off.inlier[80:].mean() > 0.95
+
+
+def test_pnp_keeps_ransac_pose_when_a_wrong_prior_agrees_with_far_points_only():
+    """A prior 1 m off in translation: far points fit it as well as the truth (they fit any
+    translation), near points only the truth. The prior's consensus is a subset of RANSAC's, so
+    RANSAC's pose stands; so it does on a static world whatever the prior."""
+    rng = np.random.default_rng(8)
+    far = np.column_stack([rng.uniform(-400, 400, 240), rng.uniform(-60, 10, 240),
+                           rng.uniform(300, 900, 240)])
+    near = scene(rng, 60)
+    pts = np.vstack([far, near])
+    T_true = make_T(so3_exp([0.0, 0.01, 0.0]), [0.0, 0.0, 1.0])
+    uv, ur = observe(T_true, pts, rng, noise_px=0.1)
+    for T_prior in (make_T(so3_exp([0.0, 0.01, 0.0]), [0.0, 0.0, 2.0]), np.eye(4)):
+        est = estimate_pose(pts, uv, ur, CAM, BackendConfig(), T_prior, rng=np.random.default_rng(1))
+        assert est.ok
+        assert np.linalg.norm(est.T_w_c[:3, 3] - T_true[:3, 3]) < 0.01
+        assert est.inlier[240:].mean() > 0.95

@@ -98,6 +98,7 @@ class BackendConfig:
     pnp_ransac_iters: int = 100
     pnp_confidence: float = 0.999
     min_inliers: int = 12
+    pnp_prior_group_fraction: float = 0.1
     refine_huber_px: float = 1.0
     refine_max_iters: int = 10
     stereo_every_frame: bool | None = None  # None: auto (``stereo_every_frame_for``)

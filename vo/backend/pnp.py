@@ -79,8 +79,6 @@ def estimate_pose(
     """
     import cv2
 
-    from vo.backend.ba import refine_pose
-
     points_w = np.asarray(points_w, dtype=np.float64).reshape(-1, 3)
     uv = np.asarray(uv, dtype=np.float64).reshape(-1, 2)
     n = points_w.shape[0]
@@ -117,7 +115,24 @@ def estimate_pose(
     # Refine on RANSAC's inliers, then again on the inliers of the refined pose until that set no
     # longer changes: the result is a fixed point of (refine, classify), not a function of which
     # minimal sample RANSAC happened to keep (whose inlier set is tested on a noisier pose).
-    inlier = ransac_inl
+    def settle(T: np.ndarray, inl: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        return _fixed_point(T, inl, points_w, uv, ur, cam, cfg, weight, thr)
+
+    T_w_c, inlier = settle(T_w_c, ransac_inl)
+    if cfg.pnp_prior_group_fraction > 0 and inlier.sum() >= cfg.min_inliers:
+        T_w_c, inlier = _prefer_prior_group(T_w_c, inlier, T_w_c_prior, points_w, uv, ur, cam, cfg, thr,
+                                            settle)
+    n_inl = int(inlier.sum())
+    if n_inl < cfg.min_inliers or not np.all(np.isfinite(T_w_c)):
+        return fail
+    return PoseEstimate(T_w_c, inlier, n_inl, True)
+
+
+def _fixed_point(T_w_c, inlier, points_w, uv, ur, cam, cfg, weight, thr) -> tuple[np.ndarray, np.ndarray]:
+    """(refine on ``inlier``, re-classify every match at ``thr``) until the set no longer changes, at
+    most ``MAX_REFINE_ROUNDS`` times: the pose and its inlier set."""
+    from vo.backend.ba import refine_pose
+
     for _ in range(MAX_REFINE_ROUNDS):
         T_w_c, _ = refine_pose(
             T_w_c,
@@ -131,13 +146,53 @@ def estimate_pose(
         )
         new = reprojection_errors_px(T_w_c, points_w, uv, ur, cam) <= thr
         if new.sum() < cfg.min_inliers:
-            inlier = new
-            break
+            return T_w_c, new
         done = np.array_equal(new, inlier)
         inlier = new
         if done:
             break
-    n_inl = int(inlier.sum())
-    if n_inl < cfg.min_inliers or not np.all(np.isfinite(T_w_c)):
-        return fail
-    return PoseEstimate(T_w_c, inlier, n_inl, True)
+    return T_w_c, inlier
+
+
+PRIOR_GROUP_MIN_SHIFT = 2.0
+"""The prior's consensus is another motion only when, at the matches that are in one set and not the
+other, its pose moves the images by more than this many inlier thresholds (median) from RANSAC's."""
+
+
+def _median_shift_px(T_a: np.ndarray, T_b: np.ndarray, points_w: np.ndarray, cam: StereoCamera) -> float:
+    """Median distance (px) between the left-image projections of ``points_w`` from two poses."""
+    uv_a, _ = project(cam, transform_points(inv_T(T_a), points_w))
+    uv_b, _ = project(cam, transform_points(inv_T(T_b), points_w))
+    d = np.linalg.norm(uv_a - uv_b, axis=1)
+    d = d[np.isfinite(d)]
+    return float(np.median(d)) if d.size else np.inf
+
+
+def _prefer_prior_group(T_w_c, inlier, T_w_c_prior, points_w, uv, ur, cam, cfg, thr, settle):
+    """RANSAC keeps the largest consensus. When an independently moving object fills much of the view
+    (a truck ahead at the camera's speed, a bus passing a standing car), its matches can outnumber
+    the static world's, and the largest consensus is the object's motion. Such a frame holds two
+    consensus sets: RANSAC's and the one that the constant-velocity prior settles on (the fixed
+    point of ``settle`` started at the prior). The prior's wins when its own matches (those not in
+    RANSAC's set) number at least ``cfg.pnp_prior_group_fraction`` of RANSAC's own and
+    ``min_inliers``, when it is another motion (``PRIOR_GROUP_MIN_SHIFT``), and when its pose is
+    nearer the prior (the median image displacement of the matches). A prior in the basin of
+    RANSAC's pose settles on the same set, and far points alone (inliers of any translation) are a
+    subset of RANSAC's set: both keep RANSAC's pose."""
+    start = reprojection_errors_px(T_w_c_prior, points_w, uv, ur, cam) <= thr
+    if int((start & ~inlier).sum()) < cfg.min_inliers:
+        return T_w_c, inlier  # the prior adds no group of its own
+    T_b, inl_b = settle(np.asarray(T_w_c_prior, float), start)
+    if int(inl_b.sum()) < cfg.min_inliers or not np.all(np.isfinite(T_b)):
+        return T_w_c, inlier
+    b_own = int((inl_b & ~inlier).sum())
+    a_own = int((inlier & ~inl_b).sum())
+    if b_own < max(cfg.min_inliers, cfg.pnp_prior_group_fraction * a_own):
+        return T_w_c, inlier
+    if _median_shift_px(T_b, T_w_c, points_w[inl_b ^ inlier], cam) <= PRIOR_GROUP_MIN_SHIFT * thr:
+        return T_w_c, inlier  # two settlings of one motion that differ at the margin of the threshold
+    to_prior_b = _median_shift_px(T_b, T_w_c_prior, points_w, cam)
+    if to_prior_b >= _median_shift_px(T_w_c, T_w_c_prior, points_w, cam):
+        return T_w_c, inlier
+    log.debug("PnP: the prior's group (%d own matches) over RANSAC's (%d own), another motion", b_own, a_own)
+    return T_b, inl_b
