@@ -189,6 +189,17 @@ def test_pnp_prefers_the_prior_group_over_an_object_that_outnumbers_the_world():
     assert off.inlier[80:].mean() > 0.95
 
 
+def test_pnp_weighs_each_group_by_the_view_it_covers_not_by_its_corners():
+    """30 world matches spread over the view against 400 on the truck's small, rich patch (13x
+    more; a count ratio would need 0.075): the world covers more cells of the view, so its pose wins."""
+    rng = np.random.default_rng(9)
+    pts, uv, ur, T_true = _truck_frame(rng, 30, 400)
+    T_prior = make_T(so3_exp([0.0, 0.003, 0.0]), [0.01, 0.0, 0.97])
+    est = estimate_pose(pts, uv, ur, CAM, BackendConfig(), T_prior)
+    assert est.ok and np.linalg.norm(est.T_w_c[:3, 3] - T_true[:3, 3]) < 1e-3
+    assert est.inlier[:30].all() and not est.inlier[30:].any()
+
+
 def test_pnp_keeps_ransac_pose_when_a_wrong_prior_agrees_with_far_points_only():
     """A prior 1 m off in translation: far points fit it as well as the truth (they fit any
     translation), near points only the truth. The prior's consensus is a subset of RANSAC's, so

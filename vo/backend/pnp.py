@@ -159,6 +159,20 @@ PRIOR_GROUP_MIN_SHIFT = 2.0
 other, its pose moves the images by more than this many inlier thresholds (median) from RANSAC's."""
 
 
+PRIOR_GROUP_CELL_RAD = 0.08
+"""Side (radians of view, about 4.6 degrees) of the cells in which the two consensus sets' own matches
+are counted: a set's support is the field of view it covers, not its number of corners, which a
+richly textured object would win."""
+
+
+def _cells_covered(uv: np.ndarray, cell_px: float) -> int:
+    """How many square cells of side ``cell_px`` the image points ``uv`` (n, 2) fall in."""
+    if not len(uv):
+        return 0
+    cells = np.floor(np.asarray(uv, float) / cell_px).astype(np.int64)
+    return int(np.unique(cells[:, 0] * 1_000_003 + cells[:, 1]).size)
+
+
 def _median_shift_px(T_a: np.ndarray, T_b: np.ndarray, points_w: np.ndarray, cam: StereoCamera) -> float:
     """Median distance (px) between the left-image projections of ``points_w`` from two poses."""
     uv_a, _ = project(cam, transform_points(inv_T(T_a), points_w))
@@ -185,14 +199,16 @@ def _prefer_prior_group(T_w_c, inlier, T_w_c_prior, points_w, uv, ur, cam, cfg, 
     T_b, inl_b = settle(np.asarray(T_w_c_prior, float), start)
     if int(inl_b.sum()) < cfg.min_inliers or not np.all(np.isfinite(T_b)):
         return T_w_c, inlier
-    b_own = int((inl_b & ~inlier).sum())
-    a_own = int((inlier & ~inl_b).sum())
-    if b_own < max(cfg.min_inliers, cfg.pnp_prior_group_fraction * a_own):
+    b_own, a_own = inl_b & ~inlier, inlier & ~inl_b
+    cell_px = cam.fx * PRIOR_GROUP_CELL_RAD
+    b_cells, a_cells = _cells_covered(uv[b_own], cell_px), _cells_covered(uv[a_own], cell_px)
+    if b_own.sum() < cfg.min_inliers or b_cells < cfg.pnp_prior_group_fraction * a_cells:
         return T_w_c, inlier
     if _median_shift_px(T_b, T_w_c, points_w[inl_b ^ inlier], cam) <= PRIOR_GROUP_MIN_SHIFT * thr:
         return T_w_c, inlier  # two settlings of one motion that differ at the margin of the threshold
     to_prior_b = _median_shift_px(T_b, T_w_c_prior, points_w, cam)
     if to_prior_b >= _median_shift_px(T_w_c, T_w_c_prior, points_w, cam):
         return T_w_c, inlier
-    log.debug("PnP: the prior's group (%d own matches) over RANSAC's (%d own), another motion", b_own, a_own)
+    log.debug("PnP: the prior's group (%d own matches) over RANSAC's (%d own), another motion",
+              int(b_own.sum()), int(a_own.sum()))
     return T_b, inl_b
