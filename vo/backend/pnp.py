@@ -115,17 +115,35 @@ def estimate_pose(
     # Refine on RANSAC's inliers, then again on the inliers of the refined pose until that set no
     # longer changes: the result is a fixed point of (refine, classify), not a function of which
     # minimal sample RANSAC happened to keep (whose inlier set is tested on a noisier pose).
-    def settle(T: np.ndarray, inl: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        return _fixed_point(T, inl, points_w, uv, ur, cam, cfg, weight, thr)
-
-    T_w_c, inlier = settle(T_w_c, ransac_inl)
-    if cfg.pnp_prior_group_fraction > 0 and inlier.sum() >= cfg.min_inliers:
-        T_w_c, inlier = _prefer_prior_group(T_w_c, inlier, T_w_c_prior, points_w, uv, ur, cam, cfg, thr,
-                                            settle)
+    T_w_c, inlier = _fixed_point(T_w_c, ransac_inl, points_w, uv, ur, cam, cfg, weight, thr)
     n_inl = int(inlier.sum())
     if n_inl < cfg.min_inliers or not np.all(np.isfinite(T_w_c)):
         return fail
-    return PoseEstimate(T_w_c, inlier, n_inl, True)
+    return prefer_prior_group(PoseEstimate(T_w_c, inlier, n_inl, True), points_w, uv, ur, cam, cfg,
+                              T_w_c_prior, weight)
+
+
+def prefer_prior_group(est: PoseEstimate, points_w: np.ndarray, uv: np.ndarray, u_right: np.ndarray | None,
+                       cam: StereoCamera, cfg: BackendConfig, T_w_c_prior: np.ndarray,
+                       weight: np.ndarray | None = None) -> PoseEstimate:
+    """``est`` (a settled pose of the matches ``points_w`` / ``uv`` / ``u_right``), or the pose the
+    prior ``T_w_c_prior`` settles on when that is another motion with its own support
+    (``_prefer_prior_group``; ``cfg.pnp_prior_group_fraction`` 0: ``est`` as it is)."""
+    if cfg.pnp_prior_group_fraction <= 0 or not est.ok:
+        return est
+    points_w = np.asarray(points_w, dtype=np.float64).reshape(-1, 3)
+    uv = np.asarray(uv, dtype=np.float64).reshape(-1, 2)
+    ur = None if u_right is None else np.asarray(u_right, dtype=float).reshape(-1)
+    thr = cfg.pnp_ransac_reproj_px * (np.sqrt(1.5) if ur is not None else 1.0)
+
+    def settle(T: np.ndarray, inl: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        return _fixed_point(T, inl, points_w, uv, ur, cam, cfg, weight, thr)
+
+    T, inlier = _prefer_prior_group(est.T_w_c, est.inlier, T_w_c_prior, points_w, uv, ur, cam, cfg, thr,
+                                    settle)
+    if inlier is est.inlier:
+        return est
+    return PoseEstimate(T, inlier, int(inlier.sum()), True)
 
 
 def _fixed_point(T_w_c, inlier, points_w, uv, ur, cam, cfg, weight, thr) -> tuple[np.ndarray, np.ndarray]:

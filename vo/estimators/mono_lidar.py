@@ -52,7 +52,7 @@ from typing import Any
 import numpy as np
 
 from vo.backend.camera import StereoCamera, project, stereo_camera
-from vo.backend.pnp import PoseEstimate, estimate_pose, reprojection_errors_px
+from vo.backend.pnp import PoseEstimate, estimate_pose, prefer_prior_group, reprojection_errors_px
 from vo.backend.window import Keyframe, LandmarkMap, SlidingWindow
 from vo.config import VOConfig
 from vo.errors import InputError
@@ -291,7 +291,10 @@ class MonoLidarEstimator(KeyframeRelativeTrajectory):
         inlier = err <= b.pnp_ransac_reproj_px * np.sqrt(1.5)
         if inlier.sum() < b.min_inliers or not np.all(np.isfinite(T)):
             return est
-        return PoseEstimate(T, inlier, int(inlier.sum()), True)
+        # The oldest features chose the hypothesis; a moving object that stays in view holds them,
+        # so the prior's consensus over every feature is weighed against it (vo.backend.pnp).
+        return prefer_prior_group(PoseEstimate(T, inlier, int(inlier.sum()), True), pts_w, uv, u_right,
+                                  self.cam, b, T_prior)
 
     # -- the step ------------------------------------------------------------------------------
     def process(
