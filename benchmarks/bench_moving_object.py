@@ -4,7 +4,7 @@ rendered sequence (the scene has no moving objects of its own), run with the pri
 
     .venv/bin/python benchmarks/bench_moving_object.py DATA [DATA ...] [--frames 300]
         [--cover 0.3 0.4 0.5 0.6] [--depth-m 12] [--span 100:200] [--vx-px 0] [--mode stereo]
-        [--set KEY=VALUE ...] [--json FILE]
+        [--set KEY=VALUE ...] [--json FILE]      (--mode stereo, descriptor or mono_lidar)
 
 The object is a fronto-parallel plane at ``--depth-m`` in front of camera 0 that covers ``--cover``
 of the image (a 1.6:1 rectangle, centred, its centre at 62 % of the height: a truck's back), from
@@ -13,7 +13,9 @@ truck ahead at the camera's speed, whose matches stand still in the image, as th
 camera would) or slides sideways by ``--vx-px`` pixels a frame, wrapping around (a bus passing).
 In the right image it sits at the disparity ``fx * baseline / depth``; it hides what is behind it in
 both. Its texture is seeded (smoothed uniform noise, rich in corners, so it takes its share of the
-grid's corners). Printed per dataset and cover: ATE (SE3, as ``vo eval --align se3``) and lost frames
+grid's corners). With ``--mode mono_lidar`` the object is pasted into image_0 and every LIDAR point
+whose projection falls in its box behind it is moved onto it along its camera ray (the LIDAR sees the
+object too). Printed per dataset and cover: ATE (SE3, as ``vo eval --align se3``) and lost frames
 with the rule on and off. docs/vo_config.md (backend, ``pnp_prior_group_fraction``) has the figures.
 """
 
@@ -34,7 +36,7 @@ REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 sys.path.insert(0, str(REPO / "benchmarks"))
 
-from bench_stability import FirstFrames, open_with_gt, score_run  # noqa: E402
+from bench_stability import FirstFrames, open_with_gt, score_poses, score_run  # noqa: E402
 
 TEXTURE_SEED = 5
 
@@ -45,9 +47,11 @@ class MovingObject:
     def __init__(self, base, cover: float, depth_m: float, start: int, end: int, vx_px: float = 0.0):
         import cv2
 
-        self.base, self.start, self.end, self.vx_px = base, start, end, vx_px
-        h, w = base.load(0).left.shape
-        self.disparity_px = base.camera.fx * base.calib.baseline_m / depth_m
+        self.base, self.start, self.end, self.vx_px, self.depth_m = base, start, end, vx_px, depth_m
+        first = base.load(0)
+        self.mono = not hasattr(first, "left")
+        h, w = (first.image if self.mono else first.left).shape
+        self.disparity_px = 0.0 if self.mono else base.camera.fx * base.calib.baseline_m / depth_m
         area = cover * w * h
         tw = min(int(np.sqrt(area * 1.6)), w - 40)
         th = min(int(area / tw), h - 20)
@@ -72,15 +76,17 @@ class MovingObject:
         return int(self.x0 + self.vx_px * (index - self.start)) % span
 
     def load(self, index: int):
-        import cv2
-
         frame = self.base.load(index)
         if not self.start <= index < self.end:
             return frame
+        if self.mono:
+            return dataclasses.replace(frame, image=self._paste(frame.image, index),
+                                       scan_xyz=self._scan_onto(frame.scan_xyz, index))
+        import cv2
+
         tw, th = self.size
         x, y = self.left_x(index), self.y
-        left = frame.left.copy()
-        left[y:y + th, x:x + tw] = self.texture
+        left = self._paste(frame.left, index)
         right = frame.right.copy()
         M = np.float32([[1, 0, x - self.disparity_px], [0, 1, y]])
         size = (right.shape[1], right.shape[0])
@@ -88,6 +94,42 @@ class MovingObject:
         inside = cv2.warpAffine(np.full_like(self.texture, 255), M, size, flags=cv2.INTER_NEAREST) > 0
         right[inside] = warped[inside]
         return dataclasses.replace(frame, left=left, right=right)
+
+    def _paste(self, image: np.ndarray, index: int) -> np.ndarray:
+        tw, th = self.size
+        x, y = self.left_x(index), self.y
+        out = image.copy()
+        out[y:y + th, x:x + tw] = self.texture
+        return out
+
+    def _scan_onto(self, scan_xyz, index: int):
+        """The scan with every point that projects into the object's box from behind it moved onto
+        the object's plane along its ray from camera 0."""
+        from vo.geometry import inv_T, transform_points
+
+        if scan_xyz is None:
+            return None
+        tw, th = self.size
+        x, y = self.left_x(index), self.y
+        K, T = self.base.P0[:3, :3], self.base.T_c0_lidar
+        pc = transform_points(T, np.asarray(scan_xyz, float))
+        z = pc[:, 2]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            u = K[0, 0] * pc[:, 0] / z + K[0, 2]
+            v = K[1, 1] * pc[:, 1] / z + K[1, 2]
+        behind = (z > self.depth_m) & (u >= x) & (u < x + tw) & (v >= y) & (v < y + th)
+        pc[behind] *= (self.depth_m / z[behind])[:, None]
+        return transform_points(inv_T(T), pc).astype(np.float32)
+
+
+def run_scored(seq, gt: np.ndarray, cfg, mode: str):
+    """Run ``mode`` on ``seq`` and score it against the first poses of ``gt`` (``vo eval --align se3``)."""
+    if mode != "mono_lidar":
+        return score_run(seq, gt, cfg, mode)[0]
+    from vo.estimators.mono_lidar import run_mono_lidar
+
+    res = run_mono_lidar(seq, cfg)
+    return score_poses(gt, res.T_c0_ci, 1.0, int(res.lost.sum()))
 
 
 def parse_span(text: str) -> tuple[int, int]:
@@ -105,7 +147,7 @@ def parse_args(argv=None) -> argparse.Namespace:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("data", nargs="+", type=Path, help="dataset roots (KITTI layout with poses/)")
     ap.add_argument("--sequence", default="00")
-    ap.add_argument("--mode", default="stereo", choices=["stereo", "descriptor"])
+    ap.add_argument("--mode", default="stereo", choices=["stereo", "descriptor", "mono_lidar"])
     ap.add_argument("--frames", type=int, default=300, help="first N frames (0: all)")
     ap.add_argument("--cover", nargs="+", type=float, default=[0.3, 0.4, 0.5, 0.6])
     ap.add_argument("--depth-m", type=float, default=12.0)
@@ -142,13 +184,21 @@ def main(argv=None) -> int:
     rows = []
     for data in args.data:
         ds, gt = open_with_gt(data, args.sequence)
-        if args.frames:
+        if args.mode == "mono_lidar":
+            from bench_mono_lidar import head
+
+            from vo.dataset import open_mono_lidar
+
+            ds = open_mono_lidar(data, args.sequence)
+            if args.frames:
+                ds = head(ds, args.frames)
+        elif args.frames:
             ds = FirstFrames(ds, args.frames)
         for cover in args.cover:
             seq = MovingObject(ds, cover, args.depth_m, *args.span, vx_px=args.vx_px)
             row = {"data": str(data), "cover": cover}
             for label, c in (("on", cfg), ("off", off)):
-                s, _ = score_run(seq, gt, c, args.mode)
+                s = run_scored(seq, gt, c, args.mode)
                 row[label] = {"ate_m": s.ate_m, "lost": s.lost}
             rows.append(row)
             print(f"{data.name[:20]:20s} {cover:5.2f} {row['on']['ate_m']:8.4f} {row['on']['lost']:4d} "

@@ -66,3 +66,33 @@ def test_bad_arguments_are_one_line_and_exit_2(tmp_path, bad, word):
                        timeout=120)
     assert p.returncode == 2 and len(p.stderr.strip().splitlines()) == 1, p.stderr
     assert word in p.stderr
+
+
+class FlatMono:
+    """A mono + LIDAR sequence: constant images, a LIDAR at camera 0 (Tr = identity), fx = 400."""
+
+    P0 = np.array([[400.0, 0, 99.5, 0], [0, 400.0, 59.5, 0], [0, 0, 1, 0]])
+    T_c0_lidar = np.eye(4)
+
+    def __len__(self) -> int:
+        return 5
+
+    def load(self, index: int):
+        from vo.dataset import MonoLidarFrame
+
+        scan = np.array([[0.0, 0.0, 30.0], [0.0, 0.0, 5.0], [40.0, 0.0, 20.0]], np.float32)
+        return MonoLidarFrame(index, 0.1 * index, np.full((120, 200), 7, np.uint8), scan, None)
+
+
+def test_mono_lidar_object_hides_the_lidar_points_behind_it():
+    seq = bmo.MovingObject(FlatMono(), 0.3, 12.0, 1, 3)
+    assert seq.mono and seq.disparity_px == 0.0
+    x, y = seq.left_x(1), seq.y
+    tw, th = seq.size
+    assert x <= 99.5 < x + tw and y <= 59.5 < y + th  # the optical axis passes through the object
+    f = seq.load(1)
+    assert np.array_equal(f.image[y:y + th, x:x + tw], seq.texture)
+    # behind it on the axis: moved onto its plane; in front of it, or outside its box: kept
+    assert np.allclose(f.scan_xyz[0], [0.0, 0.0, 12.0], atol=1e-5)
+    assert np.allclose(f.scan_xyz[1:], FlatMono().load(1).scan_xyz[1:])
+    assert np.array_equal(seq.load(0).scan_xyz, FlatMono().load(0).scan_xyz)
