@@ -206,9 +206,10 @@ def _prefer_prior_group(T_w_c, inlier, T_w_c_prior, points_w, uv, ur, cam, cfg, 
     the static world's, and the largest consensus is the object's motion. Such a frame holds two
     consensus sets: RANSAC's and the one that the constant-velocity prior settles on (the fixed
     point of ``settle`` started at the prior). The prior's wins when its own matches (those not in
-    RANSAC's set) number at least ``cfg.pnp_prior_group_fraction`` of RANSAC's own and
-    ``min_inliers``, when it is another motion (``PRIOR_GROUP_MIN_SHIFT``), and when its pose is
-    nearer the prior (the median image displacement of the matches). A prior in the basin of
+    RANSAC's set) are at least ``min_inliers`` and cover at least ``cfg.pnp_prior_group_fraction``
+    of the view that RANSAC's own cover (``PRIOR_GROUP_CELL_RAD``), when it is another motion
+    (``PRIOR_GROUP_MIN_SHIFT``), and when its pose is nearer the prior (the median image
+    displacement of the matches). A prior in the basin of
     RANSAC's pose settles on the same set, and far points alone (inliers of any translation) are a
     subset of RANSAC's set: both keep RANSAC's pose."""
     start = reprojection_errors_px(T_w_c_prior, points_w, uv, ur, cam) <= thr
