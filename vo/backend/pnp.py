@@ -127,23 +127,47 @@ def prefer_prior_group(est: PoseEstimate, points_w: np.ndarray, uv: np.ndarray, 
                        cam: StereoCamera, cfg: BackendConfig, T_w_c_prior: np.ndarray,
                        weight: np.ndarray | None = None) -> PoseEstimate:
     """``est`` (a settled pose of the matches ``points_w`` / ``uv`` / ``u_right``), or the pose the
-    prior ``T_w_c_prior`` settles on when that is another motion with its own support
-    (``_prefer_prior_group``; ``cfg.pnp_prior_group_fraction`` 0: ``est`` as it is)."""
+    prior ``T_w_c_prior`` settles on; ``cfg.pnp_prior_group_fraction`` 0: ``est`` as it is.
+
+    RANSAC keeps the largest consensus. When an independently moving object fills much of the view
+    (a truck ahead at the camera's speed, a bus passing a standing car), its matches can outnumber
+    the static world's, and the largest consensus is the object's motion. Such a frame holds two
+    consensus sets: RANSAC's and the one that the constant-velocity prior settles on (``_fixed_point``
+    started at the prior). The prior's wins when its own matches (those not in RANSAC's set) are at
+    least ``min_inliers`` and cover at least ``cfg.pnp_prior_group_fraction`` of the view that
+    RANSAC's own cover (``PRIOR_GROUP_CELL_RAD``), when it is another motion
+    (``PRIOR_GROUP_MIN_SHIFT``), and when its pose is nearer the prior (the median image
+    displacement of the matches). A prior in the basin of RANSAC's pose settles on the same set,
+    and far points alone (inliers of any translation) are a subset of RANSAC's set: both keep
+    RANSAC's pose."""
     if cfg.pnp_prior_group_fraction <= 0 or not est.ok:
         return est
     points_w = np.asarray(points_w, dtype=np.float64).reshape(-1, 3)
     uv = np.asarray(uv, dtype=np.float64).reshape(-1, 2)
     ur = None if u_right is None else np.asarray(u_right, dtype=float).reshape(-1)
     thr = cfg.pnp_ransac_reproj_px * (np.sqrt(1.5) if ur is not None else 1.0)
-
-    def settle(T: np.ndarray, inl: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        return _fixed_point(T, inl, points_w, uv, ur, cam, cfg, weight, thr)
-
-    T, inlier = _prefer_prior_group(est.T_w_c, est.inlier, T_w_c_prior, points_w, uv, ur, cam, cfg, thr,
-                                    settle)
-    if inlier is est.inlier:
+    T_prior = np.asarray(T_w_c_prior, float)
+    start = reprojection_errors_px(T_prior, points_w, uv, ur, cam) <= thr
+    if int((start & ~est.inlier).sum()) < cfg.min_inliers:
+        return est  # the prior adds no group of its own
+    T_b, inl_b = _fixed_point(T_prior, start, points_w, uv, ur, cam, cfg, weight, thr)
+    if int(inl_b.sum()) < cfg.min_inliers or not np.all(np.isfinite(T_b)):
         return est
-    return PoseEstimate(T, inlier, int(inlier.sum()), True)
+    b_own, a_own = inl_b & ~est.inlier, est.inlier & ~inl_b
+    cell_px = cam.fx * PRIOR_GROUP_CELL_RAD
+    b_cells, a_cells = _cells_covered(uv[b_own], cell_px), _cells_covered(uv[a_own], cell_px)
+    if b_own.sum() < cfg.min_inliers or b_cells < cfg.pnp_prior_group_fraction * a_cells:
+        return est
+    uv_a, uv_b, uv_prior = (project(cam, transform_points(inv_T(T), points_w))[0]
+                            for T in (est.T_w_c, T_b, T_prior))
+    disagree = inl_b ^ est.inlier
+    if _median_distance_px(uv_b[disagree], uv_a[disagree]) <= PRIOR_GROUP_MIN_SHIFT * thr:
+        return est  # two settlings of one motion that differ at the margin of the threshold
+    if _median_distance_px(uv_b, uv_prior) >= _median_distance_px(uv_a, uv_prior):
+        return est
+    log.debug("PnP: the prior's group (%d own matches) over RANSAC's (%d own), another motion",
+              int(b_own.sum()), int(a_own.sum()))
+    return PoseEstimate(T_b, inl_b, int(inl_b.sum()), True)
 
 
 def _fixed_point(T_w_c, inlier, points_w, uv, ur, cam, cfg, weight, thr) -> tuple[np.ndarray, np.ndarray]:
@@ -191,43 +215,8 @@ def _cells_covered(uv: np.ndarray, cell_px: float) -> int:
     return int(np.unique(cells[:, 0] * 1_000_003 + cells[:, 1]).size)
 
 
-def _median_shift_px(T_a: np.ndarray, T_b: np.ndarray, points_w: np.ndarray, cam: StereoCamera) -> float:
-    """Median distance (px) between the left-image projections of ``points_w`` from two poses."""
-    uv_a, _ = project(cam, transform_points(inv_T(T_a), points_w))
-    uv_b, _ = project(cam, transform_points(inv_T(T_b), points_w))
+def _median_distance_px(uv_a: np.ndarray, uv_b: np.ndarray) -> float:
+    """Median distance (px) between corresponding image points (n, 2); rows with a NaN are left out."""
     d = np.linalg.norm(uv_a - uv_b, axis=1)
     d = d[np.isfinite(d)]
     return float(np.median(d)) if d.size else np.inf
-
-
-def _prefer_prior_group(T_w_c, inlier, T_w_c_prior, points_w, uv, ur, cam, cfg, thr, settle):
-    """RANSAC keeps the largest consensus. When an independently moving object fills much of the view
-    (a truck ahead at the camera's speed, a bus passing a standing car), its matches can outnumber
-    the static world's, and the largest consensus is the object's motion. Such a frame holds two
-    consensus sets: RANSAC's and the one that the constant-velocity prior settles on (the fixed
-    point of ``settle`` started at the prior). The prior's wins when its own matches (those not in
-    RANSAC's set) are at least ``min_inliers`` and cover at least ``cfg.pnp_prior_group_fraction``
-    of the view that RANSAC's own cover (``PRIOR_GROUP_CELL_RAD``), when it is another motion
-    (``PRIOR_GROUP_MIN_SHIFT``), and when its pose is nearer the prior (the median image
-    displacement of the matches). A prior in the basin of
-    RANSAC's pose settles on the same set, and far points alone (inliers of any translation) are a
-    subset of RANSAC's set: both keep RANSAC's pose."""
-    start = reprojection_errors_px(T_w_c_prior, points_w, uv, ur, cam) <= thr
-    if int((start & ~inlier).sum()) < cfg.min_inliers:
-        return T_w_c, inlier  # the prior adds no group of its own
-    T_b, inl_b = settle(np.asarray(T_w_c_prior, float), start)
-    if int(inl_b.sum()) < cfg.min_inliers or not np.all(np.isfinite(T_b)):
-        return T_w_c, inlier
-    b_own, a_own = inl_b & ~inlier, inlier & ~inl_b
-    cell_px = cam.fx * PRIOR_GROUP_CELL_RAD
-    b_cells, a_cells = _cells_covered(uv[b_own], cell_px), _cells_covered(uv[a_own], cell_px)
-    if b_own.sum() < cfg.min_inliers or b_cells < cfg.pnp_prior_group_fraction * a_cells:
-        return T_w_c, inlier
-    if _median_shift_px(T_b, T_w_c, points_w[inl_b ^ inlier], cam) <= PRIOR_GROUP_MIN_SHIFT * thr:
-        return T_w_c, inlier  # two settlings of one motion that differ at the margin of the threshold
-    to_prior_b = _median_shift_px(T_b, T_w_c_prior, points_w, cam)
-    if to_prior_b >= _median_shift_px(T_w_c, T_w_c_prior, points_w, cam):
-        return T_w_c, inlier
-    log.debug("PnP: the prior's group (%d own matches) over RANSAC's (%d own), another motion",
-              int(b_own.sum()), int(a_own.sum()))
-    return T_b, inl_b
