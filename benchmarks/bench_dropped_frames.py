@@ -32,7 +32,7 @@ REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 sys.path.insert(0, str(REPO / "benchmarks"))
 
-from bench_stability import Frames, open_with_gt, score_poses  # noqa: E402
+from bench_stability import Frames, read_gt, score_poses  # noqa: E402
 
 
 def kept_mono_lidar(base, keep: np.ndarray):
@@ -109,7 +109,7 @@ def main(argv=None) -> int:
           f"{'ATE frames':>10} {'lost':>4}")
     rows = []
     for data in args.data:
-        _, gt = open_with_gt(data, args.sequence)
+        gt = read_gt(data, args.sequence)
         n = min(args.frames, len(gt))
         for drop in args.drop:
             per = {"time": [], "frames": []}

@@ -36,18 +36,20 @@ REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 sys.path.insert(0, str(REPO / "benchmarks"))
 
-from bench_stability import FirstFrames, open_with_gt, score_poses, score_run  # noqa: E402
+from bench_stability import FirstFrames, _View, read_gt, score_poses, score_run  # noqa: E402
 
 TEXTURE_SEED = 5
 
 
-class MovingObject:
-    """``base`` (a stereo sequence) with the object pasted into frames ``start`` .. ``end - 1``."""
+class MovingObject(_View):
+    """``base`` (a stereo or a mono + LIDAR sequence) with the object pasted into frames ``start`` ..
+    ``end - 1``; everything else is the base's."""
 
     def __init__(self, base, cover: float, depth_m: float, start: int, end: int, vx_px: float = 0.0):
         import cv2
 
-        self.base, self.start, self.end, self.vx_px, self.depth_m = base, start, end, vx_px, depth_m
+        super().__init__(base)
+        self.start, self.end, self.vx_px, self.depth_m = start, end, vx_px, depth_m
         first = base.load(0)
         self.mono = not hasattr(first, "left")
         h, w = (first.image if self.mono else first.left).shape
@@ -61,11 +63,6 @@ class MovingObject:
         coarse = rng.integers(0, 256, (th // 4 + 1, tw // 4 + 1)).astype(np.uint8)
         fine = cv2.resize(coarse, (tw, th), interpolation=cv2.INTER_LINEAR)
         self.texture = cv2.GaussianBlur(fine, (0, 0), 1.0)
-
-    def __getattr__(self, name: str):
-        if name == "base":
-            raise AttributeError(name)
-        return getattr(self.base, name)
 
     def __len__(self) -> int:
         return len(self.base)
@@ -183,7 +180,7 @@ def main(argv=None) -> int:
     print(f"{'data':20s} {'cover':>5} {'ATE on':>8} {'lost':>4} {'ATE off':>8} {'lost':>4}")
     rows = []
     for data in args.data:
-        ds, gt = open_with_gt(data, args.sequence)
+        gt = read_gt(data, args.sequence)
         if args.mode == "mono_lidar":
             from bench_mono_lidar import head
 
@@ -192,8 +189,12 @@ def main(argv=None) -> int:
             ds = open_mono_lidar(data, args.sequence)
             if args.frames:
                 ds = head(ds, args.frames)
-        elif args.frames:
-            ds = FirstFrames(ds, args.frames)
+        else:
+            from vo.dataset import open_sequence
+
+            ds = open_sequence(data, args.sequence)
+            if args.frames:
+                ds = FirstFrames(ds, args.frames)
         for cover in args.cover:
             seq = MovingObject(ds, cover, args.depth_m, *args.span, vx_px=args.vx_px)
             row = {"data": str(data), "cover": cover}

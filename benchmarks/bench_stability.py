@@ -236,15 +236,22 @@ def spread(values) -> dict:
     }
 
 
-def open_with_gt(root: Path, sequence: str):
-    from vo.dataset import open_sequence
+def read_gt(root: Path, sequence: str) -> np.ndarray:
+    """The ground truth ``ROOT/poses/SS.txt`` (n, 4, 4); SystemExit naming the file when it is missing."""
     from vo.eval.io import read_kitti_poses
 
-    ds = open_sequence(root, sequence)
-    gt_path = root / "poses" / f"{sequence}.txt"
+    gt_path = Path(root) / "poses" / f"{sequence}.txt"
     if not gt_path.is_file():
         raise SystemExit(f"{gt_path}: ground truth missing (the benchmark scores against it)")
-    return ds, read_kitti_poses(gt_path)
+    return read_kitti_poses(gt_path)
+
+
+def open_with_gt(root: Path, sequence: str):
+    """The stereo sequence ``ROOT/sequences/SS`` and its ground truth (``read_gt``)."""
+    from vo.dataset import open_sequence
+
+    ds = open_sequence(root, sequence)
+    return ds, read_gt(root, sequence)
 
 
 def main() -> int:
