@@ -23,10 +23,9 @@ struct Viso2 {
       : vo(p), pose(Matrix::eye(4)), has_motion(false) {}
 };
 
-void copy_out(const Matrix &M, double *out) {
-  for (int i = 0; i < 4; i++)
-    for (int j = 0; j < 4; j++) out[i * 4 + j] = M.val[i][j];
-}
+// Row-major through Matrix::getData (FLOAT is double), which every copy of libviso2 has, rather than
+// the member `val` that some vendored copies rename. getData is not const, hence the copy.
+void copy_out(Matrix M, double *out) { M.getData(out); }
 
 }  // namespace
 
