@@ -177,6 +177,12 @@ def test_stereo_every_frame_is_auto_by_mode_and_explicit_values_hold_in_every_mo
         load_config(None, ["backend.stereo_every_frame=1"])
 
 
+@pytest.mark.parametrize("value", ["-0.1", "1.5", "2"])
+def test_track_retry_fraction_outside_0_1_is_an_error_naming_it(value):
+    with pytest.raises(InputError, match=r"backend\.track_retry_fraction: must be in \[0, 1\]"):
+        load_config(None, [f"backend.track_retry_fraction={value}"])
+
+
 def test_shipped_config_file_is_the_defaults_and_every_key_is_documented():
     from pathlib import Path
 

@@ -10,7 +10,7 @@ from vo.backend.camera import project, stereo_camera, triangulate_rectified
 from vo.config import FrontendConfig, StereoConfig
 from vo.frontend.detect import detect_grid, grid_geometry, grid_summary
 from vo.frontend.stereo import coarse_disparity_guess, match_stereo_lk
-from vo.frontend.track import build_pyramid, track_points
+from vo.frontend.track import build_pyramid, global_shift, track_points
 
 H, W = 240, 320
 
@@ -102,6 +102,34 @@ def test_lk_initial_guess_reaches_large_motion():
     assert keep.mean() > 0.6
     assert np.median(np.abs(out[keep, 0] - uv[keep, 0] - 60.0)) < 0.05
     assert ok_plain.mean() < keep.mean()
+
+
+@pytest.mark.parametrize("dx,dy", [(0.0, 0.0), (60.0, 0.0), (-97.3, 21.6), (13.5, -44.0)])
+def test_global_shift_finds_the_whole_image_motion(dx, dy):
+    """Phase correlation at an eighth of the resolution: within 4 px (half a pixel there) of the true
+    shift, up to a sixth of the image; and that guess brings LK to a 100 px motion it does not reach
+    alone."""
+    rng = np.random.default_rng(11)
+    base = texture(rng, 480, 640)
+    a, b = to_u8(base, shifted(base, dx, dy))
+    got = global_shift(a, b)
+    assert got is not None and np.all(np.abs(got - [dx, dy]) < 4.0), got
+    if abs(dx) > 90:
+        cfg = FrontendConfig()
+        uv = grid_points() * 2
+        pa, pb = build_pyramid(a, cfg), build_pyramid(b, cfg)
+        _, ok_plain = track_points(pa, pb, uv, cfg)
+        out, ok = track_points(pa, pb, uv, cfg, uv + got.astype(np.float32))
+        keep = ok & (out[:, 0] > 0)
+        assert ok_plain.mean() < 0.2 and keep.mean() > 0.6, (ok_plain.mean(), keep.mean())
+        assert np.median(np.abs(out[keep] - uv[keep] - [dx, dy])) < 0.05
+
+
+def test_global_shift_declines_what_it_cannot_compare():
+    img = np.zeros((480, 640), np.uint8)
+    assert global_shift(img, img[:, :600]) is None
+    assert global_shift(img[:100, :100], img[:100, :100]) is None  # 13 px at an eighth
+    assert global_shift(np.zeros((2, 480, 640), np.uint8), np.zeros((2, 480, 640), np.uint8)) is None
 
 
 def test_forward_backward_check_rejects_unrelated_image():

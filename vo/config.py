@@ -99,6 +99,7 @@ class BackendConfig:
     pnp_confidence: float = 0.999
     min_inliers: int = 12
     pnp_prior_group_fraction: float = 0.1
+    track_retry_fraction: float = 0.5
     refine_huber_px: float = 1.0
     refine_max_iters: int = 10
     stereo_every_frame: bool | None = None  # None: auto (``stereo_every_frame_for``)
@@ -352,6 +353,7 @@ def _validate(cfg: VOConfig) -> None:
     need(b.pnp_ransac_iters >= 1, "backend.pnp_ransac_iters", "must be >= 1")
     need(0 < b.pnp_confidence < 1, "backend.pnp_confidence", "must be in (0, 1)")
     need(b.min_inliers >= 6, "backend.min_inliers", "must be >= 6")
+    need(0 <= b.track_retry_fraction <= 1, "backend.track_retry_fraction", "must be in [0, 1] (0: off)")
     need(b.refine_huber_px > 0, "backend.refine_huber_px", "must be > 0")
     need(b.refine_max_iters >= 0, "backend.refine_max_iters", "must be >= 0")
     need(0 < b.keyframe_min_tracked_fraction <= 1, "backend.keyframe_min_tracked_fraction",

@@ -275,6 +275,12 @@ def fuse_disparity_offset(
     return mean, float(min(info + w, max_info))
 
 
+RETRACK_MIN_GAIN = 2.0
+"""The tracks found again from the image's shift replace the prediction's only when their PnP
+consensus is larger by more than this factor (``Estimator._retrack``): two guesses in the basin of
+one motion find nearly the same consensus, and the prediction's (with its patch warps) stays."""
+
+
 class Estimator(KeyframeRelativeTrajectory):
     """The per-frame state machine of the VO. Feed frames in order with ``process``."""
 
@@ -466,6 +472,48 @@ class Estimator(KeyframeRelativeTrajectory):
         with np.errstate(divide="ignore", invalid="ignore"):
             return np.where(p_c[:, 2] > 0, self.cam.fx * self.cam.baseline_m / p_c[:, 2], np.nan)
 
+    def _retrack(self, index: int, view, cur: Tracks, T_pred: np.ndarray, used: np.ndarray | None) -> Tracks:
+        """``cur``, or the tracks found again from a second guess when the prediction lost most of
+        them (``backend.track_retry_fraction``).
+
+        The constant-velocity prediction fails when the camera swings between two frames (a hand
+        turning at a low frame rate, a dropped frame): the tracks' guesses land tens or hundreds of
+        pixels off, beyond LK's pyramid and the descriptor search, and the frame is lost. The second
+        guess is the previous positions moved by the global shift of the image
+        (``vo.frontend.track.global_shift``). Of the two track sets, the one with the larger PnP
+        consensus (RANSAC, then refine and re-classify, against the prediction as prior) is kept.
+        ``used``: a descriptor view's ``used`` flags before ``cur`` was tracked (None for flow
+        views), so that each set marks only its own features."""
+        from vo.frontend.track import global_shift
+
+        b = self.cfg.backend
+        shift = global_shift(self.prev_view.frame.left, view.frame.left)
+        if shift is None:
+            return cur
+        used_cur = None if used is None else view.used.copy()
+        if used is not None:
+            view.used[:] = used
+        alt = self.frontend.track(self.prev_view, view, self.tracks, self.tracks.uv + shift, None)
+        more = len(alt) > len(cur) and len(alt) >= b.min_inliers
+        consensus = self._consensus
+        if more and consensus(index, alt, T_pred) > RETRACK_MIN_GAIN * consensus(index, cur, T_pred):
+            log.info("frame %d: the prediction kept %d of %d tracks; tracked again from the image's shift "
+                     "(%.0f, %.0f) px: %d", index, len(cur), len(self.tracks), shift[0], shift[1], len(alt))
+            return alt
+        if used is not None:
+            view.used[:] = used_cur
+        return cur
+
+    def _consensus(self, index: int, tracks: Tracks, T_pred: np.ndarray) -> int:
+        """PnP inliers of ``tracks`` (0 when PnP fails), as the frame's pose estimate finds them."""
+        if len(tracks) < self.cfg.backend.min_inliers:
+            return 0
+        est = estimate_pose(
+            self.landmarks.points_w[tracks.ids], tracks.uv, self._corrected(tracks.u_right), self.cam,
+            self.cfg.backend, T_pred, rng=self._rng(index), weight=tracks.weight,
+        )
+        return est.n_inliers if est.ok else 0
+
     def _accept(self, index: int, view, T_w_c: np.ndarray, tracks: Tracks, t_s: float) -> None:
         self._step_to(index, T_w_c, t_s)
         self.prev_view = view
@@ -505,7 +553,11 @@ class Estimator(KeyframeRelativeTrajectory):
             pts_w = self.landmarks.points_w[self.tracks.ids]
             uv_guess, _ = project(self.cam, transform_points(inv_T(T_pred), pts_w))
             warps = self.frontend.warps(self.tracks.uv, pts_w, self.T_w_last, T_pred)
+            used = getattr(view, "used", None)  # a descriptor view marks the features tracks take
+            used = None if used is None else used.copy()
             cur = self.frontend.track(self.prev_view, view, self.tracks, uv_guess, warps)
+            if len(cur) < b.track_retry_fraction * len(self.tracks):
+                cur = self._retrack(index, view, cur, T_pred, used)
             n_tracked = len(cur)
             timer.lap("track")
             if n_tracked >= b.min_inliers:

@@ -433,3 +433,27 @@ def refine_photometric(src: Pyramid, dst: Pyramid, uv_src: np.ndarray, uv_dst: n
     ok &= in_image(q, dst.width, dst.height, half + 1)
     q[~ok] = start[~ok]
     return q, ok
+
+
+def global_shift(src: np.ndarray, dst: np.ndarray) -> np.ndarray | None:
+    """The image motion (2,) px, (du, dv), that best aligns ``dst`` with ``src`` as a whole (``dst``
+    about ``src`` moved by it): phase correlation (``cv2.phaseCorrelate``, Hanning window) of the two
+    images at an eighth of their resolution, scaled back. A guess for tracks that the motion
+    prediction lost (a swing of the camera between two frames: ``vo.pipeline``, the backend's
+    ``track_retry_fraction``), not a measurement: it ignores parallax and roll. None when the images
+    differ in size or are too small (under 16 px at an eighth) or the peak is not finite."""
+    import cv2
+
+    src, dst = np.asarray(src), np.asarray(dst)
+    if src.shape != dst.shape or src.ndim != 2:
+        return None
+    a, b = src, dst
+    for _ in range(3):
+        a, b = cv2.pyrDown(a), cv2.pyrDown(b)
+    if min(a.shape) < 16:
+        return None
+    a, b = a.astype(np.float32), b.astype(np.float32)
+    window = cv2.createHanningWindow((a.shape[1], a.shape[0]), cv2.CV_32F)
+    (du, dv), _ = cv2.phaseCorrelate(a, b, window)
+    shift = np.array([du * src.shape[1] / a.shape[1], dv * src.shape[0] / a.shape[0]])
+    return shift if np.all(np.isfinite(shift)) else None
