@@ -480,8 +480,9 @@ class Estimator(KeyframeRelativeTrajectory):
         turning at a low frame rate, a dropped frame): the tracks' guesses land tens or hundreds of
         pixels off, beyond LK's pyramid and the descriptor search, and the frame is lost. The second
         guess is the previous positions moved by the global shift of the image
-        (``vo.frontend.track.global_shift``). Of the two track sets, the one with the larger PnP
-        consensus (RANSAC, then refine and re-classify, against the prediction as prior) is kept.
+        (``vo.frontend.track.global_shift``). The second set replaces ``cur`` when it has more tracks
+        and a PnP consensus (RANSAC, then refine and re-classify, against the prediction as prior)
+        more than ``RETRACK_MIN_GAIN`` times ``cur``'s.
         ``used``: a descriptor view's ``used`` flags before ``cur`` was tracked (None for flow
         views), so that each set marks only its own features."""
         from vo.frontend.track import global_shift
