@@ -472,28 +472,24 @@ class Estimator(KeyframeRelativeTrajectory):
         with np.errstate(divide="ignore", invalid="ignore"):
             return np.where(p_c[:, 2] > 0, self.cam.fx * self.cam.baseline_m / p_c[:, 2], np.nan)
 
-    def _retrack(self, index: int, view, cur: Tracks, T_pred: np.ndarray, used: np.ndarray | None) -> Tracks:
+    def _retrack(self, index: int, view, cur: Tracks, T_pred: np.ndarray) -> Tracks:
         """``cur``, or the tracks found again from a second guess when the prediction lost most of
         them (``backend.track_retry_fraction``).
 
         The constant-velocity prediction fails when the camera swings between two frames (a hand
         turning at a low frame rate, a dropped frame): the tracks' guesses land tens or hundreds of
-        pixels off, beyond LK's pyramid and the descriptor search, and the frame is lost. The second
+        pixels off, beyond LK's pyramid, and the frame is lost. The second
         guess is the previous positions moved by the global shift of the image
         (``vo.frontend.track.global_shift``). The second set replaces ``cur`` when it has more tracks
         and a PnP consensus (RANSAC, then refine and re-classify, against the prediction as prior)
-        more than ``RETRACK_MIN_GAIN`` times ``cur``'s.
-        ``used``: a descriptor view's ``used`` flags before ``cur`` was tracked (None for flow
-        views), so that each set marks only its own features."""
+        more than ``RETRACK_MIN_GAIN`` times ``cur``'s. Front ends with ``retracks`` only (the flow
+        front end)."""
         from vo.frontend.track import global_shift
 
         b = self.cfg.backend
         shift = global_shift(self.prev_view.frame.left, view.frame.left)
         if shift is None:
             return cur
-        used_cur = None if used is None else view.used.copy()
-        if used is not None:
-            view.used[:] = used
         alt = self.frontend.track(self.prev_view, view, self.tracks, self.tracks.uv + shift, None)
         more = len(alt) > len(cur) and len(alt) >= b.min_inliers
         consensus = self._consensus
@@ -501,8 +497,6 @@ class Estimator(KeyframeRelativeTrajectory):
             log.info("frame %d: the prediction kept %d of %d tracks; tracked again from the image's shift "
                      "(%.0f, %.0f) px: %d", index, len(cur), len(self.tracks), shift[0], shift[1], len(alt))
             return alt
-        if used is not None:
-            view.used[:] = used_cur
         return cur
 
     def _consensus(self, index: int, tracks: Tracks, T_pred: np.ndarray) -> int:
@@ -554,11 +548,9 @@ class Estimator(KeyframeRelativeTrajectory):
             pts_w = self.landmarks.points_w[self.tracks.ids]
             uv_guess, _ = project(self.cam, transform_points(inv_T(T_pred), pts_w))
             warps = self.frontend.warps(self.tracks.uv, pts_w, self.T_w_last, T_pred)
-            used = getattr(view, "used", None)  # a descriptor view marks the features tracks take
-            used = None if used is None else used.copy()
             cur = self.frontend.track(self.prev_view, view, self.tracks, uv_guess, warps)
-            if len(cur) < b.track_retry_fraction * len(self.tracks):
-                cur = self._retrack(index, view, cur, T_pred, used)
+            if self.frontend.retracks and len(cur) < b.track_retry_fraction * len(self.tracks):
+                cur = self._retrack(index, view, cur, T_pred)
             n_tracked = len(cur)
             timer.lap("track")
             if n_tracked >= b.min_inliers:

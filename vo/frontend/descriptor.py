@@ -158,6 +158,10 @@ class DescriptorFrontend:
     """ORB features matched by descriptor, temporally and in stereo (``--mode descriptor``)."""
 
     with_desc = True
+    # No second guess from the image's shift (vo.pipeline, backend.track_retry_fraction): it halved
+    # the frames lost with 25 % of fast_rotation_blur's frames dropped, but the ATE went 0.2841 ->
+    # 0.4047 m (median of 4 seeds; docs/vo_config.md, "Swings between frames").
+    retracks = False
 
     def __init__(self, cfg: VOConfig, cam: StereoCamera):
         import cv2

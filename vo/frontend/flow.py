@@ -176,6 +176,7 @@ class FlowFrontend:
     to measure on some textures."""
 
     with_desc = False
+    retracks = True  # tracks the prediction lost are tracked again from the image's shift (vo.pipeline)
 
     def __init__(self, cfg: VOConfig, cam: StereoCamera):
         self.cfg = cfg
