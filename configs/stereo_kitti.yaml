@@ -52,7 +52,7 @@ backend:
   pnp_confidence: 0.999
   min_inliers: 12
   pnp_prior_group_fraction: 0.1   # an object that outnumbers the world: the prior's consensus (docs/vo_config.md)
-  track_retry_fraction: 0.5   # fewer tracks kept: track again from the image's global shift (docs/vo_config.md)
+  track_retry_fraction: 0.35   # fewer of the tracks in view kept: track again from the image's shift (docs/vo_config.md)
   refine_huber_px: 1.0
   refine_max_iters: 10
   stereo_every_frame: auto   # auto: on in --mode descriptor, off in --mode stereo

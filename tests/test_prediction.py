@@ -103,7 +103,7 @@ def test_a_swing_beyond_the_prediction_is_tracked_again_from_the_image_shift(fas
     """Every 4th frame of the swings (7.5 Hz, up to 0.3 rad between frames, and the first step
     predicted as no motion): the prediction keeps 2 of 480 tracks at frame 1, which was lost, and
     the run gave 0.1053 m. Tracked again from the image's global shift (``track_retry_fraction``),
-    no frame is lost and the ATE is 0.0093 m (bound: x 1.3)."""
+    no frame is lost and the ATE is 0.0089 m (bound: x 1.3)."""
     from bench_stability import Frames
 
     from vo.config import load_config
@@ -118,6 +118,6 @@ def test_a_swing_beyond_the_prediction_is_tracked_again_from_the_image_shift(fas
     res = run_sequence(Frames(ds, keep), load_config(None), "stereo")
     assert not res.lost.any(), [f.index for f in res.frames if f.lost]
     e = ate(gt, res.T_c0_ci, align="se3").rmse
-    assert e <= 1.3 * 0.0093, f"ATE {e:.4f} m"
+    assert e <= 1.3 * 0.0089, f"ATE {e:.4f} m"
     off = run_sequence(Frames(ds, keep), load_config(None, ["backend.track_retry_fraction=0"]), "stereo")
     assert off.lost[1]  # what the retry is for: without it the prediction loses frame 1

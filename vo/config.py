@@ -99,7 +99,7 @@ class BackendConfig:
     pnp_confidence: float = 0.999
     min_inliers: int = 12
     pnp_prior_group_fraction: float = 0.1
-    track_retry_fraction: float = 0.5
+    track_retry_fraction: float = 0.35
     refine_huber_px: float = 1.0
     refine_max_iters: int = 10
     stereo_every_frame: bool | None = None  # None: auto (``stereo_every_frame_for``)

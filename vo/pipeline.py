@@ -275,6 +275,16 @@ def fuse_disparity_offset(
     return mean, float(min(info + w, max_info))
 
 
+def _n_in_view(uv: np.ndarray, view) -> int:
+    """How many of the predicted positions ``uv`` (n, 2) fall inside ``view``'s left image: the
+    tracks the prediction expects to keep (the others leave the view, which is no sign of a wrong
+    prediction)."""
+    from vo.frontend.track import in_image
+
+    h, w = view.frame.left.shape[:2]
+    return int(np.count_nonzero(in_image(uv, w, h)))
+
+
 RETRACK_MIN_GAIN = 2.0
 """The tracks found again from the image's shift replace the prediction's only when their PnP
 consensus is larger by more than this factor (``Estimator._retrack``): two guesses in the basin of
@@ -474,7 +484,7 @@ class Estimator(KeyframeRelativeTrajectory):
 
     def _retrack(self, index: int, view, cur: Tracks, T_pred: np.ndarray) -> Tracks:
         """``cur``, or the tracks found again from a second guess when the prediction lost most of
-        them (``backend.track_retry_fraction``).
+        those it placed in view (fewer than ``backend.track_retry_fraction`` kept: ``_n_in_view``).
 
         The constant-velocity prediction fails when the camera swings between two frames (a hand
         turning at a low frame rate, a dropped frame): the tracks' guesses land tens or hundreds of
@@ -549,7 +559,7 @@ class Estimator(KeyframeRelativeTrajectory):
             uv_guess, _ = project(self.cam, transform_points(inv_T(T_pred), pts_w))
             warps = self.frontend.warps(self.tracks.uv, pts_w, self.T_w_last, T_pred)
             cur = self.frontend.track(self.prev_view, view, self.tracks, uv_guess, warps)
-            if self.frontend.retracks and len(cur) < b.track_retry_fraction * len(self.tracks):
+            if self.frontend.retracks and len(cur) < b.track_retry_fraction * _n_in_view(uv_guess, view):
                 cur = self._retrack(index, view, cur, T_pred)
             n_tracked = len(cur)
             timer.lap("track")
