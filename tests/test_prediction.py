@@ -121,3 +121,17 @@ def test_a_swing_beyond_the_prediction_is_tracked_again_from_the_image_shift(fas
     assert e <= 1.3 * 0.0089, f"ATE {e:.4f} m"
     off = run_sequence(Frames(ds, keep), load_config(None, ["backend.track_retry_fraction=0"]), "stereo")
     assert off.lost[1]  # what the retry is for: without it the prediction loses frame 1
+
+
+def test_the_retry_counts_only_the_tracks_predicted_in_view():
+    """``_n_in_view``: a prediction that sends tracks out of the image (a street at a low rate)
+    expects to lose them; NaN predictions (landmarks behind the camera) count as out of view."""
+    from types import SimpleNamespace
+
+    from vo.pipeline import _n_in_view
+
+    view = SimpleNamespace(frame=SimpleNamespace(left=np.zeros((376, 1241), np.uint8)))
+    uv = np.array([[0.0, 0.0], [1240.0, 375.0], [620.5, 180.2], [-0.5, 10.0], [1240.5, 10.0],
+                   [10.0, 375.5], [np.nan, 5.0]])
+    assert _n_in_view(uv, view) == 3
+    assert _n_in_view(np.empty((0, 2)), view) == 0
