@@ -14,6 +14,8 @@ CXX=${CXX:-g++}
 CC=${CC:-gcc}
 FLAGS="-O3 -msse3 -fPIC -w"
 mkdir -p "$DIR/obj"
+# Copies vendored from ROS packages include <libviso2/matcher.h>: let DIR/src serve that path too.
+[ -e "$DIR/src/libviso2" ] || ln -s . "$DIR/src/libviso2"
 srcs=(matcher.cpp matrix.cpp filter.cpp viso.cpp viso_stereo.cpp)
 extra=()
 if [ -f "$DIR/src/triangle.cpp" ]; then
