@@ -45,6 +45,12 @@ class PoseEstimate:
     ok: bool
 
 
+def inlier_threshold_px(cfg: BackendConfig, stereo: bool) -> float:
+    """PnP's inlier test on ``reprojection_errors_px``: RANSAC's threshold, times sqrt(1.5) when the
+    error norm also holds the right-image u term (three residuals instead of two)."""
+    return cfg.pnp_ransac_reproj_px * (np.sqrt(1.5) if stereo else 1.0)
+
+
 def reprojection_errors_px(
     T_w_c: np.ndarray, points_w: np.ndarray, uv: np.ndarray, u_right: np.ndarray | None, cam: StereoCamera
 ) -> np.ndarray:
@@ -111,7 +117,7 @@ def estimate_pose(
     ransac_inl = np.zeros(n, bool)
     ransac_inl[order[inl.reshape(-1)]] = True
     ur = None if u_right is None else np.asarray(u_right, dtype=float).reshape(-1)
-    thr = cfg.pnp_ransac_reproj_px * (np.sqrt(1.5) if ur is not None else 1.0)
+    thr = inlier_threshold_px(cfg, ur is not None)
     # Refine on RANSAC's inliers, then again on the inliers of the refined pose until that set no
     # longer changes: the result is a fixed point of (refine, classify), not a function of which
     # minimal sample RANSAC happened to keep (whose inlier set is tested on a noisier pose).
@@ -145,7 +151,7 @@ def prefer_prior_group(est: PoseEstimate, points_w: np.ndarray, uv: np.ndarray, 
     points_w = np.asarray(points_w, dtype=np.float64).reshape(-1, 3)
     uv = np.asarray(uv, dtype=np.float64).reshape(-1, 2)
     ur = None if u_right is None else np.asarray(u_right, dtype=float).reshape(-1)
-    thr = cfg.pnp_ransac_reproj_px * (np.sqrt(1.5) if ur is not None else 1.0)
+    thr = inlier_threshold_px(cfg, ur is not None)
     T_prior = np.asarray(T_w_c_prior, float)
     start = reprojection_errors_px(T_prior, points_w, uv, ur, cam) <= thr
     if int((start & ~est.inlier).sum()) < cfg.min_inliers:

@@ -52,7 +52,13 @@ from typing import Any
 import numpy as np
 
 from vo.backend.camera import StereoCamera, project, stereo_camera
-from vo.backend.pnp import PoseEstimate, estimate_pose, prefer_prior_group, reprojection_errors_px
+from vo.backend.pnp import (
+    PoseEstimate,
+    estimate_pose,
+    inlier_threshold_px,
+    prefer_prior_group,
+    reprojection_errors_px,
+)
 from vo.backend.window import Keyframe, LandmarkMap, SlidingWindow
 from vo.config import VOConfig
 from vo.errors import InputError
@@ -280,7 +286,7 @@ class MonoLidarEstimator(KeyframeRelativeTrajectory):
         if not est.ok:
             return estimate_pose(pts_w, uv, u_right, self.cam, b, T_prior, rng=self.rng)
         err = reprojection_errors_px(est.T_w_c, pts_w, uv, u_right, self.cam)
-        inl = err <= b.pnp_ransac_reproj_px * np.sqrt(1.5)
+        inl = err <= inlier_threshold_px(b, True)
         if inl.sum() < b.min_inliers:
             return estimate_pose(pts_w, uv, u_right, self.cam, b, T_prior, rng=self.rng)
         T, _ = refine_pose(
@@ -288,7 +294,7 @@ class MonoLidarEstimator(KeyframeRelativeTrajectory):
             huber_px=b.refine_huber_px, max_iters=b.refine_max_iters,
         )
         err = reprojection_errors_px(T, pts_w, uv, u_right, self.cam)
-        inlier = err <= b.pnp_ransac_reproj_px * np.sqrt(1.5)
+        inlier = err <= inlier_threshold_px(b, True)
         if inlier.sum() < b.min_inliers or not np.all(np.isfinite(T)):
             return est
         # The oldest features chose the hypothesis; a moving object that stays in view holds them,
