@@ -32,7 +32,7 @@ REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 sys.path.insert(0, str(REPO / "benchmarks"))
 
-from bench_stability import Frames, read_gt, score_poses  # noqa: E402
+from bench_stability import Frames, config_or_exit, read_gt, score_poses  # noqa: E402
 
 
 def kept_mono_lidar(base, keep: np.ndarray):
@@ -92,15 +92,8 @@ def run(data: Path, args, cfg, keep: np.ndarray, tol: float):
 
 
 def main(argv=None) -> int:
-    from vo.config import load_config
-    from vo.errors import InputError
-
     args = parse_args(argv)
-    try:
-        cfg = load_config(None, args.assignments)
-    except InputError as e:
-        print(f"bench_dropped_frames: {e}", file=sys.stderr)
-        return 2
+    cfg = config_or_exit("bench_dropped_frames", args.assignments)
     import vo.pipeline as pipeline
 
     print(f"mode {args.mode}; 'time': the prediction scaled by time (tolerance {pipeline.PREDICT_TIME_TOL}), "

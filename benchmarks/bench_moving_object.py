@@ -36,7 +36,7 @@ REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 sys.path.insert(0, str(REPO / "benchmarks"))
 
-from bench_stability import FirstFrames, _View, read_gt, score_poses, score_run  # noqa: E402
+from bench_stability import FirstFrames, _View, config_or_exit, read_gt, score_poses, score_run  # noqa: E402
 
 TEXTURE_SEED = 5
 
@@ -165,15 +165,8 @@ def parse_args(argv=None) -> argparse.Namespace:
 
 
 def main(argv=None) -> int:
-    from vo.config import load_config
-    from vo.errors import InputError
-
     args = parse_args(argv)
-    try:
-        cfg = load_config(None, args.assignments)
-    except InputError as e:
-        print(f"bench_moving_object: {e}", file=sys.stderr)
-        return 2
+    cfg = config_or_exit("bench_moving_object", args.assignments)
     off = dataclasses.replace(cfg, backend=dataclasses.replace(cfg.backend, pnp_prior_group_fraction=0.0))
     print(f"object at {args.depth_m} m, frames {args.span[0]}..{args.span[1] - 1}, {args.vx_px} px a frame; "
           f"'on': pnp_prior_group_fraction {cfg.backend.pnp_prior_group_fraction}, 'off': 0")

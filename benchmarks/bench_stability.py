@@ -236,6 +236,19 @@ def spread(values) -> dict:
     }
 
 
+def config_or_exit(prog: str, assignments):
+    """The VO configuration with ``assignments`` (``--set``); a bad one: one line naming it on stderr,
+    prefixed ``prog:``, and exit 2."""
+    from vo.config import load_config
+    from vo.errors import InputError
+
+    try:
+        return load_config(None, assignments)
+    except InputError as e:
+        print(f"{prog}: {e}", file=sys.stderr)
+        raise SystemExit(2) from None
+
+
 def read_gt(root: Path, sequence: str) -> np.ndarray:
     """The ground truth ``ROOT/poses/SS.txt`` (n, 4, 4); SystemExit naming the file when it is missing."""
     from vo.eval.io import read_kitti_poses
