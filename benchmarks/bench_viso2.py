@@ -57,7 +57,15 @@ sys.path.insert(0, str(REPO))
 sys.path.insert(0, str(REPO / "benchmarks"))
 
 from bench_dropped_frames import kept_frames  # noqa: E402
-from bench_stability import EveryKth, FirstFrames, Frames, open_with_gt, score_poses, score_run  # noqa: E402
+from bench_stability import (  # noqa: E402
+    EveryKth,
+    FirstFrames,
+    Frames,
+    config_or_exit,
+    open_with_gt,
+    score_poses,
+    score_run,
+)
 from bench_stereo_table import ROWS, Row  # noqa: E402
 
 BUILD_HINT = "build it with benchmarks/build_viso2.sh DIR from libviso2's public source (docs/baselines.md)"
@@ -138,6 +146,8 @@ def parse_args(argv=None) -> argparse.Namespace:
     ap.add_argument("--on-failure", choices=("last", "constant_velocity"), default="last",
                     help="VISO2-S pose of a frame whose process() fails (libviso2's demo: last)")
     ap.add_argument("--poses-out", type=Path, help="write VISO2-S's KITTI poses to DIR/FOLDER_viso2.txt")
+    ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                    help="our side's configuration: vo run's --set (default: the defaults)")
     ap.add_argument("--json", type=Path)
     return ap.parse_args(argv)
 
@@ -171,12 +181,11 @@ def main(argv=None) -> int:
         print(f"error: {args.viso2_lib}: not a libviso2 wrapper library ({e}); {BUILD_HINT}", file=sys.stderr)
         return 2
 
-    from vo.config import load_config
     from vo.eval.io import write_kitti_poses, write_text_atomic
     from vo.faults import Faults, apply_faults
     from vo.pipeline import run_sequence
 
-    config = load_config(None, [])
+    config = config_or_exit("bench_viso2.py", args.set)
     extrapolate = args.on_failure == "constant_velocity"
     rows = []
     shipped = [(row, args.snippet if row.folder == "kitti-snippet" else args.renders / row.folder, "00")
@@ -248,7 +257,8 @@ def main(argv=None) -> int:
     print(f"load average after:  {load1[0]:.2f} {load1[1]:.2f} {load1[2]:.2f}")
     if args.json:
         write_text_atomic(args.json, json.dumps({
-            "repeat": args.repeat, "noise": args.noise, "on_failure": args.on_failure, "every": args.every,
+            "repeat": args.repeat, "noise": args.noise, "set": args.set, "on_failure": args.on_failure,
+            "every": args.every,
             "drop": args.drop, "drop_seed": args.drop_seed,
             "viso2_lib": str(args.viso2_lib),
             "load_average_before": load0, "load_average_after": load1, "rows": out}, indent=1) + "\n")
