@@ -170,6 +170,7 @@ def main(argv=None) -> int:
     if not 0.0 <= args.drop < 1.0:
         print(f"error: --drop {args.drop}: a share in [0, 1)", file=sys.stderr)
         return 2
+    config = config_or_exit("bench_viso2.py", args.set)
     for root in args.data:
         if not (root / "poses" / f"{args.sequence}.txt").is_file():
             print(f"error: {root}: no ground truth poses/{args.sequence}.txt (--data needs a KITTI-layout "
@@ -185,7 +186,6 @@ def main(argv=None) -> int:
     from vo.faults import Faults, apply_faults
     from vo.pipeline import run_sequence
 
-    config = config_or_exit("bench_viso2.py", args.set)
     extrapolate = args.on_failure == "constant_velocity"
     rows = []
     shipped = [(row, args.snippet if row.folder == "kitti-snippet" else args.renders / row.folder, "00")

@@ -76,6 +76,15 @@ def test_drop_outside_a_share_is_refused(lib, drop):
     assert p.returncode == 2 and len(p.stderr.strip().splitlines()) == 1 and "--drop" in p.stderr
 
 
+def test_bad_configuration_of_our_side_is_named(lib):
+    p = run("--viso2-lib", str(lib), "--set", "frontend.no_such_key=1")
+    assert p.returncode == 2
+    lines = p.stderr.strip().splitlines()
+    assert len(lines) == 1 and "frontend.no_such_key" in lines[0] and lines[0].startswith("bench_viso2.py:")
+    p = run("--viso2-lib", str(lib), "--set", "frontend.corners_per_cell=zero")
+    assert p.returncode == 2 and "frontend.corners_per_cell" in p.stderr
+
+
 def test_every_kth_frame_keeps_indices_times_and_frame_numbers():
     sys.path.insert(0, str(SCRIPT.parent))
     from bench_stability import EveryKth, FirstFrames
