@@ -119,17 +119,19 @@ def _read(cache: FrameCache | None, path: Path, decode: Callable[[Path], np.ndar
 
 
 def check_rectified(calib: Calib, path: Path) -> None:
-    """P1 must be there and equal P0 except P1[0, 3] (= -fx * baseline), with a positive baseline."""
+    """P1 must be there and equal P0 except P1[0, 3] (= -fx * baseline) and P1[0, 2] (the right
+    principal point, which a pair rectified without zero disparity at infinity shifts along u:
+    ``StereoCamera.right_cx_shift_px``), with a positive baseline."""
     P0, P1 = calib.P0, calib.P1
     if P1 is None:
         raise InputError(f"{path}: missing key P1 (camera 1), needed by --mode stereo and --mode descriptor")
     mask = np.ones((3, 4), dtype=bool)
-    mask[0, 3] = False
+    mask[0, 2:] = False
     scale = max(1.0, float(np.abs(P0).max()))
     diff = np.abs(P0 - P1)[mask].max()
     if diff > RECTIFIED_TOL * scale:
         raise InputError(
-            f"{path}: P1 is not the rectified partner of P0 (they differ by {diff:.3g} outside P1[0,3]);"
+            f"{path}: P1 is not the rectified partner of P0 (they differ by {diff:.3g} outside P1[0,2:4]);"
             " VO needs a rectified stereo pair"
         )
     if np.abs(P0[:, 3]).max() > RECTIFIED_TOL * scale:
@@ -199,10 +201,9 @@ class StereoSequence:
     @property
     def camera(self):
         """The rectified stereo camera (``vo.backend.ba.StereoCamera``)."""
-        from vo.backend.camera import stereo_camera
+        from vo.backend.camera import rig_camera
 
-        P0 = self.calib.P0
-        return stereo_camera(P0[0, 0], P0[1, 1], P0[0, 2], P0[1, 2], self.calib.baseline_m)
+        return rig_camera(self.calib)
 
     def load(self, index: int) -> StereoFrame:
         """Read stereo pair ``index``; ``InputError`` naming the file when it is corrupt or mis-sized."""

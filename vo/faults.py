@@ -191,10 +191,9 @@ class PerturbedSequence:
     @property
     def camera(self):
         """The rectified stereo camera of the (faulty) calibration."""
-        from vo.backend.camera import stereo_camera
+        from vo.backend.camera import rig_camera
 
-        P0 = self.calib.P0
-        return stereo_camera(P0[0, 0], P0[1, 1], P0[0, 2], P0[1, 2], self.calib.baseline_m)
+        return rig_camera(self.calib)
 
     @property
     def P0(self) -> np.ndarray:

@@ -103,6 +103,11 @@ class StereoCamera:
     """Rectified stereo pair: pinhole intrinsics of the left camera (px) and the baseline (m).
 
     The right camera is at ``+baseline_m`` along x of the left one (KITTI: ``P1[0, 3] = -fx * b``).
+    ``right_cx_shift_px``: the right camera's principal point minus the left one's along u
+    (``P1[0, 2] - P0[0, 2]``; 0 in KITTI, non-zero in a pair rectified without zero disparity at
+    infinity or rendered with off-axis frusta). The front end measures right-image u in the right
+    image and hands it on minus this shift, so that everything after it (triangulation, PnP, the
+    window BA, ``project``) sees a disparity of ``fx * baseline_m / z``.
     """
 
     fx: float
@@ -110,9 +115,10 @@ class StereoCamera:
     cx: float
     cy: float
     baseline_m: float
+    right_cx_shift_px: float = 0.0
 
     def __post_init__(self) -> None:
-        for name in ("fx", "fy", "cx", "cy", "baseline_m"):
+        for name in ("fx", "fy", "cx", "cy", "baseline_m", "right_cx_shift_px"):
             if not np.isfinite(getattr(self, name)):
                 raise InputError(f"StereoCamera.{name} must be finite, got {getattr(self, name)!r}")
         if self.fx <= 0 or self.fy <= 0:

@@ -10,11 +10,21 @@ import numpy as np
 
 from vo.backend.ba import StereoCamera
 
-__all__ = ["StereoCamera", "camera_matrix", "project", "stereo_camera", "triangulate_rectified"]
+__all__ = ["StereoCamera", "camera_matrix", "project", "rig_camera", "stereo_camera", "triangulate_rectified"]
 
 
-def stereo_camera(fx: float, fy: float, cx: float, cy: float, baseline_m: float) -> StereoCamera:
-    return StereoCamera(fx=float(fx), fy=float(fy), cx=float(cx), cy=float(cy), baseline_m=float(baseline_m))
+def stereo_camera(fx: float, fy: float, cx: float, cy: float, baseline_m: float,
+                  right_cx_shift_px: float = 0.0) -> StereoCamera:
+    return StereoCamera(fx=float(fx), fy=float(fy), cx=float(cx), cy=float(cy), baseline_m=float(baseline_m),
+                        right_cx_shift_px=float(right_cx_shift_px))
+
+
+def rig_camera(calib) -> StereoCamera:
+    """The rectified stereo camera of a KITTI calibration (``vo.kitti_format.Calib`` with P1): P0's
+    intrinsics, the baseline from ``P1[0, 3]`` and the right principal point's shift ``P1[0, 2] -
+    P0[0, 2]`` (``StereoCamera.right_cx_shift_px``)."""
+    P0, P1 = calib.P0, calib.P1
+    return stereo_camera(P0[0, 0], P0[1, 1], P0[0, 2], P0[1, 2], calib.baseline_m, P1[0, 2] - P0[0, 2])
 
 
 def camera_matrix(cam: StereoCamera) -> np.ndarray:

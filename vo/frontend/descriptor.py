@@ -186,7 +186,8 @@ class DescriptorFrontend:
         u_right = np.full(uv_l.shape[0], np.nan)
         if uv_l.shape[0] and uv_r.shape[0]:
             lo, hi = disparity_bounds_px(self.cam, self.cfg.stereo)
-            disp = uv_l[:, None, 0] - uv_r[None, :, 0]
+            shift = self.cam.right_cx_shift_px  # right u minus it: the disparity fx b / z
+            disp = uv_l[:, None, 0] - (uv_r[None, :, 0] - shift)
             allowed = (
                 (np.abs(uv_l[:, None, 1] - uv_r[None, :, 1]) <= self.cfg.stereo.epipolar_max_dy_px)
                 & (disp >= lo)
@@ -198,9 +199,9 @@ class DescriptorFrontend:
             if dc.stereo_sad_half_px > 0:
                 u_right[ok] = refine_disparity_sad(
                     frame.left, frame.right, uv_l[ok], uv_r[j[ok], 0], dc.stereo_sad_half_px
-                )
+                ) - shift
             else:
-                u_right[ok] = uv_r[j[ok], 0]
+                u_right[ok] = uv_r[j[ok], 0] - shift
             u_right[~check_stereo_u(uv_l, u_right, self.cam, self.cfg.stereo)] = np.nan
         return DescriptorView(frame, uv_l, desc_l, u_right, np.zeros(uv_l.shape[0], bool))
 

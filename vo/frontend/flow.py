@@ -268,8 +268,9 @@ class FlowFrontend:
                                    gain, dy, with_dy=True)
 
         def measure_gain(u_right: np.ndarray) -> None:
-            if rig:
-                g = rig_gain_of_match(cur.left, right, tracks.uv, u_right, f.lk_window_px // 2)
+            if rig:  # the patches where the matches lie in the right image
+                g = rig_gain_of_match(cur.left, right, tracks.uv, u_right + self.cam.right_cx_shift_px,
+                                      f.lk_window_px // 2)
                 if g is not None:
                     self.rig_gains.append(g)
 

@@ -53,7 +53,9 @@ def match_stereo_lk(
     without it ``"rig"`` matches as ``"none"`` (the rig's gain is the front end's running estimate).
     ``dy_px``: the rig's row offset (right v - left v of a match, 0 in a perfectly rectified pair):
     the guesses start there and the epipolar check is centred on it. ``with_dy``: also return each
-    match's row offset (n,) (NaN where no valid match).
+    match's row offset (n,) (NaN where no valid match). The right image's principal point
+    (``cam.right_cx_shift_px``) moves every guess by that shift, and the u returned (and checked) is
+    the match's minus it: the right-image u of a rig whose two principal points agree.
 
     ``disparity_guess_px`` (n,): expected disparities (e.g. from a landmark's depth), NaN for none.
     Points with a guess are tracked on ``fcfg.stereo_guess_pyramid_levels`` pyramid levels, the
@@ -65,7 +67,9 @@ def match_stereo_lk(
     u_right = np.full(uv_left.shape[0], np.nan)
     if uv_left.shape[0] == 0:
         return (u_right, u_right.copy()) if with_dy else u_right
+    shift = np.float32(cam.right_cx_shift_px)
     guess = uv_left.copy()
+    guess[:, 0] += shift
     if dy_px:
         guess[:, 1] += np.float32(dy_px)
     guessed = np.zeros(uv_left.shape[0], bool)
@@ -76,14 +80,15 @@ def match_stereo_lk(
     if fcfg.stereo_coarse_guess and not guessed.all():
         new = ~guessed
         coarse = coarse_disparity_guess(left, right, uv_left[new], disparity_bounds_px(cam, scfg)[1])
-        guess[new, 0] -= np.where(np.isfinite(coarse), coarse, 0.0).astype(np.float32)
+        # block matching measures u_left - u_right in the images: the shift included
+        guess[new, 0] -= np.where(np.isfinite(coarse), coarse + shift, 0.0).astype(np.float32)
     uv_right = np.empty_like(uv_left)
     ok = np.zeros(uv_left.shape[0], bool)
     levels = min(fcfg.pyramid_levels, fcfg.stereo_guess_pyramid_levels)
     new_cfg = replace(fcfg, lk_max_iters=fcfg.stereo_new_lk_max_iters)
 
     def epipolar(uv, fwd):  # checked on the forward match, before its backward one
-        return check_stereo(uv, fwd, cam, scfg, dy_px)
+        return check_stereo(uv, fwd - np.array([shift, 0.0], np.float32), cam, scfg, dy_px)
 
     model = fcfg.lk_photometric_stereo
     if gain is not None or model == "rig":  # "rig" without the front end's estimate: as "none"
@@ -93,7 +98,7 @@ def match_stereo_lk(
             uv_right[sel], ok[sel] = track_points(
                 left, right, uv_left[sel], cfg, guess[sel], model, n_levels, accept=epipolar, gain=gain,
             )
-    u_right[ok] = uv_right[ok, 0]
+    u_right[ok] = uv_right[ok, 0] - shift
     if with_dy:
         dy = np.full(uv_left.shape[0], np.nan)
         dy[ok] = uv_right[ok, 1] - uv_left[ok, 1]
