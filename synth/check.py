@@ -42,6 +42,7 @@ from vo.kitti_format import (
     read_times,
     read_velodyne,
     sequence_dir,
+    sequences_there,
 )
 
 log = logging.getLogger(__name__)
@@ -111,7 +112,7 @@ def open_sequence(root: str | Path, sequence: str = "00") -> Sequence:
     root = Path(root)
     seq_dir = sequence_dir(root, sequence)
     if not seq_dir.is_dir():
-        raise InputError(f"{seq_dir}: no such sequence folder")
+        raise InputError(f"{seq_dir}: no such sequence folder{sequences_there(root)}")
     calib = read_calib(seq_dir / "calib.txt")
     if calib.P1 is None:  # synth writes P0..P3; the stereo check needs P1
         raise InputError(f"{seq_dir / 'calib.txt'}: missing key P1")

@@ -92,6 +92,20 @@ def test_bad_sequences_raise_input_error_and_exit_2(tmp_path, capsys, case, need
     assert needle in err and len(err.strip().splitlines()) == 1
 
 
+def test_a_missing_sequence_names_the_ones_there(tmp_path, capsys):
+    root = tmp_path / "data"
+    make_sequence(root)
+    (root / "sequences" / "00").rename(root / "sequences" / "07")
+    rc = main(["run", str(root), "--mode", "stereo", "--out", str(tmp_path / "out"), "--quiet"])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert rc == 2 and len(err) == 1
+    assert "sequences/00: sequence folder not found" in err[0] and "holds 07: pass --sequence 07" in err[0]
+    assert main(["run", str(root), "--sequence", "07", "--mode", "stereo", "--out", str(tmp_path / "out"),
+                 "--quiet"]) in (0, 1)  # runs (noise images: every frame is lost, exit 1)
+    with pytest.raises(InputError, match="expected the KITTI layout"):
+        open_sequence(tmp_path / "elsewhere", "00")
+
+
 def test_bad_arguments_exit_2(tmp_path, capsys):
     root = make_sequence(tmp_path / "data")
     out = str(tmp_path / "out")

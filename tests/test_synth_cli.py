@@ -100,7 +100,10 @@ def test_bad_inputs_exit_2_with_one_line(scene_file, tmp_path, capsys):
     code, _, err = run(["render", scene_file, "--out", out, "--resume", "--force"], capsys)
     _one_line_error(code, err, "--resume")
     code, _, err = run(["check", tmp_path / "nothing"], capsys)
-    _one_line_error(code, err, "nothing")
+    _one_line_error(code, err, "nothing", "expected the KITTI layout")
+    (tmp_path / "other" / "sequences" / "05").mkdir(parents=True)
+    code, _, err = run(["check", tmp_path / "other"], capsys)
+    _one_line_error(code, err, "sequences/00", "holds 05: pass --sequence 05")
     assert not out.exists()
 
 

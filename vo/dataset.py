@@ -30,10 +30,11 @@ from vo.kitti_format import (
     read_gray,
     read_times,
     sequence_dir,
+    sequences_there,
 )
 
 RECTIFIED_TOL = 1e-6
-"""Relative tolerance for "P1 equals P0 except P1[0, 3]" (calib.txt prints 12-13 digits)."""
+"""Relative tolerance for "P1 equals P0 except P1[0, 2:4]" (calib.txt prints 12-13 digits)."""
 
 
 @dataclass(frozen=True)
@@ -147,8 +148,9 @@ def _open_dir(root: str | os.PathLike, sequence: str) -> Path:
     check_sequence_name(sequence)
     seq_dir = sequence_dir(root, sequence)
     if not seq_dir.is_dir():
-        raise InputError(f"{seq_dir}: sequence folder not found")
+        raise InputError(f"{seq_dir}: sequence folder not found{sequences_there(root)}")
     return seq_dir
+
 
 
 def _frame_times(seq_dir: Path) -> np.ndarray:

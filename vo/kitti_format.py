@@ -35,6 +35,19 @@ def sequence_dir(root: str | os.PathLike, sequence: str) -> Path:
     return Path(root) / "sequences" / sequence
 
 
+def sequences_there(root: str | os.PathLike) -> str:
+    """What a root without the asked-for sequence holds, for the error line: the sequences under
+    ``ROOT/sequences`` and how to pick one, or that the KITTI layout's folder is missing."""
+    root = Path(root)
+    if not (root / "sequences").is_dir():
+        return f" (no {root / 'sequences'}: expected the KITTI layout ROOT/sequences/SS/)"
+    there = sorted(d.name for d in (root / "sequences").iterdir() if d.is_dir())
+    if not there:
+        return f" ({root / 'sequences'} is empty)"
+    shown = ", ".join(there[:8]) + (f" and {len(there) - 8} more" if len(there) > 8 else "")
+    return f" ({root / 'sequences'} holds {shown}: pass --sequence {there[0]})"
+
+
 def check_sequence_name(sequence: str) -> str:
     if len(sequence) != 2 or not sequence.isdigit():
         raise InputError(f"--sequence {sequence!r}: expected two digits such as 00")
