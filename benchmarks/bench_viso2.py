@@ -170,11 +170,24 @@ def main(argv=None) -> int:
     if not 0.0 <= args.drop < 1.0:
         print(f"error: --drop {args.drop}: a share in [0, 1)", file=sys.stderr)
         return 2
+    from vo.errors import InputError
+    from vo.kitti_format import read_calib
+
     config = config_or_exit("bench_viso2.py", args.set)
     for root in args.data:
         if not (root / "poses" / f"{args.sequence}.txt").is_file():
             print(f"error: {root}: no ground truth poses/{args.sequence}.txt (--data needs a KITTI-layout "
                   "root with poses)", file=sys.stderr)
+            return 2
+        calib = root / "sequences" / args.sequence / "calib.txt"
+        try:
+            P = read_calib(calib)
+        except InputError:  # said in full when the row's dataset is opened
+            P = None
+        if P is not None and P.P1 is not None and P.P1[0, 2] != P.P0[0, 2]:
+            print(f"error: {calib}: P1[0,2] != P0[0,2] (the right principal point shifted by "
+                  f"{P.P1[0, 2] - P.P0[0, 2]:g} px): libviso2 takes one principal point for both cameras",
+                  file=sys.stderr)
             return 2
     try:
         viso2 = Viso2(args.viso2_lib)

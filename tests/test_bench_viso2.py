@@ -85,6 +85,29 @@ def test_bad_configuration_of_our_side_is_named(lib):
     assert p.returncode == 2 and "frontend.corners_per_cell" in p.stderr
 
 
+def test_a_rig_with_a_shifted_right_principal_point_is_refused(lib, tmp_path):
+    """libviso2 has one principal point: VISO2-S on such a rig would measure the shift as disparity."""
+    sys.path.insert(0, str(SCRIPT.parent.parent / "tests"))
+    from dataclasses import replace
+
+    from test_dataset_vo import make_sequence
+
+    from vo.kitti_format import format_calib, read_calib
+
+    root = make_sequence(tmp_path / "data")
+    (root / "poses").mkdir()
+    (root / "poses" / "00.txt").write_text("1 0 0 0 0 1 0 0 0 0 1 0\n" * 3)
+    calib_path = root / "sequences" / "00" / "calib.txt"
+    calib = read_calib(calib_path)
+    P1 = calib.P1.copy()
+    P1[0, 2] += 2.0
+    calib_path.write_text(format_calib(replace(calib, P1=P1)))
+    p = run("--viso2-lib", str(lib), "--data", str(root))
+    assert p.returncode == 2
+    lines = p.stderr.strip().splitlines()
+    assert len(lines) == 1 and str(root) in lines[0] and "P1[0,2]" in lines[0]
+
+
 def test_every_kth_frame_keeps_indices_times_and_frame_numbers():
     sys.path.insert(0, str(SCRIPT.parent))
     from bench_stability import EveryKth, FirstFrames
