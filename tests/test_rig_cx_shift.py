@@ -5,6 +5,7 @@ are ``fx b / z`` as on a KITTI rig (docs/formats.md)."""
 
 from __future__ import annotations
 
+import json
 import shutil
 from dataclasses import replace
 
@@ -128,5 +129,7 @@ def test_a_rendered_street_through_the_shifted_rig_gives_the_same_trajectory(sho
         out = tmp_path / f"{name}-{mode}"
         assert vo_main(["run", str(root), "--mode", mode, "--out", str(out), "--quiet"]) == 0
         err[name] = ate(gt, read_kitti_poses(out / "00.txt"), align="se3").rmse
+        said = json.loads((out / "00_stats.json").read_text())["effective"].get("frontend", {})
+        assert said.get("right_cx_shift_px") == (6.0 if name == "shifted" else None)
     # the same images, six columns of the right one aside: the same error to a few millimetres
     assert err["shifted"] <= 1.25 * err["kitti rig"] + 0.003, err

@@ -206,8 +206,11 @@ class DescriptorFrontend:
         return DescriptorView(frame, uv_l, desc_l, u_right, np.zeros(uv_l.shape[0], bool))
 
     def effective(self) -> dict:
-        """Nothing measured of the rig (the flow front end's gain and row offset are not made here)."""
-        return {}
+        """Nothing measured of the rig (the flow front end's gain and row offset are not made here);
+        the calibration's right principal point shift where it is not 0."""
+        from vo.frontend.flow import right_cx_shift
+
+        return right_cx_shift(self.cam)
 
     def warps(self, uv_prev, points_w, T_w_prev, T_w_pred) -> None:
         """No patch warps: a matched keypoint is where ORB found it, not where a patch was aligned."""

@@ -135,6 +135,12 @@ RIG_GAIN_POINTS = 50
 median of ``RIG_GAIN_MATCHES`` matches, 450 patch gains; about 0.6 ms a keyframe at 1241x376."""
 
 
+def right_cx_shift(cam: StereoCamera) -> dict:
+    """``effective.frontend``'s ``right_cx_shift_px`` (the calibration's P1[0, 2] - P0[0, 2], taken
+    off every right-image u: ``StereoCamera.right_cx_shift_px``), only where it is not 0."""
+    return {"right_cx_shift_px": cam.right_cx_shift_px} if cam.right_cx_shift_px else {}
+
+
 def rig_gain_of_match(left: Pyramid, right: Pyramid, uv_left: np.ndarray, u_right: np.ndarray,
                       half_px: int) -> float | None:
     """The right / left brightness ratio of one stereo match: the median of ``patch_gains`` (the gain
@@ -221,7 +227,7 @@ class FlowFrontend:
                        rig_gain_measurements=len(self.rig_gains))
         if self.rig_dy is not None:
             out.update(rig_dy_px=round(self.rig_dy, 4), rig_dy_applied=self.applied_rig_dy() != 0.0)
-        return out
+        return {**out, **right_cx_shift(self.cam)}
 
     def prepare(self, frame: StereoFrame) -> FlowView:
         return FlowView(frame, build_pyramid(frame.left, self.cfg.frontend))
