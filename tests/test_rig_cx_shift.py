@@ -100,6 +100,9 @@ def test_calib_with_a_shifted_right_principal_point_is_read(tmp_path):
     cam = open_sequence(root, "00").camera
     assert cam.right_cx_shift_px == pytest.approx(3.5) and cam.cx == pytest.approx(calib.P0[0, 2])
     assert cam.baseline_m == pytest.approx(calib.baseline_m)
+    P1[0, 2] = calib.P0[0, 2] * (1 + 1e-9)  # a printing difference, not a shift: exactly 0
+    calib_path.write_text(format_calib(replace(calib, P1=P1)))
+    assert open_sequence(root, "00").camera.right_cx_shift_px == 0.0
 
 
 def with_shifted_right_images(src, dst, shift_px: int):
