@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import logging
 import subprocess
 import sys
 
@@ -193,6 +194,40 @@ def test_runs_table_mean_and_stddev(tmp_path, capsys):
         assert r["runtime_mean_s"] == pytest.approx(rm) and r["runtime_std_s"] == pytest.approx(rsd)
         assert r["runs"] == ["run0", "run1", "run2"]
     assert run_eval("--gt", tmp_path / "gt.txt", "--runs", tmp_path / "empty_missing") == 2
+
+
+def test_a_nearly_straight_path_warns_that_ate_rot_shows_the_alignment(tmp_path, caplog):
+    """On a straight drive the SE3 fit's rotation about the path comes from the sideways noise: a
+    constant orientation error of the whole estimate after alignment, which the warning explains."""
+    n = 60
+    gt = np.tile(np.eye(4), (n, 1, 1))
+    gt[:, 2, 3] = np.linspace(0.0, 60.0, n)  # 60 m straight ahead
+    gt[:, 0, 3] = 0.02 * np.sin(np.linspace(0, 3, n))  # a 2 cm weave
+    write_kitti_poses(tmp_path / "gt.txt", gt)
+    write_kitti_poses(tmp_path / "est.txt", noisy(gt, np.random.default_rng(1), sigma_m=0.01))
+    turning = make_gt()  # a loop: well posed
+    write_kitti_poses(tmp_path / "gt2.txt", turning)
+    write_kitti_poses(tmp_path / "est2.txt", noisy(turning, np.random.default_rng(2)))
+
+    def warnings(*args) -> list[str]:
+        caplog.clear()
+        with caplog.at_level(logging.WARNING, logger="vo.eval"):
+            assert run_eval(*args, "--quiet") == 0
+        return [r.getMessage() for r in caplog.records if r.levelno >= logging.WARNING]
+
+    said = warnings("--gt", tmp_path / "gt.txt", "--est", tmp_path / "est.txt")
+    assert len(said) == 1 and "nearly on a line" in said[0] and "--align-origin" in said[0]
+    assert warnings("--gt", tmp_path / "gt.txt", "--est", tmp_path / "est.txt", "--align-origin") == []
+    assert warnings("--gt", tmp_path / "gt2.txt", "--est", tmp_path / "est2.txt") == []
+
+
+def test_lateral_spread_of_lines_planes_and_clouds():
+    from vo.eval.align import lateral_spread
+
+    t = np.linspace(0, 1, 50)
+    assert lateral_spread(np.column_stack([t, 2 * t, -t])) < 1e-7
+    assert lateral_spread(np.column_stack([t, 0.1 * t**2, 0 * t])) < 0.05
+    assert lateral_spread(np.random.default_rng(0).normal(size=(2000, 3))) > 0.9
 
 
 def test_console_entry_point_exit_code(tmp_path):

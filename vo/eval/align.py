@@ -51,6 +51,37 @@ class Alignment:
         return {"type": self.kind, "scale": float(self.scale), "R": self.R.tolist(), "t": self.t.tolist()}
 
 
+LINE_LIKE_SPREAD = 0.01
+"""``line_warning``: positions whose spread across their main direction is below this fraction of the
+spread along it lie nearly on a line (the real KITTI snippet 0.003, a 180 m straight 0.004, an
+L-shaped drive about 0.4)."""
+
+
+def lateral_spread(points: np.ndarray) -> float:
+    """How far ``points`` (n, 3) are from a line: the square root of the second over the first
+    eigenvalue of their covariance (0 on a line; 1 for an isotropic cloud)."""
+    p = np.asarray(points, dtype=float)
+    if p.shape[0] < 2:
+        return 0.0
+    ev = np.linalg.eigvalsh(np.cov((p - p.mean(axis=0)).T, bias=True))  # ascending
+    return float(np.sqrt(max(ev[1], 0.0) / ev[2])) if ev[2] > 0 else 0.0
+
+
+def line_warning(T_ref: np.ndarray, kind: str) -> str | None:
+    """A warning for an SE3 / Sim3 alignment on a nearly straight path (None otherwise): the
+    rotation about the path's axis is then fixed by the positions' small sideways spread, so the
+    aligned orientations, and ATE rot, show mostly that fit; positions and RPE do not depend on it."""
+    if kind not in ("se3", "sim3"):
+        return None
+    s = lateral_spread(np.asarray(T_ref, dtype=float)[:, :3, 3])
+    if s >= LINE_LIKE_SPREAD:
+        return None
+    return (f"the ground-truth positions lie nearly on a line (sideways spread {100 * s:.2g} % of their "
+            f"extent): --align {kind} fixes the rotation about the path from that spread, so ATE rot "
+            "shows mostly the alignment (ATE positions and RPE do not depend on it); --align-origin "
+            "compares orientations from the first pose")
+
+
 def umeyama(x_src: np.ndarray, y_dst: np.ndarray, with_scale: bool) -> tuple[np.ndarray, np.ndarray, float]:
     """Least-squares ``(R, t, c)`` with ``y ~ c R x + t`` for points (n, 3) (Umeyama, PAMI 1991).
 

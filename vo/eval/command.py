@@ -263,6 +263,11 @@ def run(args: argparse.Namespace) -> int:
         rpe_delta=1 if args.rpe_delta is None else args.rpe_delta,
         rpe_delta_unit=args.rpe_unit or "f",
     )
+    from vo.eval.align import line_warning
+
+    warning = line_warning(pair.T_ref, align_kind)
+    if warning:
+        logging.getLogger("vo.eval").warning(warning)
     d = result.as_dict()
     d["format"] = pair.fmt
     d["n_gt_read"], d["n_est_read"] = pair.n_ref_read, pair.n_est_read
