@@ -170,6 +170,7 @@ def main(argv=None) -> int:
     if not 0.0 <= args.drop < 1.0:
         print(f"error: --drop {args.drop}: a share in [0, 1)", file=sys.stderr)
         return 2
+    from vo.backend.camera import rig_camera
     from vo.errors import InputError
     from vo.kitti_format import read_calib
 
@@ -180,14 +181,14 @@ def main(argv=None) -> int:
                   "root with poses)", file=sys.stderr)
             return 2
         calib = root / "sequences" / args.sequence / "calib.txt"
-        try:
-            P = read_calib(calib)
-        except InputError:  # said in full when the row's dataset is opened
-            P = None
-        if P is not None and P.P1 is not None and P.P1[0, 2] != P.P0[0, 2]:
-            print(f"error: {calib}: P1[0,2] != P0[0,2] (the right principal point shifted by "
-                  f"{P.P1[0, 2] - P.P0[0, 2]:g} px): libviso2 takes one principal point for both cameras",
-                  file=sys.stderr)
+        try:  # a calib.txt that is unreadable or has no P1 is named when the row's dataset is opened
+            rig = read_calib(calib)
+            shift = rig_camera(rig).right_cx_shift_px if rig.P1 is not None else 0.0
+        except InputError:
+            shift = 0.0
+        if shift:
+            print(f"error: {calib}: P1[0,2] != P0[0,2] (the right principal point shifted by {shift:g} px): "
+                  "libviso2 takes one principal point for both cameras", file=sys.stderr)
             return 2
     try:
         viso2 = Viso2(args.viso2_lib)

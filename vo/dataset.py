@@ -152,7 +152,6 @@ def _open_dir(root: str | os.PathLike, sequence: str) -> Path:
     return seq_dir
 
 
-
 def _frame_times(seq_dir: Path) -> np.ndarray:
     """The timestamps of ``seq_dir/times.txt`` (at least one)."""
     times_s = read_times(seq_dir / "times.txt")

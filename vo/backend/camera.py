@@ -22,18 +22,15 @@ def stereo_camera(fx: float, fy: float, cx: float, cy: float, baseline_m: float,
 def rig_camera(calib) -> StereoCamera:
     """The rectified stereo camera of a KITTI calibration (``vo.kitti_format.Calib`` with P1): P0's
     intrinsics, the baseline from ``P1[0, 3]`` and the right principal point's shift ``P1[0, 2] -
-    P0[0, 2]`` (``StereoCamera.right_cx_shift_px``; 0 within ``SAME_CX_TOL`` of it, the digits a
-    calib.txt prints)."""
+    P0[0, 2]`` (``StereoCamera.right_cx_shift_px``; 0 within ``vo.dataset.RECTIFIED_TOL`` of P0's
+    scale, the tolerance ``check_rectified`` gives the rest of P1: the digits a calib.txt prints)."""
+    from vo.dataset import RECTIFIED_TOL
+
     P0, P1 = calib.P0, calib.P1
     shift = float(P1[0, 2] - P0[0, 2])
-    if abs(shift) <= SAME_CX_TOL * max(1.0, abs(float(P0[0, 2]))):
+    if abs(shift) <= RECTIFIED_TOL * max(1.0, float(np.abs(P0).max())):
         shift = 0.0
     return stereo_camera(P0[0, 0], P0[1, 1], P0[0, 2], P0[1, 2], calib.baseline_m, shift)
-
-
-SAME_CX_TOL = 1e-6
-"""Relative difference of P1[0, 2] and P0[0, 2] below which they are the same principal point (as
-``vo.dataset.RECTIFIED_TOL`` for the rest of P1): a calib.txt prints 12-13 digits."""
 
 
 def camera_matrix(cam: StereoCamera) -> np.ndarray:
