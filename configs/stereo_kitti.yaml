@@ -26,7 +26,7 @@ frontend:
 stereo:
   epipolar_max_dy_px: 1.0
   min_disparity_px: 1.0
-  min_depth_m: 1.0
+  min_depth_m: auto       # the rig's baseline: a disparity of at most fx (docs/vo_config.md)
   max_depth_m: 60.0
   max_stereo_depth_m: 60.0
   estimate_disparity_offset: true   # the rig's disparity offset: one more unknown of the window BA

@@ -127,12 +127,30 @@ def test_a_rendered_street_through_the_shifted_rig_gives_the_same_trajectory(sho
                                                                              mode):
     shifted_root = with_shifted_right_images(short_street_half, tmp_path / "shifted", 6)
     gt = read_kitti_poses(short_street_half / "poses" / "00.txt")
-    err = {}
+    err, lost = {}, {}
     for name, root in (("kitti rig", short_street_half), ("shifted", shifted_root)):
         out = tmp_path / f"{name}-{mode}"
         assert vo_main(["run", str(root), "--mode", mode, "--out", str(out), "--quiet"]) == 0
         err[name] = ate(gt, read_kitti_poses(out / "00.txt"), align="se3").rmse
-        said = json.loads((out / "00_stats.json").read_text())["effective"].get("frontend", {})
+        stats = json.loads((out / "00_stats.json").read_text())
+        said = stats["effective"].get("frontend", {})
         assert said.get("right_cx_shift_px") == (6.0 if name == "shifted" else None)
-    # the same images, six columns of the right one aside: the same error to a few millimetres
-    assert err["shifted"] <= 1.25 * err["kitti rig"] + 0.003, err
+        lost[name] = stats["totals"]["lost_frames"]
+    assert lost == {"kitti rig": 0, "shifted": 0}
+    if mode == "stereo":  # the same images, six columns of the right one aside: the same error to mm
+        assert err["shifted"] <= 1.25 * err["kitti rig"] + 0.003, err
+        return
+    # The descriptor baseline's trajectory is chaotic in which ORB features the right image yields
+    # (a one-column shift alone moved the 720p probe's ATE 3x, docs/vo_config.md); here 0.118-0.39 m
+    # against 0.145 m, so its promise is checked where it is exact: the stereo matches of the frames.
+    for i in (0, 20, 40):
+        views = [DescriptorFrontend(VOConfig(), open_sequence(r, "00").camera).prepare(
+            open_sequence(r, "00").load(i)) for r in (short_street_half, shifted_root)]
+        both = np.isfinite(views[0].u_right) & np.isfinite(views[1].u_right)
+        assert np.array_equal(views[0].uv, views[1].uv)  # the left image is the same
+        # ORB's levels (scale 1.2) see the shifted right image anew, so a tenth of its features
+        # differ (89-92 % of the matches are shared, measured); the shared ones are the same match
+        assert both.sum() > 0.85 * np.isfinite(views[0].u_right).sum()
+        same = np.abs(views[0].u_right[both] - views[1].u_right[both]) < 1e-6
+        assert same.mean() > 0.99, same.mean()  # 1.0, 0.9988, 1.0 measured
+    assert max(err.values()) < 0.6, err

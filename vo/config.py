@@ -61,7 +61,7 @@ class StereoConfig:
 
     epipolar_max_dy_px: float = 1.0
     min_disparity_px: float = 1.0
-    min_depth_m: float = 1.0
+    min_depth_m: float | None = None  # None: auto, the rig's baseline (``vo.frontend.stereo.min_depth_for``)
     max_depth_m: float = 60.0
     max_stereo_depth_m: float = 60.0
     estimate_disparity_offset: bool = True
@@ -190,6 +190,9 @@ OPTIONAL_INT_KEYS = ("frontend.grid_cell_px", "frontend.grid_min_cells")
 OPTIONAL_BOOL_KEYS = ("backend.stereo_every_frame",)
 """Boolean keys whose default is None ("auto"); they accept true, false, null or the word auto."""
 
+OPTIONAL_FLOAT_KEYS = ("stereo.min_depth_m",)
+"""Number keys whose default is None ("auto"); they accept a number, null or the word auto."""
+
 
 def stereo_every_frame_for(mode: str, cfg: BackendConfig) -> bool:
     """Whether the tracked points are matched in the right image at every frame in ``mode``:
@@ -214,6 +217,12 @@ def _coerce(source: str, key: str, value: Any, default: Any) -> Any:
         if isinstance(value, bool) or not isinstance(value, int):
             raise InputError(f"{source}: key {key}: expected an integer or auto, got {value!r}")
         return value
+    if key in OPTIONAL_FLOAT_KEYS:
+        if value is None or value == "auto":
+            return None
+        if isinstance(value, bool) or not isinstance(value, int | float):
+            raise InputError(f"{source}: key {key}: expected a number or auto, got {value!r}")
+        return float(value)
     if isinstance(default, bool):
         if not isinstance(value, bool):
             raise InputError(f"{source}: key {key}: expected true or false, got {value!r}")
@@ -323,8 +332,11 @@ def _validate(cfg: VOConfig) -> None:
     need(0 <= f.lk_rig_gain_deadband < 1, "frontend.lk_rig_gain_deadband", "must be in [0, 1)")
     need(s.epipolar_max_dy_px > 0, "stereo.epipolar_max_dy_px", "must be > 0")
     need(s.min_disparity_px > 0, "stereo.min_disparity_px", "must be > 0")
-    need(0 < s.min_depth_m < s.max_depth_m, "stereo.max_depth_m", "need 0 < min_depth_m < max_depth_m")
-    need(s.min_depth_m < s.max_stereo_depth_m, "stereo.max_stereo_depth_m", "must be > min_depth_m")
+    need(s.min_depth_m is None or s.min_depth_m > 0, "stereo.min_depth_m", "must be > 0 or auto")
+    need(s.min_depth_m is None or s.min_depth_m < s.max_depth_m, "stereo.max_depth_m",
+         "need min_depth_m < max_depth_m")
+    need(s.min_depth_m is None or s.min_depth_m < s.max_stereo_depth_m, "stereo.max_stereo_depth_m",
+         "must be > min_depth_m")
     need(math.isfinite(s.disparity_offset_px) and abs(s.disparity_offset_px) < 10.0,
          "stereo.disparity_offset_px", "must be finite, |offset| < 10 px")
     need(s.disparity_offset_sigma_px > 0, "stereo.disparity_offset_sigma_px", "must be > 0")
@@ -339,7 +351,7 @@ def _validate(cfg: VOConfig) -> None:
     need(s.disparity_offset_fusion in DISPARITY_OFFSET_FUSION, "stereo.disparity_offset_fusion",
          f"must be one of {', '.join(DISPARITY_OFFSET_FUSION)}")
     need(0 <= d.stereo_sad_half_px <= 15, "descriptor.stereo_sad_half_px", "must be in 0..15 (0: off)")
-    need(d.max_stereo_depth_m > s.min_depth_m, "descriptor.max_stereo_depth_m",
+    need(s.min_depth_m is None or d.max_stereo_depth_m > s.min_depth_m, "descriptor.max_stereo_depth_m",
          "must be > stereo.min_depth_m")
     need(1 <= d.weak_fast_threshold <= 255, "descriptor.weak_fast_threshold", "must be in 1..255")
     need(d.orb_features >= 10, "descriptor.orb_features", "must be >= 10")

@@ -751,12 +751,18 @@ def _run_sequence(dataset, config: VOConfig, mode: str, *, quiet: bool, prefetch
     rig = est.frontend.effective() if mode != "mono_lidar" else {}
     if rig:
         effective = {**effective, "frontend": {**effective.get("frontend", {}), **rig}}
-    if mode != "mono_lidar" and config.stereo.estimate_disparity_offset:
-        effective = {**effective, "stereo": {
-            "disparity_offset_px": round(est.disparity_offset_px, 5),
-            "disparity_offset_sigma_px": round(est.disparity_offset_info**-0.5, 5),
-            "disparity_offset_estimates": len(est.disparity_offset_trace),
-        }}
+    if mode != "mono_lidar":
+        from vo.frontend.stereo import min_depth_for
+
+        stereo = {"min_depth_m": round(min_depth_for(est.cam, config.stereo), 6),
+                  "min_depth_m_auto": config.stereo.min_depth_m is None}
+        if config.stereo.estimate_disparity_offset:
+            stereo.update(
+                disparity_offset_px=round(est.disparity_offset_px, 5),
+                disparity_offset_sigma_px=round(est.disparity_offset_info**-0.5, 5),
+                disparity_offset_estimates=len(est.disparity_offset_trace),
+            )
+        effective = {**effective, "stereo": stereo}
     stats = tuple(est.stats)
     times = np.asarray(dataset.times_s, dtype=float)
     return VOResult(est.trajectory(), times, stats, mode, config, effective)

@@ -3,7 +3,7 @@
 In a rectified pair a point's right image lies on the same row, to the left: the match is accepted
 when the forward-backward check passes, ``|v_right - v_left| <= epipolar_max_dy_px``, the disparity
 ``u_left - u_right >= min_disparity_px`` and the triangulated depth lies in
-``[min_depth_m, max_depth_m]``.
+``[min_depth_m, max_depth_m]`` (``min_depth_for``: by default the rig's baseline).
 """
 
 from __future__ import annotations
@@ -17,10 +17,20 @@ from vo.config import FrontendConfig, StereoConfig
 from vo.frontend.track import Pyramid, track_points
 
 
+def min_depth_for(cam: StereoCamera, cfg: StereoConfig) -> float:
+    """The nearest depth (m) a stereo match may have: ``cfg.min_depth_m`` when set, else (auto) the
+    rig's baseline, as ORB-SLAM2 bounds its stereo search (a disparity of at most fx: the two rays
+    meet at 45 degrees or less). A bound in metres is a guess about the data's scale: 1 m (the old
+    default) is beyond the reach of a zero-disparity LK start on KITTI's rig (380 px) but a disparity
+    of 50 px on a 0.11 m rig, where it threw away every point of a desk or a shelf an arm's length
+    away (docs/vo_config.md, the key's row)."""
+    return float(cam.baseline_m if cfg.min_depth_m is None else cfg.min_depth_m)
+
+
 def disparity_bounds_px(cam: StereoCamera, cfg: StereoConfig) -> tuple[float, float]:
     """Disparities accepted by the depth limits and ``min_disparity_px``: (low, high)."""
     fb = cam.fx * cam.baseline_m
-    return max(cfg.min_disparity_px, fb / cfg.max_depth_m), fb / cfg.min_depth_m
+    return max(cfg.min_disparity_px, fb / cfg.max_depth_m), fb / min_depth_for(cam, cfg)
 
 
 def check_stereo(
