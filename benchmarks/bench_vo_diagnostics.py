@@ -113,7 +113,9 @@ def disparity_offset(root: Path, sequence: str, sets: list[str]) -> None:
         est.process(i, ds.load(i))
     est.finish()
     fb = ds.camera.fx * ds.camera.baseline_m
-    z_lo, z_hi = cfg.stereo.max_stereo_depth_m, 0.66 * cfg.stereo.max_depth_m
+    from vo.frontend.stereo import max_depth_for, max_stereo_depth_for
+
+    z_lo, z_hi = max_stereo_depth_for(ds.camera, cfg.stereo), 0.66 * max_depth_for(ds.camera, cfg.stereo)
     rows = []
     for i, t in est.raw.items():
         if i not in est.window.final_poses or not len(t):

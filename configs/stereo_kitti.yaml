@@ -27,8 +27,8 @@ stereo:
   epipolar_max_dy_px: 1.0
   min_disparity_px: 1.0
   min_depth_m: auto       # the rig's baseline: a disparity of at most fx (docs/vo_config.md)
-  max_depth_m: 60.0
-  max_stereo_depth_m: 60.0
+  max_depth_m: 60.0        # auto: the depth at min_disparity_px, fx b / 1 px (docs/vo_config.md)
+  max_stereo_depth_m: 60.0 # auto: as far as max_depth_m
   estimate_disparity_offset: true   # the rig's disparity offset: one more unknown of the window BA
   disparity_offset_px: 0.0          # its prior mean (the value used when not estimated)
   disparity_offset_sigma_px: 0.5    # its prior sigma (BA units: 1 px per residual)

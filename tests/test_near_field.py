@@ -51,7 +51,7 @@ def test_min_depth_accepts_auto_or_a_number(value, expected):
 ])
 def test_bad_min_depth_is_one_line_naming_the_key(value, words):
     with pytest.raises(InputError) as e:
-        config_from_dict({"stereo": {"min_depth_m": value}}, source="cfg.yaml")
+        config_from_dict({"stereo": {"min_depth_m": value, "max_depth_m": 60.0}}, source="cfg.yaml")
     msg = str(e.value)
     assert "stereo." in msg and words in msg and "\n" not in msg
 
@@ -139,3 +139,28 @@ def test_vo_in_a_small_room_uses_the_near_points(near_room):
     assert not auto.lost.any(), [f.index for f in auto.frames if f.lost]
     assert old.lost[:10].all()  # the old bound: no start
     assert e_auto <= 0.003 and e_auto < 0.1 * e_old, (e_auto, e_old)
+
+
+def test_the_far_bounds_are_60_m_or_the_disparity_floor():
+    from vo.frontend.stereo import max_depth_for, max_stereo_depth_for
+
+    cam = _cam()
+    assert (max_depth_for(cam, StereoConfig()), max_stereo_depth_for(cam, StereoConfig())) == (60.0, 60.0)
+    auto = config_from_dict({"stereo": {"max_depth_m": "auto", "max_stereo_depth_m": "auto"}}).stereo
+    assert max_depth_for(cam, auto) == pytest.approx(cam.fx * 0.11)  # disparity 1 px: 50.5 m
+    assert max_stereo_depth_for(cam, auto) == max_depth_for(cam, auto)
+    assert disparity_bounds_px(cam, auto)[0] == 1.0
+    half = config_from_dict({"stereo": {"max_depth_m": "auto", "min_disparity_px": 2.0}}).stereo
+    assert max_depth_for(cam, half) == pytest.approx(cam.fx * 0.11 / 2.0)
+    assert max_stereo_depth_for(cam, half) == 60.0
+
+
+def test_a_nearest_depth_beyond_the_farthest_on_this_rig_is_one_line(tmp_path):
+    from vo.pipeline import Estimator
+
+    stereo = {"min_depth_m": 55.0, "max_depth_m": "auto", "max_stereo_depth_m": 70.0}
+    cfg = config_from_dict({"stereo": stereo, "descriptor": {"max_stereo_depth_m": 70.0}})  # valid as written
+    with pytest.raises(InputError) as e:
+        Estimator(cfg, _cam())  # but this rig's disparity floor lies at 50.5 m
+    assert "stereo.min_depth_m" in str(e.value) and "stereo.max_depth_m" in str(e.value)
+    assert "\n" not in str(e.value)

@@ -61,9 +61,10 @@ class StereoConfig:
 
     epipolar_max_dy_px: float = 1.0
     min_disparity_px: float = 1.0
-    min_depth_m: float | None = None  # None: auto, the rig's baseline (``vo.frontend.stereo.min_depth_for``)
-    max_depth_m: float = 60.0
-    max_stereo_depth_m: float = 60.0
+    # None: auto, from the rig (vo.frontend.stereo: min_depth_for, max_depth_for, max_stereo_depth_for)
+    min_depth_m: float | None = None  # auto: the baseline
+    max_depth_m: float | None = 60.0  # auto: the depth at min_disparity_px
+    max_stereo_depth_m: float | None = 60.0  # auto: as far as max_depth_m
     estimate_disparity_offset: bool = True
     disparity_offset_px: float = 0.0
     disparity_offset_sigma_px: float = 0.5
@@ -190,7 +191,7 @@ OPTIONAL_INT_KEYS = ("frontend.grid_cell_px", "frontend.grid_min_cells")
 OPTIONAL_BOOL_KEYS = ("backend.stereo_every_frame",)
 """Boolean keys whose default is None ("auto"); they accept true, false, null or the word auto."""
 
-OPTIONAL_FLOAT_KEYS = ("stereo.min_depth_m",)
+OPTIONAL_FLOAT_KEYS = ("stereo.min_depth_m", "stereo.max_depth_m", "stereo.max_stereo_depth_m")
 """Number keys whose default is None ("auto"); they accept a number, null or the word auto."""
 
 
@@ -332,18 +333,21 @@ def _validate(cfg: VOConfig) -> None:
     need(0 <= f.lk_rig_gain_deadband < 1, "frontend.lk_rig_gain_deadband", "must be in [0, 1)")
     need(s.epipolar_max_dy_px > 0, "stereo.epipolar_max_dy_px", "must be > 0")
     need(s.min_disparity_px > 0, "stereo.min_disparity_px", "must be > 0")
-    need(s.min_depth_m is None or s.min_depth_m > 0, "stereo.min_depth_m", "must be > 0 or auto")
-    need(s.min_depth_m is None or s.min_depth_m < s.max_depth_m, "stereo.max_depth_m",
-         "need min_depth_m < max_depth_m")
-    need(s.min_depth_m is None or s.min_depth_m < s.max_stereo_depth_m, "stereo.max_stereo_depth_m",
-         "must be > min_depth_m")
+    for key in ("min_depth_m", "max_depth_m", "max_stereo_depth_m"):
+        v = getattr(s, key)
+        need(v is None or (math.isfinite(v) and v > 0), f"stereo.{key}", "must be > 0 or auto")
+    need(s.min_depth_m is None or s.max_depth_m is None or s.min_depth_m < s.max_depth_m,
+         "stereo.max_depth_m", "need min_depth_m < max_depth_m")
+    need(s.min_depth_m is None or s.max_stereo_depth_m is None or s.min_depth_m < s.max_stereo_depth_m,
+         "stereo.max_stereo_depth_m", "must be > min_depth_m")
     need(math.isfinite(s.disparity_offset_px) and abs(s.disparity_offset_px) < 10.0,
          "stereo.disparity_offset_px", "must be finite, |offset| < 10 px")
     need(s.disparity_offset_sigma_px > 0, "stereo.disparity_offset_sigma_px", "must be > 0")
     need(0 < s.disparity_offset_min_sigma_px <= s.disparity_offset_sigma_px,
          "stereo.disparity_offset_min_sigma_px",
          "need 0 < disparity_offset_min_sigma_px <= disparity_offset_sigma_px")
-    need(0 <= s.disparity_offset_min_depth_m < s.max_depth_m, "stereo.disparity_offset_min_depth_m",
+    need(0 <= s.disparity_offset_min_depth_m and (s.max_depth_m is None or s.disparity_offset_min_depth_m
+                                                  < s.max_depth_m), "stereo.disparity_offset_min_depth_m",
          "need 0 <= disparity_offset_min_depth_m < max_depth_m")
     need(s.disparity_offset_min_keyframes >= 2, "stereo.disparity_offset_min_keyframes", "must be >= 2")
     need(s.disparity_offset_gauge_keyframes >= 0, "stereo.disparity_offset_gauge_keyframes",

@@ -45,6 +45,7 @@ from vo.backend.window import Keyframe, LandmarkMap, SlidingWindow
 from vo.config import VOConfig, stereo_every_frame_for
 from vo.errors import InputError
 from vo.frontend import Tracks
+from vo.frontend.stereo import max_depth_for, max_stereo_depth_for, min_depth_for
 from vo.geometry import inv_T, nearest_rigid, se3_power, transform_points
 
 log = logging.getLogger(__name__)
@@ -316,6 +317,10 @@ class Estimator(KeyframeRelativeTrajectory):
         # the measured u. ``disparity_offset_info``: the information (1/sigma^2) of the running
         # estimate, the prior of the next window.
         s = config.stereo
+        if not min_depth_for(cam, s) < max_depth_for(cam, s):
+            raise InputError(f"stereo.min_depth_m: {min_depth_for(cam, s):g} m is not nearer than "
+                             f"stereo.max_depth_m ({max_depth_for(cam, s):g} m) on this rig "
+                             f"(fx {cam.fx:g} px, baseline {cam.baseline_m:g} m)")
         self.disparity_offset_px = float(s.disparity_offset_px)
         self.disparity_offset_info = 1.0 / s.disparity_offset_sigma_px**2
         self.disparity_offset_trace: list[tuple[int, float, float]] = []  # (keyframe, px, sigma px)
@@ -349,7 +354,7 @@ class Estimator(KeyframeRelativeTrajectory):
             s = self.cfg.stereo
             ws = self.window.optimise(
                 self.landmarks, self.cam, huber_px=b.ba_huber_px, max_iters=b.ba_max_iters,
-                min_observations=b.cull_min_observations, max_depth_m=s.max_depth_m,
+                min_observations=b.cull_min_observations, max_depth_m=max_depth_for(self.cam, s),
                 fixed_keyframes=b.window_fixed_keyframes,
                 disparity_offset_px=self.disparity_offset_px,
                 disparity_offset_sigma_px=(
@@ -465,10 +470,10 @@ class Estimator(KeyframeRelativeTrajectory):
         ``stereo.max_stereo_depth_m`` (``descriptor.max_stereo_depth_m`` too in descriptor mode),
         their disparity corrected by the current offset."""
         s = self.cfg.stereo
-        z_max = s.max_stereo_depth_m
+        z_max = max_stereo_depth_for(self.cam, s)
         if self.mode == "descriptor":
             z_max = min(z_max, self.cfg.descriptor.max_stereo_depth_m)
-        if z_max >= s.max_depth_m:
+        if z_max >= max_depth_for(self.cam, s):
             return tracks
         d_min = self.cam.fx * self.cam.baseline_m / z_max
         with np.errstate(invalid="ignore"):
@@ -752,10 +757,11 @@ def _run_sequence(dataset, config: VOConfig, mode: str, *, quiet: bool, prefetch
     if rig:
         effective = {**effective, "frontend": {**effective.get("frontend", {}), **rig}}
     if mode != "mono_lidar":
-        from vo.frontend.stereo import min_depth_for
-
-        stereo = {"min_depth_m": round(min_depth_for(est.cam, config.stereo), 6),
-                  "min_depth_m_auto": config.stereo.min_depth_m is None}
+        s = config.stereo
+        stereo = {}
+        for key, resolve in (("min_depth_m", min_depth_for), ("max_depth_m", max_depth_for),
+                             ("max_stereo_depth_m", max_stereo_depth_for)):
+            stereo.update({key: round(resolve(est.cam, s), 6), f"{key}_auto": getattr(s, key) is None})
         if config.stereo.estimate_disparity_offset:
             stereo.update(
                 disparity_offset_px=round(est.disparity_offset_px, 5),

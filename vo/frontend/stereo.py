@@ -3,7 +3,8 @@
 In a rectified pair a point's right image lies on the same row, to the left: the match is accepted
 when the forward-backward check passes, ``|v_right - v_left| <= epipolar_max_dy_px``, the disparity
 ``u_left - u_right >= min_disparity_px`` and the triangulated depth lies in
-``[min_depth_m, max_depth_m]`` (``min_depth_for``: by default the rig's baseline).
+``[min_depth_m, max_depth_m]`` (``min_depth_for``, ``max_depth_for``: by default the rig's baseline and
+60 m).
 """
 
 from __future__ import annotations
@@ -27,10 +28,31 @@ def min_depth_for(cam: StereoCamera, cfg: StereoConfig) -> float:
     return float(cam.baseline_m if cfg.min_depth_m is None else cfg.min_depth_m)
 
 
+def max_depth_for(cam: StereoCamera, cfg: StereoConfig) -> float:
+    """The farthest depth (m) a stereo match may have, and a landmark (the window culls beyond it):
+    ``cfg.max_depth_m`` (default 60 m), or with ``auto`` the depth at the disparity floor,
+    ``fx b / min_disparity_px`` (380 m on KITTI's rig, 50 m on a 0.11 m one). Auto is not the
+    default: it halves the rotation drift on two shipped streets and doubles the error on three other
+    rigs (docs/vo_config.md, "Far points")."""
+    if cfg.max_depth_m is not None:
+        return float(cfg.max_depth_m)
+    return float(cam.fx * cam.baseline_m / cfg.min_disparity_px)
+
+
+def max_stereo_depth_for(cam: StereoCamera, cfg: StereoConfig) -> float:
+    """The depth (m) beyond which a point's right-image u is not used (a mono observation):
+    ``cfg.max_stereo_depth_m`` (default 60 m), or with ``auto`` ``max_depth_for``: stereo wherever a
+    point is triangulated."""
+    if cfg.max_stereo_depth_m is not None:
+        return float(cfg.max_stereo_depth_m)
+    return max_depth_for(cam, cfg)
+
+
 def disparity_bounds_px(cam: StereoCamera, cfg: StereoConfig) -> tuple[float, float]:
     """Disparities accepted by the depth limits and ``min_disparity_px``: (low, high)."""
     fb = cam.fx * cam.baseline_m
-    return max(cfg.min_disparity_px, fb / cfg.max_depth_m), fb / min_depth_for(cam, cfg)
+    lo = cfg.min_disparity_px if cfg.max_depth_m is None else max(cfg.min_disparity_px, fb / cfg.max_depth_m)
+    return lo, fb / min_depth_for(cam, cfg)
 
 
 def check_stereo(
