@@ -185,14 +185,16 @@ SECTIONS = {
 }
 
 
-OPTIONAL_INT_KEYS = ("frontend.grid_cell_px", "frontend.grid_min_cells")
-"""Integer keys whose default is None ("auto"); they accept an integer, null or the word auto."""
-
-OPTIONAL_BOOL_KEYS = ("backend.stereo_every_frame",)
-"""Boolean keys whose default is None ("auto"); they accept true, false, null or the word auto."""
-
-OPTIONAL_FLOAT_KEYS = ("stereo.min_depth_m", "stereo.max_depth_m", "stereo.max_stereo_depth_m")
-"""Number keys whose default is None ("auto"); they accept a number, null or the word auto."""
+OPTIONAL_KEYS: dict[str, Any] = {
+    "frontend.grid_cell_px": 0,
+    "frontend.grid_min_cells": 0,
+    "backend.stereo_every_frame": False,
+    "stereo.min_depth_m": 0.0,
+    "stereo.max_depth_m": 0.0,
+    "stereo.max_stereo_depth_m": 0.0,
+}
+"""Keys that may be None ("auto"), with a value of their type: they accept what that type accepts,
+null or the word auto."""
 
 
 def stereo_every_frame_for(mode: str, cfg: BackendConfig) -> bool:
@@ -205,36 +207,26 @@ def stereo_every_frame_for(mode: str, cfg: BackendConfig) -> bool:
 
 
 def _coerce(source: str, key: str, value: Any, default: Any) -> Any:
-    """Check ``value`` against the type of the default; ints are accepted for floats."""
-    if key in OPTIONAL_BOOL_KEYS:
+    """Check ``value`` against the type of the default (of ``OPTIONAL_KEYS``' value for keys that may
+    be auto); ints are accepted for floats."""
+    optional = key in OPTIONAL_KEYS
+    if optional:
         if value is None or value == "auto":
             return None
-        if not isinstance(value, bool):
-            raise InputError(f"{source}: key {key}: expected true, false or auto, got {value!r}")
-        return value
-    if key in OPTIONAL_INT_KEYS:
-        if value is None or value == "auto":
-            return None
-        if isinstance(value, bool) or not isinstance(value, int):
-            raise InputError(f"{source}: key {key}: expected an integer or auto, got {value!r}")
-        return value
-    if key in OPTIONAL_FLOAT_KEYS:
-        if value is None or value == "auto":
-            return None
-        if isinstance(value, bool) or not isinstance(value, int | float):
-            raise InputError(f"{source}: key {key}: expected a number or auto, got {value!r}")
-        return float(value)
+        default = OPTIONAL_KEYS[key]
+    auto = " or auto" if optional else ""
     if isinstance(default, bool):
         if not isinstance(value, bool):
-            raise InputError(f"{source}: key {key}: expected true or false, got {value!r}")
+            words = "true, false or auto" if optional else "true or false"
+            raise InputError(f"{source}: key {key}: expected {words}, got {value!r}")
         return value
     if isinstance(default, int):
         if isinstance(value, bool) or not isinstance(value, int):
-            raise InputError(f"{source}: key {key}: expected an integer, got {value!r}")
+            raise InputError(f"{source}: key {key}: expected an integer{auto}, got {value!r}")
         return value
     if isinstance(default, float):
         if isinstance(value, bool) or not isinstance(value, int | float):
-            raise InputError(f"{source}: key {key}: expected a number, got {value!r}")
+            raise InputError(f"{source}: key {key}: expected a number{auto}, got {value!r}")
         return float(value)
     if isinstance(default, str):
         if not isinstance(value, str):

@@ -317,9 +317,10 @@ class Estimator(KeyframeRelativeTrajectory):
         # the measured u. ``disparity_offset_info``: the information (1/sigma^2) of the running
         # estimate, the prior of the next window.
         s = config.stereo
-        if not min_depth_for(cam, s) < max_depth_for(cam, s):
-            raise InputError(f"stereo.min_depth_m: {min_depth_for(cam, s):g} m is not nearer than "
-                             f"stereo.max_depth_m ({max_depth_for(cam, s):g} m) on this rig "
+        z_min, z_max = min_depth_for(cam, s), max_depth_for(cam, s)
+        if not z_min < z_max:
+            raise InputError(f"stereo.min_depth_m: {z_min:g} m is not nearer than "
+                             f"stereo.max_depth_m ({z_max:g} m) on this rig "
                              f"(fx {cam.fx:g} px, baseline {cam.baseline_m:g} m)")
         self.disparity_offset_px = float(s.disparity_offset_px)
         self.disparity_offset_info = 1.0 / s.disparity_offset_sigma_px**2
@@ -762,7 +763,7 @@ def _run_sequence(dataset, config: VOConfig, mode: str, *, quiet: bool, prefetch
         for key, resolve in (("min_depth_m", min_depth_for), ("max_depth_m", max_depth_for),
                              ("max_stereo_depth_m", max_stereo_depth_for)):
             stereo.update({key: round(resolve(est.cam, s), 6), f"{key}_auto": getattr(s, key) is None})
-        if config.stereo.estimate_disparity_offset:
+        if s.estimate_disparity_offset:
             stereo.update(
                 disparity_offset_px=round(est.disparity_offset_px, 5),
                 disparity_offset_sigma_px=round(est.disparity_offset_info**-0.5, 5),
