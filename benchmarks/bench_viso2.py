@@ -34,8 +34,9 @@ frames, and issue 11's VISO2-S ATE for comparison. The load average is printed b
 frames per second are only comparable within one run on an otherwise idle machine.
 
 ``--noise``: repeat r runs both sides on the images with seeded +-1 gray-level noise (seed r + 1,
-``vo.faults``, as ``bench_stereo_table.py --runs``), so that the ATE is the median over ``--repeat``
-noise samples with its min..max: VISO2-S's ATE moves by up to 2x under such noise (docs/baselines.md).
+``vo.faults``, as ``bench_stereo_table.py --runs``; ``--noise-dn A``: +-A, a noisier sensor), so that
+the ATE is the median over ``--repeat`` noise samples with its min..max: VISO2-S's ATE moves by up to
+2x under such noise (docs/baselines.md).
 """
 
 from __future__ import annotations
@@ -136,6 +137,8 @@ def parse_args(argv=None) -> argparse.Namespace:
     ap.add_argument("--repeat", type=int, default=3, help="runs of each side per row (median fps)")
     ap.add_argument("--noise", action="store_true",
                     help="repeat r on +-1 gray-level noise of seed r + 1 (both sides): ATE median and range")
+    ap.add_argument("--noise-dn", type=int, default=1, metavar="A",
+                    help="with --noise: the noise's amplitude, uniform on -A..A gray levels (default 1)")
     ap.add_argument("--only", nargs="+", default=None, help="folders of the rows to run (default: all)")
     ap.add_argument("--data", nargs="+", type=Path, default=[],
                     help="more rows: KITTI-layout roots with ground truth (alone unless --only)")
@@ -242,7 +245,8 @@ def main(argv=None) -> int:
         fails = 0
         T_viso2 = None
         for r in range(args.repeat):
-            run_ds = apply_faults(ds, Faults(input_noise_dn=1, noise_seed=r + 1)) if args.noise else ds
+            noise = Faults(input_noise_dn=args.noise_dn, noise_seed=r + 1)
+            run_ds = apply_faults(ds, noise) if args.noise else ds
             for side in (("viso2", "ours") if r % 2 == 0 else ("ours", "viso2")):
                 if side == "ours":
                     ours.append(score_run(run_ds, gt, config)[0])
@@ -271,7 +275,8 @@ def main(argv=None) -> int:
     print(f"load average after:  {load1[0]:.2f} {load1[1]:.2f} {load1[2]:.2f}")
     if args.json:
         write_text_atomic(args.json, json.dumps({
-            "repeat": args.repeat, "noise": args.noise, "set": args.set, "on_failure": args.on_failure,
+            "repeat": args.repeat, "noise": args.noise, "noise_dn": args.noise_dn, "set": args.set,
+            "on_failure": args.on_failure,
             "every": args.every,
             "drop": args.drop, "drop_seed": args.drop_seed,
             "viso2_lib": str(args.viso2_lib),

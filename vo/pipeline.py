@@ -667,6 +667,18 @@ def _openblas_handles() -> list:
     return handles
 
 
+def _load_blas_users() -> None:
+    """Import the libraries a run loads lazily that bundle an OpenBLAS (scipy's, OpenCV's), so that
+    ``blas_threads`` finds their thread counts before the run instead of their loading in its
+    middle. Otherwise the first run in a process used scipy's OpenBLAS (loaded by the first
+    ``scipy.spatial.transform`` call) with its default threads and every later run with one: on the
+    KITTI snippet the two differed by 4e-14 in the poses from frame 4 on, which the chaotic
+    decisions of a long sequence can amplify, so the result of a job depended on whether it was
+    the first one of its process (``vo ablate``'s workers run many)."""
+    import cv2  # noqa: F401
+    import scipy.linalg  # noqa: F401
+
+
 class blas_threads:
     """Context manager: run with OpenBLAS limited to ``n`` threads, then restore.
 
@@ -681,6 +693,7 @@ class blas_threads:
 
     def __enter__(self):
         if self.n is not None:
+            _load_blas_users()
             for set_fn, get_fn in _openblas_handles():
                 self.saved.append((set_fn, int(get_fn())))
                 set_fn(int(self.n))
