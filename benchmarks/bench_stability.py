@@ -83,7 +83,10 @@ class Frames(_View):
         return len(self.indices)
 
     def load(self, index: int):
-        return replace(self.base.load(int(self.indices[index])), index=int(index))
+        frame = self.base.load(int(self.indices[index]))
+        if hasattr(frame, "right_decoded"):  # a StereoFrame: its right image stays undecoded
+            return frame.replace(index=int(index))
+        return replace(frame, index=int(index))
 
 
 class EveryKth(Frames):

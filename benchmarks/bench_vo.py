@@ -98,7 +98,7 @@ def main() -> int:
         for _ in range(args.repeat):
             t0 = time.perf_counter()
             for i in range(len(ds)):
-                ds.load(i)
+                ds.load(i).right  # noqa: B018 (decoded too: load leaves it to its first use)
             load_walls.append(time.perf_counter() - t0)
         load_wall = float(np.median(load_walls))
         print(f"[load only] {len(ds) / load_wall:.1f} frames/s (wall, median of {args.repeat})")

@@ -270,7 +270,7 @@ def test_a_run_on_a_worker_gives_the_row_vo_run_gives(tmp_path, cache):
         for run in sweep.runs:
             reference = row(run, VO_RUN)
             assert row(run, settings_for(2, 2)) == reference == row(run, settings_for(2, 2))
-        assert process_frame_cache().hits >= 20 * 2 * 3
+        assert process_frame_cache().hits > 20 * 3  # each left image of three runs, and keyframes' right
     finally:
         cv2.setNumThreads(saved)
 

@@ -51,8 +51,12 @@ def test_cached_frames_give_the_same_poses_byte_for_byte(short_street_half, mode
     first = _poses(short_street_half, mode, cache, prefetch=False, noise_dn=noise_dn)  # fills the cache
     misses = cache.misses
     second = _poses(short_street_half, mode, cache, prefetch=False, noise_dn=noise_dn)  # every frame a hit
-    n = len(open_sequence(short_street_half))  # two files a frame: left and right, or image and scan
-    assert misses == 2 * n and cache.misses == misses and cache.hits == 2 * n
+    n = len(open_sequence(short_street_half))
+    # every left image (or image and scan) and the right images the estimator decoded (the flow
+    # front end's at keyframes, noise added when decoded; the descriptor's at every frame) once,
+    # then a hit each
+    assert (n < misses < 2 * n) if mode == "stereo" else misses == 2 * n
+    assert cache.misses == misses and cache.hits == misses
     assert first == reference and second == reference
     third = _poses(short_street_half, mode, cache, prefetch=True, noise_dn=noise_dn)  # cache and prefetch
     assert third == reference

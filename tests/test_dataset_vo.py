@@ -153,6 +153,77 @@ def test_corrupt_image_during_run_is_a_lost_frame_not_an_error(tmp_path, capsys)
     assert np.abs(T[:, [3, 7, 11]]).max() < 0.01  # a still camera: every position within 1 cm of 0
 
 
+def _bad_deflate(path) -> None:
+    """Damage the compressed pixels of the PNG ``path`` and recompute the chunk's CRC: a file whose
+    chunks are all whole and check, but which fails to decode."""
+    import zlib
+
+    data = bytearray(path.read_bytes())
+    pos = 8
+    while data[pos + 4:pos + 8] != b"IDAT":
+        pos += 12 + int.from_bytes(data[pos:pos + 4], "big")
+    length = int.from_bytes(data[pos:pos + 4], "big")
+    data[pos + 10:pos + 10 + length // 2] = bytes(length // 2)
+    data[pos + 8 + length:pos + 12 + length] = zlib.crc32(data[pos + 4:pos + 8 + length]).to_bytes(4, "big")
+    path.write_bytes(bytes(data))
+
+
+def test_right_images_are_decoded_when_first_needed_and_a_bad_one_then_loses_only_its_frame(tmp_path):
+    """The flow front end needs a right image only at keyframes: ``load`` checks it (size, every chunk
+    whole) and leaves the decoding to its first use. One that passes the check and still fails to
+    decode, at the first frame (which needs it), makes that frame lost and unreadable, naming the
+    file; at a frame that never needs it, nothing is lost. Each pose is that of the full decoding."""
+    import json
+
+    from vo.kitti_format import read_gray
+
+    root = make_sequence(tmp_path / "data", n=6, size=(320, 240), disparity_px=25)
+    seq = root / "sequences/00"
+    frame = open_sequence(root, "00").load(2)
+    assert not frame.right_decoded
+    assert np.array_equal(frame.right, read_gray(seq / "image_1/000002.png")) and frame.right_decoded
+    _bad_deflate(seq / "image_1/000000.png")
+    _bad_deflate(seq / "image_1/000003.png")
+    bad = open_sequence(root, "00").load(0)  # passes load's check
+    with pytest.raises(InputError, match="000000.png: cannot read image"):
+        bad.right  # noqa: B018
+    out = tmp_path / "out"
+    assert main(["run", str(root), "--mode", "stereo", "--out", str(out), "--quiet"]) == 0
+    stats = json.loads((out / "00_stats.json").read_text())
+    frames = stats["frames"]
+    assert [f["unreadable"] for f in frames] == [True, False, False, False, False, False]
+    assert [f["lost"] for f in frames] == [True, True, False, False, False, False]  # 1 re-initialises
+    assert "000000.png" in frames[0]["reason"]
+    assert frames[1]["keyframe"] and frames[3]["tracked"] > 100 and not frames[3]["keyframe"]
+    assert stats["totals"]["unreadable_indices"] == [0]
+    T = np.loadtxt(out / "00.txt")
+    assert T.shape == (6, 12) and np.abs(T[:, [3, 7, 11]]).max() < 0.01  # a still camera
+
+
+def test_a_run_decodes_the_right_images_of_its_keyframes_only(short_street_half):
+    """On a rendered street: the right images a flow-stereo run decodes (counted by the frame cache)
+    are those of its keyframes, and its poses are those of a run that decodes every right image."""
+    from vo.config import load_config
+    from vo.dataset import FrameCache, StereoSequence
+    from vo.pipeline import run_sequence
+
+    class Eager(StereoSequence):
+        def load(self, index):
+            frame = super().load(index)
+            frame.right  # noqa: B018
+            return frame
+
+    cache = FrameCache(1 << 30)
+    config = load_config(None, [])
+    lazy = run_sequence(open_sequence(short_street_half, "00", cache), config, "stereo")
+    eager = run_sequence(Eager(short_street_half, "00"), config, "stereo")
+    rights = [k for k in cache._entries if "image_1" in k[0]]
+    keyframes = [f.index for f in lazy.frames if f.keyframe]
+    assert not any(f.lost for f in lazy.frames) and 0 < len(keyframes) < len(lazy.frames) // 2
+    assert sorted(int(k[0][-10:-4]) for k in rights) == keyframes
+    assert lazy.T_c0_ci.tobytes() == eager.T_c0_ci.tobytes()
+
+
 def test_config_defaults_yaml_and_overrides(tmp_path):
     default = VOConfig()
     assert default.frontend.grid_cell_px is None and default.frontend.pyramid_levels == 4  # None: auto

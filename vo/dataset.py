@@ -24,8 +24,11 @@ import numpy as np
 from vo.errors import InputError
 from vo.kitti_format import (
     Calib,
+    check_png_chunks,
     check_sequence_name,
+    decode_gray,
     frame_name,
+    png_gray8_size,
     read_calib,
     read_gray,
     read_times,
@@ -37,14 +40,62 @@ RECTIFIED_TOL = 1e-6
 """Relative tolerance for "P1 equals P0 except P1[0, 2:4]" (calib.txt prints 12-13 digits)."""
 
 
-@dataclass(frozen=True)
+class _LazyRight:
+    """``StereoFrame.right``: the stored image, or the one ``decode_right`` gives on first access."""
+
+    def __get__(self, obj, owner=None):
+        if obj is None:
+            return None  # the field's default
+        img = obj.__dict__.get("_right")
+        if img is None:
+            img = obj.decode_right()
+            obj.__dict__["_right"] = img
+        return img
+
+    def __set__(self, obj, value):  # by __init__ only (the dataclass is frozen)
+        obj.__dict__["_right"] = value
+
+
+@dataclass(frozen=True, eq=False, repr=False)
 class StereoFrame:
-    """One rectified stereo pair: 8-bit gray images of the same size, its index and timestamp."""
+    """One rectified stereo pair: 8-bit gray images of the same size, its index and timestamp.
+
+    ``right`` is the right image, or, when it is None, ``decode_right()`` decodes it when it is first
+    read: the flow front end needs it only at keyframes, and decoding a PNG is the larger part of
+    reading it. A right image that fails to decode then raises ``InputError`` naming its file from
+    the attribute (the estimator flags that frame lost, as an unreadable pair). ``right_decoded``:
+    whether it has been. ``dataclasses.replace`` works and decodes it (it reads every field);
+    ``replace`` keeps it undecoded."""
 
     index: int
     t_s: float
     left: np.ndarray
-    right: np.ndarray
+    right: np.ndarray | None = _LazyRight()
+    decode_right: Callable[[], np.ndarray] | None = None
+
+    def __post_init__(self):
+        if self.__dict__.get("_right") is None and self.decode_right is None:
+            raise TypeError("StereoFrame needs right or decode_right")
+
+    @property
+    def right_decoded(self) -> bool:
+        return self.__dict__.get("_right") is not None
+
+    def replace(self, **changes) -> StereoFrame:
+        """A copy with the fields ``changes`` names replaced; the right image stays undecoded unless
+        it is replaced (``right``, or ``decode_right`` alone) or was decoded."""
+        fields = {"index": self.index, "t_s": self.t_s, "left": self.left,
+                  "right": self.__dict__.get("_right"), "decode_right": self.decode_right}
+        unknown = set(changes) - set(fields)
+        if unknown:
+            raise TypeError(f"StereoFrame has no field {sorted(unknown)[0]!r}")
+        if "decode_right" in changes and "right" not in changes:
+            fields["right"] = None
+        fields.update(changes)
+        return StereoFrame(**fields)
+
+    def __repr__(self) -> str:
+        return f"StereoFrame(index={self.index}, t_s={self.t_s}, right_decoded={self.right_decoded})"
 
 
 def _image_size(path: Path) -> tuple[int, int]:
@@ -79,6 +130,22 @@ class FrameCache:
 
     def __len__(self) -> int:
         return len(self._entries)
+
+    def peek(self, path: Path) -> np.ndarray | None:
+        """The cached decoding of ``path`` (a hit), or None (not counted as a miss: ``get`` counts
+        the read that follows)."""
+        try:
+            st = os.stat(path)
+        except OSError:
+            return None
+        key = (str(path), st.st_size, st.st_mtime_ns)
+        with self._lock:
+            hit = self._entries.get(key)
+            if hit is None:
+                return None
+            self._entries.move_to_end(key)
+            self.hits += 1
+            return hit[0]
 
     def get(self, path: Path, read: Callable[[Path], np.ndarray]) -> np.ndarray:
         try:
@@ -207,16 +274,44 @@ class StereoSequence:
         return rig_camera(self.calib)
 
     def load(self, index: int) -> StereoFrame:
-        """Read stereo pair ``index``; ``InputError`` naming the file when it is corrupt or mis-sized."""
-        left = _read(self.frame_cache, self.left_paths[index], read_gray)
-        right = _read(self.frame_cache, self.right_paths[index], read_gray)
+        """Read stereo pair ``index``; ``InputError`` naming the file when it is corrupt or mis-sized.
+
+        The left image is decoded here. An 8-bit gray PNG on the right (KITTI's and ``synth``'s) is
+        read and checked here (its size from the header, every chunk whole with a right CRC-32:
+        ``check_png_chunks``) and decoded when the frame's ``right`` is first used; any other right
+        image is decoded here."""
         w, h = self.image_size
-        for path, img in ((self.left_paths[index], left), (self.right_paths[index], right)):
-            if img.shape != (h, w):
-                raise InputError(
-                    f"{path}: size {img.shape[1]}x{img.shape[0]} differs from the sequence's {w}x{h}"
-                )
-        return StereoFrame(index=index, t_s=float(self.times_s[index]), left=left, right=right)
+        left = _read(self.frame_cache, self.left_paths[index], read_gray)
+        self._check_size(self.left_paths[index], left.shape[1], left.shape[0])
+        path = self.right_paths[index]
+        t_s = float(self.times_s[index])
+        cached = self.frame_cache.peek(path) if self.frame_cache is not None else None
+        data = None
+        if cached is None:
+            try:
+                data = path.read_bytes()
+            except OSError as e:
+                raise InputError(f"{path}: cannot read image ({e.strerror})") from None
+        size = png_gray8_size(data) if data is not None else None
+        if size is None:
+            right = cached if cached is not None else _read(self.frame_cache, path, read_gray)
+            self._check_size(path, right.shape[1], right.shape[0])
+            return StereoFrame(index, t_s, left, right)
+        self._check_size(path, *size)
+        check_png_chunks(data, path)
+        cache = self.frame_cache
+
+        def decode_right() -> np.ndarray:
+            img = _read(cache, path, lambda p: decode_gray(data, p))
+            self._check_size(path, img.shape[1], img.shape[0])
+            return img
+
+        return StereoFrame(index, t_s, left, None, decode_right)
+
+    def _check_size(self, path: Path, width: int, height: int) -> None:
+        w, h = self.image_size
+        if (width, height) != (w, h):
+            raise InputError(f"{path}: size {width}x{height} differs from the sequence's {w}x{h}")
 
 
 def open_sequence(root: str | os.PathLike, sequence: str = "00", frame_cache: FrameCache | None = None

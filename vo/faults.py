@@ -218,13 +218,20 @@ class PerturbedSequence:
             changes["right"] = shift_rows(right, f.right_row_shift_px)
         if f.input_noise_dn > 0:
             for name, cam in self.IMAGE_FIELDS.items():
-                if getattr(frame, name, None) is not None:
-                    rng = np.random.default_rng([f.noise_seed, index, cam])
-                    img = changes.get(name, getattr(frame, name))
-                    changes[name] = add_noise(img, f.input_noise_dn, rng)
+                def noisy(img, cam=cam):
+                    return add_noise(img, f.input_noise_dn, np.random.default_rng([f.noise_seed, index, cam]))
+
+                if name == "right" and name not in changes and not getattr(frame, "right_decoded", True):
+                    changes["decode_right"] = lambda noisy=noisy: noisy(frame.right)  # left undecoded
+                elif getattr(frame, name, None) is not None:
+                    changes[name] = noisy(changes.get(name, getattr(frame, name)))
         if f.lidar_range_scale != 1.0 and getattr(frame, "scan_xyz", None) is not None:
             changes["scan_xyz"] = scale_ranges(frame.scan_xyz, f.lidar_range_scale)
-        return dataclasses.replace(frame, **changes) if changes else frame
+        if not changes:
+            return frame
+        if hasattr(frame, "right_decoded"):  # a StereoFrame, its right image perhaps not decoded yet
+            return frame.replace(**changes)
+        return dataclasses.replace(frame, **changes)
 
 
 def apply_faults(dataset, faults: Faults | None):

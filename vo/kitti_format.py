@@ -211,6 +211,55 @@ def read_gray(path: str | os.PathLike) -> np.ndarray:
     return img
 
 
+PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
+
+
+def png_gray8_size(data: bytes) -> tuple[int, int] | None:
+    """(width, height) when ``data`` starts as an 8-bit gray PNG (IHDR colour type 0, bit depth 8),
+    else None."""
+    if len(data) < 33 or data[:8] != PNG_SIGNATURE or data[12:16] != b"IHDR":
+        return None
+    if data[24] != 8 or data[25] != 0:
+        return None
+    return int.from_bytes(data[16:20], "big"), int.from_bytes(data[20:24], "big")
+
+
+def check_png_chunks(data: bytes, path: str | os.PathLike) -> None:
+    """``InputError`` naming ``path`` unless every chunk of the PNG ``data`` is whole, its CRC-32
+    right, up to an IEND chunk: what a truncated or damaged file fails, checked without inflating
+    the image (about a tenth of decoding's cost)."""
+    import zlib
+
+    view = memoryview(data)
+    pos, n = len(PNG_SIGNATURE), len(data)
+    while pos + 12 <= n:
+        length = int.from_bytes(data[pos:pos + 4], "big")
+        end = pos + 12 + length
+        if end > n:
+            break
+        if zlib.crc32(view[pos + 4:end - 4]) != int.from_bytes(data[end - 4:end], "big"):
+            raise InputError(f"{path}: cannot read image (corrupt: CRC error in its "
+                             f"{bytes(data[pos + 4:pos + 8]).decode('latin-1')!r} chunk at byte {pos})")
+        if data[pos + 4:pos + 8] == b"IEND":
+            return
+        pos = end
+    raise InputError(f"{path}: cannot read image (truncated: {n} bytes, no IEND chunk)")
+
+
+def decode_gray(data: bytes, path: str | os.PathLike) -> np.ndarray:
+    """The 8-bit gray image encoded in ``data`` (the bytes of ``path``), as ``read_gray`` reads it."""
+    import cv2
+
+    img = cv2.imdecode(np.frombuffer(data, np.uint8), cv2.IMREAD_UNCHANGED)
+    if img is None:
+        raise InputError(f"{path}: cannot read image (missing or corrupt)")
+    if img.ndim == 3:
+        img = cv2.cvtColor(img, cv2.COLOR_BGRA2GRAY if img.shape[2] == 4 else cv2.COLOR_BGR2GRAY)
+    if img.dtype != np.uint8:
+        raise InputError(f"{path}: expected an 8-bit image, got {img.dtype}")
+    return img
+
+
 def read_velodyne(path: str | os.PathLike) -> np.ndarray:
     """Read a KITTI Velodyne scan: float32 rows (x, y, z, reflectance) in the LIDAR frame."""
     path = Path(path)

@@ -301,6 +301,12 @@ class Estimator(KeyframeRelativeTrajectory):
         self.mode = mode
         self.frontend = make_frontend(mode, config, cam)
         self.stereo_every_frame = stereo_every_frame_for(mode, config.backend)
+        # Every frame's right image is used (decoded on the prefetch thread, with the left), or
+        # only the keyframes' (decoded when a keyframe needs it: ``_detect_stereo``).
+        self.every_right_image = self.stereo_every_frame or mode == "descriptor"
+        # ``submit(fn) -> Future`` of the caller's prefetch thread, or None: where a keyframe's right
+        # image is decoded while its corners are detected.
+        self.submit = None
         self.landmarks = LandmarkMap()
         self.window = SlidingWindow(config.backend.window_keyframes)
         self.prev_view = None
@@ -453,9 +459,16 @@ class Estimator(KeyframeRelativeTrajectory):
     def _detect_stereo(self, view, tracks: Tracks, guess_px: np.ndarray | None, timer: StageTimer):
         """New corners (away from ``tracks``) and one stereo matching for tracks and corners together.
 
-        Returns (tracks with right-image u, new stereo points with a valid match)."""
+        Returns (tracks with right-image u, new stereo points with a valid match). The right image,
+        if not decoded yet, is decoded on the prefetch thread (``submit``) during the detection."""
+        decoding = None
+        if self.submit is not None and not getattr(view.frame, "right_decoded", True):
+            decoding = self.submit(lambda: view.frame.right)
         new = self.frontend.detect(view, tracks)
         timer.lap("detect")
+        if decoding is not None:
+            decoding.result()  # its InputError, if the image fails to decode
+        self._right_image(view, timer)
         both = tracks.concat(new)
         guess = np.full(len(both), np.nan)
         if guess_px is not None:
@@ -465,6 +478,14 @@ class Estimator(KeyframeRelativeTrajectory):
         old = both.subset(slice(0, len(tracks)))
         new = both.subset(slice(len(tracks), len(both)))
         return self._trusted(old), new.subset(np.isfinite(new.u_right))
+
+    @staticmethod
+    def _right_image(view, timer: StageTimer) -> None:
+        """Decode the frame's right image, if it is not yet (``StereoFrame.right``), and charge the
+        time since the last stage (the wait for it or its decoding) to "load"."""
+        if not getattr(view.frame, "right_decoded", True):
+            view.frame.right  # noqa: B018 (decodes it)
+        timer.lap("load")
 
     def _trusted(self, tracks: Tracks) -> Tracks:
         """Tracks whose right-image u is dropped (NaN: mono observation) beyond
@@ -543,8 +564,22 @@ class Estimator(KeyframeRelativeTrajectory):
         """Process frame ``index`` (a ``StereoFrame``, or None with ``load_error`` when unreadable).
 
         ``load_ms``: time spent reading the pair; ``wait_ms``: the part of it on this thread's
-        critical path (defaults to ``load_ms``), which "total" includes.
+        critical path (defaults to ``load_ms``), which "total" includes. A right image that fails to
+        decode when it is first needed (``StereoFrame.right``: before anything of the estimator's
+        state changes) makes the frame lost and unreadable, as if ``load`` had failed on it.
         """
+        try:
+            return self._process(index, frame, load_error, load_ms, t_s, wait_ms)
+        except InputError as e:
+            if frame is None or getattr(frame, "right_decoded", True):
+                raise
+            log.warning("frame %d: %s (flagged lost)", index, e)
+            self._process(index, None, str(e), load_ms, t_s, wait_ms)
+            self.stats[-1] = replace(self.stats[-1], unreadable=True)
+            return self.stats[-1]
+
+    def _process(self, index: int, frame, load_error: str | None, load_ms: float, t_s: float,
+                 wait_ms: float | None) -> FrameStats:
         timer = StageTimer(wait_ms=load_ms if wait_ms is None else wait_ms)
         timer.ms["load"] = load_ms
         b = self.cfg.backend
@@ -578,6 +613,7 @@ class Estimator(KeyframeRelativeTrajectory):
                 if is_kf:
                     cur, new = self._detect_stereo(view, cur, self._disparity_guess(T_pred, cur), timer)
                 elif self.stereo_every_frame:
+                    self._right_image(view, timer)
                     cur = self._trusted(self._stereo(view, cur, self._disparity_guess(T_pred, cur)))
                     timer.lap("stereo")
                 est = estimate_pose(
@@ -706,11 +742,14 @@ class blas_threads:
         return False
 
 
-def _load(dataset, index: int):
-    """(frame, None, ms) or (None, message, ms) when the pair cannot be read."""
+def _load(dataset, index: int, right: bool = False):
+    """(frame, None, ms) or (None, message, ms) when the pair cannot be read; with ``right``, its
+    right image decoded too (``StereoFrame.right``)."""
     t0 = time.perf_counter()
     try:
         frame, err = dataset.load(index), None
+        if right and not getattr(frame, "right_decoded", True):
+            frame.right  # noqa: B018 (decodes it)
     except InputError as e:
         frame, err = None, str(e)
     return frame, err, (time.perf_counter() - t0) * 1e3
@@ -746,17 +785,19 @@ def _run_sequence(dataset, config: VOConfig, mode: str, *, quiet: bool, prefetch
     effective = effective_settings(mode, config, size) if size is not None else {}
     n = len(dataset)
     pool = ThreadPoolExecutor(max_workers=1) if prefetch and n > 1 else None
+    every = est.every_right_image
+    est.submit = pool.submit if pool else None
     try:
-        pending = pool.submit(_load, dataset, 0) if pool else None
+        pending = pool.submit(_load, dataset, 0, every) if pool else None
         for i in progress(range(n), total=n, desc=f"vo {mode}", quiet=quiet):
             t0 = time.perf_counter()
             if pool:
                 frame, err, load_ms = pending.result()
                 if i + 1 < n:
-                    pending = pool.submit(_load, dataset, i + 1)
+                    pending = pool.submit(_load, dataset, i + 1, every)
                 wait_ms = (time.perf_counter() - t0) * 1e3
             else:
-                frame, err, load_ms = _load(dataset, i)
+                frame, err, load_ms = _load(dataset, i, every)
                 wait_ms = load_ms
             if err is not None:
                 log.warning("frame %d: %s (flagged lost)", i, err)
@@ -764,6 +805,7 @@ def _run_sequence(dataset, config: VOConfig, mode: str, *, quiet: bool, prefetch
             if err is not None:  # the estimator has flagged it lost; record why
                 est.stats[-1] = replace(est.stats[-1], unreadable=True)
     finally:
+        est.submit = None
         if pool:
             pool.shutdown(wait=True)
     est.finish()
