@@ -2,8 +2,10 @@
 
 Opening a sequence checks what is cheap to check (calibration, timestamps, that every image file
 exists, that left and right images of the first pair have the same size, that the pair is rectified);
-images are read lazily, one pair at a time. A frame whose image turns out to be unreadable during the
-run raises ``InputError`` from ``load`` so that the caller can flag that frame lost and go on.
+images are read lazily, one pair at a time, and a right image is decoded only when it is first used
+(``StereoFrame``). A frame whose image turns out to be unreadable during the run raises
+``InputError`` from ``load`` (or, for a right image that fails to decode, from ``StereoFrame.right``)
+so that the caller can flag that frame lost and go on.
 The estimator never reads ground truth; this reader does not even look at ``poses/``.
 
 ``frame_cache=FrameCache(...)`` makes a reader take decoded images (and LIDAR scans) from a cache
