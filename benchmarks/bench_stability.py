@@ -43,6 +43,8 @@ import numpy as np  # noqa: E402
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
+from vo.dataset import replace_frame  # noqa: E402
+
 
 class _View:
     """A view of the sequence ``base``: what the subclass does not define is the base's."""
@@ -83,10 +85,7 @@ class Frames(_View):
         return len(self.indices)
 
     def load(self, index: int):
-        frame = self.base.load(int(self.indices[index]))
-        if hasattr(frame, "right_decoded"):  # a StereoFrame: its right image stays undecoded
-            return frame.replace(index=int(index))
-        return replace(frame, index=int(index))
+        return replace_frame(self.base.load(int(self.indices[index])), index=int(index))
 
 
 class EveryKth(Frames):

@@ -92,17 +92,7 @@ class Viso2:
         and keeps the last pose (counted as failed)."""
         from concurrent.futures import ThreadPoolExecutor
 
-        from vo.errors import InputError
         from vo.pipeline import _load  # the reader run_sequence's prefetch thread calls
-
-        def load_pair(i: int):
-            """The pair, its right image decoded on the prefetch thread too (libviso2 takes both
-            at every frame; ``StereoSequence.load`` leaves it to the first use), or None."""
-            frame = _load(dataset, i)[0]
-            try:
-                return None if frame is None else (frame.left, frame.right)
-            except InputError:
-                return None
 
         P0 = dataset.calib.P0
         n = len(dataset)
@@ -113,16 +103,17 @@ class Viso2:
         handle = self.lib.viso2_create(P0[0, 0], P0[0, 2], P0[1, 2], dataset.calib.baseline_m)
         try:
             with ThreadPoolExecutor(max_workers=1) as pool:
-                pending = pool.submit(load_pair, 0)
+                # the right image decoded on that thread too: libviso2 takes both at every frame
+                pending = pool.submit(_load, dataset, 0, True)
                 for i in range(n):
-                    pair = pending.result()
+                    frame = pending.result()[0]
                     if i + 1 < n:
-                        pending = pool.submit(load_pair, i + 1)
-                    if pair is None:
+                        pending = pool.submit(_load, dataset, i + 1, True)
+                    if frame is None:
                         failed += 1
                     else:
-                        left = np.ascontiguousarray(pair[0], dtype=np.uint8)
-                        right = np.ascontiguousarray(pair[1], dtype=np.uint8)
+                        left = np.ascontiguousarray(frame.left, dtype=np.uint8)
+                        right = np.ascontiguousarray(frame.right, dtype=np.uint8)
                         ok = self.lib.viso2_process(
                             handle, left.ctypes.data, right.ctypes.data, left.shape[1], left.shape[0],
                             int(extrapolate), pose.ctypes.data_as(ctypes.POINTER(ctypes.c_double)), None)

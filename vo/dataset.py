@@ -14,6 +14,7 @@ shared by the readers of one process: ``vo ablate``'s workers run the same (scen
 
 from __future__ import annotations
 
+import dataclasses
 import os
 import threading
 from collections import OrderedDict
@@ -100,6 +101,14 @@ class StereoFrame:
         return f"StereoFrame(index={self.index}, t_s={self.t_s}, right_decoded={self.right_decoded})"
 
 
+def replace_frame(frame, **changes):
+    """``dataclasses.replace`` for the frames readers give, a ``StereoFrame``'s right image left
+    undecoded (``StereoFrame.replace``)."""
+    if isinstance(frame, StereoFrame):
+        return frame.replace(**changes)
+    return dataclasses.replace(frame, **changes)
+
+
 def _image_size(path: Path) -> tuple[int, int]:
     """(width, height) of a PNG from its header, without decoding it; other formats are decoded."""
     with open(path, "rb") as fh:
@@ -133,14 +142,16 @@ class FrameCache:
     def __len__(self) -> int:
         return len(self._entries)
 
-    def peek(self, path: Path) -> np.ndarray | None:
-        """The cached decoding of ``path`` (a hit), or None (not counted as a miss: ``get`` counts
-        the read that follows)."""
+    @staticmethod
+    def _key(path: Path) -> tuple | None:
+        """The entry's key: the path with the file's size and modification time (None: no file)."""
         try:
             st = os.stat(path)
         except OSError:
             return None
-        key = (str(path), st.st_size, st.st_mtime_ns)
+        return str(path), st.st_size, st.st_mtime_ns
+
+    def _hit(self, key: tuple) -> np.ndarray | None:
         with self._lock:
             hit = self._entries.get(key)
             if hit is None:
@@ -149,18 +160,19 @@ class FrameCache:
             self.hits += 1
             return hit[0]
 
+    def peek(self, path: Path) -> np.ndarray | None:
+        """The cached decoding of ``path`` (a hit), or None (not counted as a miss: ``get`` counts
+        the read that follows)."""
+        key = self._key(path)
+        return None if key is None else self._hit(key)
+
     def get(self, path: Path, read: Callable[[Path], np.ndarray]) -> np.ndarray:
-        try:
-            st = os.stat(path)
-        except OSError:
+        key = self._key(path)
+        if key is None:
             return read(path)  # its own error for a missing file
-        key = (str(path), st.st_size, st.st_mtime_ns)
-        with self._lock:
-            hit = self._entries.get(key)
-            if hit is not None:
-                self._entries.move_to_end(key)
-                self.hits += 1
-                return hit[0]
+        hit = self._hit(key)
+        if hit is not None:
+            return hit
         value = read(path)
         value.flags.writeable = False
         base = value.base if isinstance(value.base, np.ndarray) else value  # a view holds its base
@@ -282,7 +294,6 @@ class StereoSequence:
         read and checked here (its size from the header, every chunk whole with a right CRC-32:
         ``check_png_chunks``) and decoded when the frame's ``right`` is first used; any other right
         image is decoded here."""
-        w, h = self.image_size
         left = _read(self.frame_cache, self.left_paths[index], read_gray)
         self._check_size(self.left_paths[index], left.shape[1], left.shape[0])
         path = self.right_paths[index]
@@ -294,20 +305,18 @@ class StereoSequence:
                 data = path.read_bytes()
             except OSError as e:
                 raise InputError(f"{path}: cannot read image ({e.strerror})") from None
-        size = png_gray8_size(data) if data is not None else None
-        if size is None:
-            right = cached if cached is not None else _read(self.frame_cache, path, read_gray)
-            self._check_size(path, right.shape[1], right.shape[0])
-            return StereoFrame(index, t_s, left, right)
-        self._check_size(path, *size)
-        check_png_chunks(data, path)
         cache = self.frame_cache
 
         def decode_right() -> np.ndarray:
-            img = _read(cache, path, lambda p: decode_gray(data, p))
+            img = cached if cached is not None else _read(cache, path, lambda p: decode_gray(data, p))
             self._check_size(path, img.shape[1], img.shape[0])
             return img
 
+        size = png_gray8_size(data) if data is not None else None
+        if size is None:  # cached, or not an 8-bit gray PNG: decoded here
+            return StereoFrame(index, t_s, left, decode_right())
+        self._check_size(path, *size)
+        check_png_chunks(data, path)
         return StereoFrame(index, t_s, left, None, decode_right)
 
     def _check_size(self, path: Path, width: int, height: int) -> None:

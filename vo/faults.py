@@ -43,6 +43,7 @@ from typing import Any
 
 import numpy as np
 
+from vo.dataset import replace_frame
 from vo.errors import InputError
 
 FB_CHECK_OFF_PX = 1.0e6
@@ -227,11 +228,7 @@ class PerturbedSequence:
                     changes[name] = noisy(changes.get(name, getattr(frame, name)))
         if f.lidar_range_scale != 1.0 and getattr(frame, "scan_xyz", None) is not None:
             changes["scan_xyz"] = scale_ranges(frame.scan_xyz, f.lidar_range_scale)
-        if not changes:
-            return frame
-        if hasattr(frame, "right_decoded"):  # a StereoFrame, its right image perhaps not decoded yet
-            return frame.replace(**changes)
-        return dataclasses.replace(frame, **changes)
+        return replace_frame(frame, **changes) if changes else frame
 
 
 def apply_faults(dataset, faults: Faults | None):

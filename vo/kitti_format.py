@@ -200,14 +200,19 @@ def read_gray(path: str | os.PathLike) -> np.ndarray:
     """Read an 8-bit gray image; colour input is converted; corrupt or missing files raise InputError."""
     import cv2
 
-    path = Path(path)
-    img = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
+    return _gray(cv2.imread(str(path), cv2.IMREAD_UNCHANGED), path)
+
+
+def _gray(img: np.ndarray | None, path: str | os.PathLike) -> np.ndarray:
+    """OpenCV's decoding ``img`` of ``path`` (None: it failed) as an 8-bit gray image."""
+    import cv2
+
     if img is None:
-        raise InputError(f"{path}: cannot read image (missing or corrupt)")
+        raise InputError(f"{Path(path)}: cannot read image (missing or corrupt)")
     if img.ndim == 3:
         img = cv2.cvtColor(img, cv2.COLOR_BGRA2GRAY if img.shape[2] == 4 else cv2.COLOR_BGR2GRAY)
     if img.dtype != np.uint8:
-        raise InputError(f"{path}: expected an 8-bit image, got {img.dtype}")
+        raise InputError(f"{Path(path)}: expected an 8-bit image, got {img.dtype}")
     return img
 
 
@@ -250,14 +255,7 @@ def decode_gray(data: bytes, path: str | os.PathLike) -> np.ndarray:
     """The 8-bit gray image encoded in ``data`` (the bytes of ``path``), as ``read_gray`` reads it."""
     import cv2
 
-    img = cv2.imdecode(np.frombuffer(data, np.uint8), cv2.IMREAD_UNCHANGED)
-    if img is None:
-        raise InputError(f"{path}: cannot read image (missing or corrupt)")
-    if img.ndim == 3:
-        img = cv2.cvtColor(img, cv2.COLOR_BGRA2GRAY if img.shape[2] == 4 else cv2.COLOR_BGR2GRAY)
-    if img.dtype != np.uint8:
-        raise InputError(f"{path}: expected an 8-bit image, got {img.dtype}")
-    return img
+    return _gray(cv2.imdecode(np.frombuffer(data, np.uint8), cv2.IMREAD_UNCHANGED), path)
 
 
 def read_velodyne(path: str | os.PathLike) -> np.ndarray:
