@@ -13,6 +13,7 @@ frontend:
   pyramid_levels: 4
   stereo_guess_pyramid_levels: 2   # tracked points' left -> right match; new corners use all levels
   lk_window_px: 11
+  lk_coarse_window_px: 9   # the coarse pyramid levels' window (docs/vo_config.md)
   lk_max_iters: 10
   lk_eps_px: 0.01
   fb_max_px: 0.2

@@ -3,6 +3,8 @@ grid FAST selection, rectified stereo matching and triangulation."""
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 
@@ -325,13 +327,13 @@ def test_backward_track_runs_only_on_accepted_forward_tracks(monkeypatch):
 
     full = track_points(pl, pr, uv, fcfg, with_fb=True)
     sizes = []
-    real_lk = track._lk
+    real_lk = track._lk_split
 
-    def counting_lk(src, dst, pts, guess, cfg, max_level):
+    def counting_lk(src, src_half, dst, dst_half, pts, guess, cfg, max_level):
         sizes.append(len(pts))
-        return real_lk(src, dst, pts, guess, cfg, max_level)
+        return real_lk(src, src_half, dst, dst_half, pts, guess, cfg, max_level)
 
-    monkeypatch.setattr(track, "_lk", counting_lk)
+    monkeypatch.setattr(track, "_lk_split", counting_lk)
     part = track_points(pl, pr, uv, fcfg, with_fb=True, accept=accept)
     keep = full[1] & accept(uv, full[0])
     assert 0 < keep.sum() < len(uv)
@@ -615,3 +617,46 @@ def test_gain_deadband_is_validated():
             load_config(None, [f"frontend.lk_gain_deadband={bad}"])
     with pytest.raises(InputError, match="frontend.lk_photometric"):
         load_config(None, ["frontend.lk_photometric=globl"])
+
+
+def test_two_stage_lk_with_one_window_is_opencvs_single_call_bit_for_bit():
+    """``frontend.lk_coarse_window_px``: the coarse levels (on the half-resolution images) and the
+    finest one run as two OpenCV calls. With the coarse window equal to ``lk_window_px`` the two
+    calls give OpenCV's single call exactly, positions and status, points at the border (where
+    coarse levels fail) included, on a shift that only the coarse levels reach."""
+    import vo.frontend.track as track
+
+    base = texture(np.random.default_rng(11))
+    a, b = to_u8(base, shifted(base, 17.3, -9.6))
+    cfg = FrontendConfig()
+    edge = np.array([[1.0, 1.0], [W - 2.0, 120.5]], np.float32)
+    uv = np.concatenate([grid_points(step=12, margin=2), edge])
+    pa, pb = build_pyramid(a, cfg), build_pyramid(b, cfg)
+    for levels in (2, 4):
+        one, ok_one = track._lk(a, b, uv, uv, cfg, levels - 1)
+        two, ok_two = track._lk_two_stage(a, lambda: pa.half, b, lambda: pb.half, uv, uv, cfg, levels - 1,
+                                          cfg.lk_window_px)
+        assert ok_one.sum() > 0.5 * len(uv) and not ok_one.all()
+        assert np.array_equal(ok_one, ok_two)
+        assert np.array_equal(one[ok_one], two[ok_one])
+
+
+def test_smaller_coarse_window_moves_only_where_the_finest_level_starts():
+    """The default 9 px coarse window finds the 11 px window's sub-pixel answers on large shifts:
+    the finest level, which fixes the track, is the same 11 px LK; only where it starts moves
+    (measured at most 0.0027 px apart; the error against the true shift, 0.019-0.022 px median on
+    this texture, is LK's own and the same for both)."""
+    base = texture(np.random.default_rng(12))
+    cfg = FrontendConfig()
+    assert cfg.lk_coarse_window_px == 9 and cfg.lk_window_px == 11
+    uv = grid_points(step=12)
+    for shift in ((-14.4, 8.2), (23.6, -17.1), (5.3, 2.2)):
+        a, b = to_u8(base, shifted(base, *shift))
+        pa, pb = build_pyramid(a, cfg), build_pyramid(b, cfg)
+        out, ok = track_points(pa, pb, uv, cfg)
+        ref, ok_ref = track_points(pa, pb, uv, replace(cfg, lk_coarse_window_px=11))
+        both = ok & ok_ref
+        assert ok.mean() > 0.97 and abs(ok.mean() - ok_ref.mean()) < 0.01
+        assert np.linalg.norm(out[both] - ref[both], axis=1).max() < 0.005
+        err, err_ref = (np.linalg.norm(x[both] - (uv[both] + np.float32(shift)), axis=1) for x in (out, ref))
+        assert abs(np.median(err) - np.median(err_ref)) < 0.001

@@ -43,6 +43,7 @@ class FrontendConfig:
     stereo_new_lk_max_iters: int = 10
     stereo_coarse_guess: bool = False
     lk_window_px: int = 11
+    lk_coarse_window_px: int = 9
     lk_max_iters: int = 10
     lk_eps_px: float = 0.01
     fb_max_px: float = 0.2
@@ -314,6 +315,8 @@ def _validate(cfg: VOConfig) -> None:
     need(1 <= f.stereo_guess_pyramid_levels <= 8, "frontend.stereo_guess_pyramid_levels", "must be in 1..8")
     need(f.stereo_new_lk_max_iters >= 1, "frontend.stereo_new_lk_max_iters", "must be >= 1")
     need(f.lk_window_px >= 5 and f.lk_window_px % 2 == 1, "frontend.lk_window_px", "must be odd and >= 5")
+    need(f.lk_coarse_window_px >= 5 and f.lk_coarse_window_px % 2 == 1, "frontend.lk_coarse_window_px",
+         "must be odd and >= 5")
     need(f.lk_max_iters >= 1, "frontend.lk_max_iters", "must be >= 1")
     need(f.lk_eps_px > 0, "frontend.lk_eps_px", "must be > 0")
     need(f.fb_max_px > 0, "frontend.fb_max_px", "must be > 0")

@@ -91,9 +91,11 @@ def match_stereo_lk(
 
     ``disparity_guess_px`` (n,): expected disparities (e.g. from a landmark's depth), NaN for none.
     Points with a guess are tracked on ``fcfg.stereo_guess_pyramid_levels`` pyramid levels, the
-    others (new corners, whose disparity may be anything) on ``fcfg.pyramid_levels``, with at most
-    ``fcfg.stereo_new_lk_max_iters`` LK iterations per level, starting (``fcfg.stereo_coarse_guess``)
-    from the disparity of a block matching at quarter resolution (``coarse_disparity_guess``).
+    others (new corners, whose disparity may be anything) on ``fcfg.pyramid_levels`` with the
+    ``lk_window_px`` window on every level (``lk_coarse_window_px`` is for tracks that start from a
+    prediction) and at most ``fcfg.stereo_new_lk_max_iters`` LK iterations per level, starting
+    (``fcfg.stereo_coarse_guess``) from the disparity of a block matching at quarter resolution
+    (``coarse_disparity_guess``).
     """
     uv_left = np.asarray(uv_left, dtype=np.float32).reshape(-1, 2)
     u_right = np.full(uv_left.shape[0], np.nan)
@@ -117,7 +119,8 @@ def match_stereo_lk(
     uv_right = np.empty_like(uv_left)
     ok = np.zeros(uv_left.shape[0], bool)
     levels = min(fcfg.pyramid_levels, fcfg.stereo_guess_pyramid_levels)
-    new_cfg = replace(fcfg, lk_max_iters=fcfg.stereo_new_lk_max_iters)
+    # new corners: the full window on every level too, for the reach that a zero start needs
+    new_cfg = replace(fcfg, lk_max_iters=fcfg.stereo_new_lk_max_iters, lk_coarse_window_px=fcfg.lk_window_px)
 
     def epipolar(uv, fwd):  # checked on the forward match, before its backward one
         return check_stereo(uv, fwd - np.array([shift, 0.0], np.float32), cam, scfg, dy_px)

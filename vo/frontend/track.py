@@ -93,21 +93,47 @@ def build_pyramid(image: np.ndarray, cfg: FrontendConfig) -> Pyramid:
 
 
 def _lk(src: np.ndarray, dst: np.ndarray, uv: np.ndarray, guess: np.ndarray, cfg: FrontendConfig,
-        max_level: int) -> tuple[np.ndarray, np.ndarray]:
+        max_level: int, window_px: int | None = None) -> tuple[np.ndarray, np.ndarray]:
     import cv2
 
+    w = cfg.lk_window_px if window_px is None else int(window_px)
     criteria = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, cfg.lk_max_iters, cfg.lk_eps_px)
     out, status, _ = cv2.calcOpticalFlowPyrLK(
         src,
         dst,
         np.ascontiguousarray(uv, dtype=np.float32).reshape(-1, 1, 2),
         np.ascontiguousarray(guess, dtype=np.float32).reshape(-1, 1, 2).copy(),
-        winSize=(cfg.lk_window_px, cfg.lk_window_px),
+        winSize=(w, w),
         maxLevel=max_level,
         criteria=criteria,
         flags=cv2.OPTFLOW_USE_INITIAL_FLOW,
     )
     return out.reshape(-1, 2), status.reshape(-1).astype(bool)
+
+
+def _lk_split(src: np.ndarray, src_half, dst: np.ndarray, dst_half, uv: np.ndarray, guess: np.ndarray,
+              cfg: FrontendConfig, max_level: int) -> tuple[np.ndarray, np.ndarray]:
+    """OpenCV's pyramidal LK on ``max_level + 1`` levels, the coarse ones (every level but the finest)
+    with a ``cfg.lk_coarse_window_px`` window (``_lk_two_stage``); one call when that is
+    ``lk_window_px`` or there is one level."""
+    if max_level == 0 or cfg.lk_coarse_window_px == cfg.lk_window_px:
+        return _lk(src, dst, uv, guess, cfg, max_level)
+    return _lk_two_stage(src, src_half, dst, dst_half, uv, guess, cfg, max_level, cfg.lk_coarse_window_px)
+
+
+def _lk_two_stage(src: np.ndarray, src_half, dst: np.ndarray, dst_half, uv: np.ndarray, guess: np.ndarray,
+                  cfg: FrontendConfig, max_level: int, coarse_px: int) -> tuple[np.ndarray, np.ndarray]:
+    """OpenCV's LK in two calls: levels 1..``max_level`` with a ``coarse_px`` window on the
+    half-resolution images (``src_half``, ``dst_half``: callables that return them), then level 0
+    from there with ``cfg.lk_window_px``. OpenCV's level 1 is ``cv2.pyrDown`` of its level 0 and its
+    level coordinates are the full-resolution ones halved, so with ``coarse_px = lk_window_px`` this
+    is OpenCV's single call bit for bit, status included: a coarse level that fails (window out of
+    the image, too little texture) leaves the guess as it was, and only level 0 decides the status
+    (tests/test_frontend_track.py)."""
+    half = np.float32(0.5)
+    coarse, _ = _lk(src_half(), dst_half(), np.asarray(uv, np.float32) * half,
+                    np.asarray(guess, np.float32) * half, cfg, max_level - 1, coarse_px)
+    return _lk(src, dst, uv, coarse * np.float32(2.0), cfg, 0)
 
 
 def in_image(uv: np.ndarray, width: int, height: int, margin_px: float = 0.0) -> np.ndarray:
@@ -173,7 +199,10 @@ def track_points(
             if gain != 1.0:
                 src_img = scaled(src.image, gain)
         max_level = (cfg.pyramid_levels if levels is None else int(levels)) - 1
-        fwd, ok_f = _lk(src_img, dst.image, uv_src, guess, cfg, max_level)
+        import cv2
+
+        src_half = (lambda: src.half) if src_img is src.image else (lambda: cv2.pyrDown(src_img))
+        fwd, ok_f = _lk_split(src_img, src_half, dst.image, lambda: dst.half, uv_src, guess, cfg, max_level)
     else:
         gain = photometric_gain(src, dst, uv_src, guess)
         fwd, ok_f = _track_photometric(src, dst, uv_src, guess, cfg, gain, model)
@@ -185,7 +214,8 @@ def track_points(
     sel = np.flatnonzero(ok_f)
     if sel.size:
         if model in ("none", "global"):
-            back[sel], ok_b[sel] = _lk(dst.image, src_img, fwd[sel], uv_src[sel], cfg, max_level)
+            back[sel], ok_b[sel] = _lk_split(dst.image, lambda: dst.half, src_img, src_half, fwd[sel],
+                                             uv_src[sel], cfg, max_level)
         else:
             back[sel], ok_b[sel] = _track_photometric(dst, src, fwd[sel], uv_src[sel], cfg, 1.0 / gain, model)
     fb = np.linalg.norm(back - uv_src, axis=1)
