@@ -135,3 +135,36 @@ def test_the_retry_counts_only_the_tracks_predicted_in_view():
                    [10.0, 375.5], [np.nan, 5.0]])
     assert _n_in_view(uv, view) == 3
     assert _n_in_view(np.empty((0, 2)), view) == 0
+
+
+def test_no_retry_where_the_prediction_had_the_image_motion(kitti_snippet, monkeypatch):
+    """Every 4th frame of the real snippet (2.5 Hz, about 3 m between frames): the prediction loses
+    most tracks of 10 of the 13 frames to the street's looming, not to a wrong motion, and a second
+    track from the image's global shift never won there. When that shift is within LK's reach
+    (``pyramid_reach_px``, 32 px) of the prediction's own median move, nothing is tracked again:
+    the same poses, bit for bit, as with every retry run, for one temporal track per frame."""
+    from bench_stability import EveryKth
+
+    import vo.frontend.track as track
+    import vo.pipeline as pipeline
+    from vo.config import load_config
+    from vo.dataset import open_sequence
+    from vo.frontend.flow import FlowFrontend
+
+    ds = EveryKth(open_sequence(kitti_snippet, "00"), 4)
+    calls = []
+    real_track = FlowFrontend.track
+
+    def counted(self, *a, **k):
+        calls.append(1)
+        return real_track(self, *a, **k)
+
+    monkeypatch.setattr(FlowFrontend, "track", counted)
+    skipped = pipeline.run_sequence(ds, load_config(None), "stereo")
+    n_skipped = len(calls)
+    calls.clear()
+    monkeypatch.setattr(track, "pyramid_reach_px", lambda cfg: 0.0)  # every retry runs
+    every = pipeline.run_sequence(ds, load_config(None), "stereo")
+    assert np.array_equal(skipped.T_c0_ci, every.T_c0_ci)
+    assert n_skipped == len(ds) - 1  # one track per frame after the first
+    assert len(calls) >= n_skipped + 5  # the retries the street's frames set off (10 when written)

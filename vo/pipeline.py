@@ -509,7 +509,7 @@ class Estimator(KeyframeRelativeTrajectory):
         with np.errstate(divide="ignore", invalid="ignore"):
             return np.where(p_c[:, 2] > 0, self.cam.fx * self.cam.baseline_m / p_c[:, 2], np.nan)
 
-    def _retrack(self, index: int, view, cur: Tracks, T_pred: np.ndarray) -> Tracks:
+    def _retrack(self, index: int, view, cur: Tracks, T_pred: np.ndarray, uv_guess: np.ndarray) -> Tracks:
         """``cur``, or the tracks found again from a second guess when the prediction lost most of
         those it placed in view (fewer than ``backend.track_retry_fraction`` kept: ``_n_in_view``).
 
@@ -517,16 +517,26 @@ class Estimator(KeyframeRelativeTrajectory):
         turning at a low frame rate, a dropped frame): the tracks' guesses land tens or hundreds of
         pixels off, beyond LK's pyramid, and the frame is lost. The second
         guess is the previous positions moved by the global shift of the image
-        (``vo.frontend.track.global_shift``). The second set replaces ``cur`` when it has more tracks
+        (``vo.frontend.track.global_shift``). When that shift is within LK's reach
+        (``vo.frontend.track.pyramid_reach_px``) of the prediction's own (the median move of its
+        guesses ``uv_guess`` in view), the prediction had the image's motion and lost its tracks to
+        something else (at a low rate on a street: looming, occlusion), and nothing is tracked again.
+        The second set replaces ``cur`` when it has more tracks
         and a PnP consensus (RANSAC, then refine and re-classify, against the prediction as prior)
         more than ``RETRACK_MIN_GAIN`` times ``cur``'s. Front ends with ``retracks`` only (the flow
         front end)."""
-        from vo.frontend.track import global_shift
+        from vo.frontend.track import global_shift, in_image, pyramid_reach_px
 
         b = self.cfg.backend
         shift = global_shift(self.prev_view.frame.left, view.frame.left)
         if shift is None:
             return cur
+        h, w = view.frame.left.shape[:2]
+        seen = in_image(uv_guess, w, h)
+        if seen.any():
+            predicted = np.median(uv_guess[seen] - self.tracks.uv[seen], axis=0)
+            if float(np.hypot(*(shift - predicted))) < pyramid_reach_px(self.cfg.frontend):
+                return cur
         alt = self.frontend.track(self.prev_view, view, self.tracks, self.tracks.uv + shift, None)
         more = len(alt) > len(cur) and len(alt) >= b.min_inliers
         consensus = self._consensus
@@ -601,7 +611,7 @@ class Estimator(KeyframeRelativeTrajectory):
             warps = self.frontend.warps(self.tracks.uv, pts_w, self.T_w_last, T_pred)
             cur = self.frontend.track(self.prev_view, view, self.tracks, uv_guess, warps)
             if self.frontend.retracks and len(cur) < b.track_retry_fraction * _n_in_view(uv_guess, view):
-                cur = self._retrack(index, view, cur, T_pred)
+                cur = self._retrack(index, view, cur, T_pred, uv_guess)
             n_tracked = len(cur)
             timer.lap("track")
             if n_tracked >= b.min_inliers:

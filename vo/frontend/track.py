@@ -136,6 +136,15 @@ def _lk_two_stage(src: np.ndarray, src_half, dst: np.ndarray, dst_half, uv: np.n
     return _lk(src, dst, uv, coarse * np.float32(2.0), cfg, 0)
 
 
+def pyramid_reach_px(cfg: FrontendConfig) -> float:
+    """How far (px) from its guess a temporal track can be found: the coarsest level's half window
+    (``lk_coarse_window_px``) at that level's scale, ``2^(pyramid_levels - 1)`` (32 px by default;
+    ``lk_window_px`` with one level)."""
+    if cfg.pyramid_levels == 1:
+        return float(cfg.lk_window_px // 2)
+    return float((cfg.lk_coarse_window_px // 2) * 2 ** (cfg.pyramid_levels - 1))
+
+
 def in_image(uv: np.ndarray, width: int, height: int, margin_px: float = 0.0) -> np.ndarray:
     return (
         np.isfinite(uv).all(axis=1)
