@@ -42,7 +42,7 @@ itself on each call (about 1 ms per call at 1241x376, measured in benchmarks/ben
 from __future__ import annotations
 
 from dataclasses import dataclass
-from functools import cached_property
+from functools import cache, cached_property
 
 import numpy as np
 
@@ -136,6 +136,16 @@ def _lk_two_stage(src: np.ndarray, src_half, dst: np.ndarray, dst_half, uv: np.n
     return _lk(src, dst, uv, coarse * np.float32(2.0), cfg, 0)
 
 
+def _half_of(p: Pyramid, image: np.ndarray):
+    """A callable that returns ``image`` at half resolution: ``p.half`` when ``image`` is ``p``'s own,
+    else its ``cv2.pyrDown`` (a gain-scaled copy), made on the first call."""
+    if image is p.image:
+        return lambda: p.half
+    import cv2
+
+    return cache(lambda: cv2.pyrDown(image))
+
+
 def pyramid_reach_px(cfg: FrontendConfig) -> float:
     """How far (px) from its guess a temporal track can be found: the coarsest level's half window
     (``lk_coarse_window_px``) at that level's scale, ``2^(pyramid_levels - 1)`` (32 px by default;
@@ -208,9 +218,7 @@ def track_points(
             if gain != 1.0:
                 src_img = scaled(src.image, gain)
         max_level = (cfg.pyramid_levels if levels is None else int(levels)) - 1
-        import cv2
-
-        src_half = (lambda: src.half) if src_img is src.image else (lambda: cv2.pyrDown(src_img))
+        src_half = _half_of(src, src_img)
         fwd, ok_f = _lk_split(src_img, src_half, dst.image, lambda: dst.half, uv_src, guess, cfg, max_level)
     else:
         gain = photometric_gain(src, dst, uv_src, guess)
