@@ -276,14 +276,19 @@ def fuse_disparity_offset(
     return mean, float(min(info + w, max_info))
 
 
+def _in_view(uv: np.ndarray, view) -> np.ndarray:
+    """(n,) bool: which of the predicted positions ``uv`` (n, 2) fall inside ``view``'s left image."""
+    from vo.frontend.track import in_image
+
+    h, w = view.frame.left.shape[:2]
+    return in_image(uv, w, h)
+
+
 def _n_in_view(uv: np.ndarray, view) -> int:
     """How many of the predicted positions ``uv`` (n, 2) fall inside ``view``'s left image: the
     tracks the prediction expects to keep (the others leave the view, which is no sign of a wrong
     prediction)."""
-    from vo.frontend.track import in_image
-
-    h, w = view.frame.left.shape[:2]
-    return int(np.count_nonzero(in_image(uv, w, h)))
+    return int(np.count_nonzero(_in_view(uv, view)))
 
 
 RETRACK_MIN_GAIN = 2.0
@@ -525,14 +530,13 @@ class Estimator(KeyframeRelativeTrajectory):
         and a PnP consensus (RANSAC, then refine and re-classify, against the prediction as prior)
         more than ``RETRACK_MIN_GAIN`` times ``cur``'s. Front ends with ``retracks`` only (the flow
         front end)."""
-        from vo.frontend.track import global_shift, in_image, pyramid_reach_px
+        from vo.frontend.track import global_shift, pyramid_reach_px
 
         b = self.cfg.backend
         shift = global_shift(self.prev_view.frame.left, view.frame.left)
         if shift is None:
             return cur
-        h, w = view.frame.left.shape[:2]
-        seen = in_image(uv_guess, w, h)
+        seen = _in_view(uv_guess, view)
         if seen.any():
             predicted = np.median(uv_guess[seen] - self.tracks.uv[seen], axis=0)
             if float(np.hypot(*(shift - predicted))) < pyramid_reach_px(self.cfg.frontend):
