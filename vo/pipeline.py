@@ -578,19 +578,22 @@ class Estimator(KeyframeRelativeTrajectory):
         """Process frame ``index`` (a ``StereoFrame``, or None with ``load_error`` when unreadable).
 
         ``load_ms``: time spent reading the pair; ``wait_ms``: the part of it on this thread's
-        critical path (defaults to ``load_ms``), which "total" includes. A right image that fails to
-        decode when it is first needed (``StereoFrame.right``: before anything of the estimator's
-        state changes) makes the frame lost and unreadable, as if ``load`` had failed on it.
+        critical path (defaults to ``load_ms``), which "total" includes. A frame without a pair is
+        lost and its statistics say unreadable; so is one whose right image fails to decode when it
+        is first needed (``StereoFrame.right``: before anything of the estimator's state changes),
+        as if ``load`` had failed on it.
         """
         try:
-            return self._process(index, frame, load_error, load_ms, t_s, wait_ms)
+            self._process(index, frame, load_error, load_ms, t_s, wait_ms)
         except InputError as e:
             if frame is None or getattr(frame, "right_decoded", True):
                 raise
             log.warning("frame %d: %s (flagged lost)", index, e)
+            frame = None
             self._process(index, None, str(e), load_ms, t_s, wait_ms)
+        if frame is None:
             self.stats[-1] = replace(self.stats[-1], unreadable=True)
-            return self.stats[-1]
+        return self.stats[-1]
 
     def _process(self, index: int, frame, load_error: str | None, load_ms: float, t_s: float,
                  wait_ms: float | None) -> FrameStats:
@@ -816,8 +819,6 @@ def _run_sequence(dataset, config: VOConfig, mode: str, *, quiet: bool, prefetch
             if err is not None:
                 log.warning("frame %d: %s (flagged lost)", i, err)
             est.process(i, frame, err, load_ms, float(dataset.times_s[i]), wait_ms=wait_ms)
-            if err is not None:  # the estimator has flagged it lost; record why
-                est.stats[-1] = replace(est.stats[-1], unreadable=True)
     finally:
         est.submit = None
         if pool:
