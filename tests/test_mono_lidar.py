@@ -288,6 +288,10 @@ def tiny(stop_street, tmp_path_factory) -> Path:
         ("no_tr", "missing key Tr"),
         ("fewer_scans", "2 scans for 3 images; first missing"),
         ("more_scans", "4 scans for 3 images"),
+        ("scan_float64", "not a KITTI Velodyne scan of little-endian float32 rows"),
+        ("scan_big_endian", "not a KITTI Velodyne scan of little-endian float32 rows"),
+        ("scan_xyz_only", "reflectance values negative"),
+        ("scans_behind", "key Tr: none of the"),
     ],
 )
 def test_bad_input_exits_2_naming_what_is_missing(tiny, tmp_path, capsys, case, needle):
@@ -303,11 +307,44 @@ def test_bad_input_exits_2_naming_what_is_missing(tiny, tmp_path, capsys, case, 
         (seq / "velodyne" / "000001.bin").unlink()
     elif case == "more_scans":
         shutil.copy(seq / "velodyne" / "000002.bin", seq / "velodyne" / "000003.bin")
+    elif case.startswith("scan_"):  # the scans written in the layouts other tools use
+        from vo.kitti_format import read_velodyne
+
+        for p in (seq / "velodyne").iterdir():
+            pts = read_velodyne(p)
+            p.write_bytes({"scan_float64": lambda: pts.astype("<f8").tobytes(),
+                           "scan_big_endian": lambda: pts.astype(">f4").tobytes(),
+                           "scan_xyz_only": lambda: pts[: len(pts) // 4 * 4, :3].tobytes()}[case]())
+    elif case == "scans_behind":  # no point where Tr and P0 say the camera looks
+        from vo.kitti_format import read_velodyne, velodyne_bytes
+
+        for p in (seq / "velodyne").iterdir():
+            pts = read_velodyne(p)
+            pts[:, 0] = -np.abs(pts[:, 0]) - 1.0  # LIDAR x is the camera's forward
+            p.write_bytes(velodyne_bytes(pts))
     out = tmp_path / "out"
     assert vo_main(["run", str(root), "--mode", "mono_lidar", "--out", str(out), "--quiet"]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and needle in err[0], err
     assert not out.exists()  # nothing half-written
+
+
+def test_a_scan_with_no_point_in_the_image_is_no_lidar(tiny, tmp_path):
+    """A scan whose points all lie behind the camera gives no depth: the frame is estimated without
+    LIDAR and flagged, as with a scan that cannot be read, instead of a LIDAR frame without depth."""
+    from vo.kitti_format import read_velodyne, velodyne_bytes
+
+    root = tmp_path / "data"
+    shutil.copytree(tiny, root)
+    scan = root / "sequences" / "00" / "velodyne" / "000001.bin"
+    pts = read_velodyne(scan)
+    pts[:, 0] = -np.abs(pts[:, 0]) - 1.0  # every point behind the camera (LIDAR x is forward)
+    scan.write_bytes(velodyne_bytes(pts))
+    _, stats = run_vo(root, tmp_path / "out")
+    f = stats["frames"][1]
+    assert f["lidar"] is False and "projects into the image" in f["reason"], f
+    assert stats["totals"]["no_lidar_indices"] == [1]
+    assert [g["lidar"] for g in stats["frames"]] == [True, False, True]
 
 
 def test_tiny_sequence_runs(tiny, tmp_path):

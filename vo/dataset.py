@@ -401,6 +401,29 @@ class MonoLidarSequence:
             first = f"; first missing {absent[0]}" if absent else ""
             raise InputError(f"{velo}: {n_scans} scans for {n} images{first}")
         self.image_size = _image_size(self.image_paths[0])
+        self._check_first_scan(calib_path)
+
+    def _check_first_scan(self, calib_path: Path) -> None:
+        """``InputError`` when the first scan is not in KITTI's layout (``velodyne_layout_problem``)
+        or none of its points projects into image 0 through Tr and P0 (Tr the wrong way round, or in
+        other units): a run on such scans would have no metric depth anywhere. A first scan that
+        cannot be read is left to the run (that frame is estimated without LIDAR)."""
+        from vo.kitti_format import read_velodyne, velodyne_layout_problem
+        from vo.lidar_depth import project_scan
+
+        path = self.scan_paths[0]
+        try:
+            pts = read_velodyne(path)
+        except InputError:
+            return
+        problem = velodyne_layout_problem(pts)
+        if problem is not None:
+            raise InputError(f"{path}: not a KITTI Velodyne scan of little-endian float32 rows (x, y, z, "
+                             f"reflectance): {problem}")
+        xyz = pts[np.isfinite(pts[:, :3]).all(axis=1), :3]
+        if len(xyz) and len(project_scan(xyz, self.T_c0_lidar, self.P0, *self.image_size)) == 0:
+            raise InputError(f"{calib_path}: key Tr: none of the {len(xyz)} points of {path.name} projects "
+                             f"into image 0 (Tr maps LIDAR -> camera 0, KITTI's Tr_velo_to_cam)")
 
     def __len__(self) -> int:
         return len(self.times_s)

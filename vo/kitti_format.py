@@ -270,6 +270,39 @@ def read_velodyne(path: str | os.PathLike) -> np.ndarray:
     return np.frombuffer(raw, dtype="<f4").reshape(-1, 4).copy()
 
 
+VELODYNE_MAX_RANGE_M = 1e4
+"""A scan coordinate beyond this many metres is no LIDAR return (``velodyne_layout_problem``)."""
+
+
+def velodyne_layout_problem(points_xyzr: np.ndarray) -> str | None:
+    """Why ``points_xyzr`` (n, 4), read as KITTI's little-endian float32 rows (x, y, z,
+    reflectance), does not look like a LIDAR scan, or None when it does.
+
+    The bytes of other layouts read as KITTI's give rows of another kind, which a reader would
+    otherwise take for a scan: float64 rows split each value into a tiny and a plausible float32
+    (coordinates within 1e-30 of zero that no sensor reports), big-endian floats give huge or
+    non-finite values, and (x, y, z) rows without reflectance shift every fourth value into the
+    reflectance column, which then holds negative numbers (reflectance and intensity are >= 0)."""
+    pts = np.asarray(points_xyzr, dtype=np.float32).reshape(-1, 4)
+    if len(pts) == 0:
+        return None
+    xyz = pts[:, :3]
+    finite = np.isfinite(pts).all(axis=1)
+    if finite.mean() < 0.5:
+        return f"{np.count_nonzero(~finite)} of {len(pts)} rows not finite"
+    xyz, refl = xyz[finite], pts[finite, 3]
+    far = np.abs(xyz).max(axis=1) > VELODYNE_MAX_RANGE_M
+    if far.mean() > 0.01:
+        return f"{np.count_nonzero(far)} of {len(xyz)} points beyond {VELODYNE_MAX_RANGE_M:g} m"
+    tiny = ((xyz != 0) & (np.abs(xyz) < 1e-30)).any(axis=1)
+    if tiny.mean() > 0.01:
+        return f"{np.count_nonzero(tiny)} of {len(xyz)} points with a coordinate within 1e-30 m of 0"
+    negative = refl < 0
+    if negative.mean() > 0.01:
+        return f"{np.count_nonzero(negative)} of {len(xyz)} reflectance values negative"
+    return None
+
+
 def velodyne_bytes(points_xyzr: np.ndarray) -> bytes:
     """Serialise (n, 4) points to the KITTI .bin layout (little-endian float32)."""
     pts = np.ascontiguousarray(np.asarray(points_xyzr, dtype="<f4").reshape(-1, 4))

@@ -590,6 +590,10 @@ def _load(dataset, index: int, min_depth_m: float):
     if frame.scan_xyz is not None:
         w, h = dataset.image_size
         scan = project_scan(frame.scan_xyz, dataset.T_c0_lidar, dataset.P0, w, h, min_depth_m)
+        if len(scan) == 0:  # no depth anywhere in the image: as a scan that cannot be read
+            frame = replace(frame, scan_xyz=None, scan_error=f"none of the scan's {len(frame.scan_xyz)} points "
+                            "projects into the image")
+            scan = None
     return frame, scan, None, (time.perf_counter() - t0) * 1e3
 
 
