@@ -65,6 +65,8 @@ def test_open_good_sequence(tmp_path):
         ("not_rectified", "not the rectified partner"),
         ("negative_baseline", "baseline"),
         ("no_sequence", "sequence folder not found"),
+        ("short_times", "image_0/000002.png: 1 image beyond the 2 frames of"),
+        ("times_two_columns", "times.txt:1: expected one timestamp a line, got 2 values"),
     ],
 )
 def test_bad_sequences_raise_input_error_and_exit_2(tmp_path, capsys, case, needle):
@@ -84,6 +86,12 @@ def test_bad_sequences_raise_input_error_and_exit_2(tmp_path, capsys, case, need
         make_sequence(root, calib=format_calib(Calib(P(), P(+FX * B))))
     elif case == "no_sequence":
         root.mkdir()
+    elif case == "short_times":  # a times.txt shorter than the images would cut the run short
+        make_sequence(root)
+        (root / "sequences/00/times.txt").write_text(format_times(np.arange(2) * 0.1))
+    elif case == "times_two_columns":
+        make_sequence(root)
+        (root / "sequences/00/times.txt").write_text("".join(f"{i} {i * 0.1}\n" for i in range(3)))
     with pytest.raises(InputError, match=needle):
         open_sequence(root, "00")
     rc = main(["run", str(root), "--mode", "stereo", "--out", str(tmp_path / "out"), "--quiet"])

@@ -116,6 +116,20 @@ def test_times_round_trip_and_errors(tmp_path):
     path.write_text("0.0\n0.1\n0.1\n")
     with pytest.raises(InputError, match=r"times.txt:3: timestamps not strictly increasing"):
         read_times(path)
+    path.write_text("\n\n0.0\r\n0.1\n\n0.1\n\n")  # blank lines skipped, the error on its own line
+    with pytest.raises(InputError, match=r"times.txt:6: timestamps not strictly increasing"):
+        read_times(path)
+    path.write_text("0 0.0\n1 0.1\n")  # an index column is not a second frame
+    with pytest.raises(InputError, match=r"times.txt:1: expected one timestamp a line, got 2 values"):
+        read_times(path)
+    path.write_text("0.0\n0.1s\n")
+    with pytest.raises(InputError, match=r"times.txt:2: not a number"):
+        read_times(path)
+    path.write_text("0.0\nnan\n")
+    with pytest.raises(InputError, match=r"times.txt:2: non-finite timestamp"):
+        read_times(path)
+    path.write_text("1.0e-1\n2.0E-1\n\n")
+    np.testing.assert_allclose(read_times(path), [0.1, 0.2], rtol=0, atol=0)
 
 
 def test_velodyne_round_trip_and_truncated_file(tmp_path):

@@ -242,11 +242,18 @@ def _frame_times(seq_dir: Path) -> np.ndarray:
 
 
 def _image_paths(seq_dir: Path, folder: str, n: int) -> list[Path]:
-    """The ``n`` image paths of ``seq_dir/folder``; every one must exist."""
+    """The ``n`` image paths of ``seq_dir/folder``; every one must exist, and no frame beyond them
+    (a times.txt shorter than the images would otherwise cut the run short without a word)."""
     paths = [seq_dir / folder / f"{frame_name(i)}.png" for i in range(n)]
     missing = [p for p in paths if not p.is_file()]
     if missing:
         raise InputError(f"{missing[0]}: image missing ({len(missing)} of {n} frames listed in times.txt)")
+    extra = sorted(int(p.stem) for p in paths[0].parent.iterdir()
+                   if p.suffix == ".png" and len(p.stem) == 6 and p.stem.isdigit() and int(p.stem) >= n)
+    if extra:
+        k = len(extra)
+        raise InputError(f"{paths[0].parent / frame_name(extra[0])}.png: {k} image{'s' * (k > 1)} beyond the "
+                         f"{n} frames of {seq_dir / 'times.txt'} (one timestamp per frame)")
     return paths
 
 

@@ -141,21 +141,32 @@ def format_calib(calib: Calib) -> str:
 
 
 def read_times(path: str | os.PathLike) -> np.ndarray:
-    """One timestamp in seconds per line; strictly increasing."""
+    """One timestamp in seconds per line (blank lines skipped); strictly increasing. Errors name the
+    line: a line of two values (an index and a time, two stamps on one line) is refused, not read as
+    two frames."""
     path = Path(path)
     try:
-        lines = path.read_text().split()
-    except OSError as e:
-        raise InputError(f"{path}: cannot read timestamps: {e.strerror}") from None
-    try:
-        t = np.array([float(v) for v in lines], dtype=float)
-    except ValueError:
-        raise InputError(f"{path}: not a list of numbers") from None
+        text = path.read_text()
+    except (OSError, UnicodeDecodeError) as e:
+        raise InputError(f"{path}: cannot read timestamps: {getattr(e, 'strerror', None) or e}") from None
+    values, line_nos = [], []
+    for no, line in enumerate(text.splitlines(), 1):
+        fields = line.split()
+        if not fields:
+            continue
+        if len(fields) > 1:
+            raise InputError(f"{path}:{no}: expected one timestamp a line, got {len(fields)} values")
+        try:
+            values.append(float(fields[0]))
+        except ValueError:
+            raise InputError(f"{path}:{no}: not a number: {fields[0][:40]!r}") from None
+        line_nos.append(no)
+    t = np.array(values, dtype=float)
     if not np.all(np.isfinite(t)):
-        raise InputError(f"{path}: non-finite timestamp")
+        raise InputError(f"{path}:{line_nos[int(np.argmin(np.isfinite(t)))]}: non-finite timestamp")
     bad = np.nonzero(np.diff(t) <= 0)[0]
     if bad.size:
-        raise InputError(f"{path}:{bad[0] + 2}: timestamps not strictly increasing")
+        raise InputError(f"{path}:{line_nos[bad[0] + 1]}: timestamps not strictly increasing")
     return t
 
 
