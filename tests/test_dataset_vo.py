@@ -67,6 +67,8 @@ def test_open_good_sequence(tmp_path):
         ("no_sequence", "sequence folder not found"),
         ("short_times", "image_0/000002.png: 1 image beyond the 2 frames of"),
         ("times_two_columns", "times.txt:1: expected one timestamp a line, got 2 values"),
+        ("sixteen_bit", "image_0/000000.png: a 16-bit PNG"),
+        ("calib_of_another_size", "outside the 160x120 image 000000.png: a calibration of another image size"),
     ],
 )
 def test_bad_sequences_raise_input_error_and_exit_2(tmp_path, capsys, case, needle):
@@ -89,6 +91,16 @@ def test_bad_sequences_raise_input_error_and_exit_2(tmp_path, capsys, case, need
     elif case == "short_times":  # a times.txt shorter than the images would cut the run short
         make_sequence(root)
         (root / "sequences/00/times.txt").write_text(format_times(np.arange(2) * 0.1))
+    elif case == "sixteen_bit":  # every frame would be lost to it: refused at open
+        import cv2
+
+        make_sequence(root)
+        for p in sorted((root / "sequences/00/image_0").iterdir()):
+            cv2.imwrite(str(p), cv2.imread(str(p), cv2.IMREAD_UNCHANGED).astype(np.uint16) * 256)
+    elif case == "calib_of_another_size":  # the images halved, calib.txt left as it was
+        K2 = P()
+        K2[0, 2] = 2 * CX
+        make_sequence(root, calib=format_calib(Calib(K2, K2 + [[0, 0, 0, -FX * B], [0] * 4, [0] * 4])))
     elif case == "times_two_columns":
         make_sequence(root)
         (root / "sequences/00/times.txt").write_text("".join(f"{i} {i * 0.1}\n" for i in range(3)))
@@ -98,6 +110,47 @@ def test_bad_sequences_raise_input_error_and_exit_2(tmp_path, capsys, case, need
     assert rc == 2
     err = capsys.readouterr().err
     assert needle in err and len(err.strip().splitlines()) == 1
+
+
+# KITTI odometry's colour pair (P2, P3 of sequences 04-12's calib.txt), each K [I | t] with its own
+# translation from the reference camera 0: written as P0 / P1 to run VO on image_2 / image_3.
+KITTI_P2 = [707.0912, 0.0, 601.8873, 46.88783, 0.0, 707.0912, 183.1104, 0.1178601, 0.0, 0.0, 1.0, 0.006203223]
+KITTI_P3 = [707.0912, 0.0, 601.8873, -333.4597, 0.0, 707.0912, 183.1104, 1.93013, 0.0, 0.0, 1.0, 0.003318498]
+
+
+def test_a_colour_pair_with_its_own_translations_is_a_rectified_rig(tmp_path, capsys):
+    """Projection matrices that both carry a translation (KITTI's P2 / P3) are a rectified pair when
+    camera 1's centre lies along x of camera 0's (here 3.3 mm off over 0.535 m): the baseline is the
+    difference of the two centres, not -P1[0,3] / fx (0.4716 m, 12 % short). Further off the x axis
+    (5 % of the baseline) is not a rectified pair."""
+    P2, P3 = (np.array(v).reshape(3, 4) for v in (KITTI_P2, KITTI_P3))
+    size = (1226, 370)
+    ds = open_sequence(make_sequence(tmp_path / "a", n=2, size=size, calib=format_calib(Calib(P2, P3))), "00")
+    t2, t3 = (np.linalg.solve(P[:, :3], P[:, 3]) for P in (P2, P3))
+    assert ds.camera.baseline_m == pytest.approx(t2[0] - t3[0], abs=1e-12)
+    assert ds.camera.baseline_m == pytest.approx(0.53545, abs=1e-5)
+    off = P3.copy()
+    off[1, 3] += 0.05 * 0.5354 * 707.0912  # camera 1 5 % of the baseline below camera 0
+    root = make_sequence(tmp_path / "b", n=2, size=size, calib=format_calib(Calib(P2, off)))
+    assert main(["run", str(root), "--mode", "stereo", "--out", str(tmp_path / "out"), "--quiet"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "not the rectified partner" in err[0] and "off the x axis" in err[0], err
+
+
+def test_a_principal_point_far_from_the_centre_is_a_warning(tmp_path, caplog):
+    """Near a corner, inside the image (the images downscaled, calib.txt left as it was; also what
+    an unusual rig could have): a warning naming calib.txt, and the sequence opens."""
+    Pc = P()
+    Pc[:2, 2] = [150.0, 110.0]
+    root = make_sequence(tmp_path, calib=format_calib(Calib(Pc, Pc + [[0, 0, 0, -FX * B], [0] * 4, [0] * 4])))
+    with caplog.at_level("WARNING", logger="vo.dataset"):
+        open_sequence(root, "00")
+    msgs = [r.getMessage() for r in caplog.records]
+    assert len(msgs) == 1 and "calib.txt: key P0: principal point (150, 110) far from the centre" in msgs[0], msgs
+    caplog.clear()
+    with caplog.at_level("WARNING", logger="vo.dataset"):
+        open_sequence(make_sequence(tmp_path / "centred"), "00")
+    assert not caplog.records
 
 
 def test_a_missing_sequence_names_the_ones_there(tmp_path, capsys):

@@ -367,3 +367,30 @@ def test_non_finite_scan_rows_are_dropped_and_an_empty_scan_is_no_lidar(tiny, tm
     f1, f2 = ds.load(1), ds.load(2)
     assert len(f1.scan_xyz) == len(pts) - 3 and np.isfinite(f1.scan_xyz).all()
     assert f2.scan_xyz is None and "000002.bin" in f2.scan_error
+
+
+def test_a_camera_with_its_own_translation_gets_the_scans_in_its_frame(tiny, tmp_path):
+    """P0 = K [I | t0] (KITTI's colour camera 2 as P0, with Tr to the reference camera 0): the
+    calibration is moved to the image camera, P0 = K [I | 0] and Tr shifted by t0, so that every
+    LIDAR point lands at the same pixel and at its depth in that camera's frame."""
+    from vo.kitti_format import Calib, format_calib, read_calib, read_velodyne
+    from vo.lidar_depth import project_scan
+
+    root = tmp_path / "data"
+    shutil.copytree(tiny, root)
+    calib_path = root / "sequences" / "00" / "calib.txt"
+    c = read_calib(calib_path)
+    t0 = np.array([0.06, -0.0014, 0.0062])  # about KITTI's camera 2 from camera 0
+    P0 = c.P0.copy()
+    P0[:, 3] = P0[:, :3] @ t0
+    T_ref_lidar = c.T_c0_lidar.copy()
+    T_ref_lidar[:3, 3] -= t0  # the same rig: the image camera where it was, the reference 6 cm away
+    calib_path.write_text(format_calib(Calib(P0, None, None, None, T_ref_lidar)))
+    ds = open_mono_lidar(root)
+    assert not ds.P0[:, 3].any()
+    np.testing.assert_allclose(ds.T_c0_lidar, c.T_c0_lidar, rtol=0, atol=1e-12)
+    pts = read_velodyne(root / "sequences" / "00" / "velodyne" / "000000.bin")
+    a = project_scan(pts, c.T_c0_lidar, c.P0, *ds.image_size)
+    b = project_scan(pts, ds.T_c0_lidar, ds.P0, *ds.image_size)
+    np.testing.assert_allclose(b.uv, a.uv, rtol=0, atol=1e-6)
+    np.testing.assert_allclose(b.z_m, a.z_m, rtol=0, atol=1e-6)

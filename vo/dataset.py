@@ -15,6 +15,7 @@ shared by the readers of one process: ``vo ablate``'s workers run the same (scen
 from __future__ import annotations
 
 import dataclasses
+import logging
 import os
 import threading
 from collections import OrderedDict
@@ -27,6 +28,7 @@ import numpy as np
 from vo.errors import InputError
 from vo.kitti_format import (
     Calib,
+    camera_translation,
     check_png_chunks,
     check_sequence_name,
     decode_gray,
@@ -35,12 +37,15 @@ from vo.kitti_format import (
     read_calib,
     read_gray,
     read_times,
+    referenced_to_camera_0,
     sequence_dir,
     sequences_there,
 )
 
+log = logging.getLogger(__name__)
+
 RECTIFIED_TOL = 1e-6
-"""Relative tolerance for "P1 equals P0 except P1[0, 2:4]" (calib.txt prints 12-13 digits)."""
+"""Relative tolerance for "P1 has P0's intrinsics but for P1[0, 2]" (calib.txt prints 12-13 digits)."""
 
 
 class _LazyRight:
@@ -110,13 +115,33 @@ def replace_frame(frame, **changes):
 
 
 def _image_size(path: Path) -> tuple[int, int]:
-    """(width, height) of a PNG from its header, without decoding it; other formats are decoded."""
+    """(width, height) of a PNG from its header, without decoding it; other formats are decoded.
+    A 16-bit PNG is refused here, at open (the layout's images are 8-bit gray), rather than every
+    frame of the run lost to it."""
     with open(path, "rb") as fh:
-        head = fh.read(24)
+        head = fh.read(26)
     if head[:8] == b"\x89PNG\r\n\x1a\n" and head[12:16] == b"IHDR":
+        if len(head) == 26 and head[24] == 16:
+            raise InputError(f"{path}: a 16-bit PNG; the images must be 8-bit (gray, or colour converted to "
+                             "gray): convert them, e.g. to value / 256 for 16-bit data")
         return int.from_bytes(head[16:20], "big"), int.from_bytes(head[20:24], "big")
     img = read_gray(path)
     return img.shape[1], img.shape[0]
+
+
+def check_principal_point(calib_path: Path, P0: np.ndarray, size: tuple[int, int], image: Path) -> None:
+    """``InputError`` unless P0's principal point lies inside the ``size`` (width, height) image
+    ``image``: a calibration of another image size (the images downscaled or cropped, calib.txt
+    left as it was) would run to a wrong trajectory without a word."""
+    w, h = size
+    cx, cy = float(P0[0, 2]), float(P0[1, 2])
+    where = f"principal point ({cx:.6g}, {cy:.6g}) {{}} the {w}x{h} image {image.name}"
+    if not (0.0 <= cx <= w - 1 and 0.0 <= cy <= h - 1):
+        raise InputError(f"{calib_path}: key P0: {where.format('outside')}: a calibration of another image size?")
+    fx, fy = cx / max(w - 1, 1), cy / max(h - 1, 1)
+    if not (0.1 <= fx <= 0.9 and 0.1 <= fy <= 0.9):  # a real rig's sits near the middle
+        log.warning("%s: key P0: %s (at %.0f %% of its width, %.0f %% of its height): a calibration of "
+                    "another image size?", calib_path, where.format("far from the centre of"), 100 * fx, 100 * fy)
 
 
 class FrameCache:
@@ -200,28 +225,42 @@ def _read(cache: FrameCache | None, path: Path, decode: Callable[[Path], np.ndar
     return cache.get(path, decode) if cache is not None else decode(path)
 
 
+RIG_OFFAXIS_TOL = 0.01
+"""How far off the x axis camera 1's centre may sit from camera 0's, as a fraction of the baseline,
+when the projection matrices carry translations (``check_rectified``): KITTI's colour pair, P2 and
+P3 of its calib.txt, is 3.2-3.3 mm off over 0.53-0.54 m (0.6 %; sequences 00-02 and 04-12)."""
+
+
 def check_rectified(calib: Calib, path: Path) -> None:
-    """P1 must be there and equal P0 except P1[0, 3] (= -fx * baseline) and P1[0, 2] (the right
-    principal point, which a pair rectified without zero disparity at infinity shifts along u:
-    ``StereoCamera.right_cx_shift_px``), with a positive baseline."""
+    """P1 must be there, with P0's intrinsics but for P1[0, 2] (the right principal point, which a
+    pair rectified without zero disparity at infinity shifts along u:
+    ``StereoCamera.right_cx_shift_px``), camera 1's centre along +x of camera 0's (a positive
+    baseline). Both may carry a translation from the calibration's reference frame (KITTI's colour
+    pair P2 / P3, written as P0 / P1): the baseline is their difference, which must lie along x
+    within ``RIG_OFFAXIS_TOL`` of its length."""
     P0, P1 = calib.P0, calib.P1
     if P1 is None:
         raise InputError(f"{path}: missing key P1 (camera 1), needed by --mode stereo and --mode descriptor")
-    mask = np.ones((3, 4), dtype=bool)
-    mask[0, 2:] = False
+    if not (P0[0, 0] > 0 and P0[1, 1] > 0 and P0[2, 2] == 1.0 and not P0[2, :2].any()):
+        raise InputError(f"{path}: key P0: expected fx > 0, fy > 0 and third row (0, 0, 1, *)")
+    mask = np.ones((3, 3), dtype=bool)
+    mask[0, 2] = False
     scale = max(1.0, float(np.abs(P0).max()))
-    diff = np.abs(P0 - P1)[mask].max()
+    diff = np.abs(P0[:, :3] - P1[:, :3])[mask].max()
     if diff > RECTIFIED_TOL * scale:
         raise InputError(
-            f"{path}: P1 is not the rectified partner of P0 (they differ by {diff:.3g} outside P1[0,2:4]);"
-            " VO needs a rectified stereo pair"
+            f"{path}: P1 is not the rectified partner of P0 (their intrinsics differ by {diff:.3g} outside "
+            "P1[0,2]); VO needs a rectified stereo pair"
         )
-    if np.abs(P0[:, 3]).max() > RECTIFIED_TOL * scale:
-        raise InputError(f"{path}: P0 must have a zero fourth column in a rectified rig")
-    if not calib.baseline_m > 0:
-        raise InputError(f"{path}: key P1: baseline {calib.baseline_m:.6g} m must be > 0 (P1[0,3] = -fx*b)")
-    if not (P0[0, 0] > 0 and P0[1, 1] > 0 and P0[2, 2] == 1.0):
-        raise InputError(f"{path}: key P0: expected fx > 0, fy > 0 and P0[2,2] = 1")
+    d = camera_translation(P0) - camera_translation(P1)  # camera 1's centre in camera 0's frame
+    if not d[0] > 0:
+        raise InputError(f"{path}: key P1: baseline {d[0] + 0.0:.6g} m must be > 0 (P1[0,3] = -fx*b; "
+                         "a positive P1[0,3]: are camera 0 and camera 1 swapped?)")
+    if np.abs(d[1:]).max() > RIG_OFFAXIS_TOL * d[0] + RECTIFIED_TOL * scale:
+        raise InputError(
+            f"{path}: P1 is not the rectified partner of P0 (camera 1's centre is at ({d[0]:.4g}, {d[1]:.3g}, "
+            f"{d[2]:.3g}) m from camera 0's, off the x axis); VO needs a rectified stereo pair"
+        )
 
 
 def _open_dir(root: str | os.PathLike, sequence: str) -> Path:
@@ -273,6 +312,7 @@ class StereoSequence:
         self.left_paths = _image_paths(self.dir, "image_0", n)
         self.right_paths = _image_paths(self.dir, "image_1", n)
         self.image_size = _image_size(self.left_paths[0])
+        check_principal_point(self.dir / "calib.txt", self.calib.P0, self.image_size, self.left_paths[0])
         right_size = _image_size(self.right_paths[0])
         if right_size != self.image_size:
             raise InputError(
@@ -387,14 +427,15 @@ class MonoLidarSequence:
         self.frame_cache = frame_cache
         self.dir = _open_dir(root, sequence)
         calib_path = self.dir / "calib.txt"
-        self.calib = read_calib(calib_path)
-        if self.calib.T_c0_lidar is None:
+        calib = read_calib(calib_path)
+        if calib.T_c0_lidar is None:
             raise InputError(
                 f"{calib_path}: missing key Tr (LIDAR -> camera 0), needed by --mode mono_lidar"
             )
-        P0 = self.calib.P0
+        P0 = calib.P0
         if not (P0[0, 0] > 0 and P0[1, 1] > 0 and P0[2, 2] == 1.0 and not P0[2, :2].any()):
             raise InputError(f"{calib_path}: key P0: expected fx > 0, fy > 0 and third row (0, 0, 1, *)")
+        self.calib = referenced_to_camera_0(calib)  # P0 = K [I | 0]: the scans in the image camera's frame
         self.times_s = _frame_times(self.dir)
         n = len(self.times_s)
         self.image_paths = _image_paths(self.dir, "image_0", n)
@@ -408,6 +449,7 @@ class MonoLidarSequence:
             first = f"; first missing {absent[0]}" if absent else ""
             raise InputError(f"{velo}: {n_scans} scans for {n} images{first}")
         self.image_size = _image_size(self.image_paths[0])
+        check_principal_point(calib_path, self.calib.P0, self.image_size, self.image_paths[0])
         self._check_first_scan(calib_path)
 
     def _check_first_scan(self, calib_path: Path) -> None:

@@ -54,6 +54,13 @@ def check_sequence_name(sequence: str) -> str:
     return sequence
 
 
+def camera_translation(P: np.ndarray) -> np.ndarray:
+    """``t`` (3,) of a camera ``P = K [I | t]`` (3x4): the calibration's reference frame's origin in
+    the camera's frame. 0 for KITTI's camera 0, (-b, 0, 0) for its camera 1, about 6 cm along x for
+    its colour camera 2."""
+    return np.linalg.solve(np.asarray(P, float)[:, :3], np.asarray(P, float)[:, 3])
+
+
 @dataclass(frozen=True)
 class Calib:
     """Projection matrices of a rectified rig (3x4 each) and the LIDAR -> camera 0 transform.
@@ -78,7 +85,32 @@ class Calib:
         """Stereo baseline between camera 0 and camera 1 (positive when camera 1 is to the right)."""
         if self.P1 is None:
             raise ValueError("no P1: a single camera has no baseline")
-        return float(-(self.P1[0, 3] - self.P0[0, 3]) / self.P1[0, 0])
+        # P = K [I | t] for each: camera 1's centre sits t0 - t1 from camera 0's (-P1[0,3] / fx
+        # when P0 has no translation, KITTI's cameras 0 and 1; P2 / P3 both carry one).
+        return float(camera_translation(self.P0)[0] - camera_translation(self.P1)[0])
+
+
+def referenced_to_camera_0(calib: Calib) -> Calib:
+    """``calib`` with camera 0 as its reference frame: P0 = K [I | 0], every other P_i = K_i [I | t_i - t0]
+    and Tr moved into camera 0 (``[I | t0] Tr``). The same calibration when P0 has no translation
+    (KITTI's camera 0); KITTI's colour camera 2 written as P0 sits 6 cm from the reference camera,
+    and a LIDAR point moved by Tr alone would be 6 cm off in the camera's frame."""
+    t0 = camera_translation(calib.P0)
+    if not t0.any():
+        return calib
+
+    def moved(P):
+        if P is None:
+            return None
+        out = np.array(P, float)
+        out[:, 3] = out[:, :3] @ (camera_translation(P) - t0)
+        return out
+
+    T = None
+    if calib.T_c0_lidar is not None:
+        T = np.array(calib.T_c0_lidar, float)
+        T[:3, 3] += t0
+    return Calib(moved(calib.P0), moved(calib.P1), moved(calib.P2), moved(calib.P3), T)
 
 
 def _parse_numbers(path: Path, key: str, text: str, count: int) -> np.ndarray:
