@@ -165,6 +165,13 @@ def test_a_missing_sequence_names_the_ones_there(tmp_path, capsys):
                  "--quiet"]) in (0, 1)  # runs (noise images: every frame is lost, exit 1)
     with pytest.raises(InputError, match="expected the KITTI layout"):
         open_sequence(tmp_path / "elsewhere", "00")
+    # ROOT given as the sequence folder: the hint names the dataset root above it
+    with pytest.raises(InputError, match=r"sequences/07 is a sequence folder itself: ROOT is the dataset root"):
+        open_sequence(root / "sequences" / "07", "00")
+    # folders not named as sequences: no hint to pass a --sequence that would be refused
+    (root / "sequences" / "07").rename(root / "sequences" / "7")
+    with pytest.raises(InputError, match=r"holds 7; sequence folders are named by two digits, 00-99: rename 7 to 07\)"):
+        open_sequence(root, "00")
 
 
 def test_bad_arguments_exit_2(tmp_path, capsys):

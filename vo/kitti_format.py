@@ -37,15 +37,24 @@ def sequence_dir(root: str | os.PathLike, sequence: str) -> Path:
 
 def sequences_there(root: str | os.PathLike) -> str:
     """What a root without the asked-for sequence holds, for the error line: the sequences under
-    ``ROOT/sequences`` and how to pick one, or that the KITTI layout's folder is missing."""
+    ``ROOT/sequences`` and how to pick one, that its folders are not named as sequences (two
+    digits), that ROOT is itself a sequence folder, or that the KITTI layout's folder is missing."""
     root = Path(root)
     if not (root / "sequences").is_dir():
+        if (root / "image_0").is_dir() or (root / "calib.txt").is_file():
+            return (f" ({root} is a sequence folder itself: ROOT is the dataset root above it, "
+                    f"{root.parent.parent} for ROOT/sequences/{root.name}/)")
         return f" (no {root / 'sequences'}: expected the KITTI layout ROOT/sequences/SS/)"
     there = sorted(d.name for d in (root / "sequences").iterdir() if d.is_dir())
     if not there:
         return f" ({root / 'sequences'} is empty)"
-    shown = ", ".join(there[:8]) + (f" and {len(there) - 8} more" if len(there) > 8 else "")
-    return f" ({root / 'sequences'} holds {shown}: pass --sequence {there[0]})"
+    valid = [d for d in there if len(d) == 2 and d.isdigit()]
+    if not valid:
+        shown = ", ".join(there[:4]) + (f" and {len(there) - 4} more" if len(there) > 4 else "")
+        hint = f": rename {there[0]} to {int(there[0]):02d}" if there[0].isdigit() and len(there[0]) < 2 else ""
+        return f" ({root / 'sequences'} holds {shown}; sequence folders are named by two digits, 00-99{hint})"
+    shown = ", ".join(valid[:8]) + (f" and {len(valid) - 8} more" if len(valid) > 8 else "")
+    return f" ({root / 'sequences'} holds {shown}: pass --sequence {valid[0]})"
 
 
 def check_sequence_name(sequence: str) -> str:
