@@ -7,7 +7,7 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 from vo.errors import InputError
-from vo.eval.align import Alignment, align, umeyama
+from vo.eval.align import Alignment, align, sim3_scale, umeyama
 from vo.eval.associate import associate, matching_time_indices
 from vo.eval.metrics import Stats, ate, ate_rot_errors_deg, rpe, rpe_errors, rpe_pairs
 from vo.geometry import make_T, so3_exp
@@ -127,6 +127,20 @@ def test_umeyama_degenerate_points_are_an_input_error():
     x[:, 0] = np.arange(10.0)  # all on a line
     with pytest.raises(InputError, match="degenerate"):
         umeyama(x, x + 1.0, with_scale=True)
+
+
+def test_sim3_scale_is_umeyamas_and_a_straight_path_still_has_one():
+    rng = np.random.default_rng(4)
+    y = rng.normal(size=(40, 3)) * [10, 5, 1]
+    R = Rotation.from_rotvec([0.2, -0.4, 0.9]).as_matrix()
+    x = (y - [3.0, 1.0, 0.0]) @ R / 1.25  # y = 1.25 R x + t
+    assert sim3_scale(x, y) == pytest.approx(umeyama(x, y, with_scale=True)[2], rel=1e-12)
+    assert sim3_scale(x, y) == pytest.approx(1.25, rel=1e-12)
+    line = np.outer(np.linspace(0, 40, 30), [0.0, 0.0, 1.0])  # a straight drive: no rotation fixed
+    with pytest.raises(InputError, match="degenerate"):
+        umeyama(line / 0.98, line, with_scale=True)
+    assert sim3_scale(line / 0.98, line) == pytest.approx(0.98, rel=1e-12)
+    assert sim3_scale(np.zeros((5, 3)), line[:5]) is None  # an estimate that never moves
 
 
 def test_alignment_identity_and_dict():

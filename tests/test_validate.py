@@ -24,6 +24,7 @@ from __future__ import annotations
 import textwrap
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from tests.conftest import HALF_KITTI, SCENES, SHORT_STREET
@@ -216,6 +217,24 @@ def test_bad_input_exits_2(tmp_path, capsys, short_street_half):
     assert vo_main(["validate", "--dataset", str(short_street_half), "--max-ate-m", "-1"]) == 2
     err = capsys.readouterr().err
     assert "missing.yaml" in err and "gremlins" in err and "frontend.nope" in err
+
+
+def test_a_camera_that_does_not_move_is_validated_and_its_scale_unknown(tmp_path, capsys):
+    """A still camera (no path, no scale to compare) with ``--align none`` (the alignments need a
+    path that turns): ATE and lost frames are judged as anywhere; a scale threshold fails by name
+    instead of the whole run being refused."""
+    from tests.test_dataset_vo import make_sequence
+    from vo.eval.io import write_kitti_poses
+
+    root = make_sequence(tmp_path / "data", n=6, size=(320, 240), disparity_px=25)
+    (root / "poses").mkdir()
+    write_kitti_poses(root / "poses" / "00.txt", np.repeat(np.eye(4)[None], 6, axis=0))
+    args = ["validate", "--dataset", str(root), "--quiet", "--align", "none"]
+    assert vo_main([*args, "--max-ate-m", "0.01", "--max-lost", "0"]) == 0
+    capsys.readouterr()
+    assert vo_main([*args, "--max-scale-err-pct", "1"]) == 1
+    out = capsys.readouterr().out
+    assert "scale error unknown (the estimate does not move) with max 1 %" in out, out
 
 
 def test_assert_vo_fails_with_the_table(short_street_half):

@@ -94,8 +94,11 @@ class Thresholds:
                 out.append(f"drift unknown (path too short) with max {self.max_drift_pct:g} %")
             elif not m.drift_pct <= self.max_drift_pct:
                 out.append(f"drift {m.drift_pct:.3f} % > {self.max_drift_pct:g} %")
-        if self.max_scale_err_pct is not None and not (abs(m.scale_err_pct) <= self.max_scale_err_pct):
-            out.append(f"scale error {m.scale_err_pct:+.2f} % beyond +/-{self.max_scale_err_pct:g} %")
+        if self.max_scale_err_pct is not None:
+            if m.scale_err_pct is None:
+                out.append(f"scale error unknown (the estimate does not move) with max {self.max_scale_err_pct:g} %")
+            elif not abs(m.scale_err_pct) <= self.max_scale_err_pct:
+                out.append(f"scale error {m.scale_err_pct:+.2f} % beyond +/-{self.max_scale_err_pct:g} %")
         if self.max_lost is not None and m.lost > self.max_lost:
             out.append(f"lost {m.lost} > {self.max_lost}")
         if self.min_inlier_pct is not None and not (m.inlier_pct >= self.min_inlier_pct):
@@ -248,7 +251,7 @@ class RunMetrics:
 
     ate_m: float
     drift_pct: float | None
-    scale_err_pct: float
+    scale_err_pct: float | None  # None: the estimate does not move (no scale to compare)
     lost: int
     frames: int
     inlier_pct: float
@@ -271,7 +274,7 @@ def run_and_evaluate(
     ``ROOT/poses/SS.txt``. ``config``: a ``VOConfig`` (the faults' configuration assignments are the
     caller's business: ``effective_config``). ``frame_cache`` (``vo.dataset.FrameCache``) and
     ``prefetch`` (the estimators' background loading) change how the input is read, never the result."""
-    from vo.eval.align import align as align_poses
+    from vo.eval.align import sim3_scale
     from vo.eval.evaluate import evaluate
     from vo.eval.io import read_kitti_poses
     from vo.faults import apply_faults
@@ -304,12 +307,12 @@ def run_and_evaluate(
     wall_s = time.perf_counter() - t0
     stats = result.stats_dict()
     ev = evaluate(T_gt, result.T_c0_ci, align)
-    sim3 = align_poses(T_gt, result.T_c0_ci, "sim3")
+    scale = sim3_scale(result.T_c0_ci[:, :3, 3], T_gt[:, :3, 3])
     totals = stats["totals"]
     return RunMetrics(
         ate_m=float(ev.ate.rmse),
         drift_pct=ev.rel["mean"]["t_err_pct"],
-        scale_err_pct=100.0 * (1.0 / sim3.scale - 1.0),
+        scale_err_pct=None if not scale else 100.0 * (1.0 / scale - 1.0),
         lost=int(totals["lost_frames"]),
         frames=int(totals["frames"]),
         inlier_pct=inlier_pct(stats),

@@ -93,23 +93,42 @@ def umeyama(x_src: np.ndarray, y_dst: np.ndarray, with_scale: bool) -> tuple[np.
     if x.shape != y.shape or x.ndim != 2 or x.shape[1] != 3:
         raise ValueError(f"point sets must both be (n, 3), got {x.shape} and {y.shape}")
     n = x.shape[0]
+    mean_x, mean_y, sigma_x, u, d, v, s = _umeyama_svd(x, y)
+    if np.count_nonzero(d > np.finfo(d.dtype).eps) < 2:
+        raise InputError(
+            f"alignment impossible: the {n} estimated positions are degenerate (a point or a line)"
+        )
+    R = u @ s @ v
+    c = float(np.trace(np.diag(d) @ s) / sigma_x) if with_scale else 1.0
+    t = mean_y - c * (R @ mean_x)
+    return R, t, c
+
+
+def _umeyama_svd(x: np.ndarray, y: np.ndarray):
+    """Umeyama's means, variance of ``x``, SVD ``u d v`` of the cross-covariance and sign matrix ``s``."""
+    n = x.shape[0]
     mean_x = x.mean(axis=0)
     mean_y = y.mean(axis=0)
     xc = x - mean_x
     sigma_x = 1.0 / n * np.linalg.norm(xc) ** 2
     cov_xy = (y - mean_y).T @ xc / n
     u, d, v = np.linalg.svd(cov_xy)
-    if np.count_nonzero(d > np.finfo(d.dtype).eps) < 2:
-        raise InputError(
-            f"alignment impossible: the {n} estimated positions are degenerate (a point or a line)"
-        )
     s = np.eye(3)
     if np.linalg.det(u) * np.linalg.det(v) < 0.0:
         s[2, 2] = -1.0
-    R = u @ s @ v
-    c = float(np.trace(np.diag(d) @ s) / sigma_x) if with_scale else 1.0
-    t = mean_y - c * (R @ mean_x)
-    return R, t, c
+    return mean_x, mean_y, sigma_x, u, d, v, s
+
+
+def sim3_scale(x_src: np.ndarray, y_dst: np.ndarray) -> float | None:
+    """The scale ``c`` of ``umeyama(x_src, y_dst, with_scale=True)``, also for positions on one line
+    (a straight path fixes the scale, only the rotation about the line is open); None when
+    ``x_src``'s positions are all equal."""
+    x = np.asarray(x_src, dtype=float)
+    y = np.asarray(y_dst, dtype=float)
+    _, _, sigma_x, _, d, _, s = _umeyama_svd(x, y)
+    if not sigma_x > 0.0:
+        return None
+    return float(np.trace(np.diag(d) @ s) / sigma_x)
 
 
 def align(T_ref: np.ndarray, T_est: np.ndarray, kind: str = "se3", n_frames: int | None = None) -> Alignment:
