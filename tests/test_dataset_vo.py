@@ -190,6 +190,11 @@ def test_bad_arguments_exit_2(tmp_path, capsys):
     assert main(["run", str(root), "--mode", "stereo", "--config", str(cfg), "--out", out]) == 2
     assert "backend.pnp_method" in capsys.readouterr().err
     assert not (tmp_path / "out").exists()
+    (tmp_path / "a_file").write_text("")  # OUT that cannot be made: refused before the run, not after it
+    assert main(["run", str(root), "--mode", "stereo", "--out", str(tmp_path / "a_file" / "out")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "a_file/out: --out cannot be created" in err[0] and "is not a folder" in err[0], err
+    assert [p.name for p in tmp_path.iterdir() if p.name.startswith(".vo-run")] == []
 
 
 def test_corrupt_image_during_run_is_a_lost_frame_not_an_error(tmp_path, capsys):

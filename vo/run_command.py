@@ -63,7 +63,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def check_output_folder(out: str | os.PathLike, force: bool) -> Path:
-    """``InputError`` unless ``out`` is absent, an empty folder, or (with ``force``) any folder."""
+    """``InputError`` unless ``out`` is absent, an empty folder, or (with ``force``) any folder, and
+    a folder can be made in it or in its nearest existing parent."""
+    import tempfile
+
     from vo.errors import InputError
 
     out = Path(out)
@@ -71,6 +74,16 @@ def check_output_folder(out: str | os.PathLike, force: bool) -> Path:
         raise InputError(f"{out}: --out exists and is not a folder")
     if out.is_dir() and not force and any(out.iterdir()):
         raise InputError(f"{out}: output folder is not empty; use --force to overwrite")
+    # Where OUT is (or will be) made must take a folder: found now, not after the whole run.
+    base = out
+    while not base.exists() and base != base.parent:
+        base = base.parent
+    if not base.is_dir():
+        raise InputError(f"{out}: --out cannot be created: {base} is not a folder")
+    try:
+        os.rmdir(tempfile.mkdtemp(prefix=".vo-run.probe.", dir=base))
+    except OSError as e:
+        raise InputError(f"{out}: --out cannot be written: {base}: {e.strerror or e}") from None
     return out
 
 
