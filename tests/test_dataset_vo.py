@@ -197,9 +197,10 @@ def test_bad_arguments_exit_2(tmp_path, capsys):
     assert [p.name for p in tmp_path.iterdir() if p.name.startswith(".vo-run")] == []
 
 
-def test_corrupt_image_during_run_is_a_lost_frame_not_an_error(tmp_path, capsys):
+def test_corrupt_image_during_run_is_a_lost_frame_not_an_error(tmp_path, capfd):
     """A corrupt and a truncated image in the middle of a run: every pose is written, those two frames
-    are flagged lost and unreadable (per frame and in the totals), the others are tracked."""
+    are flagged lost and unreadable (per frame and in the totals), the others are tracked. A left
+    image cut short is ours to report: libpng's own error line does not reach stderr."""
     import json
 
     root = make_sequence(tmp_path / "data", n=6, size=(320, 240), disparity_px=25)
@@ -210,19 +211,26 @@ def test_corrupt_image_during_run_is_a_lost_frame_not_an_error(tmp_path, capsys)
     ds = open_sequence(root, "00")  # open-time checks only read headers of the first pair
     with pytest.raises(InputError, match="000002.png"):
         ds.load(2)
+    left = seq / "image_0/000004.png"
+    cut = left.read_bytes()[:-200]  # a left image cut short: refused before libpng prints its own error
+    left.write_bytes(cut)
+    with pytest.raises(InputError, match=r"000004.png: cannot read image \(truncated: \d+ bytes, no IEND chunk"):
+        ds.load(4)
+    capfd.readouterr()
     out = tmp_path / "out"
-    assert main(["run", str(root), "--mode", "stereo", "--out", str(out), "--quiet"]) == 0  # 2 of 6 lost
+    assert main(["run", str(root), "--mode", "stereo", "--out", str(out), "--quiet"]) == 0  # 3 of 6 lost
+    assert "libpng" not in capfd.readouterr().err
     T = np.loadtxt(out / "00.txt")
     assert T.shape == (6, 12) and np.isfinite(T).all()
     assert len((out / "00_tum.txt").read_text().splitlines()) == 6
     stats = json.loads((out / "00_stats.json").read_text())
     frames = stats["frames"]
-    assert [f["unreadable"] for f in frames] == [False, False, True, True, False, False]
-    assert [f["lost"] for f in frames] == [False, False, True, True, False, False]
+    assert [f["unreadable"] for f in frames] == [False, False, True, True, True, False]
+    assert [f["lost"] for f in frames] == [False, False, True, True, True, False]
     assert "000002.png" in frames[2]["reason"] and "000003.png" in frames[3]["reason"]
-    assert stats["totals"]["unreadable_frames"] == 2 and stats["totals"]["unreadable_indices"] == [2, 3]
-    assert stats["totals"]["lost_frames"] == 2
-    assert frames[4]["tracked"] > 100  # tracked across the gap from frame 1
+    assert stats["totals"]["unreadable_frames"] == 3 and stats["totals"]["unreadable_indices"] == [2, 3, 4]
+    assert stats["totals"]["lost_frames"] == 3
+    assert frames[5]["tracked"] > 100  # tracked across the gap from frame 1
     assert np.abs(T[:, [3, 7, 11]]).max() < 0.01  # a still camera: every position within 1 cm of 0
 
 

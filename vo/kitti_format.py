@@ -248,11 +248,21 @@ def read_depth(path: str | os.PathLike) -> np.ndarray:
     return decode_depth(img)
 
 
-def read_gray(path: str | os.PathLike) -> np.ndarray:
-    """Read an 8-bit gray image; colour input is converted; corrupt or missing files raise InputError."""
-    import cv2
+PNG_IEND = b"\x00\x00\x00\x00IEND\xaeB`\x82"
+"""The last chunk of every whole PNG (empty, its CRC-32 fixed)."""
 
-    return _gray(cv2.imread(str(path), cv2.IMREAD_UNCHANGED), path)
+
+def read_gray(path: str | os.PathLike) -> np.ndarray:
+    """Read an 8-bit gray image; colour input is converted; corrupt or missing files raise InputError.
+    A PNG cut short (no IEND chunk near its end: a copy or a write that stopped) is refused before
+    libpng sees it, which would print its own "libpng error" line beside ours."""
+    try:
+        data = Path(path).read_bytes()
+    except OSError:
+        raise InputError(f"{Path(path)}: cannot read image (missing or corrupt)") from None
+    if data[:8] == PNG_SIGNATURE and PNG_IEND not in data[-4096:]:
+        raise InputError(f"{Path(path)}: cannot read image (truncated: {len(data)} bytes, no IEND chunk)")
+    return decode_gray(data, path)
 
 
 def _gray(img: np.ndarray | None, path: str | os.PathLike) -> np.ndarray:
