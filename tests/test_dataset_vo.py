@@ -68,7 +68,7 @@ def test_open_good_sequence(tmp_path):
         ("short_times", "image_0/000002.png: 1 image beyond the 2 frames of"),
         ("times_two_columns", "times.txt:1: expected one timestamp a line, got 2 values"),
         ("sixteen_bit", "image_0/000000.png: a 16-bit PNG"),
-        ("calib_of_another_size", "outside the 160x120 image 000000.png: a calibration of another image size"),
+        ("calib_of_another_size", "outside the 160x120 image 000000.png: a calibration of another image"),
     ],
 )
 def test_bad_sequences_raise_input_error_and_exit_2(tmp_path, capsys, case, needle):
@@ -146,7 +146,8 @@ def test_a_principal_point_far_from_the_centre_is_a_warning(tmp_path, caplog):
     with caplog.at_level("WARNING", logger="vo.dataset"):
         open_sequence(root, "00")
     msgs = [r.getMessage() for r in caplog.records]
-    assert len(msgs) == 1 and "calib.txt: key P0: principal point (150, 110) far from the centre" in msgs[0], msgs
+    assert len(msgs) == 1, msgs
+    assert "calib.txt: key P0: principal point (150, 110) far from the centre" in msgs[0], msgs
     caplog.clear()
     with caplog.at_level("WARNING", logger="vo.dataset"):
         open_sequence(make_sequence(tmp_path / "centred"), "00")
@@ -166,11 +167,12 @@ def test_a_missing_sequence_names_the_ones_there(tmp_path, capsys):
     with pytest.raises(InputError, match="expected the KITTI layout"):
         open_sequence(tmp_path / "elsewhere", "00")
     # ROOT given as the sequence folder: the hint names the dataset root above it
-    with pytest.raises(InputError, match=r"sequences/07 is a sequence folder itself: ROOT is the dataset root"):
+    with pytest.raises(InputError, match=r"sequences/07 is a sequence folder itself: ROOT is the dataset"):
         open_sequence(root / "sequences" / "07", "00")
     # folders not named as sequences: no hint to pass a --sequence that would be refused
     (root / "sequences" / "07").rename(root / "sequences" / "7")
-    with pytest.raises(InputError, match=r"holds 7; sequence folders are named by two digits, 00-99: rename 7 to 07\)"):
+    with pytest.raises(InputError, match=r"holds 7; sequence folders are named by two digits, 00-99: "
+                                         r"rename 7 to 07\)"):
         open_sequence(root, "00")
 
 
@@ -193,7 +195,8 @@ def test_bad_arguments_exit_2(tmp_path, capsys):
     (tmp_path / "a_file").write_text("")  # OUT that cannot be made: refused before the run, not after it
     assert main(["run", str(root), "--mode", "stereo", "--out", str(tmp_path / "a_file" / "out")]) == 2
     err = capsys.readouterr().err.strip().splitlines()
-    assert len(err) == 1 and "a_file/out: --out cannot be created" in err[0] and "is not a folder" in err[0], err
+    assert len(err) == 1 and "a_file/out: --out cannot be created" in err[0], err
+    assert "a_file is not a folder" in err[0], err
     assert [p.name for p in tmp_path.iterdir() if p.name.startswith(".vo-run")] == []
 
 
@@ -214,7 +217,7 @@ def test_corrupt_image_during_run_is_a_lost_frame_not_an_error(tmp_path, capfd):
     left = seq / "image_0/000004.png"
     cut = left.read_bytes()[:-200]  # a left image cut short: refused before libpng prints its own error
     left.write_bytes(cut)
-    with pytest.raises(InputError, match=r"000004.png: cannot read image \(truncated: \d+ bytes, no IEND chunk"):
+    with pytest.raises(InputError, match=r"000004.png: cannot read image \(truncated: \d+ bytes, no IEND"):
         ds.load(4)
     capfd.readouterr()
     out = tmp_path / "out"

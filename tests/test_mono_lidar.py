@@ -312,9 +312,12 @@ def test_bad_input_exits_2_naming_what_is_missing(tiny, tmp_path, capsys, case, 
 
         for p in (seq / "velodyne").iterdir():
             pts = read_velodyne(p)
-            p.write_bytes({"scan_float64": lambda: pts.astype("<f8").tobytes(),
-                           "scan_big_endian": lambda: pts.astype(">f4").tobytes(),
-                           "scan_xyz_only": lambda: pts[: len(pts) // 4 * 4, :3].tobytes()}[case]())
+            if case == "scan_float64":
+                p.write_bytes(pts.astype("<f8").tobytes())
+            elif case == "scan_big_endian":
+                p.write_bytes(pts.astype(">f4").tobytes())
+            else:  # x, y, z rows only
+                p.write_bytes(pts[: len(pts) // 4 * 4, :3].tobytes())
     elif case == "scans_behind":  # no point where Tr and P0 say the camera looks
         from vo.kitti_format import read_velodyne, velodyne_bytes
 

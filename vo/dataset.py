@@ -137,11 +137,13 @@ def check_principal_point(calib_path: Path, P0: np.ndarray, size: tuple[int, int
     cx, cy = float(P0[0, 2]), float(P0[1, 2])
     where = f"principal point ({cx:.6g}, {cy:.6g}) {{}} the {w}x{h} image {image.name}"
     if not (0.0 <= cx <= w - 1 and 0.0 <= cy <= h - 1):
-        raise InputError(f"{calib_path}: key P0: {where.format('outside')}: a calibration of another image size?")
+        raise InputError(f"{calib_path}: key P0: {where.format('outside')}: a calibration of another "
+                         "image size?")
     fx, fy = cx / max(w - 1, 1), cy / max(h - 1, 1)
     if not (0.1 <= fx <= 0.9 and 0.1 <= fy <= 0.9):  # a real rig's sits near the middle
         log.warning("%s: key P0: %s (at %.0f %% of its width, %.0f %% of its height): a calibration of "
-                    "another image size?", calib_path, where.format("far from the centre of"), 100 * fx, 100 * fy)
+                    "another image size?", calib_path, where.format("far from the centre of"),
+                    100 * fx, 100 * fy)
 
 
 class FrameCache:
@@ -258,8 +260,8 @@ def check_rectified(calib: Calib, path: Path) -> None:
                          "a positive P1[0,3]: are camera 0 and camera 1 swapped?)")
     if np.abs(d[1:]).max() > RIG_OFFAXIS_TOL * d[0] + RECTIFIED_TOL * scale:
         raise InputError(
-            f"{path}: P1 is not the rectified partner of P0 (camera 1's centre is at ({d[0]:.4g}, {d[1]:.3g}, "
-            f"{d[2]:.3g}) m from camera 0's, off the x axis); VO needs a rectified stereo pair"
+            f"{path}: P1 is not the rectified partner of P0 (camera 1's centre is at ({d[0]:.4g}, "
+            f"{d[1]:.3g}, {d[2]:.3g}) m from camera 0's, off the x axis); VO needs a rectified stereo pair"
         )
 
 

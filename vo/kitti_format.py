@@ -51,7 +51,8 @@ def sequences_there(root: str | os.PathLike) -> str:
     valid = [d for d in there if len(d) == 2 and d.isdigit()]
     if not valid:
         shown = ", ".join(there[:4]) + (f" and {len(there) - 4} more" if len(there) > 4 else "")
-        hint = f": rename {there[0]} to {int(there[0]):02d}" if there[0].isdigit() and len(there[0]) < 2 else ""
+        one_digit = there[0].isdigit() and len(there[0]) < 2
+        hint = f": rename {there[0]} to {int(there[0]):02d}" if one_digit else ""
         return f" ({root / 'sequences'} holds {shown}; sequence folders are named by two digits, 00-99{hint})"
     shown = ", ".join(valid[:8]) + (f" and {len(valid) - 8} more" if len(valid) > 8 else "")
     return f" ({root / 'sequences'} holds {shown}: pass --sequence {valid[0]})"

@@ -792,6 +792,18 @@ def run_sequence(
         return _run_sequence(dataset, config, mode, quiet=quiet, prefetch=prefetch)
 
 
+def warn_late_start(frames) -> None:
+    """A warning when the run's first frames are lost (``frames``: its ``FrameStats``): nothing ties
+    the frame where tracking started to frame 0's camera, so the trajectory is anchored at that
+    frame, not at frame 0 as the output's first pose says."""
+    k = next((f.index for f in frames if not f.lost), None)
+    if not k:
+        return
+    which = "frame 0" if k == 1 else f"frames 0-{k - 1}"
+    log.warning("%s lost before tracking started at frame %d: the trajectory is anchored at frame %d "
+                "(%s at its pose), not at frame 0", which, k, k, which)
+
+
 def _run_sequence(dataset, config: VOConfig, mode: str, *, quiet: bool, prefetch: bool) -> VOResult:
     from concurrent.futures import ThreadPoolExecutor
 
@@ -824,6 +836,7 @@ def _run_sequence(dataset, config: VOConfig, mode: str, *, quiet: bool, prefetch
         if pool:
             pool.shutdown(wait=True)
     est.finish()
+    warn_late_start(est.stats)
     rig = est.frontend.effective() if mode != "mono_lidar" else {}
     if rig:
         effective = {**effective, "frontend": {**effective.get("frontend", {}), **rig}}

@@ -96,7 +96,8 @@ class Thresholds:
                 out.append(f"drift {m.drift_pct:.3f} % > {self.max_drift_pct:g} %")
         if self.max_scale_err_pct is not None:
             if m.scale_err_pct is None:
-                out.append(f"scale error unknown (the estimate does not move) with max {self.max_scale_err_pct:g} %")
+                out.append("scale error unknown (the estimate does not move) with max "
+                           f"{self.max_scale_err_pct:g} %")
             elif not abs(m.scale_err_pct) <= self.max_scale_err_pct:
                 out.append(f"scale error {m.scale_err_pct:+.2f} % beyond +/-{self.max_scale_err_pct:g} %")
         if self.max_lost is not None and m.lost > self.max_lost:

@@ -76,7 +76,14 @@ from vo.frontend.rafset import (
 from vo.frontend.track import build_pyramid, in_image, track_points
 from vo.geometry import inv_T, make_T, nearest_rigid, transform_points
 from vo.lidar_depth import DepthParams, ProjectedScan, feature_depth, project_scan
-from vo.pipeline import FrameStats, KeyframeRelativeTrajectory, StageTimer, VOResult, blas_threads
+from vo.pipeline import (
+    FrameStats,
+    KeyframeRelativeTrajectory,
+    StageTimer,
+    VOResult,
+    blas_threads,
+    warn_late_start,
+)
 
 log = logging.getLogger(__name__)
 
@@ -591,8 +598,9 @@ def _load(dataset, index: int, min_depth_m: float):
         w, h = dataset.image_size
         scan = project_scan(frame.scan_xyz, dataset.T_c0_lidar, dataset.P0, w, h, min_depth_m)
         if len(scan) == 0:  # no depth anywhere in the image: as a scan that cannot be read
-            frame = replace(frame, scan_xyz=None, scan_error=f"none of the scan's {len(frame.scan_xyz)} points "
-                            "projects into the image")
+            n_points = len(frame.scan_xyz)
+            frame = replace(frame, scan_xyz=None,
+                            scan_error=f"none of the scan's {n_points} points projects into the image")
             scan = None
     return frame, scan, None, (time.perf_counter() - t0) * 1e3
 
@@ -646,6 +654,7 @@ def _run(dataset, config: VOConfig, *, quiet: bool, prefetch: bool) -> MonoLidar
     finally:
         if pool:
             pool.shutdown(wait=True)
+    warn_late_start(est.stats)
     times = np.asarray(dataset.times_s, dtype=float)
     from vo.frontend.detect import grid_summary
 
