@@ -237,6 +237,27 @@ def test_corrupt_image_during_run_is_a_lost_frame_not_an_error(tmp_path, capfd):
     assert np.abs(T[:, [3, 7, 11]]).max() < 0.01  # a still camera: every position within 1 cm of 0
 
 
+def test_a_run_that_starts_late_says_where_its_trajectory_is_anchored(tmp_path, caplog):
+    """Black first frames: nothing ties the frame where tracking starts to frame 0's camera; the
+    warning says so, and a run that starts at frame 0 says nothing."""
+    import cv2
+
+    root = make_sequence(tmp_path / "data", n=8, size=(320, 240), disparity_px=25)
+    for cam in ("image_0", "image_1"):
+        for i in (0, 1):
+            cv2.imwrite(str(root / "sequences/00" / cam / f"{i:06d}.png"), np.zeros((240, 320), np.uint8))
+    with caplog.at_level("WARNING", logger="vo.pipeline"):
+        assert main(["run", str(root), "--mode", "stereo", "--out", str(tmp_path / "out"), "--quiet"]) == 0
+    msgs = [r.getMessage() for r in caplog.records if "anchored" in r.getMessage()]
+    assert msgs == ["frames 0-1 lost before tracking started at frame 2: the trajectory is anchored at "
+                    "frame 2 (frames 0-1 at its pose), not at frame 0"], msgs
+    caplog.clear()
+    root = make_sequence(tmp_path / "good", n=3, size=(320, 240), disparity_px=25)
+    with caplog.at_level("WARNING", logger="vo.pipeline"):
+        assert main(["run", str(root), "--mode", "stereo", "--out", str(tmp_path / "out2"), "--quiet"]) == 0
+    assert not [r for r in caplog.records if "anchored" in r.getMessage()]
+
+
 def _bad_deflate(path) -> None:
     """Damage the compressed pixels of the PNG ``path`` and recompute the chunk's CRC: a file whose
     chunks are all whole and check, but which fails to decode."""

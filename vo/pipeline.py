@@ -794,9 +794,9 @@ def run_sequence(
 
 def warn_late_start(frames) -> None:
     """A warning when the run's first frames are lost (``frames``: its ``FrameStats``): nothing ties
-    the frame where tracking started to frame 0's camera, so the trajectory is anchored at that
-    frame, not at frame 0 as the output's first pose says."""
-    k = next((f.index for f in frames if not f.lost), None)
+    the frame where tracking started (its first keyframe) to frame 0's camera, so the trajectory is
+    anchored at that frame, not at frame 0 as the output's first pose says."""
+    k = next((f.index for f in frames if f.keyframe or not f.lost), None)  # a re-initialisation is lost
     if not k:
         return
     which = "frame 0" if k == 1 else f"frames 0-{k - 1}"
