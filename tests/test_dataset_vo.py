@@ -60,6 +60,7 @@ def test_open_good_sequence(tmp_path):
     "case, needle",
     [
         ("missing_image", "000001.png"),
+        ("jpeg_images", "times.txt; 000000.jpg is there: the layout's images are PNG"),
         ("size_mismatch", "differs from the left image"),
         ("no_P1", "missing key P1"),
         ("not_rectified", "not the rectified partner"),
@@ -76,6 +77,10 @@ def test_bad_sequences_raise_input_error_and_exit_2(tmp_path, capsys, case, need
     if case == "missing_image":
         make_sequence(root)
         (root / "sequences/00/image_1/000001.png").unlink()
+    elif case == "jpeg_images":
+        make_sequence(root)
+        for p in (root / "sequences/00/image_1").iterdir():
+            p.rename(p.with_suffix(".jpg"))
     elif case == "size_mismatch":
         make_sequence(root, right_size=(150, 120))
     elif case == "no_P1":

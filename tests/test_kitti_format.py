@@ -58,6 +58,9 @@ def test_real_kitti_calib_without_tr(tmp_path):
     back = read_calib(path)
     assert back.P2 is None and back.T_c0_lidar is None
     np.testing.assert_array_equal(back.K, calib.P0[:, :3])
+    path.write_text("# rectified, from the rig's calibration\n" + text.replace("P1", "  # P1 follows\nP1"))
+    again = read_calib(path)  # comment lines are skipped
+    np.testing.assert_array_equal(again.P1, back.P1)
 
 
 def test_a_single_camera_calib_has_no_p1_and_no_baseline(tmp_path):

@@ -288,7 +288,10 @@ def _image_paths(seq_dir: Path, folder: str, n: int) -> list[Path]:
     paths = [seq_dir / folder / f"{frame_name(i)}.png" for i in range(n)]
     missing = [p for p in paths if not p.is_file()]
     if missing:
-        raise InputError(f"{missing[0]}: image missing ({len(missing)} of {n} frames listed in times.txt)")
+        other = sorted({p.suffix for p in missing[0].parent.glob(f"{missing[0].stem}.*")} - {".png"})
+        hint = f"; {missing[0].stem}{other[0]} is there: the layout's images are PNG" if other else ""
+        raise InputError(f"{missing[0]}: image missing ({len(missing)} of {n} frames listed in "
+                         f"times.txt{hint})")
     extra = sorted(int(p.stem) for p in paths[0].parent.iterdir()
                    if p.suffix == ".png" and len(p.stem) == 6 and p.stem.isdigit() and int(p.stem) >= n)
     if extra:

@@ -137,7 +137,7 @@ def _parse_numbers(path: Path, key: str, text: str, count: int) -> np.ndarray:
 
 def read_calib(path: str | os.PathLike) -> Calib:
     """Read a KITTI odometry calib.txt. P0 is required; P1 (the stereo modes need it), P2, P3 and Tr
-    are optional."""
+    are optional; blank lines and lines starting with ``#`` are skipped."""
     path = Path(path)
     try:
         text = path.read_text()
@@ -145,7 +145,7 @@ def read_calib(path: str | os.PathLike) -> Calib:
         raise InputError(f"{path}: cannot read calibration: {e.strerror}") from None
     entries: dict[str, np.ndarray] = {}
     for lineno, line in enumerate(text.splitlines(), 1):
-        if not line.strip():
+        if not line.strip() or line.lstrip().startswith("#"):  # blank lines and comments
             continue
         if ":" not in line:
             raise InputError(f"{path}:{lineno}: expected 'KEY: numbers'")
