@@ -61,6 +61,14 @@ def test_real_kitti_calib_without_tr(tmp_path):
     path.write_text("# rectified, from the rig's calibration\n" + text.replace("P1", "  # P1 follows\nP1"))
     again = read_calib(path)  # comment lines are skipped
     np.testing.assert_array_equal(again.P1, back.P1)
+    T = _calib(with_tr=True).T_c0_lidar
+    path.write_text(text + "Tr: " + " ".join(repr(float(v)) for v in T.ravel()) + "\n")  # Tr as 4x4
+    np.testing.assert_array_equal(read_calib(path).T_c0_lidar, T)
+    T_bad = T.copy()
+    T_bad[3, 0] = 0.5
+    path.write_text(text + "Tr: " + " ".join(repr(float(v)) for v in T_bad.ravel()) + "\n")
+    with pytest.raises(InputError, match="key Tr: a 4x4 transform's last row must be 0 0 0 1"):
+        read_calib(path)
 
 
 def test_a_single_camera_calib_has_no_p1_and_no_baseline(tmp_path):
@@ -133,6 +141,11 @@ def test_times_round_trip_and_errors(tmp_path):
         read_times(path)
     path.write_text("1.0e-1\n2.0E-1\n\n")
     np.testing.assert_allclose(read_times(path), [0.1, 0.2], rtol=0, atol=0)
+    path.write_text("".join(f"{1317384506000000000 + i * 100000000}\n" for i in range(4)))  # nanoseconds
+    with pytest.raises(InputError, match=r"times.txt: frames 1e\+08 s apart .median.: timestamps in nano"):
+        read_times(path)
+    path.write_text("".join(f"{1317384506.0 + i * 0.1:.6f}\n" for i in range(4)))  # epoch seconds
+    assert read_times(path)[0] == 1317384506.0
 
 
 def test_velodyne_round_trip_and_truncated_file(tmp_path):

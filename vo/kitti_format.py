@@ -158,6 +158,12 @@ def read_calib(path: str | os.PathLike) -> Calib:
             raise InputError(f"{path}:{lineno}: unknown key {key!r} (expected one of {expected})")
         if key in entries:
             raise InputError(f"{path}:{lineno}: duplicate key {key}")
+        if key == "Tr" and len(rest.split()) == 16:  # written as a 4x4 matrix
+            M = _parse_numbers(path, key, rest, 16).reshape(4, 4)
+            if not np.array_equal(M[3], [0.0, 0.0, 0.0, 1.0]):
+                raise InputError(f"{path}: key Tr: a 4x4 transform's last row must be 0 0 0 1")
+            entries[key] = M[:3]
+            continue
         entries[key] = _parse_numbers(path, key, rest, 12).reshape(3, 4)
     if "P0" not in entries:
         raise InputError(f"{path}: missing key P0")
@@ -180,6 +186,11 @@ def format_calib(calib: Calib) -> str:
         # repr() is the shortest text that reads back to the same float: round trips are exact.
         lines.append(f"{key}: " + " ".join(repr(float(v)) for v in np.asarray(M, dtype=float).reshape(-1)))
     return "\n".join(lines) + "\n"
+
+
+MAX_MEDIAN_FRAME_STEP_S = 1e5
+"""A sequence whose frames are more than a day apart (median) has its stamps in other units: at
+10 Hz, nanoseconds are 1e8 a frame and microseconds 1e5."""
 
 
 def read_times(path: str | os.PathLike) -> np.ndarray:
@@ -209,6 +220,9 @@ def read_times(path: str | os.PathLike) -> np.ndarray:
     bad = np.nonzero(np.diff(t) <= 0)[0]
     if bad.size:
         raise InputError(f"{path}:{line_nos[bad[0] + 1]}: timestamps not strictly increasing")
+    if len(t) > 1 and np.median(np.diff(t)) > MAX_MEDIAN_FRAME_STEP_S:
+        raise InputError(f"{path}: frames {np.median(np.diff(t)):.3g} s apart (median): timestamps in "
+                         "nanoseconds or microseconds? times.txt holds seconds")
     return t
 
 
