@@ -263,6 +263,28 @@ def test_a_run_that_starts_late_says_where_its_trajectory_is_anchored(tmp_path, 
     assert not [r for r in caplog.records if "anchored" in r.getMessage()]
 
 
+def test_a_run_lost_to_swapped_or_unrectified_images_says_so(tmp_path, capsys):
+    """Every frame lost because image_0 and image_1 are swapped, or the right images sit 6 rows
+    lower (not rectified): the check's line says which, from the pair's matches."""
+    import cv2
+
+    root = make_sequence(tmp_path / "data", n=4, size=(320, 240), disparity_px=25)
+    seq = root / "sequences/00"
+    (seq / "image_0").rename(seq / "tmp")
+    (seq / "image_1").rename(seq / "image_0")
+    (seq / "tmp").rename(seq / "image_1")
+    assert main(["run", str(root), "--mode", "stereo", "--out", str(tmp_path / "o1"), "--quiet"]) == 1
+    err = capsys.readouterr().err
+    assert "frames lost" in err and "disparities are negative" in err and "swapped?" in err, err
+    root = make_sequence(tmp_path / "shifted", n=4, size=(320, 240), disparity_px=25)
+    for p in (root / "sequences/00/image_1").iterdir():
+        img = cv2.imread(str(p), cv2.IMREAD_UNCHANGED)
+        cv2.imwrite(str(p), np.vstack([img[:1].repeat(6, axis=0), img[:-6]]))
+    assert main(["run", str(root), "--mode", "descriptor", "--out", str(tmp_path / "o2"), "--quiet"]) == 1
+    err = capsys.readouterr().err
+    assert "apart in rows" in err and "not rectified" in err, err
+
+
 def _bad_deflate(path) -> None:
     """Damage the compressed pixels of the PNG ``path`` and recompute the chunk's CRC: a file whose
     chunks are all whole and check, but which fails to decode."""

@@ -120,6 +120,22 @@ def write_output_set(result, out: str | os.PathLike, sequence: str) -> dict[str,
     return paths
 
 
+def _pair_hint(dataset, result) -> str | None:
+    """``vo.frontend.stereo.stereo_pair_hint`` on the first readable lost frame of a run that lost
+    too many, or None."""
+    from vo.errors import InputError
+    from vo.frontend.stereo import stereo_pair_hint
+
+    for f in result.frames:
+        if f.lost and not f.unreadable:
+            try:
+                frame = dataset.load(f.index)
+                return stereo_pair_hint(frame.left, frame.right, dataset.camera)
+            except InputError:
+                continue
+    return None
+
+
 def run(args: argparse.Namespace) -> int:
     from vo.cliutil import setup_logging
     from vo.config import load_config
@@ -146,9 +162,11 @@ def run(args: argparse.Namespace) -> int:
     totals = result.stats_dict()["totals"]
     n, lost, unreadable = totals["frames"], totals["lost_frames"], totals["unreadable_frames"]
     if lost > args.max_lost_fraction * n:
+        hint = _pair_hint(dataset, result) if args.mode != "mono_lidar" else None
         raise CheckFailed(
             f"{lost} of {n} frames lost ({100.0 * lost / n:.0f} % > --max-lost-fraction "
             f"{args.max_lost_fraction:g}), {unreadable} unreadable images; every pose written to {out}"
+            + (f"; {hint}" if hint else "")
         )
     log.info(
         "%d frames, %d lost, %d unreadable images, %d keyframes, %.1f frames/s; wrote %s",

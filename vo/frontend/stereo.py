@@ -238,3 +238,40 @@ def refine_disparity_sad(
     frac = uv_left[idx[good], 0] - ul[idx[good]]
     out[idx[good]] = ur[idx[good]] + offs[j[good]] + delta[good] + frac
     return out
+
+
+PAIR_HINT_MIN_MATCHES = 50
+"""Matches ``stereo_pair_hint`` needs before it says anything about a pair."""
+
+
+def stereo_pair_hint(left: np.ndarray, right: np.ndarray, cam: StereoCamera) -> str | None:
+    """What is wrong with a stereo pair on which the stereo VO finds no stereo points, or None: the
+    corners of ``left`` (8-bit gray) matched into ``right`` by OpenCV's LK without the disparity and
+    epipolar checks of ``match_stereo_lk``. Mostly negative disparities: the images of camera 0 and
+    camera 1 swapped. Rows a few pixels apart: a pair that is not rectified (or a calib.txt that is
+    not its rectification). A diagnosis for the error line of a run that lost its frames, not part
+    of the estimator."""
+    import cv2
+
+    corners = cv2.goodFeaturesToTrack(left, 500, 0.01, 10)
+    if corners is None or len(corners) < PAIR_HINT_MIN_MATCHES:
+        return None
+    pts = corners.reshape(-1, 1, 2).astype(np.float32)
+    guess = pts.copy()
+    guess[:, 0, 0] += np.float32(cam.right_cx_shift_px)
+    fwd, st, _ = cv2.calcOpticalFlowPyrLK(left, right, pts, guess, winSize=(21, 21), maxLevel=4,
+                                          flags=cv2.OPTFLOW_USE_INITIAL_FLOW)
+    back, st_b, _ = cv2.calcOpticalFlowPyrLK(right, left, fwd, pts.copy(), winSize=(21, 21), maxLevel=4,
+                                             flags=cv2.OPTFLOW_USE_INITIAL_FLOW)
+    ok = (st.ravel() == 1) & (st_b.ravel() == 1) & (np.linalg.norm((back - pts).reshape(-1, 2), axis=1) < 0.5)
+    if ok.sum() < PAIR_HINT_MIN_MATCHES:
+        return None
+    d = (pts[ok, 0, 0] - (fwd[ok, 0, 0] - cam.right_cx_shift_px)).astype(float)
+    dy = (fwd[ok, 0, 1] - pts[ok, 0, 1]).astype(float)
+    if np.median(np.abs(dy)) > 2.0:
+        return (f"the pair's matches lie {np.median(np.abs(dy)):.1f} px apart in rows (median of "
+                f"{ok.sum()}): the images are not rectified, or calib.txt is not their rectification")
+    if np.mean(d < -0.5) > 0.7:
+        return (f"the pair's disparities are negative (median {np.median(d):.1f} px over {ok.sum()} "
+                "matches): are image_0 and image_1 swapped?")
+    return None
