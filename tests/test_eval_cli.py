@@ -150,6 +150,27 @@ def test_plot_writes_a_png(kitti_pair, tmp_path):
     assert run_eval("--gt", gt, "--est", est, "--plot", png, "--quiet") == 0
     data = png.read_bytes()
     assert data[:8] == b"\x89PNG\r\n\x1a\n" and len(data) > 20_000
+    assert run_eval("--gt", gt, "--est", est, "--plot", tmp_path / "p.pdf", "--quiet") == 0
+    assert (tmp_path / "p.pdf").read_bytes()[:5] == b"%PDF-"  # the suffix names the format
+
+
+@pytest.mark.parametrize("plot, json_name, message", [
+    ("p.xyz", "m.json", "--plot {d}/p.xyz: expected a file name ending in one of"),
+    ("p", "m.json", "--plot {d}/p: expected a file name ending in one of"),
+    ("adir", "m.json", "--plot {d}/adir: is a folder"),
+    ("p.png", "adir", "--json {d}/adir: is a folder, expected a file path"),
+])
+def test_bad_plot_or_json_path_exits_2_before_any_work(kitti_pair, tmp_path, capsys, plot, json_name,
+                                                       message):
+    """Refused before the evaluation, in one line: nothing is written (no JSON beside a plot that
+    could not be made, no plot named otherwise than asked)."""
+    gt, est = kitti_pair
+    d = tmp_path / "o"
+    (d / "adir").mkdir(parents=True)
+    assert run_eval("--gt", gt, "--est", est, "--plot", d / plot, "--json", d / json_name, "--quiet") == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and message.format(d=d) in err[0], err
+    assert sorted(p.name for p in d.iterdir()) == ["adir"] and not any((d / "adir").iterdir())
 
 
 def test_runs_table_mean_and_stddev(tmp_path, capsys):

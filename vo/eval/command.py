@@ -244,6 +244,12 @@ def run(args: argparse.Namespace) -> int:
         out = getattr(args, opt)
         if out is not None and not Path(out).resolve().parent.is_dir():
             raise InputError(f"--{opt} {out}: the folder {Path(out).parent} does not exist")
+        if out is not None and Path(out).is_dir():
+            raise InputError(f"--{opt} {out}: is a folder, expected a file path")
+    if args.plot is not None:
+        from vo.eval.plots import check_plot_path
+
+        check_plot_path(args.plot)
     if args.align_origin and args.align not in (None, "none"):
         raise InputError(f"--align-origin with --align {args.align}: use one of them (as in evo)")
     align_kind = "origin" if args.align_origin else (args.align or "se3")

@@ -125,12 +125,41 @@ def evaluation_figure(result, title: str = "", top_view: str = "camera0"):
     return fig
 
 
-def _save(fig, path: str | os.PathLike) -> Path:
+def plot_formats() -> set[str]:
+    """The file suffixes (without the dot, lower case) matplotlib's Agg canvas writes: png, pdf, svg..."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    return set(FigureCanvasAgg(Figure()).get_supported_filetypes())
+
+
+def check_plot_path(path: str | os.PathLike) -> None:
+    """``InputError`` unless ``path`` names a file (not a folder) of a format ``plot_formats`` has:
+    checked before any work, so that a bad ``--plot`` costs no run and leaves nothing written."""
+    from vo.errors import InputError
+
     path = Path(path)
+    if path.is_dir():
+        raise InputError(f"--plot {path}: is a folder, expected a file such as {path / 'plot.png'}")
+    kinds = plot_formats()
+    if path.suffix[1:].lower() not in kinds:
+        raise InputError(f"--plot {path}: expected a file name ending in one of "
+                         f"{', '.join('.' + k for k in sorted(kinds))}")
+
+
+def _save(fig, path: str | os.PathLike) -> Path:
+    """Write ``fig`` to ``path`` in the format its suffix names, atomically (``write_bytes_atomic``)."""
+    import io
+
+    from vo.eval.io import write_bytes_atomic
+
+    path = Path(path)
+    buf = io.BytesIO()
     try:
-        fig.savefig(path, dpi=100)
+        fig.savefig(buf, dpi=100, format=path.suffix[1:].lower())
     finally:
         _pyplot().close(fig)
+    write_bytes_atomic(path, buf.getvalue())
     log.info("wrote %s", path)
     return path
 
