@@ -173,6 +173,28 @@ def test_bad_plot_or_json_path_exits_2_before_any_work(kitti_pair, tmp_path, cap
     assert sorted(p.name for p in d.iterdir()) == ["adir"] and not any((d / "adir").iterdir())
 
 
+def test_duplicate_stamps_are_kept_as_evo_does_unless_refused(tmp_path, capsys, caplog):
+    """evo keeps equal consecutive stamps (its own fr2_desk test data has one): so does vo eval, with
+    a warning naming the line; --refuse-duplicate-stamps makes it an error that names the line."""
+    gt = make_gt()
+    stamps = np.arange(len(gt)) * 0.1
+    stamps[7] = stamps[6]
+    (tmp_path / "gt.txt").write_text(format_tum_poses(stamps, gt))
+    (tmp_path / "est.txt").write_text(format_tum_poses(np.arange(len(gt)) * 0.1, gt))
+    args = ["--gt", tmp_path / "gt.txt", "--est", tmp_path / "est.txt", "--quiet"]
+    with caplog.at_level("WARNING", logger="vo.eval.io"):
+        assert run_eval(*args) == 0
+    msgs = [r.getMessage() for r in caplog.records if "duplicate" in r.getMessage()]
+    assert len(msgs) == 1 and "gt.txt:8: 1 duplicate timestamp (" in msgs[0], msgs
+    assert msgs[0].endswith("kept, as evo does"), msgs
+    assert run_eval(*args, "--keep-duplicate-stamps") == 0
+    capsys.readouterr()
+    assert run_eval(*args, "--refuse-duplicate-stamps") == 2
+    err = capsys.readouterr().err
+    assert "gt.txt:8: duplicate timestamp" in err and len(err.strip().splitlines()) == 1, err
+    assert run_eval(*args, "--refuse-duplicate-stamps", "--keep-duplicate-stamps") == 2
+
+
 def test_runs_table_mean_and_stddev(tmp_path, capsys):
     gt = make_gt()
     write_kitti_poses(tmp_path / "gt.txt", gt)

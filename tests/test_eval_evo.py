@@ -161,7 +161,7 @@ def test_cli_json_matches_evo(case, tmp_path, trajectories):
     gt_name, est_name, fmt = PAIRS[name]
     out = tmp_path / "m.json"
     argv = ["eval", "--gt", str(trajectories / gt_name), "--est", str(trajectories / est_name)]
-    argv += ["--format", fmt, "--align", "sim3", "--keep-duplicate-stamps", "--json", str(out), "--quiet"]
+    argv += ["--format", fmt, "--align", "sim3", "--json", str(out), "--quiet"]  # evo's default association
     assert main(argv) == 0
     d = json.loads(out.read_text())
     assert d["n_poses"] == ref["n"]

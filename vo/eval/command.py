@@ -59,7 +59,13 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--keep-duplicate-stamps",
         action="store_true",
-        help="accept equal consecutive stamps (evo does; some public files have them) instead of failing",
+        help="accept equal consecutive stamps, as evo does (some public files have them): the default, "
+        "with a warning naming the first",
+    )
+    p.add_argument(
+        "--refuse-duplicate-stamps",
+        action="store_true",
+        help="fail on equal consecutive stamps (exit 2, naming the line) instead of keeping them",
     )
     p.add_argument(
         "--rpe-delta", type=float, metavar="D", help="RPE pair spacing (default 1; not with --runs)"
@@ -170,7 +176,9 @@ def _check_options(args, fmt: str) -> dict:
     """Refuse what does not apply (exit 2); the association options for ``load_pair``."""
     from vo.errors import InputError
 
-    # (--keep-duplicate-stamps only permits; on stampless KITTI files it has nothing to permit)
+    # (the duplicate-stamp options only permit or refuse; on stampless KITTI files there is nothing to)
+    if args.keep_duplicate_stamps and args.refuse_duplicate_stamps:
+        raise InputError("--keep-duplicate-stamps with --refuse-duplicate-stamps: give one of them")
     stamps = {"--t-max-diff": args.t_max_diff, "--t-offset": args.t_offset}
     given = [k for k, v in stamps.items() if v is not None]
     if fmt == "kitti" and given:
@@ -185,7 +193,7 @@ def _check_options(args, fmt: str) -> dict:
     return {
         "t_max_diff_s": T_MAX_DIFF_S if args.t_max_diff is None else args.t_max_diff,
         "t_offset_s": args.t_offset or 0.0,
-        "keep_duplicate_stamps": args.keep_duplicate_stamps,
+        "keep_duplicate_stamps": not args.refuse_duplicate_stamps,
     }
 
 

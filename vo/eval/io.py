@@ -19,12 +19,15 @@ gives back exactly the same floats, and write atomically (a temporary file, then
 
 from __future__ import annotations
 
+import logging
 import os
 from pathlib import Path
 
 import numpy as np
 
 from vo.errors import InputError
+
+log = logging.getLogger(__name__)
 
 ROTATION_TOL = 1e-4
 """Largest ``|R R^T - I|`` entry and ``|det R - 1|`` accepted in a KITTI pose file (files written with
@@ -131,16 +134,17 @@ def _check_stamps(path: Path, stamps_s: np.ndarray, lines: _LineNumbers, keep_du
         return
     d = np.diff(stamps_s)
     bad = d < 0 if keep_duplicates else d <= 0
+    if keep_duplicates and not bad.any() and (d == 0).any():
+        k = int(np.argmax(d == 0)) + 1
+        n = int((d == 0).sum())
+        log.warning("%s:%d: %d duplicate timestamp%s (the first %r) kept, as evo does", path, lines[k],
+                    n, "s" if n > 1 else "", float(stamps_s[k]))
     if bad.any():
         k = int(np.argmax(bad)) + 1
-        if d[k - 1] == 0:
-            what = "duplicate"
-            hint = "; vo eval --keep-duplicate-stamps (keep_duplicates=True) keeps them as evo does"
-        else:
-            what, hint = "unsorted", ""
+        what = "duplicate" if d[k - 1] == 0 else "unsorted"
         raise InputError(
             f"{path}:{lines[k]}: {what} timestamp {float(stamps_s[k])!r} (line {lines[k - 1]}: "
-            f"{float(stamps_s[k - 1])!r}), stamps must increase{hint}"
+            f"{float(stamps_s[k - 1])!r}), stamps must increase"
         )
 
 
