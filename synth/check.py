@@ -35,6 +35,7 @@ from vo.errors import CheckFailed, InputError
 from vo.geometry import inv_T, make_T, so3_exp
 from vo.kitti_format import (
     Calib,
+    check_png_chunks,
     frame_name,
     read_calib,
     read_depth,
@@ -406,13 +407,23 @@ def check_lidar(seq: Sequence, max_frames: int = 6) -> CheckResult:
 
 
 def _manifest(root: Path) -> dict:
+    """``ROOT/manifest.json``, or {} when there is none (foreign data). One that is there but cannot
+    be read as synth writes it is an ``InputError``: passing over it would check the dataset without
+    its hashes, the check that finds a damaged file."""
     import json
 
-    try:
-        data = json.loads((root / "manifest.json").read_text())
-    except (OSError, ValueError):
+    path = root / "manifest.json"
+    if not path.exists():
         return {}
-    return data if isinstance(data, dict) else {}
+    try:
+        data = json.loads(path.read_text())
+    except (OSError, UnicodeDecodeError) as e:
+        raise InputError(f"{path}: cannot read: {getattr(e, 'strerror', None) or e}") from None
+    except ValueError as e:
+        raise InputError(f"{path}: not valid JSON ({e})") from None
+    if not isinstance(data, dict) or not isinstance(data.get("sequences", {}), dict):
+        raise InputError(f"{path}: expected an object with a \"sequences\" object (synth's manifest)")
+    return data
 
 
 def check_complete(root: str | Path, sequence: str = "00") -> CheckResult | None:
@@ -446,8 +457,7 @@ def check_files(root: str | Path, sequence: str = "00") -> CheckResult:
     root = Path(root)
     entry = _manifest(root).get("sequences", {}).get(sequence)
     if not isinstance(entry, dict) or not isinstance(entry.get("files"), dict):
-        return CheckResult("files", "skipped",
-                           note="no manifest.json entry for this sequence (not written by synth)")
+        return check_layout(root, sequence)
     listed: dict = entry["files"]
     missing = sorted(rel for rel in listed if not (root / rel).is_file())
     changed = sorted(rel for rel in listed if rel not in missing and sha256_file(root / rel) != listed[rel])
@@ -460,6 +470,54 @@ def check_files(root: str | Path, sequence: str = "00") -> CheckResult:
     bad += [f"{root / rel}: not in manifest.json" for rel in unlisted]
     summary = (f"{len(listed)} files against their SHA-256 in manifest.json: {len(missing)} missing, "
                f"{len(changed)} changed, {len(unlisted)} not listed (needs 0 of each)")
+    if bad:
+        more = f" (and {len(bad) - 3} more)" if len(bad) > 3 else ""
+        return CheckResult("files", "FAIL", figures, note="; ".join(bad[:3]) + more, summary=summary)
+    return CheckResult("files", "pass", figures, summary=summary)
+
+
+def check_layout(root: str | Path, sequence: str = "00") -> CheckResult:
+    """``files`` without a manifest entry (foreign data, real KITTI): every frame of times.txt has its
+    image in image_0/ and image_1/, and in depth_0/ and velodyne/ where those folders hold any, none
+    beyond them; every PNG is whole (each chunk there with its CRC-32, ``check_png_chunks``), every
+    scan a whole number of points; poses/SS.txt (when there) has one pose per frame."""
+    from vo.eval.io import read_kitti_poses
+
+    root = Path(root)
+    seq_dir = sequence_dir(root, sequence)
+    times = seq_dir / "times.txt"
+    n = len(read_times(times)) if times.exists() else len(list((seq_dir / "image_0").glob("*.png")))
+    bad: list[str] = []
+    checked = 0
+    for folder, ext in (("image_0", ".png"), ("image_1", ".png"), ("depth_0", ".png"), ("velodyne", ".bin")):
+        d = seq_dir / folder
+        present = {p.name for p in d.glob(f"*{ext}")} if d.is_dir() else set()
+        if folder in ("depth_0", "velodyne") and not present:
+            continue  # what a sequence lacks, the checks below skip
+        names = [frame_name(i) + ext for i in range(n)]
+        bad += [f"{d / name}: missing" for name in names if name not in present]
+        extra = sorted(present - set(names))
+        bad += [f"{d / name}: beyond the {n} frames of times.txt" for name in extra]
+        for name in sorted(present & set(names)):
+            path = d / name
+            data = path.read_bytes()
+            checked += 1
+            if ext == ".bin":
+                if len(data) % 16:
+                    bad.append(f"{path}: {len(data)} bytes, not whole points (16 bytes each)")
+                continue
+            try:
+                check_png_chunks(data, path)
+            except InputError as e:
+                bad.append(str(e))
+    pose_path = root / "poses" / f"{sequence}.txt"
+    if pose_path.exists():
+        n_poses = len(read_kitti_poses(pose_path))
+        if n_poses != n:
+            bad.append(f"{pose_path}: {n_poses} poses for {n} frames")
+    figures = {"frames": n, "files": checked, "problems": len(bad)}
+    summary = (f"no manifest.json entry (not written by synth): {checked} files of {n} frames checked for "
+               f"presence and integrity, not against hashes: {len(bad)} problems (needs 0)")
     if bad:
         more = f" (and {len(bad) - 3} more)" if len(bad) > 3 else ""
         return CheckResult("files", "FAIL", figures, note="; ".join(bad[:3]) + more, summary=summary)

@@ -15,7 +15,7 @@ import pytest
 from synth.check import check_sequence, format_results, run_check
 from synth.testing import AcceleratingTrajectory, box_world, tiny_scene
 from synth.writer import render_sequence, sha256_file
-from vo.errors import CheckFailed
+from vo.errors import CheckFailed, InputError
 from vo.eval.io import read_kitti_poses, write_kitti_poses
 from vo.geometry import inv_T, make_T, so3_exp
 from vo.kitti_format import format_calib, read_calib
@@ -136,10 +136,49 @@ def test_real_kitti_snippet(kitti_snippet):
     passes; the others say why they are skipped."""
     results = run_check(kitti_snippet)
     status = _status(results)
-    assert status == {"files": "skipped", "motion": "pass", "stereo": "skipped", "lidar": "skipped"}, \
+    assert status == {"files": "pass", "motion": "pass", "stereo": "skipped", "lidar": "skipped"}, \
         format_results(results)
+    files = {r.name: r for r in results}["files"]
+    assert files.figures == {"frames": 51, "files": 102, "problems": 0}  # both images of every frame
     motion = {r.name: r.figures for r in results}["motion"]
     assert motion["ratio"] > 1.5 and motion["pairs"] >= 6
+
+
+@pytest.mark.parametrize("damage", ["delete", "truncate", "extra", "poses"])
+def test_without_a_manifest_every_frame_is_checked_for_presence_and_integrity(good, tmp_path, damage):
+    """Foreign data (no manifest.json): a missing or damaged file, a frame beyond times.txt or a pose
+    file of another length fails the files check, naming the file; the geometric checks, which
+    sample frames, would not see most of them."""
+    root = _variant(good, tmp_path)
+    (root / "manifest.json").unlink()
+    seq = root / "sequences" / "00"
+    target = seq / "image_1" / "000002.png"
+    if damage == "delete":
+        target.unlink()
+    elif damage == "truncate":
+        target = seq / "depth_0" / "000001.png"
+        target.write_bytes(target.read_bytes()[:100])
+    elif damage == "extra":
+        n = len((seq / "times.txt").read_text().split())
+        target = seq / "image_0" / f"{n:06d}.png"
+        shutil.copy(seq / "image_0" / "000000.png", target)
+    else:
+        target = root / "poses" / "00.txt"
+        target.write_text("".join(target.read_text().splitlines(True)[:-1]))
+    results = check_sequence(root)
+    assert [r.name for r in results] == ["files"] and results[0].failed, format_results(results)
+    assert str(target) in results[0].note, results[0].note
+
+
+@pytest.mark.parametrize("text", ["{not json", "[]", '{"sequences": []}'])
+def test_a_manifest_that_cannot_be_read_is_bad_input(good, tmp_path, text):
+    """A damaged manifest.json is an error naming it (exit 2), not a dataset checked without hashes."""
+    root = _variant(good, tmp_path)
+    (root / "manifest.json").write_text(text)
+    with pytest.raises(InputError, match="manifest.json: "):
+        check_sequence(root)
+    cli = _synth("check", str(root))
+    assert cli.returncode == 2 and "manifest.json" in cli.stderr and len(cli.stderr.strip().splitlines()) == 1
 
 
 @pytest.mark.parametrize("damage", ["truncate", "delete", "add"])
