@@ -450,6 +450,14 @@ def check_complete(root: str | Path, sequence: str = "00") -> CheckResult | None
                                f"entry yet")
 
 
+def _files_result(figures: dict, bad: list[str], summary: str) -> CheckResult:
+    """The ``files`` check's result: FAIL naming the first three problems of ``bad``, else pass."""
+    if bad:
+        more = f" (and {len(bad) - 3} more)" if len(bad) > 3 else ""
+        return CheckResult("files", "FAIL", figures, note="; ".join(bad[:3]) + more, summary=summary)
+    return CheckResult("files", "pass", figures, summary=summary)
+
+
 def check_files(root: str | Path, sequence: str = "00") -> CheckResult:
     """Every file of the sequence (and its poses) against its SHA-256 in manifest.json."""
     from synth.writer import sequence_files, sha256_file
@@ -470,10 +478,7 @@ def check_files(root: str | Path, sequence: str = "00") -> CheckResult:
     bad += [f"{root / rel}: not in manifest.json" for rel in unlisted]
     summary = (f"{len(listed)} files against their SHA-256 in manifest.json: {len(missing)} missing, "
                f"{len(changed)} changed, {len(unlisted)} not listed (needs 0 of each)")
-    if bad:
-        more = f" (and {len(bad) - 3} more)" if len(bad) > 3 else ""
-        return CheckResult("files", "FAIL", figures, note="; ".join(bad[:3]) + more, summary=summary)
-    return CheckResult("files", "pass", figures, summary=summary)
+    return _files_result(figures, bad, summary)
 
 
 def check_layout(root: str | Path, sequence: str = "00") -> CheckResult:
@@ -518,10 +523,7 @@ def check_layout(root: str | Path, sequence: str = "00") -> CheckResult:
     figures = {"frames": n, "files": checked, "problems": len(bad)}
     summary = (f"no manifest.json entry (not written by synth): {checked} files of {n} frames checked for "
                f"presence and integrity, not against hashes: {len(bad)} problems (needs 0)")
-    if bad:
-        more = f" (and {len(bad) - 3} more)" if len(bad) > 3 else ""
-        return CheckResult("files", "FAIL", figures, note="; ".join(bad[:3]) + more, summary=summary)
-    return CheckResult("files", "pass", figures, summary=summary)
+    return _files_result(figures, bad, summary)
 
 
 def check_sequence(root: str | Path, sequence: str = "00", *, quiet: bool = True) -> list[CheckResult]:
