@@ -195,6 +195,28 @@ def test_duplicate_stamps_are_kept_as_evo_does_unless_refused(tmp_path, capsys, 
     assert run_eval(*args, "--refuse-duplicate-stamps", "--keep-duplicate-stamps") == 2
 
 
+def test_stamps_that_never_meet_and_a_format_that_cannot_be_guessed_say_why(tmp_path, capsys):
+    """The error line says what is likely wrong: one file's stamps in nanoseconds, two clocks that do
+    not overlap, an EuRoC CSV under another suffix (no format is guessed from it)."""
+    gt = make_gt()
+    t = np.arange(len(gt)) * 0.1 + 100.0
+    (tmp_path / "gt.txt").write_text(format_tum_poses(t, gt))
+    (tmp_path / "ns.txt").write_text(format_tum_poses(t * 1e9, gt))
+    (tmp_path / "late.txt").write_text(format_tum_poses(t + 1000.0, gt))
+    (tmp_path / "euroc.txt").write_text("#timestamp,p_x,p_y,p_z,q_w,q_x,q_y,q_z\n0,0,0,0,1,0,0,0\n")
+    cases = [("ns.txt", "the estimate's stamps are about 1e+09 times the other's: in nanoseconds?"),
+             ("late.txt", "the ground truth spans 100.000..111.900 s, the estimate 1100.000..1111.900 s: "
+                          "another clock (--t-offset)?")]
+    for est, message in cases:
+        assert run_eval("--gt", tmp_path / "gt.txt", "--est", tmp_path / est, "--quiet") == 2
+        err = capsys.readouterr().err.strip().splitlines()
+        assert len(err) == 1 and "no matching timestamps" in err[0] and message in err[0], err
+    assert run_eval("--gt", tmp_path / "euroc.txt", "--est", tmp_path / "gt.txt", "--quiet") == 2
+    err = capsys.readouterr().err
+    assert "1 value on the first pose line: neither KITTI poses (12) nor a TUM trajectory (8); commas: an " \
+           "EuRoC CSV?: give --format" in err, err
+
+
 def test_runs_table_mean_and_stddev(tmp_path, capsys):
     gt = make_gt()
     write_kitti_poses(tmp_path / "gt.txt", gt)
@@ -291,7 +313,8 @@ def test_console_entry_point_exit_code(tmp_path):
         check=False,
     )
     assert proc.returncode == 2
-    assert "gt.txt:1: expected 12 numbers" in proc.stderr and "Traceback" not in proc.stderr
+    assert "gt.txt:1: 11 values on the first pose line: neither KITTI poses (12) nor a TUM trajectory (8)" \
+        in proc.stderr and "Traceback" not in proc.stderr
 
 
 def test_runtime_from_stats_variants():

@@ -39,6 +39,25 @@ def matching_time_indices(
     return np.flatnonzero(ok), i2[ok]
 
 
+def _stamps_hint(ref: np.ndarray, est: np.ndarray) -> str:
+    """Why two stamp lists do not meet, for the error line: one in other units (the magnitudes a
+    power of 1000 apart), or spans that do not overlap (an offset between the clocks)."""
+    if ref.size == 0 or est.size == 0:
+        return ""
+    a, b = float(np.median(np.abs(ref))), float(np.median(np.abs(est)))
+    if a > 0 and b > 0:
+        ratio = max(a, b) / min(a, b)
+        for k, unit in ((1e9, "nanoseconds"), (1e6, "microseconds"), (1e3, "milliseconds")):
+            if 0.2 * k <= ratio <= 5 * k:
+                which = "ground truth" if a > b else "estimate"
+                return (f"; the {which}'s stamps are about {k:.0e} times the other's: in {unit}? "
+                        "(seconds expected)")
+    if ref.max() < est.min() or est.max() < ref.min():
+        return (f"; the ground truth spans {ref.min():.3f}..{ref.max():.3f} s, the estimate {est.min():.3f}.."
+                f"{est.max():.3f} s: another clock (--t-offset)?")
+    return ""
+
+
 def associate(
     stamps_ref_s: np.ndarray,
     stamps_est_s: np.ndarray,
@@ -63,6 +82,6 @@ def associate(
     if i_ref.size == 0:
         raise InputError(
             f"no matching timestamps between {names[0]} and {names[1]} with max. time difference "
-            f"{t_max_diff_s} s and time offset {t_offset_s} s"
+            f"{t_max_diff_s} s and time offset {t_offset_s} s{_stamps_hint(ref, est + t_offset_s)}"
         )
     return i_ref, i_est

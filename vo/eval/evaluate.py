@@ -48,10 +48,16 @@ def detect_format(gt_path: str | os.PathLike) -> str:
         return "euroc"
     try:
         with open(path, encoding="utf-8-sig") as f:
-            for line in f:
+            for lineno, line in enumerate(f, 1):
                 s = line.strip()
                 if s and not s.startswith("#"):
-                    return {12: "kitti", 8: "tum"}.get(len(s.split()), "kitti")
+                    n = len(s.split("#", 1)[0].split())
+                    if n not in (12, 8):
+                        comma = "; commas: an EuRoC CSV?" if "," in s else ""
+                        values = f"{n} value{'s' * (n != 1)}"
+                        raise InputError(f"{path}:{lineno}: {values} on the first pose line: neither KITTI "
+                                         f"poses (12) nor a TUM trajectory (8){comma}: give --format")
+                    return {12: "kitti", 8: "tum"}[n]
     except FileNotFoundError:
         raise InputError(f"{path}: no such file") from None
     except (OSError, UnicodeDecodeError) as e:

@@ -96,7 +96,7 @@ def _read_rows_by_line(path: Path, delim: str | None, min_cols: int, max_cols: i
     except FileNotFoundError:
         raise InputError(f"{path}: no such file") from None
     except IsADirectoryError:
-        raise InputError(f"{path}: is a directory, expected a {what} file") from None
+        raise InputError(f"{path}: is a directory, expected a file of {what}") from None
     except UnicodeDecodeError:
         raise InputError(f"{path}: not a text file (expected {what})") from None
     except OSError as e:
@@ -115,7 +115,7 @@ def _read_rows_by_line(path: Path, delim: str | None, min_cols: int, max_cols: i
         rows.append(fields[:min_cols])
         line_nos.append(i)
     if not rows:
-        raise InputError(f"{path}: no poses (empty {what} file)")
+        raise InputError(f"{path}: no poses (an empty file; expected {what})")
     try:
         mat = np.array(rows, dtype=float)
     except ValueError:
