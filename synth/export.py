@@ -158,9 +158,11 @@ def open_source(root: str | os.PathLike, sequence: str = "00") -> Source:
     if T_c0_ci is not None:
         err = np.abs(rebuilt - T_c0_ci).max(axis=(1, 2))
         if err.max() > POSES_TOL:
-            i = int(np.argmax(err))
-            raise InputError(f"{poses_path}:{i + 1}: differs by {err[i]:.3g} from the trajectory rebuilt "
-                             f"from {scene_path} (a scene.yaml of another render, or another synth version)")
+            i = int(np.argmax(err > POSES_TOL))  # the first pose off, where the two part
+            worst = f"m or a rotation entry, at most {err.max():.3g} at line {int(np.argmax(err)) + 1}"
+            raise InputError(f"{poses_path}:{i + 1}: differs by {err[i]:.3g} ({worst}) from the trajectory "
+                             f"rebuilt from {scene_path} (a scene.yaml of another render, or another synth "
+                             "version)")
     source.T_c0_ci = rebuilt if T_c0_ci is None else T_c0_ci
     return source
 
