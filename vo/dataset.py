@@ -233,6 +233,12 @@ when the projection matrices carry translations (``check_rectified``): KITTI's c
 P3 of its calib.txt, is 3.2-3.3 mm off over 0.53-0.54 m (0.6 %; sequences 00-02 and 04-12)."""
 
 
+def check_camera_matrix(P0: np.ndarray, path: Path) -> None:
+    """``InputError`` unless P0 is a camera ``K [I | t]`` with fx, fy > 0 and third row (0, 0, 1, *)."""
+    if not (P0[0, 0] > 0 and P0[1, 1] > 0 and P0[2, 2] == 1.0 and not P0[2, :2].any()):
+        raise InputError(f"{path}: key P0: expected fx > 0, fy > 0 and third row (0, 0, 1, *)")
+
+
 def check_rectified(calib: Calib, path: Path) -> None:
     """P1 must be there, with P0's intrinsics but for P1[0, 2] (the right principal point, which a
     pair rectified without zero disparity at infinity shifts along u:
@@ -243,8 +249,7 @@ def check_rectified(calib: Calib, path: Path) -> None:
     P0, P1 = calib.P0, calib.P1
     if P1 is None:
         raise InputError(f"{path}: missing key P1 (camera 1), needed by --mode stereo and --mode descriptor")
-    if not (P0[0, 0] > 0 and P0[1, 1] > 0 and P0[2, 2] == 1.0 and not P0[2, :2].any()):
-        raise InputError(f"{path}: key P0: expected fx > 0, fy > 0 and third row (0, 0, 1, *)")
+    check_camera_matrix(P0, path)
     mask = np.ones((3, 3), dtype=bool)
     mask[0, 2] = False
     scale = max(1.0, float(np.abs(P0).max()))
@@ -437,9 +442,7 @@ class MonoLidarSequence:
             raise InputError(
                 f"{calib_path}: missing key Tr (LIDAR -> camera 0), needed by --mode mono_lidar"
             )
-        P0 = calib.P0
-        if not (P0[0, 0] > 0 and P0[1, 1] > 0 and P0[2, 2] == 1.0 and not P0[2, :2].any()):
-            raise InputError(f"{calib_path}: key P0: expected fx > 0, fy > 0 and third row (0, 0, 1, *)")
+        check_camera_matrix(calib.P0, calib_path)
         self.calib = referenced_to_camera_0(calib)  # P0 = K [I | 0]: the scans in the image camera's frame
         self.times_s = _frame_times(self.dir)
         n = len(self.times_s)
