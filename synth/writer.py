@@ -424,6 +424,13 @@ def _prepare_directory(root: Path, seq_dir: Path, sequence: str, scene: Scene, *
             raise InputError(f"{seq_dir}: cannot resume: no scene.yaml (not a sequence rendered by synth)")
         if yaml_path.read_text() != scene_yaml_text(scene):
             raise InputError(f"{yaml_path}: cannot resume: the scene (or seed, frames, --set) differs")
+        ours = {"calib.txt", "times.txt", "scene.yaml"}
+        ours.update(f for i in range(scene.frames) for f in frame_files(i, scene.lidar is not None))
+        stray = [p for p in sequence_files(root, seq_dir, sequence)
+                 if p.parent != root / "poses" and p.relative_to(seq_dir).as_posix() not in ours]
+        if stray:  # the manifest would list it as this render's
+            raise InputError(f"{stray[0]}: not a file of this render ({len(stray)} such): cannot resume with "
+                             "it there; remove it, or --force to render the sequence again")
         for p in poses:  # written again at the end
             p.unlink(missing_ok=True)
         for d in FRAME_DIRS + (PROGRESS_DIR,):  # left-over temporary files of the interrupted run

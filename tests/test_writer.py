@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import json
 import os
+import shutil
 import stat
 from pathlib import Path
 
@@ -116,6 +117,24 @@ def test_resume_after_interruption_gives_the_same_bytes(tmp_path, reference, inp
     (seq / "image_1" / ".000002.png.tmp").write_bytes(b"half")
     with pytest.raises(InputError, match="exists"):
         _render(root, inputs)
+    _render(root, inputs, resume=True)
+    assert tree_bytes(root) == tree_bytes(reference)
+
+
+@pytest.mark.parametrize("stray", ["image_1/000099.png", "notes.txt"])
+def test_resume_refuses_files_this_render_does_not_write(tmp_path, reference, inputs, stray):
+    """A file in the sequence folder that the render would not write (a frame beyond its count, a
+    note) is refused by name instead of being listed in the manifest as the render's own, where
+    synth check would vouch for it and vo run refuse the sequence."""
+    root = tmp_path / "r"
+    shutil.copytree(reference, root)
+    path = root / "sequences" / "00" / stray
+    path.write_bytes(b"x")
+    manifest = (root / "manifest.json").read_bytes()
+    with pytest.raises(InputError, match=f"{path}: not a file of this render"):
+        _render(root, inputs, resume=True)
+    assert (root / "manifest.json").read_bytes() == manifest
+    path.unlink()
     _render(root, inputs, resume=True)
     assert tree_bytes(root) == tree_bytes(reference)
 
