@@ -15,7 +15,7 @@ import logging
 import sys
 
 from vo import __version__
-from vo.cliutil import run_main, setup_logging
+from vo.cliutil import OneLineErrorParser, run_main, setup_logging
 
 EXPORT_FORMATS = ("euroc", "tum_rgbd")
 """Layouts ``synth export`` writes (synth.export.FORMATS, without importing it)."""
@@ -38,15 +38,8 @@ def _int(text: str) -> int:
         raise argparse.ArgumentTypeError(f"expected an integer, got {text!r}") from None
 
 
-class _Parser(argparse.ArgumentParser):
-    """argparse with one-line errors (exit 2), like every other bad input."""
-
-    def error(self, message: str):
-        self.exit(2, f"{self.prog}: error: {message}\n")
-
-
 def build_parser() -> argparse.ArgumentParser:
-    parser = _Parser(
+    parser = OneLineErrorParser(
         prog="synth", description="Render synthetic stereo/depth/LIDAR sequences with exact ground truth."
     )
     parser.add_argument("--version", action="version", version=f"synth {__version__}")

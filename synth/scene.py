@@ -340,11 +340,16 @@ def _read_yaml(path: Path, key: str, source: str) -> dict[str, Any]:
 
     if not path.is_file():
         where = f"{source}: {key}: " if key else ""
-        raise InputError(f"{where}file not found: {path}")
+        what = "a folder, not a scene file" if path.is_dir() else "file not found"
+        raise InputError(f"{where}{what}: {path}")
     try:
         doc = yaml.load(path.read_text(), Loader=_strict_loader())  # noqa: S506 - a SafeLoader subclass
     except yaml.YAMLError as e:
         raise InputError(f"{path}: not valid YAML: {' '.join(str(e).split())}") from None
+    except UnicodeDecodeError:
+        raise InputError(f"{path}: not a text file (a scene is UTF-8 YAML)") from None
+    except OSError as e:
+        raise InputError(f"{path}: cannot read: {e.strerror or e}") from None
     if doc is None:
         doc = {}
     if not isinstance(doc, dict):

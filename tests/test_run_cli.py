@@ -32,6 +32,21 @@ def one_line(capsys) -> str:
     return err[0]
 
 
+@pytest.mark.parametrize("argv", [
+    ["validate", "x.yaml", "--max-ate-m", "abc"],
+    ["ablate", "x.yaml"],
+    ["run", "ROOT", "--mode", "fancy", "--out", "o"],
+    ["eval", "--gt", "g.txt", "--align", "foo"],
+    [],
+])
+def test_argument_errors_are_one_line(capsys, argv):
+    """As every other bad input, and as synth's: one line and exit 2, no usage block."""
+    with pytest.raises(SystemExit) as e:
+        main(argv)
+    err = capsys.readouterr().err.strip().splitlines()
+    assert e.value.code == 2 and len(err) == 1 and ": error: " in err[0], err
+
+
 def test_non_empty_out_is_refused_unless_force(still, tmp_path, capsys):
     out = tmp_path / "out"
     out.mkdir()

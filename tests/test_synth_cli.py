@@ -99,6 +99,13 @@ def test_bad_inputs_exit_2_with_one_line(scene_file, tmp_path, capsys):
     _one_line_error(code, err, "--frames")
     code, _, err = run(["render", scene_file, "--out", out, "--resume", "--force"], capsys)
     _one_line_error(code, err, "--resume")
+    code, _, err = run(["render", scene_file, "--out", out, "--set", "rig.resolution_px=[320,"], capsys)
+    _one_line_error(code, err, "--set rig.resolution_px: cannot parse value")  # YAML's error folded
+    (tmp_path / "binary.yaml").write_bytes(b"\x89PNG\x00\x01garbage")
+    code, _, err = run(["render", tmp_path / "binary.yaml", "--out", out], capsys)
+    _one_line_error(code, err, "binary.yaml: not a text file")
+    code, _, err = run(["render", tmp_path, "--out", out], capsys)
+    _one_line_error(code, err, "a folder, not a scene file")
     code, _, err = run(["check", tmp_path / "nothing"], capsys)
     _one_line_error(code, err, "nothing", "expected the KITTI layout")
     (tmp_path / "other" / "sequences" / "05").mkdir(parents=True)

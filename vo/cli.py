@@ -13,7 +13,7 @@ import os
 import sys
 
 from vo import __version__
-from vo.cliutil import run_main
+from vo.cliutil import OneLineErrorParser, run_main
 
 # One OpenBLAS thread unless the user set it: the per-frame maths is small matrices, and on a busy
 # 2-core machine OpenBLAS's second thread spin-waits for a core. Measured with `vo run` on the KITTI
@@ -35,7 +35,7 @@ def build_parser(argv: list[str] | None = None) -> argparse.ArgumentParser:
     """The full parser; only the subcommand named in ``argv`` (if any) has its module imported."""
     argv = sys.argv[1:] if argv is None else argv
     chosen = next((a for a in argv if a in SUBCOMMANDS), None)
-    parser = argparse.ArgumentParser(prog="vo", description="Visual odometry and trajectory evaluation.")
+    parser = OneLineErrorParser(prog="vo", description="Visual odometry and trajectory evaluation.")
     parser.add_argument("--version", action="version", version=f"vo {__version__}")
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
     for name, (module, help_text) in SUBCOMMANDS.items():

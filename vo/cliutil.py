@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import argparse
 import logging
 import os
 import sys
@@ -45,3 +46,11 @@ def progress(iterable: Iterable, *, total: int | None = None, desc: str = "", qu
 
     disable = quiet or not sys.stderr.isatty()
     return tqdm(iterable, total=total, desc=desc, disable=disable, leave=False, file=sys.stderr)
+
+
+class OneLineErrorParser(argparse.ArgumentParser):
+    """argparse with one-line errors (exit 2), like every other bad input: no usage block (``--help``
+    shows it). Sub-commands' parsers are of the same class."""
+
+    def error(self, message: str):
+        self.exit(2, f"{self.prog}: error: {message}\n")

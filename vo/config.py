@@ -280,6 +280,8 @@ def load_config(path: str | os.PathLike | None = None, assignments: Sequence[str
             loaded = yaml.safe_load(p.read_text())
         except OSError as e:
             raise InputError(f"{p}: cannot read configuration: {e.strerror}") from None
+        except UnicodeDecodeError:
+            raise InputError(f"{p}: not a text file (a configuration is UTF-8 YAML)") from None
         except yaml.YAMLError as e:
             raise InputError(f"{p}: not valid YAML: {str(e).splitlines()[0]}") from None
         if loaded is None:

@@ -26,7 +26,7 @@ def parse_assignment(text: str) -> tuple[str, Any]:
     try:
         value = yaml.safe_load(raw) if raw.strip() else ""
     except yaml.YAMLError as e:
-        raise InputError(f"--set {key}: cannot parse value {raw!r}: {e}") from None
+        raise InputError(f"--set {key}: cannot parse value {raw!r}: {' '.join(str(e).split())}") from None
     return key, value
 
 
