@@ -229,6 +229,10 @@ def test_a_camera_that_does_not_move_is_validated_and_its_scale_unknown(tmp_path
     root = make_sequence(tmp_path / "data", n=6, size=(320, 240), disparity_px=25)
     (root / "poses").mkdir()
     write_kitti_poses(root / "poses" / "00.txt", np.repeat(np.eye(4)[None], 6, axis=0))
+    assert vo_main(["validate", "--dataset", str(root), "--quiet"]) == 2  # --align se3 by default
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "alignment impossible" in err[0] and "vo validate --align none" in err[0], err
+    assert "--align-origin" not in err[0]  # vo eval's option, which vo validate does not have
     args = ["validate", "--dataset", str(root), "--quiet", "--align", "none"]
     assert vo_main([*args, "--max-ate-m", "0.01", "--max-lost", "0"]) == 0
     capsys.readouterr()

@@ -307,7 +307,14 @@ def run_and_evaluate(
     result = run(dataset)
     wall_s = time.perf_counter() - t0
     stats = result.stats_dict()
-    ev = evaluate(T_gt, result.T_c0_ci, align)
+    try:
+        ev = evaluate(T_gt, result.T_c0_ci, align)
+    except InputError as e:
+        if not str(e).startswith("alignment impossible"):
+            raise
+        # eval's advice names its own flags; vo validate has --align none (or the scene's validate.align)
+        raise InputError(f"{gt_path}: {str(e).split(';')[0]}; --align {align} needs a path that turns: "
+                         "vo validate --align none (or validate: {align: none} in the scene file)") from None
     scale = sim3_scale(result.T_c0_ci[:, :3, 3], T_gt[:, :3, 3])
     totals = stats["totals"]
     return RunMetrics(
