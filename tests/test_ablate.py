@@ -65,7 +65,20 @@ def test_spec_errors_exit_2_before_anything_runs(tmp_path, capsys):
     spec = _spec(tmp_path, grid={"backend.min_inliers": [2]})
     assert vo_main(["ablate", str(spec), "--out", str(tmp_path / "o")]) == 2
     assert "backend.min_inliers" in capsys.readouterr().err
-    assert not (tmp_path / "o" / "runs.csv").exists()
+    for extra, message in (
+        ({"grid": {"frontend.grid_cell_px": [20, 20]}}, "grid.frontend.grid_cell_px: value 20 listed twice"),
+        ({"sequence": 5}, 'sequence: expected two digits in quotes such as "00", got 5'),
+        ({"set": ["frames=3"]}, "set: 'frames' is a scene key: put it in scenes[i].set"),
+    ):
+        spec = _spec(tmp_path, **extra)
+        assert vo_main(["ablate", str(spec), "--out", str(tmp_path / "o")]) == 2
+        err = capsys.readouterr().err.strip().splitlines()
+        assert len(err) == 1 and message in err[0], err
+    spec = _spec(tmp_path)  # a --scheduler that is no address: refused before anything is written
+    assert vo_main(["ablate", str(spec), "--out", str(tmp_path / "o"), "--scheduler", "notanaddress"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "--scheduler notanaddress: cannot connect" in err[0], err
+    assert not (tmp_path / "o").exists()
 
 
 def test_the_plan_names_every_run_once(tmp_path):

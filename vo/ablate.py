@@ -203,7 +203,9 @@ def load_spec(path: str | os.PathLike) -> Sweep:
           "input_noise_dn", "expected an integer in 0..64 (gray levels)")
     align = doc.get("align", "se3")
     _need(align in ("se3", "sim3", "none"), src, "align", "expected se3, sim3 or none")
-    sequence = str(doc.get("sequence", "00"))
+    sequence = doc.get("sequence", "00")
+    _need(isinstance(sequence, str) and len(sequence) == 2 and sequence.isdigit(), src, "sequence",
+          f"expected two digits in quotes such as \"00\", got {sequence!r}")
     config_path = rel(doc["config"]) if doc.get("config") is not None else None
     assignments = doc.get("set", [])
     _need(isinstance(assignments, list) and all(isinstance(s, str) for s in assignments), src, "set",
@@ -213,9 +215,16 @@ def load_spec(path: str | os.PathLike) -> Sweep:
     grid = []
     for k, values in grid_doc.items():
         _need(isinstance(values, list) and values, src, f"grid.{k}", "expected a non-empty list of values")
+        texts = [_text(v) for v in values]
+        twice = [t for t in texts if texts.count(t) > 1]
+        _need(not twice, src, f"grid.{k}", f"value {twice[0] if twice else ''} listed twice (a run is named "
+              "by its values)")
         grid.append((str(k), tuple(values)))
     # VO side: every point of the grid must give a valid configuration.
-    split_assignments(list(assignments), scenes=False)
+    scene_sets, _ = split_assignments(list(assignments))
+    if scene_sets:
+        key = scene_sets[0].split("=", 1)[0]
+        raise InputError(f"{src}: set: {key!r} is a scene key: put it in scenes[i].set")
     for point in itertools.product(*(v for _, v in grid)):
         extra = [f"{k}={_yaml_value(v)}" for (k, _), v in zip(grid, point, strict=True)]
         try:
@@ -777,7 +786,7 @@ def _client(scheduler: str | None, workers: int | None):
     if scheduler:
         try:
             return Client(scheduler, timeout="20s"), None
-        except (OSError, TimeoutError) as e:
+        except (OSError, TimeoutError, ValueError) as e:  # ValueError: not an address (no port)
             raise InputError(f"--scheduler {scheduler}: cannot connect: {e}") from None
     n = workers or (len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1)
     import dask
@@ -818,7 +827,14 @@ def run_sweep(
     from vo.cliutil import progress
     from vo.validate import cached_root
 
-    out = prepare_out_dir(sweep, out_dir, force=force)
+    # A --scheduler is connected to before anything is written: a bad address leaves --out as it was.
+    remote = _client(scheduler, workers) if scheduler else None
+    try:
+        out = prepare_out_dir(sweep, out_dir, force=force)
+    except BaseException:
+        if remote is not None:
+            _close(*remote)
+        raise
     cache = str(Path(cache_dir).resolve() if cache_dir is not None else (out / "renders").resolve())
     journal_path = out / "runs.jsonl"
     rows = read_journal(journal_path)
@@ -829,9 +845,11 @@ def run_sweep(
         log.info("%d of %d runs already recorded in %s; running the other %d", len(done), len(sweep.runs),
                  journal_path, len(pending))
     if not pending:
+        if remote is not None:
+            _close(*remote)
         write_outputs(sweep, out, rows)
         return result
-    client, cluster = _client(scheduler, workers)
+    client, cluster = remote if remote is not None else _client(None, workers)
     journal = Journal(journal_path)
     try:
         result.dashboard = getattr(client, "dashboard_link", None)
