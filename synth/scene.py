@@ -395,6 +395,9 @@ def _fill(defaults: Mapping[str, Any], doc: Any, source: str, path: str) -> dict
 
     List-valued keys whose items are mappings (speed_profile, stops) get per-item defaults.
     """
+    if doc is None and path:  # "rig: null" would silently mean the defaults, dropping a base's section
+        raise InputError(f"{source}: {path}: expected a mapping, got null (leave the key out for its "
+                         "defaults)")
     if doc is None:
         doc = {}
     if not isinstance(doc, Mapping):

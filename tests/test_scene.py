@@ -187,6 +187,14 @@ def test_base_scene_is_merged_key_by_key(tmp_path: Path):
     assert "base" not in s.resolved
 
 
+@pytest.mark.parametrize("section", ["rig", "world", "trajectory", "effects"])
+def test_a_null_section_is_an_error_not_the_defaults(tmp_path: Path, section: str):
+    """``rig: null`` on top of a base would drop the base's rig for the defaults without a word."""
+    path = _write(tmp_path, {"base": str(KITTI), section: None})
+    with pytest.raises(InputError, match=f"{section}: expected a mapping, got null"):
+        load_scene(path)
+
+
 def test_frames_auto_covers_the_whole_trajectory():
     from synth.trajectory import build_trajectory
 
