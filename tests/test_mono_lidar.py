@@ -397,3 +397,21 @@ def test_a_camera_with_its_own_translation_gets_the_scans_in_its_frame(tiny, tmp
     b = project_scan(pts, ds.T_c0_lidar, ds.P0, *ds.image_size)
     np.testing.assert_allclose(b.uv, a.uv, rtol=0, atol=1e-6)
     np.testing.assert_allclose(b.z_m, a.z_m, rtol=0, atol=1e-6)
+
+
+def test_without_any_lidar_depth_the_essential_frames_are_lost_not_poses(tiny, tmp_path, capsys):
+    """Scans that never give a feature depth (here five points at one spot 20 m ahead) leave the
+    essential matrix a direction without a length: those frames are flagged lost with the reason,
+    instead of a trajectory that stands still under frames that say nothing went wrong."""
+    from vo.kitti_format import velodyne_bytes
+
+    root = tmp_path / "data"
+    shutil.copytree(tiny, root)
+    for p in (root / "sequences" / "00" / "velodyne").iterdir():
+        p.write_bytes(velodyne_bytes(np.tile([[20.0, 0.0, 0.0, 0.5]], (5, 1))))
+    out = tmp_path / "out"
+    assert vo_main(["run", str(root), "--mode", "mono_lidar", "--out", str(out), "--quiet"]) == 1
+    assert "frames lost" in capsys.readouterr().err
+    frames = json.loads((out / "00_stats.json").read_text())["frames"]
+    assert [f["lost"] for f in frames] == [False, True, True]
+    assert all("no metric scale yet" in f["reason"] for f in frames[1:]), [f["reason"] for f in frames]

@@ -239,6 +239,9 @@ class MonoLidarEstimator(KeyframeRelativeTrajectory):
         self._init_trajectory()
         self.kf_index = -1
         self.kf_tracked = 0
+        # Whether any landmark ever had LIDAR depth: until one has, the essential matrix's translation
+        # has no scale to carry over (scans too sparse near the features, or not where Tr puts them).
+        self.metric_scale = False
         self.stats: list[MonoLidarFrameStats] = []
         self._depth_cache: tuple[np.ndarray, np.ndarray] = (np.empty(0, np.int64), np.empty(0))
 
@@ -490,8 +493,12 @@ class MonoLidarEstimator(KeyframeRelativeTrajectory):
         timer.lap("ba")
         self._accept(index, pyr, T_w_c, t_s)  # a held pose makes the velocity zero
         timer.lap("total")
+        unscaled = method == "essential" and not self.metric_scale
+        if unscaled:  # a direction of motion without a length: not a pose, whatever the rotation
+            why = "no metric scale yet: no feature has had LIDAR depth (scans too sparse, or Tr wrong?)"
+            reason = f"{reason}; {why}" if reason else why
         st = MonoLidarFrameStats(
-            index, t_s, n_tracked, n_new, n_inl, False, is_kf, reason,
+            index, t_s, n_tracked, n_new, n_inl, unscaled, is_kf, reason,
             timer.ms, stopped=bool(stopped), lidar=scan is not None,
             lidar_features=int(np.isfinite(depth).sum()), method=method,
         )
@@ -541,6 +548,7 @@ class MonoLidarEstimator(KeyframeRelativeTrajectory):
         if need.any():
             p_w = transform_points(T_w_c, backproject(self.K, fs.uv[need], depth[need]))
             lmk[need] = self.landmarks.add(p_w)
+            self.metric_scale = True
         if m.triangulate_enabled and self.kf_index >= 0:
             tri = act & (lmk < 0) & np.isfinite(fs.ref_uv).all(axis=1)
             if tri.any():
