@@ -409,6 +409,29 @@ def _pose_paths(root: Path, sequence: str) -> list[Path]:
     return [root / "poses" / f"{sequence}.txt", root / "poses" / f"{sequence}_tum.txt"]
 
 
+def _first_difference(old_text: str, new_text: str) -> str:
+    """``": KEY is A there, B now"`` for the first dotted key where two resolved scene.yaml texts
+    differ (for the resume refusal's line), or "" when they cannot be compared key by key."""
+    import yaml
+
+    def first(a, b, key=""):
+        if isinstance(a, dict) and isinstance(b, dict):
+            for k in list(a) + [k for k in b if k not in a]:
+                if a.get(k, "<absent>") != b.get(k, "<absent>"):
+                    return first(a.get(k, "<absent>"), b.get(k, "<absent>"), f"{key}.{k}" if key else str(k))
+            return None
+        return key, a, b
+
+    try:
+        found = first(yaml.safe_load(old_text), yaml.safe_load(new_text))
+    except yaml.YAMLError:
+        return ""
+    if not found:
+        return ""
+    key, a, b = found
+    return f": {key} is {a!r:.60} there, {b!r:.60} now"
+
+
 def _sequence_exists(root: Path, seq_dir: Path, sequence: str) -> bool:
     has_frames = seq_dir.exists() and any(seq_dir.iterdir())
     return has_frames or any(p.exists() for p in _pose_paths(root, sequence))
@@ -423,7 +446,8 @@ def _prepare_directory(root: Path, seq_dir: Path, sequence: str, scene: Scene, *
         if not yaml_path.is_file():
             raise InputError(f"{seq_dir}: cannot resume: no scene.yaml (not a sequence rendered by synth)")
         if yaml_path.read_text() != scene_yaml_text(scene):
-            raise InputError(f"{yaml_path}: cannot resume: the scene (or seed, frames, --set) differs")
+            raise InputError(f"{yaml_path}: cannot resume: the scene (or seed, frames, --set) differs"
+                             f"{_first_difference(yaml_path.read_text(), scene_yaml_text(scene))}")
         ours = {"calib.txt", "times.txt", "scene.yaml"}
         ours.update(f for i in range(scene.frames) for f in frame_files(i, scene.lidar is not None))
         stray = [p for p in sequence_files(root, seq_dir, sequence)

@@ -144,7 +144,7 @@ def test_resume_refuses_a_different_scene(tmp_path, inputs):
     _render(root, inputs, max_new_frames=1)
     world, traj = inputs
     other = tiny_scene(frames=FRAMES, effects=EFFECTS, range_noise_std_m=0.02, seed=6)
-    with pytest.raises(InputError, match="cannot resume"):
+    with pytest.raises(InputError, match="cannot resume: .*differs: seed is 5 there, 6 now"):
         render_sequence(other, root, world=world, trajectory=traj, quiet=True, resume=True)
 
 

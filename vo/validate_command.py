@@ -39,7 +39,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--align", choices=("se3", "sim3", "none"),
                         help="alignment before ATE and drift (default: the scene's validate.align, or se3)")
     parser.add_argument("--cache", metavar="DIR",
-                        help="render cache (default $SYNTHVO_CACHE, else ~/.cache/synthvo/validate)")
+                        help="render cache (default $SYNTHVO_CACHE/validate, else ~/.cache/synthvo/validate)")
     parser.add_argument("--inject", metavar="FAULT",
                         help="inject a known fault to check that the thresholds catch it: baseline_5pct, "
                              "right_late_1_frame, no_fb_check, tr_rotated_1deg, tr_yawed_1deg, "
@@ -64,15 +64,16 @@ def run(args: argparse.Namespace) -> int:
     thresholds = Thresholds(args.max_ate_m, args.max_drift_pct, args.max_scale_err_pct, args.max_lost,
                             args.min_inlier_pct)
     faults = fault(args.inject) if args.inject else None
+    modes = tuple(dict.fromkeys(args.mode)) if args.mode else None  # a mode given twice runs once
     if args.dataset:
         report = validate_dataset(
-            args.dataset, sequences=args.sequence, modes=args.mode or ("stereo",), config_path=args.config,
+            args.dataset, sequences=args.sequence, modes=modes or ("stereo",), config_path=args.config,
             assignments=args.assignments, thresholds=thresholds, faults=faults, align=args.align or "se3",
             quiet=args.quiet,
         )
     else:
         report = validate_scenes(
-            args.scenes, modes=args.mode, config_path=args.config, assignments=args.assignments,
+            args.scenes, modes=modes, config_path=args.config, assignments=args.assignments,
             thresholds=thresholds, cache_dir=args.cache, faults=faults, align=args.align, quiet=args.quiet,
         )
     print(report.table())
