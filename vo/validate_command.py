@@ -79,6 +79,8 @@ def run(args: argparse.Namespace) -> int:
     print(report.table())
     line = report.summary_line() + (f" (fault injected: {args.inject})" if args.inject else "")
     print(line, flush=True)
-    if not report.passed:
-        raise CheckFailed(line)  # exit 1
+    if not report.passed:  # exit 1; stderr names what failed (the table is on stdout)
+        why = [f"{r.scene} {r.mode}: {r.error if r.error is not None else ', '.join(r.failures)}"
+               for r in report.results if not r.passed]
+        raise CheckFailed(f"{line}: " + "; ".join(why))
     return 0
