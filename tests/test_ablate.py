@@ -69,6 +69,7 @@ def test_spec_errors_exit_2_before_anything_runs(tmp_path, capsys):
         ({"grid": {"frontend.grid_cell_px": [20, 20]}}, "grid.frontend.grid_cell_px: value 20 listed twice"),
         ({"sequence": 5}, 'sequence: expected two digits in quotes such as "00", got 5'),
         ({"set": ["frames=3"]}, "set: 'frames' is a scene key: put it in scenes[i].set"),
+        ({"repeats": 10**8}, "the plan has 200000000 runs"),  # refused at once, not planned for minutes
     ):
         spec = _spec(tmp_path, **extra)
         assert vo_main(["ablate", str(spec), "--out", str(tmp_path / "o")]) == 2

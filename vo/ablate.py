@@ -149,6 +149,10 @@ def _yaml_value(v: Any) -> str:
     return yaml.safe_dump(v, default_flow_style=True, width=10**6).strip().removesuffix("...").strip()
 
 
+MAX_RUNS = 100_000
+"""The most runs one spec may plan (every run is journaled, and its row kept in memory)."""
+
+
 def _need(cond: bool, source: str, key: str, what: str) -> None:
     if not cond:
         raise InputError(f"{source}: {key}: {what}")
@@ -253,6 +257,11 @@ def load_spec(path: str | os.PathLike) -> Sweep:
         assignments=tuple(assignments), grid=tuple(grid), align=align, input_noise_dn=int(noise),
         sequence=sequence, scene_objects=scene_objects,
     )
+    n_points = math.prod(len(v) for _, v in grid)
+    total = sum(len(sweep.seeds[e.label]) for e in sweep.scenes) * len(sweep.modes) * n_points * repeats
+    _need(total <= MAX_RUNS, src, "repeats and grid",
+          f"the plan has {total} runs (scenes x seeds x modes x grid points x repeats {repeats}), more than "
+          f"{MAX_RUNS}: split the sweep")
     runs = []
     for entry in sweep.scenes:
         for seed in sweep.seeds[entry.label]:
