@@ -445,9 +445,10 @@ def _prepare_directory(root: Path, seq_dir: Path, sequence: str, scene: Scene, *
         yaml_path = seq_dir / "scene.yaml"
         if not yaml_path.is_file():
             raise InputError(f"{seq_dir}: cannot resume: no scene.yaml (not a sequence rendered by synth)")
-        if yaml_path.read_text() != scene_yaml_text(scene):
+        there, now = yaml_path.read_text(), scene_yaml_text(scene)
+        if there != now:
             raise InputError(f"{yaml_path}: cannot resume: the scene (or seed, frames, --set) differs"
-                             f"{_first_difference(yaml_path.read_text(), scene_yaml_text(scene))}")
+                             f"{_first_difference(there, now)}")
         ours = {"calib.txt", "times.txt", "scene.yaml"}
         ours.update(f for i in range(scene.frames) for f in frame_files(i, scene.lidar is not None))
         stray = [p for p in sequence_files(root, seq_dir, sequence)

@@ -275,7 +275,7 @@ def run_and_evaluate(
     ``ROOT/poses/SS.txt``. ``config``: a ``VOConfig`` (the faults' configuration assignments are the
     caller's business: ``effective_config``). ``frame_cache`` (``vo.dataset.FrameCache``) and
     ``prefetch`` (the estimators' background loading) change how the input is read, never the result."""
-    from vo.eval.align import sim3_scale
+    from vo.eval.align import DegenerateAlignment, sim3_scale
     from vo.eval.evaluate import evaluate
     from vo.eval.io import read_kitti_poses
     from vo.faults import apply_faults
@@ -309,11 +309,9 @@ def run_and_evaluate(
     stats = result.stats_dict()
     try:
         ev = evaluate(T_gt, result.T_c0_ci, align)
-    except InputError as e:
-        if not str(e).startswith("alignment impossible"):
-            raise
+    except DegenerateAlignment as e:
         # eval's advice names its own flags; vo validate has --align none (or the scene's validate.align)
-        raise InputError(f"{gt_path}: {str(e).split(';')[0]}; --align {align} needs a path that turns: "
+        raise InputError(f"{gt_path}: {e.reason}; --align {align} needs a path that turns: "
                          "vo validate --align none (or validate: {align: none} in the scene file)") from None
     scale = sim3_scale(result.T_c0_ci[:, :3, 3], T_gt[:, :3, 3])
     totals = stats["totals"]

@@ -18,6 +18,15 @@ from vo.errors import InputError
 ALIGN_KINDS = ("none", "se3", "sim3", "origin")
 
 
+class DegenerateAlignment(InputError):
+    """Positions that fix no alignment of the asked kind (a point or a line): valid input to say what
+    to do instead of. ``reason`` is the finding alone, without the advice of the command it names."""
+
+    def __init__(self, message: str, reason: str):
+        super().__init__(message)
+        self.reason = reason
+
+
 @dataclass(frozen=True)
 class Alignment:
     """A similarity ``x -> scale * R @ x + t`` applied to the estimate (``kind`` says how it was found)."""
@@ -156,8 +165,8 @@ def align(T_ref: np.ndarray, T_est: np.ndarray, kind: str = "se3", n_frames: int
     try:
         R, t, c = umeyama(T_est[:n, :3, 3], T_ref[:n, :3, 3], with_scale=(kind == "sim3"))
     except InputError as e:  # valid input (a short straight drive): say what to do instead
-        raise InputError(
+        raise DegenerateAlignment(
             f"{e}; --align {kind} needs positions that span a plane (a path that turns): use --align none, "
-            "or --align-origin to make the first poses equal (evo_ape --align_origin)"
+            "or --align-origin to make the first poses equal (evo_ape --align_origin)", str(e)
         ) from None
     return Alignment(kind, R, t, c)

@@ -134,13 +134,12 @@ def plot_formats() -> set[str]:
 
 
 def check_plot_path(path: str | os.PathLike) -> None:
-    """``InputError`` unless ``path`` names a file (not a folder) of a format ``plot_formats`` has:
-    checked before any work, so that a bad ``--plot`` costs no run and leaves nothing written."""
+    """``InputError`` unless ``path`` ends in a suffix of a format ``plot_formats`` has: checked
+    before any work (with ``vo eval``'s check that it is no folder), so that a bad ``--plot`` costs
+    no run and leaves nothing written."""
     from vo.errors import InputError
 
     path = Path(path)
-    if path.is_dir():
-        raise InputError(f"--plot {path}: is a folder, expected a file such as {path / 'plot.png'}")
     kinds = plot_formats()
     if path.suffix[1:].lower() not in kinds:
         raise InputError(f"--plot {path}: expected a file name ending in one of "
