@@ -92,6 +92,22 @@ def test_the_plan_names_every_run_once(tmp_path):
     assert sweep.run_assignments(r)[-2:] == ["backend.keyframe_max_interval_frames=3", "seed=0"]
 
 
+def test_the_summary_shows_no_spread_for_a_single_run(tmp_path):
+    # one run per parameter set has no sample standard deviation: "-", not a spread of 0.0000
+    from vo.ablate import format_summary, load_spec
+
+    sweep = load_spec(_spec(tmp_path, repeats=1))
+    key = "backend.keyframe_max_interval_frames"
+    rows = [{"scene": "street", "mode": "stereo", key: 3, "ate_rmse_m": 0.5, "runtime_s": 2.0, "error": ""},
+            {"scene": "street", "mode": "stereo", key: 5, "ate_rmse_m": 0.5, "runtime_s": 2.0, "error": ""},
+            {"scene": "street", "mode": "stereo", key: 5, "ate_rmse_m": 0.7, "runtime_s": 3.0, "error": ""}]
+    table = {line.split("|")[1].strip(): [c.strip() for c in line.split("|")[2:-1]]
+             for line in format_summary(sweep, rows, total=3).splitlines() if "keyframe_max" in line}
+    assert table["stereo keyframe_max_interval_frames=3"] == ["1", "0", "0.5000", "-", "2.0000", "-"]
+    assert table["stereo keyframe_max_interval_frames=5"] == [
+        "2", "0", "0.6000", "0.1414", "2.5000", "0.7071"]
+
+
 @pytest.fixture(scope="module")
 def dask_cluster(tmp_path_factory):
     """A real `dask scheduler` and two `dask worker` processes on 127.0.0.1; stopped at the end."""

@@ -48,6 +48,7 @@ def test_min_depth_accepts_auto_or_a_number(value, expected):
 @pytest.mark.parametrize("value,words", [
     ("near", "expected a number or auto"), (True, "expected a number or auto"), (-1.0, "must be > 0"),
     (0.0, "must be > 0"), (70.0, "min_depth_m < max_depth_m"),
+    (float("nan"), "expected a finite number or auto, got nan"), (float("inf"), "expected a finite number"),
 ])
 def test_bad_min_depth_is_one_line_naming_the_key(value, words):
     with pytest.raises(InputError) as e:

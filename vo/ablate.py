@@ -531,12 +531,14 @@ def format_csv(sweep: Sweep, rows: Sequence[Mapping[str, Any]]) -> str:
 
 
 def _mean_std(x: Sequence[float]) -> tuple[float | None, float | None]:
+    """Mean and sample standard deviation (ddof 1); the deviation of a single value is None (not
+    defined: one run says nothing about the spread), shown as "-"."""
     import numpy as np
 
     if not x:
         return None, None
     a = np.asarray(x, dtype=float)
-    return float(a.mean()), (float(a.std(ddof=1)) if a.size > 1 else 0.0)
+    return float(a.mean()), (float(a.std(ddof=1)) if a.size > 1 else None)
 
 
 def _method_of(sweep: Sweep, row: Mapping[str, Any]) -> str:
@@ -571,7 +573,8 @@ def format_summary(sweep: Sweep, rows: Sequence[Mapping[str, Any]], *, total: in
         f"{len(rows)} of {total} runs recorded; scene seeds {seeds}; {sweep.repeats} repeats per "
         f"parameter set and seed (VO seed = repeat; input noise +-{sweep.input_noise_dn} gray levels, "
         f"seeded by the repeat); alignment {sweep.align}. Mean and sample standard deviation over "
-        "seeds and repeats; failed runs are counted, not averaged. Parameters are the values that ran.",
+        "seeds and repeats (- for a single run); failed runs are counted, not averaged. Parameters are "
+        "the values that ran.",
         "",
     ]
     for scene, table in summary_tables(sweep, rows).items():
@@ -665,7 +668,7 @@ def write_plots(sweep: Sweep, rows: Sequence[Mapping[str, Any]], out_dir: Path) 
                     m, s = _mean_std(a)
                     xs.append(v if numeric else i)
                     means.append(m)
-                    stds.append(s)
+                    stds.append(0.0 if s is None else s)  # one run: a point without a bar
             ax.errorbar(xs, means, yerr=stds, marker="o", capsize=4, label=f"{scene} {mode}")
         if not numeric:
             ax.set_xticks(range(len(values)), [_text(v) for v in values])

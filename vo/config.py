@@ -228,6 +228,8 @@ def _coerce(source: str, key: str, value: Any, default: Any) -> Any:
     if isinstance(default, float):
         if isinstance(value, bool) or not isinstance(value, int | float):
             raise InputError(f"{source}: key {key}: expected a number{auto}, got {value!r}")
+        if not math.isfinite(value):  # YAML's .nan / .inf: no key of the configuration means them
+            raise InputError(f"{source}: key {key}: expected a finite number{auto}, got {value!r}")
         return float(value)
     if isinstance(default, str):
         if not isinstance(value, str):
