@@ -2,7 +2,8 @@
 
     .venv/bin/python benchmarks/bench_viso2.py --viso2-lib DIR/libviso2_wrapper.so [--renders DIR]
         [--snippet ROOT] [--repeat N] [--noise] [--only FOLDER ...] [--data ROOT ...] [--every K]
-        [--drop P [--drop-seed S]] [--on-failure {last,constant_velocity}] [--poses-out DIR] [--json FILE]
+        [--drop P [--drop-seed S]] [--right-col-shift PX] [--on-failure {last,constant_velocity}]
+        [--poses-out DIR] [--json FILE]
 
 The rows are bench_stereo_table.py's: the real KITTI snippet (``$SYNTHVO_REFDATA/kitti-snippet``)
 and the shipped renders under ``--renders`` (kitti_urban, exposure_change, fast_rotation_blur first
@@ -17,8 +18,10 @@ default), named by its folder, with ``--only`` selecting among them too; with ``
 ...; the ground truth likewise): the same rig at 1/K of its frame rate, K times the motion between
 frames. ``--drop P`` then leaves out each frame with probability P (seeded by ``--drop-seed``,
 frames 0 and 1 kept; ``bench_dropped_frames.kept_frames``), the rest keeping their timestamps: a
-camera that drops frames. All three are for judging the two on data and rates nobody tuned for
-(docs/baselines.md has what they showed).
+camera that drops frames. ``--right-col-shift PX`` moves every right image PX pixels left
+(``vo.faults.Faults.right_col_shift_px``): every disparity PX larger than the calibration says,
+a rig with a disparity offset such as KITTI's +0.2 px. All four are for judging the two on data
+and rates nobody tuned for (docs/baselines.md has what they showed).
 
 Both sides read the images the same way: ``StereoSequence.load`` (``vo.kitti_format.read_gray``) on
 a prefetch thread that decodes the next pair while the current one is processed, as
@@ -147,6 +150,8 @@ def parse_args(argv=None) -> argparse.Namespace:
     ap.add_argument("--every", type=int, default=1, help="every K-th frame of each row (1/K the frame rate)")
     ap.add_argument("--drop", type=float, default=0.0, help="share of frames dropped at random (0..1)")
     ap.add_argument("--drop-seed", type=int, default=1)
+    ap.add_argument("--right-col-shift", type=float, default=0.0, metavar="PX",
+                    help="right images moved PX pixels left on both sides (a disparity offset of PX)")
     ap.add_argument("--on-failure", choices=("last", "constant_velocity"), default="last",
                     help="VISO2-S pose of a frame whose process() fails (libviso2's demo: last)")
     ap.add_argument("--poses-out", type=Path, help="write VISO2-S's KITTI poses to DIR/FOLDER_viso2.txt")
@@ -173,6 +178,10 @@ def main(argv=None) -> int:
         return 2
     if not 0.0 <= args.drop < 1.0:
         print(f"error: --drop {args.drop}: a share in [0, 1)", file=sys.stderr)
+        return 2
+    if not (np.isfinite(args.right_col_shift) and abs(args.right_col_shift) <= 8.0):
+        print(f"error: --right-col-shift {args.right_col_shift}: a number of pixels in -8..8",
+              file=sys.stderr)
         return 2
     from vo.backend.camera import rig_camera
     from vo.errors import InputError
@@ -246,8 +255,9 @@ def main(argv=None) -> int:
         fails = 0
         T_viso2 = None
         for r in range(args.repeat):
-            noise = Faults(input_noise_dn=args.noise_dn, noise_seed=r + 1)
-            run_ds = apply_faults(ds, noise) if args.noise else ds
+            noise = Faults(input_noise_dn=args.noise_dn if args.noise else 0, noise_seed=r + 1,
+                           right_col_shift_px=args.right_col_shift)
+            run_ds = apply_faults(ds, noise) if noise.touches_data else ds
             for side in (("viso2", "ours") if r % 2 == 0 else ("ours", "viso2")):
                 if side == "ours":
                     ours.append(score_run(run_ds, gt, config)[0])

@@ -76,6 +76,12 @@ def test_drop_outside_a_share_is_refused(lib, drop):
     assert p.returncode == 2 and len(p.stderr.strip().splitlines()) == 1 and "--drop" in p.stderr
 
 
+@pytest.mark.parametrize("px", ["9", "nan"])
+def test_a_right_column_shift_beyond_8_px_is_refused(lib, px):
+    p = run("--viso2-lib", str(lib), "--right-col-shift", px)
+    assert p.returncode == 2 and len(p.stderr.strip().splitlines()) == 1 and "--right-col-shift" in p.stderr
+
+
 def test_bad_configuration_of_our_side_is_named(lib):
     p = run("--viso2-lib", str(lib), "--set", "frontend.no_such_key=1")
     assert p.returncode == 2

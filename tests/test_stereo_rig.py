@@ -153,9 +153,55 @@ def test_the_rig_perturbations_change_only_the_right_image():
     up = apply_faults(Base(), Faults(right_row_shift_px=-1)).load(0)
     np.testing.assert_array_equal(up.right[:-1], right[1:])
     np.testing.assert_array_equal(up.right[-1], right[-1])
-    for bad in (dict(right_gain=0.0), dict(right_gain=float("nan")), dict(right_row_shift_px=1.5)):
+    for bad in (dict(right_gain=0.0), dict(right_gain=float("nan")), dict(right_row_shift_px=1.5),
+                dict(right_col_shift_px=float("nan")), dict(right_col_shift_px=9.0)):
         with pytest.raises(InputError, match="right_"):
             Faults(**bad)
+
+
+@pytest.mark.parametrize("px", [0.3, -0.5, 1.0])
+def test_the_column_shift_fault_adds_exactly_its_pixels_to_every_disparity(px):
+    """``Faults.right_col_shift_px`` (a disparity offset, ``bench_rig_faults.py --cols``): the right
+    image moved left by ``px``, so the measured disparities grow by ``px`` (within the 0.02 px that
+    LK's own sub-pixel bias moves between the two phases), and on band-limited content the shifted
+    image is the content sampled at ``u + px`` (to rounding)."""
+    from vo.faults import Faults, apply_faults
+
+    left, right = pair(1.0)
+
+    class Base:
+        calib = None
+        times_s = np.zeros(1)
+
+        def __len__(self):
+            return 1
+
+        def load(self, i):
+            return StereoFrame(index=i, t_s=0.0, left=left, right=right)
+
+    from vo.kitti_format import Calib
+
+    Base.calib = Calib(np.eye(3, 4), np.eye(3, 4) - np.array([[0, 0, 0, 0.5], [0] * 4, [0] * 4]))
+    f = apply_faults(Base(), Faults(right_col_shift_px=px)).load(0)
+    np.testing.assert_array_equal(f.left, left)
+    d0, d = match(frontend("none"), left, right), match(frontend("none"), left, f.right)
+    ok = np.isfinite(d0) & np.isfinite(d)
+    assert ok.mean() > 0.9
+    assert np.median(d[ok] - d0[ok]) == pytest.approx(px, abs=0.02)
+    assert apply_faults(Base(), Faults(right_col_shift_px=0.0)).load(0).right is right
+
+    from vo.faults import shift_cols
+
+    rng = np.random.default_rng(2)
+    u, v = np.arange(200.0)[None, :], np.arange(40.0)[:, None]
+    waves = [(rng.uniform(0.01, 0.3), rng.uniform(0.0, 0.2), rng.uniform(0, 2 * np.pi)) for _ in range(20)]
+
+    def content(du):
+        return 128 + sum(10.0 * np.cos(2 * np.pi * (fu * (u + du) + fv * v) + ph) for fu, fv, ph in waves)
+
+    moved = shift_cols(np.rint(content(0.0)).astype(np.uint8), px).astype(float)
+    err = (moved - content(px))[:, 20:-20]  # away from the mirrored edges
+    assert np.sqrt(np.mean(err**2)) < 0.45  # 8-bit rounding twice: 0.41 rms (OpenCV's bicubic: 0.79-0.87)
 
 
 def test_bench_rig_faults_refuses_an_unknown_key(capsys):
