@@ -122,6 +122,24 @@ def test_on_a_rectified_pair_the_wide_first_match_keeps_exactly_the_points_of_th
     np.testing.assert_array_equal(d, uv[:, 0] - u)
 
 
+class OnePair:
+    """A one-frame sequence of the pair (``left``, ``right``) with a 0.5 m rig, for ``vo.faults``."""
+
+    times_s = np.zeros(1)
+
+    def __init__(self, left: np.ndarray, right: np.ndarray):
+        from vo.kitti_format import Calib
+
+        self.left, self.right = left, right
+        self.calib = Calib(np.eye(3, 4), np.eye(3, 4) - np.array([[0, 0, 0, 0.5], [0] * 4, [0] * 4]))
+
+    def __len__(self):
+        return 1
+
+    def load(self, i):
+        return StereoFrame(index=i, t_s=0.0, left=self.left, right=self.right)
+
+
 def test_the_rig_perturbations_change_only_the_right_image():
     """``Faults.right_gain`` / ``right_row_shift_px`` (benchmarks/bench_rig_faults.py): the right
     image times the gain (rounded, clipped), moved down by whole rows with the edge row repeated."""
@@ -131,26 +149,13 @@ def test_the_rig_perturbations_change_only_the_right_image():
     rng = np.random.default_rng(1)
     left = rng.integers(0, 256, (6, 5), dtype=np.uint8)
     right = rng.integers(0, 256, (6, 5), dtype=np.uint8)
-
-    class Base:
-        calib = None
-        times_s = np.zeros(1)
-
-        def __len__(self):
-            return 1
-
-        def load(self, i):
-            return StereoFrame(index=i, t_s=0.0, left=left, right=right)
-
-    from vo.kitti_format import Calib
-
-    Base.calib = Calib(np.eye(3, 4), np.eye(3, 4) - np.array([[0, 0, 0, 0.5], [0] * 4, [0] * 4]))
-    f = apply_faults(Base(), Faults(right_gain=0.9, right_row_shift_px=2)).load(0)
+    base = OnePair(left, right)
+    f = apply_faults(base, Faults(right_gain=0.9, right_row_shift_px=2)).load(0)
     np.testing.assert_array_equal(f.left, left)
     scaled = np.clip(np.rint(right * 0.9), 0, 255).astype(np.uint8)
     np.testing.assert_array_equal(f.right[2:], scaled[:-2])
     np.testing.assert_array_equal(f.right[:2], np.repeat(scaled[:1], 2, axis=0))
-    up = apply_faults(Base(), Faults(right_row_shift_px=-1)).load(0)
+    up = apply_faults(base, Faults(right_row_shift_px=-1)).load(0)
     np.testing.assert_array_equal(up.right[:-1], right[1:])
     np.testing.assert_array_equal(up.right[-1], right[-1])
     for bad in (dict(right_gain=0.0), dict(right_gain=float("nan")), dict(right_row_shift_px=1.5),
@@ -168,27 +173,14 @@ def test_the_column_shift_fault_adds_exactly_its_pixels_to_every_disparity(px):
     from vo.faults import Faults, apply_faults
 
     left, right = pair(1.0)
-
-    class Base:
-        calib = None
-        times_s = np.zeros(1)
-
-        def __len__(self):
-            return 1
-
-        def load(self, i):
-            return StereoFrame(index=i, t_s=0.0, left=left, right=right)
-
-    from vo.kitti_format import Calib
-
-    Base.calib = Calib(np.eye(3, 4), np.eye(3, 4) - np.array([[0, 0, 0, 0.5], [0] * 4, [0] * 4]))
-    f = apply_faults(Base(), Faults(right_col_shift_px=px)).load(0)
+    base = OnePair(left, right)
+    f = apply_faults(base, Faults(right_col_shift_px=px)).load(0)
     np.testing.assert_array_equal(f.left, left)
     d0, d = match(frontend("none"), left, right), match(frontend("none"), left, f.right)
     ok = np.isfinite(d0) & np.isfinite(d)
     assert ok.mean() > 0.9
     assert np.median(d[ok] - d0[ok]) == pytest.approx(px, abs=0.02)
-    assert apply_faults(Base(), Faults(right_col_shift_px=0.0)).load(0).right is right
+    assert apply_faults(base, Faults(right_col_shift_px=0.0)).load(0).right is right
 
     from vo.faults import shift_cols
 
