@@ -227,6 +227,59 @@ def test_vo_eval_round_trips_the_euroc_ground_truth(street, tmp_path, capsys):
     assert m["length_m"] > 60.0
 
 
+def test_vo_eval_moves_the_body_ground_truth_to_the_camera_with_gt_sensor(street, tmp_path, capsys):
+    """A camera-0 estimate (the render's exact poses) against the EuRoC body ground truth: with
+    ``--gt-sensor cam0/sensor.yaml`` zero error; without it, the lever arm and the mount's axes."""
+    from vo.cli import main as vo_main
+
+    mav0 = street / "euroc" / "00" / "mav0"
+    times = read_times(street / "sequences" / "00" / "times.txt")
+    write_tum_poses(tmp_path / "est.txt", times, read_kitti_poses(street / "poses" / "00.txt"))
+    gt = str(mav0 / "state_groundtruth_estimate0" / "data.csv")
+    base = ["eval", "--gt", gt, "--est", str(tmp_path / "est.txt"), "--format", "euroc"]
+    for extra, ok in (([], False), (["--gt-sensor", str(mav0 / "cam0" / "sensor.yaml")], True)):
+        out = tmp_path / "m.json"
+        assert vo_main([*base, *extra, "--json", str(out), "--quiet"]) == 0, capsys.readouterr().err
+        m = json.loads(out.read_text())
+        if ok:
+            assert m["ate"]["rmse"] < 1e-6 and m["ate_rot_deg"]["max"] < 1e-4
+        else:
+            assert m["ate"]["rmse"] > 0.05 and m["ate_rot_deg"]["max"] > 10.0
+    # the same through an OpenCV-style header and a rotation printed to 6 digits
+    T = _T_BS(mav0 / "cam0" / "sensor.yaml")
+    rows = ", ".join(f"{v:.6f}" for v in T.ravel())
+    (tmp_path / "six.yaml").write_text(f"%YAML:1.0\nT_BS:\n  cols: 4\n  rows: 4\n  data: [{rows}]\n")
+    out = tmp_path / "m6.json"
+    assert vo_main([*base, "--gt-sensor", str(tmp_path / "six.yaml"), "--json", str(out), "--quiet"]) == 0
+    assert json.loads(out.read_text())["ate"]["rmse"] < 1e-5
+
+
+@pytest.mark.parametrize("text,needle", [
+    ("sensor_type: camera\n", "no T_BS"),
+    ("T_BS: {cols: 4, rows: 3, data: [1, 0, 0, 0, 0, 1, 0, 0, 0, 0, 1, 0]}\n", "rows: 3"),
+    ("T_BS: {cols: 4, rows: 4, data: [1, 0, 0, 0, 0, 1, 0, 0, 0, 0, 1, 0]}\n", "expected 16 numbers"),
+    ("T_BS: {cols: 4, rows: 4, data: [1, 0, 0, 0, 0, 2, 0, 0, 0, 0, 1, 0, 0, 0, 0, 1]}\n", "not orthonormal"),
+    ("T_BS: {cols: 4, rows: 4, data: [1, 0, 0, 0, 0, 1, 0, 0, 0, 0, 1, 0, 0, 0, 1, 1]}\n", "last row"),
+    ("T_BS: [1, 2\n", "not YAML"),
+    (None, "no such sensor file"),
+])
+def test_a_bad_gt_sensor_file_exits_2_naming_it(street, tmp_path, capsys, text, needle):
+    from vo.cli import main as vo_main
+
+    mav0 = street / "euroc" / "00" / "mav0"
+    sensor = tmp_path / "sensor.yaml"
+    if text is not None:
+        sensor.write_text(text)
+    times = read_times(street / "sequences" / "00" / "times.txt")
+    write_tum_poses(tmp_path / "est.txt", times, read_kitti_poses(street / "poses" / "00.txt"))
+    gt = str(mav0 / "state_groundtruth_estimate0" / "data.csv")
+    code = vo_main(["eval", "--gt", gt, "--est", str(tmp_path / "est.txt"), "--gt-sensor", str(sensor),
+                    "--json", str(tmp_path / "m.json")])
+    err = capsys.readouterr().err
+    assert code == 2 and needle in err and str(sensor) in err and len(err.strip().splitlines()) == 1
+    assert not (tmp_path / "m.json").exists()
+
+
 def _tum_file_list(path: Path) -> dict[float, list[str]]:
     """TUM's associate.py ``read_file_list``: '#' lines skipped, fields split on spaces/commas/tabs."""
     text = path.read_text().replace(",", " ").replace("\t", " ")

@@ -33,6 +33,12 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         "EuRoC CSV and EST a TUM file (as evo_ape euroc). Default: from the GT file",
     )
     p.add_argument(
+        "--gt-sensor",
+        metavar="SENSOR.yaml",
+        help="an EuRoC sensor.yaml (cam0/sensor.yaml): its T_BS moves the ground truth from the body to "
+        "that sensor (T_W_B T_BS), to evaluate a camera's estimate against EuRoC's body ground truth",
+    )
+    p.add_argument(
         "--align",
         choices=("none", "se3", "sim3"),
         help="se3 = evo_ape -a, sim3 = evo_ape -as (scale corrected), none (default: se3, or none with "
@@ -190,10 +196,13 @@ def _check_options(args, fmt: str) -> dict:
         rpe = [k for k, v in rpe_given if v is not None]
         if rpe:
             raise InputError(f"{' and '.join(rpe)} with --runs: the multi-run table has no RPE")
+    from vo.eval.io import read_sensor_T_BS
+
     return {
         "t_max_diff_s": T_MAX_DIFF_S if args.t_max_diff is None else args.t_max_diff,
         "t_offset_s": args.t_offset or 0.0,
         "keep_duplicate_stamps": not args.refuse_duplicate_stamps,
+        "gt_T_BS": None if args.gt_sensor is None else read_sensor_T_BS(args.gt_sensor),
     }
 
 
@@ -293,7 +302,7 @@ def run(args: argparse.Namespace) -> int:
     if args.plot:
         from vo.eval.plots import plot_evaluation
 
-        view = "extent" if fmt == "euroc" else "camera0"  # EuRoC poses are of the body, not a camera
+        view = "extent" if fmt == "euroc" else "camera0"  # EuRoC's world is not a camera's (z up)
         plot_evaluation(result, args.plot, title=f"{args.est} vs {args.gt}", top_view=view)
     failed = threshold_failures(d, args)
     if failed:

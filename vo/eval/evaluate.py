@@ -9,6 +9,7 @@ same alignment flags does (rigid alignment leaves them unchanged; Sim(3) correct
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 import os
 from dataclasses import dataclass
@@ -73,11 +74,23 @@ def load_pair(
     t_max_diff_s: float = T_MAX_DIFF_S,
     t_offset_s: float = 0.0,
     keep_duplicate_stamps: bool = False,
+    gt_T_BS: np.ndarray | None = None,
 ) -> PosePair:
     """Read ground truth and estimate and associate them; ``fmt`` None detects it from ``gt_path``.
 
     ``euroc``: the ground truth is an EuRoC CSV and the estimate a TUM file (as ``evo_ape euroc``).
+    ``gt_T_BS`` (4, 4): a sensor's pose in the ground truth's body frame (EuRoC's ``T_BS``,
+    ``vo eval --gt-sensor``): every ground-truth pose ``T_W_B`` becomes the sensor's, ``T_W_B T_BS``,
+    so that an estimate of that sensor (a camera) is compared with the sensor's true poses.
     """
+    pair = _load_pair(gt_path, est_path, fmt, t_max_diff_s=t_max_diff_s, t_offset_s=t_offset_s,
+                      keep_duplicate_stamps=keep_duplicate_stamps)
+    if gt_T_BS is None:
+        return pair
+    return dataclasses.replace(pair, T_ref=pair.T_ref @ np.asarray(gt_T_BS, float))
+
+
+def _load_pair(gt_path, est_path, fmt, *, t_max_diff_s, t_offset_s, keep_duplicate_stamps) -> PosePair:
     fmt = fmt or detect_format(gt_path)
     if fmt not in FORMATS:
         raise InputError(f"--format {fmt!r}: expected one of {', '.join(FORMATS)}")

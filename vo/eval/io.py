@@ -229,6 +229,56 @@ def read_euroc_csv(
     return stamps_s, _T_from_position_quat_wxyz(path, mat[:, 1:4], mat[:, 4:8], lines)
 
 
+def read_sensor_T_BS(path: str | os.PathLike) -> np.ndarray:
+    """``T_BS`` (4, 4) of an EuRoC ``sensor.yaml``: the sensor's pose in the body frame
+    (``p_B = T_BS p_S``), written as ``T_BS: {cols: 4, rows: 4, data: [16 numbers, row by row]}``.
+    An OpenCV-style first line (``%YAML:1.0``) is skipped. The rotation must be orthonormal to
+    ``ROTATION_TOL``, as a KITTI pose file's (EuRoC prints 12 digits), and is then made exactly so;
+    the last row must be 0 0 0 1."""
+    import yaml
+
+    from vo.geometry import nearest_rigid
+
+    path = Path(path)
+    try:
+        text = path.read_text(encoding="utf-8")
+    except FileNotFoundError:
+        raise InputError(f"{path}: no such sensor file") from None
+    except (OSError, UnicodeDecodeError) as e:
+        raise InputError(f"{path}: cannot read the sensor file ({e})") from None
+    if text.startswith("%YAML:"):  # OpenCV's FileStorage header, which is not YAML
+        text = text.split("\n", 1)[1] if "\n" in text else ""
+    try:
+        doc = yaml.safe_load(text)
+    except yaml.YAMLError as e:
+        raise InputError(f"{path}: not YAML ({' '.join(str(e).split())})") from None
+    block = doc.get("T_BS") if isinstance(doc, dict) else None
+    if block is None:
+        raise InputError(f"{path}: no T_BS (an EuRoC sensor.yaml has T_BS: "
+                         "{cols: 4, rows: 4, data: [...]})")
+    data = block.get("data") if isinstance(block, dict) else block
+    try:
+        T = np.asarray(data, dtype=float)
+    except (TypeError, ValueError):
+        raise InputError(f"{path}: T_BS: data must be 16 numbers") from None
+    shape = (block.get("rows", 4), block.get("cols", 4)) if isinstance(block, dict) else (4, 4)
+    if shape != (4, 4):
+        raise InputError(f"{path}: T_BS: expected rows: 4 and cols: 4, "
+                         f"got rows: {shape[0]}, cols: {shape[1]}")
+    if T.size != 16:
+        raise InputError(f"{path}: T_BS: expected 16 numbers (4 x 4, row by row), got {T.size}")
+    T = T.reshape(4, 4)
+    if not np.all(np.isfinite(T)):
+        raise InputError(f"{path}: T_BS: not finite")
+    if not np.allclose(T[3], (0.0, 0.0, 0.0, 1.0), atol=1e-12):
+        got = " ".join(f"{v:g}" for v in T[3])
+        raise InputError(f"{path}: T_BS: the last row must be 0 0 0 1, got {got}")
+    err = float(rotation_errors(T[:3, :3]))
+    if err > ROTATION_TOL:
+        raise InputError(f"{path}: T_BS: rotation is not orthonormal (error {err:.3g} > {ROTATION_TOL:g})")
+    return nearest_rigid(T)
+
+
 # --------------------------------------------------------------------------------------------- writers
 
 
