@@ -177,3 +177,18 @@ def short_street(tmp_path_factory) -> Path:
 def short_street_half(tmp_path_factory) -> Path:
     """The same street rendered at half KITTI resolution (620x188), intrinsics scaled with it."""
     return _render_short_street(tmp_path_factory, "short_street_half", HALF_KITTI)
+
+
+def copy_layout(src_root: Path, dst_root: Path, folders: dict[str, str]) -> tuple[Path, Path]:
+    """Sequence 00 of ``src_root`` copied to ``dst_root`` with its folders renamed as ``folders``
+    says (``{"image_0": "image_2"}``) and its times.txt: (source, destination) sequence folders. The
+    caller writes the calib.txt it needs."""
+    import shutil
+
+    src, dst = src_root / "sequences" / "00", dst_root / "sequences" / "00"
+    dst.mkdir(parents=True)
+    for a, b in folders.items():
+        shutil.copytree(src / a, dst / b)
+    shutil.copy(src / "times.txt", dst / "times.txt")
+    return src, dst
+

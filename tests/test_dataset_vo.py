@@ -410,3 +410,59 @@ def test_shipped_config_file_is_the_defaults_and_every_key_is_documented():
         keys = values.keys() if isinstance(values, dict) else [section]
         for key in keys:
             assert f"`{key}`" in doc, f"{section}.{key} is not documented in docs/vo_config.md"
+
+
+def _colour_layout(src, dst, t2=(0.0598, -0.0003, 0.0027)):
+    """``src`` (a KITTI root with image_0/1, P0, P1) as KITTI's colour download lays it out: the same
+    images in image_2/ and image_3/ only, and a calib.txt with P0..P3, P2 / P3 the pair's matrices
+    moved by ``t2`` (the colour camera's offset from camera 0, as KITTI's P2 has it)."""
+    from conftest import copy_layout
+
+    from vo.kitti_format import read_calib
+
+    seq, out = copy_layout(src, dst, {"image_0": "image_2", "image_1": "image_3"})
+    c = read_calib(seq / "calib.txt")
+    K = c.P0[:, :3]
+    t3 = np.linalg.solve(K, c.P1[:, 3]) + np.asarray(t2)
+    P2, P3 = K @ np.column_stack([np.eye(3), t2]), K @ np.column_stack([np.eye(3), t3])
+    (out / "calib.txt").write_text(format_calib(Calib(c.P0, c.P1, P2, P3)))
+    return dst, np.asarray(t2)
+
+
+def test_cameras_2_3_run_on_the_colour_pair_and_give_camera_0s_trajectory(short_street_half, tmp_path,
+                                                                          capsys):
+    """``vo run --cameras 2,3`` on a root laid out as KITTI's colour download (image_2/, image_3/ and
+    P0..P3): the images and the rig are those of the gray pair moved by t2, so the estimate is the
+    gray run's, and the trajectory written is camera 0's, T_0_2 T T_2_0, to a micrometre."""
+    from vo.eval.io import read_kitti_poses
+
+    root, t2 = _colour_layout(short_street_half, tmp_path / "colour")
+    assert main(["run", str(short_street_half), "--mode", "stereo", "--out", str(tmp_path / "gray"),
+                 "--quiet"]) == 0
+    # the default cameras are not there: the error says where the images are
+    assert main(["run", str(root), "--mode", "stereo", "--out", str(tmp_path / "x"), "--quiet"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "image_0" in err[0] and "--cameras 2,3 runs on them" in err[0], err
+    assert main(["run", str(root), "--mode", "stereo", "--cameras", "2,3", "--out", str(tmp_path / "c"),
+                 "--quiet"]) == 0
+    gray, colour = (read_kitti_poses(tmp_path / d / "00.txt") for d in ("gray", "c"))
+    T_2_0 = np.eye(4)
+    T_2_0[:3, 3] = t2
+    expected = np.linalg.inv(T_2_0) @ read_kitti_poses(tmp_path / "gray" / "00.txt") @ T_2_0
+    assert np.abs(colour - expected).max() < 1e-6
+    np.testing.assert_array_equal(colour[0], np.eye(4))
+    assert np.abs(colour[:, :3, 3] - gray[:, :3, 3]).max() > 1e-4  # the move is not the identity
+
+
+@pytest.mark.parametrize("cameras,mode,needle", [
+    ("2,2", "stereo", "must differ"), ("4,5", "stereo", "cameras 0..3"), ("2", "stereo", "needs a left and"),
+    ("a,b", "descriptor", "cameras 0..3"), ("0,1,2", "stereo", "cameras 0..3"),
+    ("2,3", "stereo", "missing key P2 (camera 2), needed by --cameras 2,3"),
+])
+def test_bad_cameras_exit_2_naming_them(tmp_path, capsys, cameras, mode, needle):
+    root = make_sequence(tmp_path / "r", n=2)
+    assert main(["run", str(root), "--mode", mode, "--cameras", cameras, "--out", str(tmp_path / "o"),
+                 "--quiet"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and needle in err[0], err
+    assert not (tmp_path / "o").exists()

@@ -415,3 +415,23 @@ def test_without_any_lidar_depth_the_essential_frames_are_lost_not_poses(tiny, t
     frames = json.loads((out / "00_stats.json").read_text())["frames"]
     assert [f["lost"] for f in frames] == [False, True, True]
     assert all("no metric scale yet" in f["reason"] for f in frames[1:]), [f["reason"] for f in frames]
+
+
+def test_cameras_2_runs_mono_lidar_on_image_2_with_p2(stop_street, stop_out, tmp_path, capsys):
+    """``--cameras 2`` reads image_2/ and P2 (here the stop street's camera 0 images and matrix, so
+    the poses are the default run's bit for bit); without image_0/ the default run says where the
+    images are."""
+    from conftest import copy_layout
+
+    from vo.kitti_format import Calib, format_calib, read_calib
+
+    root = tmp_path / "data"
+    src, dst = copy_layout(stop_street, root, {"image_0": "image_2", "velodyne": "velodyne"})
+    c = read_calib(src / "calib.txt")
+    (dst / "calib.txt").write_text(format_calib(Calib(c.P0, c.P1, c.P0, None, c.T_c0_lidar)))
+    poses, _ = run_vo(root, tmp_path / "o", "--cameras", "2")
+    assert poses.tobytes() == read_kitti_poses(stop_out / "00.txt").tobytes()
+    capsys.readouterr()
+    code = vo_main(["run", str(root), "--mode", "mono_lidar", "--out", str(tmp_path / "x"), "--quiet"])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert code == 2 and len(err) == 1 and "image_2/ is there: --cameras 2" in err[0], err

@@ -27,7 +27,9 @@ import numpy as np
 
 from vo.errors import InputError
 from vo.kitti_format import (
+    CAMERA_FOLDERS,
     Calib,
+    camera_pair,
     camera_translation,
     check_png_chunks,
     check_sequence_name,
@@ -279,12 +281,29 @@ def _open_dir(root: str | os.PathLike, sequence: str) -> Path:
     return seq_dir
 
 
+def _chosen_calib(path: Path, cameras: tuple[int, ...]):
+    """The calibration of ``path`` for the cameras ``cameras`` (``camera_pair``; as read for 0, 1)."""
+    calib = read_calib(path)
+    return calib if cameras in ((0, 1), (0,)) else camera_pair(calib, cameras, path)
+
+
 def _frame_times(seq_dir: Path) -> np.ndarray:
     """The timestamps of ``seq_dir/times.txt`` (at least one)."""
     times_s = read_times(seq_dir / "times.txt")
     if len(times_s) == 0:
         raise InputError(f"{seq_dir / 'times.txt'}: no timestamps")
     return times_s
+
+
+def _other_cameras_hint(seq_dir: Path) -> str:
+    """Where the images of other KITTI cameras are, when the chosen camera's folder is not there."""
+    there = [c for c, f in CAMERA_FOLDERS.items() if (seq_dir / f).is_dir()]
+    if not there:
+        return ""
+    folders = " and ".join(f"{CAMERA_FOLDERS[c]}/" for c in there)
+    pairs = [p for p in ((0, 1), (2, 3)) if set(p) <= set(there)]
+    run = f": --cameras {pairs[0][0]},{pairs[0][1]} runs on them" if pairs else f": --cameras {there[0]}"
+    return f"; {folders} {'is' if len(there) == 1 else 'are'} there{run}"
 
 
 def _image_paths(seq_dir: Path, folder: str, n: int) -> list[Path]:
@@ -295,6 +314,8 @@ def _image_paths(seq_dir: Path, folder: str, n: int) -> list[Path]:
     if missing:
         other = sorted({p.suffix for p in missing[0].parent.glob(f"{missing[0].stem}.*")} - {".png"})
         hint = f"; {missing[0].stem}{other[0]} is there: the layout's images are PNG" if other else ""
+        if not (seq_dir / folder).is_dir():
+            hint += _other_cameras_hint(seq_dir)
         raise InputError(f"{missing[0]}: image missing ({len(missing)} of {n} frames listed in "
                          f"times.txt{hint})")
     extra = sorted(int(p.stem) for p in paths[0].parent.iterdir()
@@ -310,17 +331,20 @@ class StereoSequence:
     """One sequence ``ROOT/sequences/SS`` of the KITTI layout, images loaded lazily (through
     ``frame_cache`` when given)."""
 
-    def __init__(self, root: str | os.PathLike, sequence: str = "00", frame_cache: FrameCache | None = None):
+    def __init__(self, root: str | os.PathLike, sequence: str = "00", frame_cache: FrameCache | None = None,
+                 cameras: tuple[int, int] = (0, 1)):
         self.root = Path(root)
         self.sequence = sequence
         self.frame_cache = frame_cache
+        self.cameras = tuple(int(c) for c in cameras)
         self.dir = _open_dir(root, sequence)
-        self.calib = read_calib(self.dir / "calib.txt")
+        self.calib = _chosen_calib(self.dir / "calib.txt", self.cameras)
+        self.left_P = self.calib.P0  # as calib.txt has it (``vo run --cameras`` moves the poses to camera 0)
         check_rectified(self.calib, self.dir / "calib.txt")
         self.times_s = _frame_times(self.dir)
         n = len(self.times_s)
-        self.left_paths = _image_paths(self.dir, "image_0", n)
-        self.right_paths = _image_paths(self.dir, "image_1", n)
+        self.left_paths = _image_paths(self.dir, CAMERA_FOLDERS[self.cameras[0]], n)
+        self.right_paths = _image_paths(self.dir, CAMERA_FOLDERS[self.cameras[1]], n)
         self.image_size = _image_size(self.left_paths[0])
         check_principal_point(self.dir / "calib.txt", self.calib.P0, self.image_size, self.left_paths[0])
         right_size = _image_size(self.right_paths[0])
@@ -382,10 +406,11 @@ class StereoSequence:
             raise InputError(f"{path}: size {width}x{height} differs from the sequence's {w}x{h}")
 
 
-def open_sequence(root: str | os.PathLike, sequence: str = "00", frame_cache: FrameCache | None = None
-                  ) -> StereoSequence:
-    """Open ``ROOT/sequences/SS`` for VO; ``InputError`` (exit 2) on a bad layout or calibration."""
-    return StereoSequence(root, sequence, frame_cache)
+def open_sequence(root: str | os.PathLike, sequence: str = "00", frame_cache: FrameCache | None = None,
+                  cameras: tuple[int, int] = (0, 1)) -> StereoSequence:
+    """Open ``ROOT/sequences/SS`` for VO on the pair ``cameras`` (left, right: KITTI's 0, 1 gray or
+    2, 3 colour); ``InputError`` (exit 2) on a bad layout or calibration."""
+    return StereoSequence(root, sequence, frame_cache, cameras)
 
 
 # ------------------------------------------------------------------------------------------------
@@ -431,13 +456,16 @@ class MonoLidarSequence:
     images and the finite points of scans are taken from it (``FrameCache``).
     """
 
-    def __init__(self, root: str | os.PathLike, sequence: str = "00", frame_cache: FrameCache | None = None):
+    def __init__(self, root: str | os.PathLike, sequence: str = "00", frame_cache: FrameCache | None = None,
+                 camera: int = 0):
         self.root = Path(root)
         self.sequence = sequence
         self.frame_cache = frame_cache
+        self.cameras = (int(camera),)
         self.dir = _open_dir(root, sequence)
         calib_path = self.dir / "calib.txt"
-        calib = read_calib(calib_path)
+        calib = _chosen_calib(calib_path, self.cameras)
+        self.left_P = calib.P0  # as calib.txt has it, before referenced_to_camera_0
         if calib.T_c0_lidar is None:
             raise InputError(
                 f"{calib_path}: missing key Tr (LIDAR -> camera 0), needed by --mode mono_lidar"
@@ -446,7 +474,7 @@ class MonoLidarSequence:
         self.calib = referenced_to_camera_0(calib)  # P0 = K [I | 0]: the scans in the image camera's frame
         self.times_s = _frame_times(self.dir)
         n = len(self.times_s)
-        self.image_paths = _image_paths(self.dir, "image_0", n)
+        self.image_paths = _image_paths(self.dir, CAMERA_FOLDERS[self.cameras[0]], n)
         velo = self.dir / "velodyne"
         if not velo.is_dir():
             raise InputError(f"{velo}: LIDAR folder not found; --mode mono_lidar needs one scan per image")
@@ -515,7 +543,8 @@ class MonoLidarSequence:
         return MonoLidarFrame(index, float(self.times_s[index]), image, scan, err)
 
 
-def open_mono_lidar(root: str | os.PathLike, sequence: str = "00", frame_cache: FrameCache | None = None
-                    ) -> MonoLidarSequence:
-    """Open ``ROOT/sequences/SS`` for ``--mode mono_lidar``; ``InputError`` (exit 2) names what is missing."""
-    return MonoLidarSequence(root, sequence, frame_cache)
+def open_mono_lidar(root: str | os.PathLike, sequence: str = "00", frame_cache: FrameCache | None = None,
+                    camera: int = 0) -> MonoLidarSequence:
+    """Open ``ROOT/sequences/SS`` for ``--mode mono_lidar`` on camera ``camera`` (KITTI's 0..3);
+    ``InputError`` (exit 2) names what is missing."""
+    return MonoLidarSequence(root, sequence, frame_cache, camera)

@@ -123,6 +123,39 @@ def referenced_to_camera_0(calib: Calib) -> Calib:
     return Calib(moved(calib.P0), moved(calib.P1), moved(calib.P2), moved(calib.P3), T)
 
 
+CAMERA_FOLDERS = {0: "image_0", 1: "image_1", 2: "image_2", 3: "image_3"}
+"""KITTI's four cameras: 0 / 1 the gray pair, 2 / 3 the colour pair (``vo run --cameras``)."""
+
+
+def camera_pair(calib: Calib, cameras: tuple[int, ...], path: str | os.PathLike) -> Calib:
+    """``calib`` with cameras ``cameras`` (left[, right]: indices of P0..P3) as P0 (and P1), P2 / P3
+    dropped, Tr kept (the LIDAR in the calibration's reference frame): what the readers of the
+    chosen images use. ``InputError`` naming ``path`` when a chosen camera has no matrix."""
+    chosen = []
+    for c in cameras:
+        P = getattr(calib, f"P{c}")
+        if P is None:
+            wanted = ",".join(str(k) for k in cameras)
+            raise InputError(f"{Path(path)}: missing key P{c} (camera {c}), needed by --cameras {wanted}")
+        chosen.append(P)
+    return Calib(chosen[0], chosen[1] if len(chosen) > 1 else None, None, None, calib.T_c0_lidar)
+
+
+def poses_in_reference_camera(T_cl0_cli: np.ndarray, P_left: np.ndarray) -> np.ndarray:
+    """A trajectory of camera ``P_left = K [I | t]`` relative to its first pose (n, 4, 4) as the
+    trajectory of the calibration's reference camera (KITTI's camera 0, ``P = K [I | 0]``), relative
+    to its first pose: ``T_0_l T T_l_0`` with ``T_l_0 = [I | t]``, the two cameras rigidly mounted
+    with parallel axes (rectified). The identity when ``t`` is 0."""
+    t = camera_translation(P_left)
+    if not t.any():
+        return np.asarray(T_cl0_cli, float)
+    T_l_0 = np.eye(4)
+    T_l_0[:3, 3] = t
+    T_0_l = np.eye(4)
+    T_0_l[:3, 3] = -t
+    return T_0_l @ np.asarray(T_cl0_cli, float) @ T_l_0
+
+
 def _parse_numbers(path: Path, key: str, text: str, count: int) -> np.ndarray:
     try:
         values = np.array([float(v) for v in text.split()], dtype=float)

@@ -51,6 +51,14 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--force", action="store_true", help="write into a non-empty OUT, replacing the sequence's outputs"
     )
     parser.add_argument(
+        "--cameras",
+        default="0,1",
+        metavar="L,R",
+        help="the KITTI cameras to run on, left,right (default 0,1: image_0/, image_1/; 2,3: the colour "
+        "pair image_2/, image_3/ with P2, P3); mono_lidar uses the left one. The trajectory is camera "
+        "0's either way, moved from camera L by the calibration",
+    )
+    parser.add_argument(
         "--max-lost-fraction",
         type=float,
         default=MAX_LOST_FRACTION,
@@ -136,6 +144,23 @@ def _pair_hint(dataset, result) -> str | None:
     return None
 
 
+def parse_cameras(text: str, mode: str) -> tuple[int, ...]:
+    """``--cameras L,R`` as (L, R) (mono_lidar: (L,), R optional): two different KITTI cameras 0..3."""
+    from vo.errors import InputError
+
+    parts = [p.strip() for p in str(text).split(",")]
+    if not all(p in ("0", "1", "2", "3") for p in parts) or len(parts) not in (1, 2):
+        raise InputError(f"--cameras {text}: expected L,R with KITTI cameras 0..3, such as 0,1 or 2,3")
+    cams = tuple(int(p) for p in parts)
+    if len(cams) == 2 and cams[0] == cams[1]:
+        raise InputError(f"--cameras {text}: the left and right cameras must differ")
+    if mode == "mono_lidar":
+        return cams[:1]
+    if len(cams) == 1:
+        raise InputError(f"--cameras {text}: --mode {mode} needs a left and a right camera, such as 2,3")
+    return cams
+
+
 def run(args: argparse.Namespace) -> int:
     from vo.cliutil import setup_logging
     from vo.config import load_config
@@ -146,18 +171,26 @@ def run(args: argparse.Namespace) -> int:
     setup_logging(quiet=args.quiet, verbose=args.verbose)
     if not 0.0 <= args.max_lost_fraction <= 1.0:
         raise InputError(f"--max-lost-fraction {args.max_lost_fraction:g}: expected a fraction in 0..1")
+    cameras = parse_cameras(args.cameras, args.mode)
     config = load_config(args.config, args.assignments)
     if args.mode == "mono_lidar":
         from vo.dataset import open_mono_lidar
         from vo.estimators.mono_lidar import run_mono_lidar
 
-        dataset = open_mono_lidar(args.root, args.sequence)
+        dataset = open_mono_lidar(args.root, args.sequence, camera=cameras[0])
         out = check_output_folder(args.out, args.force)
         result = run_mono_lidar(dataset, config, quiet=args.quiet)
     else:
-        dataset = open_sequence(args.root, args.sequence)
+        dataset = open_sequence(args.root, args.sequence, cameras=cameras)
         out = check_output_folder(args.out, args.force)
         result = run_sequence(dataset, config, args.mode, quiet=args.quiet)
+    if cameras[0] != 0:  # camera L's trajectory, as camera 0's (the contract's, KITTI's ground truth's)
+        import dataclasses
+
+        from vo.kitti_format import poses_in_reference_camera
+
+        moved = poses_in_reference_camera(result.T_c0_ci, dataset.left_P)
+        result = dataclasses.replace(result, T_c0_ci=moved)
     paths = write_output_set(result, out, args.sequence)
     totals = result.stats_dict()["totals"]
     n, lost, unreadable = totals["frames"], totals["lost_frames"], totals["unreadable_frames"]
