@@ -288,3 +288,27 @@ def test_each_mono_lidar_fault_fails_validation(short_street_half, name):
 
     with pytest.raises(AssertionError, match="FAIL: .*scale error"):  # (the ATE may fail too)
         assert_vo(short_street_half, "mono_lidar", faults=FAULTS[name], **MONO_GOOD)
+
+
+def test_dataset_on_the_colour_pair_with_cameras(short_street_half, tmp_path, capsys):
+    """``vo validate --dataset ROOT --cameras 2,3`` on a colour-layout root judges the estimate that
+    ``vo run --cameras 2,3`` writes (camera 0's): the same ATE as ``vo eval`` of that file; without
+    --dataset, --cameras is refused."""
+    import json
+    import shutil
+
+    from tests.test_dataset_vo import _colour_layout
+
+    root, _ = _colour_layout(short_street_half, tmp_path / "colour")
+    (root / "poses").mkdir()
+    shutil.copy(short_street_half / "poses" / "00.txt", root / "poses" / "00.txt")
+    assert vo_main(["run", str(root), "--mode", "stereo", "--cameras", "2,3", "--out", str(tmp_path / "o"),
+                    "--quiet"]) == 0
+    assert vo_main(["eval", "--gt", str(root / "poses" / "00.txt"), "--est", str(tmp_path / "o" / "00.txt"),
+                    "--json", str(tmp_path / "m.json"), "--quiet"]) == 0
+    ate = json.loads((tmp_path / "m.json").read_text())["ate"]["rmse"]
+    report = validate_dataset(root, cameras=(2, 3))
+    assert report.passed and report.results[0].metrics.ate_m == pytest.approx(ate, abs=1e-6)
+    capsys.readouterr()
+    assert vo_main(["validate", str(SCENES / "kitti_urban.yaml"), "--cameras", "2,3", "--quiet"]) == 2
+    assert "--cameras goes with --dataset" in capsys.readouterr().err

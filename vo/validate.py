@@ -269,12 +269,14 @@ def inlier_pct(stats: Mapping[str, Any]) -> float:
 
 def run_and_evaluate(
     root: str | os.PathLike, sequence: str, mode: str, config, *, faults=None, align: str = "se3",
-    quiet: bool = True, frame_cache=None, prefetch: bool = True,
+    quiet: bool = True, frame_cache=None, prefetch: bool = True, cameras: tuple[int, int] = (0, 1),
 ) -> RunMetrics:
     """Run ``mode`` on ``ROOT/sequences/SS`` (through ``faults``, if any) and evaluate against
     ``ROOT/poses/SS.txt``. ``config``: a ``VOConfig`` (the faults' configuration assignments are the
     caller's business: ``effective_config``). ``frame_cache`` (``vo.dataset.FrameCache``) and
-    ``prefetch`` (the estimators' background loading) change how the input is read, never the result."""
+    ``prefetch`` (the estimators' background loading) change how the input is read, never the result.
+    ``cameras``: the KITTI cameras to run on (``vo run --cameras``; mono_lidar takes the left one), the
+    estimate moved to camera 0 as ``vo run`` writes it."""
     from vo.eval.align import DegenerateAlignment, sim3_scale
     from vo.eval.evaluate import evaluate
     from vo.eval.io import read_kitti_poses
@@ -289,7 +291,8 @@ def run_and_evaluate(
         from vo.dataset import open_mono_lidar
         from vo.estimators.mono_lidar import run_mono_lidar
 
-        dataset = apply_faults(open_mono_lidar(root, sequence, frame_cache), faults)
+        opened = open_mono_lidar(root, sequence, frame_cache, camera=cameras[0])
+        dataset = apply_faults(opened, faults)
 
         def run(ds):
             return run_mono_lidar(ds, config, quiet=quiet, prefetch=prefetch)
@@ -297,7 +300,8 @@ def run_and_evaluate(
         from vo.dataset import open_sequence
         from vo.pipeline import run_sequence
 
-        dataset = apply_faults(open_sequence(root, sequence, frame_cache), faults)
+        opened = open_sequence(root, sequence, frame_cache, cameras=tuple(cameras))
+        dataset = apply_faults(opened, faults)
 
         def run(ds):
             return run_sequence(ds, config, mode, quiet=quiet, prefetch=prefetch)
@@ -307,13 +311,18 @@ def run_and_evaluate(
     result = run(dataset)
     wall_s = time.perf_counter() - t0
     stats = result.stats_dict()
+    T_est = result.T_c0_ci
+    if cameras[0] != 0:
+        from vo.kitti_format import poses_in_reference_camera
+
+        T_est = poses_in_reference_camera(T_est, opened.left_P)
     try:
-        ev = evaluate(T_gt, result.T_c0_ci, align)
+        ev = evaluate(T_gt, T_est, align)
     except DegenerateAlignment as e:
         # eval's advice names its own flags; vo validate has --align none (or the scene's validate.align)
         raise InputError(f"{gt_path}: {e.reason}; --align {align} needs a path that turns: "
                          "vo validate --align none (or validate: {align: none} in the scene file)") from None
-    scale = sim3_scale(result.T_c0_ci[:, :3, 3], T_gt[:, :3, 3])
+    scale = sim3_scale(T_est[:, :3, 3], T_gt[:, :3, 3])
     totals = stats["totals"]
     return RunMetrics(
         ate_m=float(ev.ate.rmse),
@@ -506,9 +515,10 @@ def validate_dataset(
     faults=None,
     align: str = "se3",
     quiet: bool = True,
+    cameras: tuple[int, int] = (0, 1),
 ) -> Report:
     """Run and judge an existing dataset (rendered or real KITTI) in every mode; thresholds from
-    the command line only."""
+    the command line only. ``cameras``: the KITTI cameras to run on (``run_and_evaluate``)."""
     from vo.kitti_format import check_sequence_name
 
     _, vo_sets = split_assignments(assignments, scenes=False)
@@ -519,6 +529,7 @@ def validate_dataset(
     for seq in seqs:
         for mode in modes:
             results.append(_judge(
-                name, root, seq, mode, thresholds, config, faults=faults, align=align, quiet=quiet
+                name, root, seq, mode, thresholds, config, faults=faults, align=align, quiet=quiet,
+                cameras=cameras,
             ))
     return Report(tuple(results))

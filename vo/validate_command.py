@@ -18,6 +18,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="scene files to render, run and judge")
     parser.add_argument("--dataset", metavar="ROOT",
                         help="judge an existing dataset with ground truth (rendered or real KITTI) instead")
+    parser.add_argument("--cameras", metavar="L,R",
+                        help="with --dataset: the KITTI cameras to run on, as vo run --cameras (default 0,1; "
+                             "2,3: the colour pair image_2/, image_3/)")
     parser.add_argument("--sequence", action="append", metavar="SS",
                         help="with --dataset: sequence to judge (repeatable; default: all with poses/SS.txt)")
     parser.add_argument("--mode", nargs="+", choices=MODES, metavar="MODE",
@@ -61,15 +64,22 @@ def run(args: argparse.Namespace) -> int:
         raise InputError("--sequence goes with --dataset (a scene renders sequence 00)")
     if args.dataset and args.cache:
         raise InputError("--cache goes with scene files (--dataset renders nothing)")
+    if args.cameras and not args.dataset:
+        raise InputError("--cameras goes with --dataset (a scene renders cameras 0 and 1)")
     thresholds = Thresholds(args.max_ate_m, args.max_drift_pct, args.max_scale_err_pct, args.max_lost,
                             args.min_inlier_pct)
     faults = fault(args.inject) if args.inject else None
     modes = tuple(dict.fromkeys(args.mode)) if args.mode else None  # a mode given twice runs once
     if args.dataset:
+        from vo.run_command import parse_cameras
+
+        modes = modes or ("stereo",)
+        stereo = any(m != "mono_lidar" for m in modes)
+        cameras = parse_cameras(args.cameras or "0,1", "stereo" if stereo else "mono_lidar")
         report = validate_dataset(
-            args.dataset, sequences=args.sequence, modes=modes or ("stereo",), config_path=args.config,
+            args.dataset, sequences=args.sequence, modes=modes, config_path=args.config,
             assignments=args.assignments, thresholds=thresholds, faults=faults, align=args.align or "se3",
-            quiet=args.quiet,
+            quiet=args.quiet, cameras=cameras,
         )
     else:
         report = validate_scenes(
