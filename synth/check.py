@@ -493,12 +493,16 @@ def check_layout(root: str | Path, sequence: str = "00") -> CheckResult:
     times = seq_dir / "times.txt"
     n = len(read_times(times)) if times.exists() else len(list((seq_dir / "image_0").glob("*.png")))
     bad: list[str] = []
+    absent: list[Path] = []
     checked = 0
     for folder, ext in (("image_0", ".png"), ("image_1", ".png"), ("depth_0", ".png"), ("velodyne", ".bin")):
         d = seq_dir / folder
         present = {p.name for p in d.glob(f"*{ext}")} if d.is_dir() else set()
         if folder in ("depth_0", "velodyne") and not present:
             continue  # what a sequence lacks, the checks below skip
+        if not d.is_dir():  # one problem, not one per frame
+            absent.append(d)
+            continue
         names = [frame_name(i) + ext for i in range(n)]
         bad += [f"{d / name}: missing" for name in names if name not in present]
         extra = sorted(present - set(names))
@@ -515,6 +519,11 @@ def check_layout(root: str | Path, sequence: str = "00") -> CheckResult:
                 check_png_chunks(data, path)
             except InputError as e:
                 bad.append(str(e))
+    if absent:
+        colour = all((seq_dir / f).is_dir() for f in ("image_2", "image_3"))
+        bad.insert(0, " and ".join(map(str, absent)) + f": no such folder{'s' * (len(absent) > 1)}"
+                   + ("; image_2/ and image_3/ are there (KITTI's colour pair): synth check reads the gray "
+                      "pair; vo run --cameras 2,3 runs on the colour one" if colour else ""))
     pose_path = root / "poses" / f"{sequence}.txt"
     if pose_path.exists():
         n_poses = len(read_kitti_poses(pose_path))

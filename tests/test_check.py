@@ -170,6 +170,21 @@ def test_without_a_manifest_every_frame_is_checked_for_presence_and_integrity(go
     assert str(target) in results[0].note, results[0].note
 
 
+def test_a_colour_only_root_is_one_problem_that_names_the_colour_pair(good, tmp_path):
+    """A root laid out as KITTI's colour download (image_2/ and image_3/, no image_0/ or image_1/):
+    one problem naming both missing folders and the colour pair, not one per frame."""
+    root = _variant(good, tmp_path)
+    (root / "manifest.json").unlink()
+    seq = root / "sequences" / "00"
+    (seq / "image_0").rename(seq / "image_2")
+    (seq / "image_1").rename(seq / "image_3")
+    results = check_sequence(root)
+    files = results[0]
+    assert [r.name for r in results] == ["files"] and files.failed and files.figures["problems"] == 1
+    assert f"{seq / 'image_0'} and {seq / 'image_1'}: no such folders" in files.note, files.note
+    assert "vo run --cameras 2,3" in files.note
+
+
 @pytest.mark.parametrize("text", ["{not json", "[]", '{"sequences": []}'])
 def test_a_manifest_that_cannot_be_read_is_bad_input(good, tmp_path, text):
     """A damaged manifest.json is an error naming it (exit 2), not a dataset checked without hashes."""
