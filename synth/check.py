@@ -107,6 +107,14 @@ class Sequence:
         return read_velodyne(self.dir / "velodyne" / f"{frame_name(i)}.bin")
 
 
+def _colour_pair_hint(seq_dir: Path) -> str:
+    """What to say when the gray pair is not there but KITTI's colour pair is."""
+    if not all((seq_dir / f).is_dir() for f in ("image_2", "image_3")):
+        return ""
+    return ("; image_2/ and image_3/ are there (KITTI's colour pair): synth check reads the gray pair; "
+            "vo run --cameras 2,3 runs on the colour one")
+
+
 def open_sequence(root: str | Path, sequence: str = "00") -> Sequence:
     from vo.eval.io import read_kitti_poses
 
@@ -119,7 +127,7 @@ def open_sequence(root: str | Path, sequence: str = "00") -> Sequence:
         raise InputError(f"{seq_dir / 'calib.txt'}: missing key P1")
     left = sorted((seq_dir / "image_0").glob("*.png"))
     if not left:
-        raise InputError(f"{seq_dir / 'image_0'}: no images")
+        raise InputError(f"{seq_dir / 'image_0'}: no images{_colour_pair_hint(seq_dir)}")
     frames = len(left)
     for k, p in enumerate(left):
         if p.stem != frame_name(k):
@@ -519,11 +527,9 @@ def check_layout(root: str | Path, sequence: str = "00") -> CheckResult:
                 check_png_chunks(data, path)
             except InputError as e:
                 bad.append(str(e))
-    if absent:
-        colour = all((seq_dir / f).is_dir() for f in ("image_2", "image_3"))
+    if absent and n:  # (no frames at all: open_sequence says so, exit 2)
         bad.insert(0, " and ".join(map(str, absent)) + f": no such folder{'s' * (len(absent) > 1)}"
-                   + ("; image_2/ and image_3/ are there (KITTI's colour pair): synth check reads the gray "
-                      "pair; vo run --cameras 2,3 runs on the colour one" if colour else ""))
+                   + _colour_pair_hint(seq_dir))
     pose_path = root / "poses" / f"{sequence}.txt"
     if pose_path.exists():
         n_poses = len(read_kitti_poses(pose_path))
