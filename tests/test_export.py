@@ -254,6 +254,26 @@ def test_vo_eval_moves_the_body_ground_truth_to_the_camera_with_gt_sensor(street
     assert json.loads(out.read_text())["ate"]["rmse"] < 1e-5
 
 
+def test_vo_eval_runs_take_gt_sensor_too(street, tmp_path, capsys):
+    """``vo eval --runs`` with ``--gt-sensor``: the camera-0 estimates of a run folder (SS_tum.txt,
+    here the render's exact poses) against the body ground truth score as the camera's."""
+    from vo.cli import main as vo_main
+
+    mav0 = street / "euroc" / "00" / "mav0"
+    times = read_times(street / "sequences" / "00" / "times.txt")
+    run = tmp_path / "exact" / "run0"
+    run.mkdir(parents=True)
+    write_tum_poses(run / "00_tum.txt", times, read_kitti_poses(street / "poses" / "00.txt"))
+    gt = str(mav0 / "state_groundtruth_estimate0" / "data.csv")
+    ates = []
+    for extra in ([], ["--gt-sensor", str(mav0 / "cam0" / "sensor.yaml")]):
+        out = tmp_path / "m.json"
+        assert vo_main(["eval", "--runs", str(tmp_path / "exact"), "--gt", gt, "--format", "euroc", *extra,
+                        "--json", str(out), "--quiet"]) == 0, capsys.readouterr().err
+        ates.append(json.loads(out.read_text())["runs"][0]["ate_rmse_m"][0])
+    assert ates[0] > 0.05 and ates[1] < 1e-6, ates
+
+
 @pytest.mark.parametrize("text,needle", [
     ("sensor_type: camera\n", "no T_BS"),
     ("T_BS: {cols: 4, rows: 3, data: [1, 0, 0, 0, 0, 1, 0, 0, 0, 0, 1, 0]}\n", "rows: 3"),
