@@ -320,3 +320,44 @@ def test_a_sweep_without_a_grid_gets_a_box_plot_per_scene(tmp_path):
     assert [p.name for p in written] == ["box_street.png"]
     assert written[0].stat().st_size > 1000
     assert write_plots(sweep, rows[-1:], tmp_path / "none") == []
+
+
+def test_a_sweep_over_an_existing_dataset_runs_it_as_it_is(tmp_path, short_street_half, capsys):
+    """``datasets:`` (an existing root with ground truth, real KITTI or a render): nothing is
+    rendered, the runs are named by the dataset, a re-run skips them, a changed ground truth makes
+    the folder another spec's; a dataset that does not open fails the spec at once."""
+    import shutil
+
+    from vo.ablate import load_spec, run_sweep
+
+    data = tmp_path / "street"
+    shutil.copytree(short_street_half, data)
+    doc = {"name": "data", "datasets": [{"path": str(data), "name": "street"}],
+           "modes": ["stereo"], "repeats": 1, "grid": {"backend.keyframe_max_interval_frames": [3, 5]}}
+    spec = tmp_path / "spec.yaml"
+    spec.write_text(yaml.safe_dump(doc))
+    sweep = load_spec(spec)
+    assert [r.run_id for r in sweep.runs] == ["street/stereo/backend.keyframe_max_interval_frames=3/r0",
+                                              "street/stereo/backend.keyframe_max_interval_frames=5/r0"]
+    out = tmp_path / "o"
+    assert vo_main(["ablate", str(spec), "--out", str(out), "--workers", "1", "--quiet"]) == 0
+    rows = _rows(out)
+    assert [r["scene"] for r in rows] == ["street", "street"] and all(not r["error"] for r in rows)
+    assert all(0 < float(r["ate_rmse_m"]) < 1.0 and r["seed"] == "" for r in rows)
+    assert not (out / "renders").exists() or not any((out / "renders").iterdir())
+    assert "## street" in (out / "summary.md").read_text()
+    res = run_sweep(load_spec(spec), out, workers=1)
+    assert (res.skipped, res.ran) == (2, 0)
+    gt = data / "poses" / "00.txt"
+    gt.write_text(gt.read_text().replace("1.0", "1.00", 1))  # the same poses, another file
+    assert vo_main(["ablate", str(spec), "--out", str(out), "--workers", "1", "--quiet"]) == 2
+    assert "holds the results of another spec" in capsys.readouterr().err
+    # bad datasets: refused before anything runs
+    for bad, needle in (({"path": str(tmp_path / "nowhere")}, "datasets[0]"),
+                        ({"path": str(data), "seeds": 3}, "datasets[0].seeds: unknown key"),
+                        ("twice", "two datasets are labelled")):
+        items = [doc["datasets"][0], doc["datasets"][0]] if bad == "twice" else [bad]
+        spec.write_text(yaml.safe_dump({**doc, "datasets": items}))
+        assert vo_main(["ablate", str(spec), "--out", str(tmp_path / "o2")]) == 2
+        assert needle in capsys.readouterr().err
+    assert not (tmp_path / "o2").exists()

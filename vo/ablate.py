@@ -49,9 +49,10 @@ from vo.errors import InputError
 
 log = logging.getLogger(__name__)
 
-SPEC_KEYS = ("name", "scenes", "seeds", "modes", "repeats", "config", "set", "grid", "align",
+SPEC_KEYS = ("name", "scenes", "datasets", "seeds", "modes", "repeats", "config", "set", "grid", "align",
              "input_noise_dn", "sequence")
 SCENE_KEYS = ("path", "name", "set")
+DATASET_KEYS = ("path", "name")
 MODES = ("stereo", "descriptor", "mono_lidar")
 METRIC_COLUMNS = ("ate_rmse_m", "drift_pct", "scale_err_pct", "lost_frames", "frames", "inlier_pct",
                   "runtime_s", "error")
@@ -69,12 +70,20 @@ class SceneEntry:
 
 
 @dataclass(frozen=True)
+class DatasetEntry:
+    """An existing dataset root (rendered or real KITTI, with ground truth) the sweep runs on as it is."""
+
+    label: str
+    path: str
+
+
+@dataclass(frozen=True)
 class Run:
     """One VO run of the sweep; ``run_id`` names it in the journal."""
 
     run_id: str
     scene: str
-    seed: int
+    seed: int | None  # None: a dataset's run (nothing is rendered)
     mode: str
     params: tuple[tuple[str, Any], ...]
     repeat: int
@@ -103,6 +112,7 @@ class Sweep:
     sequence: str
     scene_objects: dict[tuple[str, int], Any] = field(repr=False, compare=False, default_factory=dict)
     runs: tuple[Run, ...] = ()
+    datasets: tuple[DatasetEntry, ...] = ()
 
     @property
     def grid_keys(self) -> tuple[str, ...]:
@@ -116,6 +126,7 @@ class Sweep:
             "name": self.name,
             "scenes": {f"{label}/seed={seed}": scene_cache_key(sc, self._overrides(label))
                        for (label, seed), sc in sorted(self.scene_objects.items())},
+            "datasets": {d.label: dataset_fingerprint(d.path, self.sequence) for d in self.datasets},
             "modes": list(self.modes),
             "repeats": self.repeats,
             "config": self.base_config_dict(),
@@ -170,14 +181,17 @@ def load_spec(path: str | os.PathLike) -> Sweep:
     doc = _read_yaml(p, "", src)
     for k in doc:
         _need(k in SPEC_KEYS, src, str(k), f"unknown key (known: {', '.join(SPEC_KEYS)})")
-    _need(isinstance(doc.get("scenes"), list) and doc["scenes"], src, "scenes", "expected a non-empty list")
+    for k in ("scenes", "datasets"):
+        _need(doc.get(k) is None or isinstance(doc[k], list), src, k, "expected a list")
+    _need(bool(doc.get("scenes")) or bool(doc.get("datasets")), src, "scenes",
+          "expected a non-empty list (or datasets: existing dataset roots)")
 
     def rel(x: str) -> str:
         q = Path(x).expanduser()
         return str(q if q.is_absolute() else p.parent / q)
 
     scenes: list[SceneEntry] = []
-    for i, item in enumerate(doc["scenes"]):
+    for i, item in enumerate(doc.get("scenes") or []):
         key = f"scenes[{i}]"
         if isinstance(item, str):
             item = {"path": item}
@@ -189,6 +203,18 @@ def load_spec(path: str | os.PathLike) -> Sweep:
         _need(isinstance(sets, list) and all(isinstance(s, str) for s in sets), src, f"{key}.set",
               "expected a list of KEY=VALUE strings")
         scenes.append(SceneEntry(str(item.get("name") or ""), rel(item["path"]), tuple(sets)))
+
+    datasets: list[DatasetEntry] = []
+    for i, item in enumerate(doc.get("datasets") or []):
+        key = f"datasets[{i}]"
+        if isinstance(item, str):
+            item = {"path": item}
+        _need(isinstance(item, dict) and isinstance(item.get("path"), str), src, key,
+              "expected a dataset root or {path, name}")
+        for k in item:
+            _need(k in DATASET_KEYS, src, f"{key}.{k}", f"unknown key (known: {', '.join(DATASET_KEYS)})")
+        path = rel(item["path"])
+        datasets.append(DatasetEntry(str(item.get("name") or Path(path).resolve().name), path))
 
     seeds_doc = doc.get("seeds")
     if seeds_doc is not None:
@@ -244,6 +270,8 @@ def load_spec(path: str | os.PathLike) -> Sweep:
         first = load_scene(entry.path, list(entry.overrides))
         label = entry.label or first.name
         _need(label not in seeds, src, "scenes", f"two scenes are labelled {label!r}; give them names")
+        _need(label not in {d.label for d in datasets}, src, "datasets",
+              f"a dataset and a scene are labelled {label!r}; give them names")
         entry = SceneEntry(label, entry.path, entry.overrides)
         labelled.append(entry)
         seeds[label] = tuple(seeds_doc) if seeds_doc is not None else (first.seed,)
@@ -251,16 +279,25 @@ def load_spec(path: str | os.PathLike) -> Sweep:
             scene_objects[(label, s)] = first if s == first.seed else load_scene(
                 entry.path, list(entry.overrides), seed=s)
 
+    labels = [d.label for d in datasets]
+    twice = [x for x in labels if labels.count(x) > 1]
+    _need(not twice, src, "datasets",
+          f"two datasets are labelled {twice[0] if twice else ''!r}; give them names")
+    for i, d in enumerate(datasets):
+        check_dataset(d.path, sequence, tuple(dict.fromkeys(modes)), f"{src}: datasets[{i}]")
+
     sweep = Sweep(
         name=str(doc.get("name") or p.stem), spec_path=p, scenes=tuple(labelled), seeds=seeds,
         modes=tuple(dict.fromkeys(modes)), repeats=repeats, config_path=config_path,
         assignments=tuple(assignments), grid=tuple(grid), align=align, input_noise_dn=int(noise),
-        sequence=sequence, scene_objects=scene_objects,
+        sequence=sequence, scene_objects=scene_objects, datasets=tuple(datasets),
     )
     n_points = math.prod(len(v) for _, v in grid)
-    total = sum(len(sweep.seeds[e.label]) for e in sweep.scenes) * len(sweep.modes) * n_points * repeats
+    n_data = sum(len(sweep.seeds[e.label]) for e in sweep.scenes) + len(sweep.datasets)
+    total = n_data * len(sweep.modes) * n_points * repeats
     _need(total <= MAX_RUNS, src, "repeats and grid",
-          f"the plan has {total} runs (scenes x seeds x modes x grid points x repeats {repeats}), more than "
+          f"the plan has {total} runs ((scenes x seeds + datasets) x modes x grid points x repeats "
+          f"{repeats}), more than "
           f"{MAX_RUNS}: split the sweep")
     runs = []
     for entry in sweep.scenes:
@@ -272,7 +309,42 @@ def load_spec(path: str | os.PathLike) -> Sweep:
                         pstr = ",".join(f"{k}={_text(v)}" for k, v in params)
                         rid = f"{entry.label}/seed={seed}/{mode}/{pstr or '-'}/r{r}"
                         runs.append(Run(rid, entry.label, seed, mode, params, r))
+    for d in sweep.datasets:
+        for mode in sweep.modes:
+            for point in itertools.product(*(v for _, v in grid)):
+                params = tuple((k, v) for (k, _), v in zip(grid, point, strict=True))
+                for r in range(repeats):
+                    pstr = ",".join(f"{k}={_text(v)}" for k, v in params)
+                    runs.append(Run(f"{d.label}/{mode}/{pstr or '-'}/r{r}", d.label, None, mode, params, r))
     return _with_runs(sweep, tuple(runs))
+
+
+def check_dataset(root: str, sequence: str, modes: Sequence[str], where: str) -> None:
+    """``InputError`` (exit 2, naming ``where``) unless ``root`` opens for every mode and has ground
+    truth: a spec's dataset fails now, not on every run."""
+    from vo.dataset import open_mono_lidar, open_sequence
+
+    gt = Path(root) / "poses" / f"{sequence}.txt"
+    try:
+        if not gt.is_file():
+            raise InputError(f"{gt}: no ground truth (an ablation scores every run against it)")
+        if any(m != "mono_lidar" for m in modes):
+            open_sequence(root, sequence)
+        if "mono_lidar" in modes:
+            open_mono_lidar(root, sequence)
+    except InputError as e:
+        raise InputError(f"{where}: {e}") from None
+
+
+def dataset_fingerprint(root: str, sequence: str) -> dict[str, Any]:
+    """What identifies a spec's dataset in spec.json: its folder, and the SHA-256 of its ground truth,
+    calib.txt and times.txt (the images are not hashed: a sweep over thousands of frames would read
+    them all first)."""
+    seq = Path(root).resolve() / "sequences" / sequence
+    files = {"poses": Path(root).resolve() / "poses" / f"{sequence}.txt", "calib": seq / "calib.txt",
+             "times": seq / "times.txt"}
+    sha = {k: hashlib.sha256(f.read_bytes()).hexdigest() if f.is_file() else None for k, f in files.items()}
+    return {"path": str(Path(root).resolve()), **sha}
 
 
 def _with_runs(sweep: Sweep, runs: tuple[Run, ...]) -> Sweep:
@@ -868,7 +940,7 @@ def run_sweep(
         if on_dashboard is not None and result.dashboard:
             on_dashboard(result.dashboard)
         token = hashlib.sha256(f"{out.resolve()}{time.time_ns()}".encode()).hexdigest()[:8]
-        renders = {}
+        renders = {(d.label, None): str(Path(d.path).resolve()) for d in sweep.datasets}
         for run in pending:
             k = (run.scene, run.seed)
             if k not in renders:
