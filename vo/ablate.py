@@ -190,29 +190,25 @@ def load_spec(path: str | os.PathLike) -> Sweep:
         q = Path(x).expanduser()
         return str(q if q.is_absolute() else p.parent / q)
 
+    def entries(section: str, known: tuple[str, ...], what: str):
+        """(key, item) of each entry of ``section``: a path, or a mapping of ``known`` keys with one."""
+        for i, item in enumerate(doc.get(section) or []):
+            key = f"{section}[{i}]"
+            if isinstance(item, str):
+                item = {"path": item}
+            _need(isinstance(item, dict) and isinstance(item.get("path"), str), src, key, f"expected {what}")
+            for k in item:
+                _need(k in known, src, f"{key}.{k}", f"unknown key (known: {', '.join(known)})")
+            yield key, item
+
     scenes: list[SceneEntry] = []
-    for i, item in enumerate(doc.get("scenes") or []):
-        key = f"scenes[{i}]"
-        if isinstance(item, str):
-            item = {"path": item}
-        _need(isinstance(item, dict) and isinstance(item.get("path"), str), src, key,
-              "expected a scene file or {path, name, set}")
-        for k in item:
-            _need(k in SCENE_KEYS, src, f"{key}.{k}", f"unknown key (known: {', '.join(SCENE_KEYS)})")
+    for key, item in entries("scenes", SCENE_KEYS, "a scene file or {path, name, set}"):
         sets = item.get("set", [])
         _need(isinstance(sets, list) and all(isinstance(s, str) for s in sets), src, f"{key}.set",
               "expected a list of KEY=VALUE strings")
         scenes.append(SceneEntry(str(item.get("name") or ""), rel(item["path"]), tuple(sets)))
-
     datasets: list[DatasetEntry] = []
-    for i, item in enumerate(doc.get("datasets") or []):
-        key = f"datasets[{i}]"
-        if isinstance(item, str):
-            item = {"path": item}
-        _need(isinstance(item, dict) and isinstance(item.get("path"), str), src, key,
-              "expected a dataset root or {path, name}")
-        for k in item:
-            _need(k in DATASET_KEYS, src, f"{key}.{k}", f"unknown key (known: {', '.join(DATASET_KEYS)})")
+    for _, item in entries("datasets", DATASET_KEYS, "a dataset root or {path, name}"):
         path = rel(item["path"])
         datasets.append(DatasetEntry(str(item.get("name") or Path(path).resolve().name), path))
 
