@@ -287,6 +287,17 @@ def _chosen_calib(path: Path, cameras: tuple[int, ...]):
     return calib if cameras in ((0, 1), (0,)) else camera_pair(calib, cameras, path)
 
 
+def trajectory_in_camera_0(dataset, T_cl0_cli: np.ndarray) -> np.ndarray:
+    """A run's trajectory (n, 4, 4) on ``dataset`` (``StereoSequence`` or ``MonoLidarSequence``) as
+    camera 0's, the contract's: the same when its left camera is camera 0, else moved from the chosen
+    left camera (``vo run --cameras``) by its calibration (``poses_in_reference_camera``)."""
+    if dataset.cameras[0] == 0:
+        return T_cl0_cli
+    from vo.kitti_format import poses_in_reference_camera
+
+    return poses_in_reference_camera(T_cl0_cli, dataset.left_P)
+
+
 def _frame_times(seq_dir: Path) -> np.ndarray:
     """The timestamps of ``seq_dir/times.txt`` (at least one)."""
     times_s = read_times(seq_dir / "times.txt")

@@ -162,9 +162,11 @@ def parse_cameras(text: str, mode: str) -> tuple[int, ...]:
 
 
 def run(args: argparse.Namespace) -> int:
+    import dataclasses
+
     from vo.cliutil import setup_logging
     from vo.config import load_config
-    from vo.dataset import open_sequence
+    from vo.dataset import open_sequence, trajectory_in_camera_0
     from vo.errors import CheckFailed, InputError
     from vo.pipeline import run_sequence
 
@@ -184,13 +186,8 @@ def run(args: argparse.Namespace) -> int:
         dataset = open_sequence(args.root, args.sequence, cameras=cameras)
         out = check_output_folder(args.out, args.force)
         result = run_sequence(dataset, config, args.mode, quiet=args.quiet)
-    if cameras[0] != 0:  # camera L's trajectory, as camera 0's (the contract's, KITTI's ground truth's)
-        import dataclasses
-
-        from vo.kitti_format import poses_in_reference_camera
-
-        moved = poses_in_reference_camera(result.T_c0_ci, dataset.left_P)
-        result = dataclasses.replace(result, T_c0_ci=moved)
+    # camera L's trajectory as camera 0's (the contract's, KITTI's ground truth's)
+    result = dataclasses.replace(result, T_c0_ci=trajectory_in_camera_0(dataset, result.T_c0_ci))
     paths = write_output_set(result, out, args.sequence)
     totals = result.stats_dict()["totals"]
     n, lost, unreadable = totals["frames"], totals["lost_frames"], totals["unreadable_frames"]

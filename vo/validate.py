@@ -311,11 +311,9 @@ def run_and_evaluate(
     result = run(dataset)
     wall_s = time.perf_counter() - t0
     stats = result.stats_dict()
-    T_est = result.T_c0_ci
-    if cameras[0] != 0:
-        from vo.kitti_format import poses_in_reference_camera
+    from vo.dataset import trajectory_in_camera_0
 
-        T_est = poses_in_reference_camera(T_est, opened.left_P)
+    T_est = trajectory_in_camera_0(opened, result.T_c0_ci)  # as vo run writes it
     try:
         ev = evaluate(T_gt, T_est, align)
     except DegenerateAlignment as e:
