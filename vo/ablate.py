@@ -288,30 +288,23 @@ def load_spec(path: str | os.PathLike) -> Sweep:
         assignments=tuple(assignments), grid=tuple(grid), align=align, input_noise_dn=int(noise),
         sequence=sequence, scene_objects=scene_objects, datasets=tuple(datasets),
     )
+    # What the runs run on: each (scene, seed), named with its seed, then each dataset, as it is.
+    sources = [(e.label, seed, f"{e.label}/seed={seed}")
+               for e in sweep.scenes for seed in sweep.seeds[e.label]]
+    sources += [(d.label, None, d.label) for d in sweep.datasets]
     n_points = math.prod(len(v) for _, v in grid)
-    n_data = sum(len(sweep.seeds[e.label]) for e in sweep.scenes) + len(sweep.datasets)
-    total = n_data * len(sweep.modes) * n_points * repeats
+    total = len(sources) * len(sweep.modes) * n_points * repeats
     _need(total <= MAX_RUNS, src, "repeats and grid",
           f"the plan has {total} runs ((scenes x seeds + datasets) x modes x grid points x repeats "
-          f"{repeats}), more than "
-          f"{MAX_RUNS}: split the sweep")
+          f"{repeats}), more than {MAX_RUNS}: split the sweep")
     runs = []
-    for entry in sweep.scenes:
-        for seed in sweep.seeds[entry.label]:
-            for mode in sweep.modes:
-                for point in itertools.product(*(v for _, v in grid)):
-                    params = tuple((k, v) for (k, _), v in zip(grid, point, strict=True))
-                    for r in range(repeats):
-                        pstr = ",".join(f"{k}={_text(v)}" for k, v in params)
-                        rid = f"{entry.label}/seed={seed}/{mode}/{pstr or '-'}/r{r}"
-                        runs.append(Run(rid, entry.label, seed, mode, params, r))
-    for d in sweep.datasets:
+    for label, seed, prefix in sources:
         for mode in sweep.modes:
             for point in itertools.product(*(v for _, v in grid)):
                 params = tuple((k, v) for (k, _), v in zip(grid, point, strict=True))
+                pstr = ",".join(f"{k}={_text(v)}" for k, v in params)
                 for r in range(repeats):
-                    pstr = ",".join(f"{k}={_text(v)}" for k, v in params)
-                    runs.append(Run(f"{d.label}/{mode}/{pstr or '-'}/r{r}", d.label, None, mode, params, r))
+                    runs.append(Run(f"{prefix}/{mode}/{pstr or '-'}/r{r}", label, seed, mode, params, r))
     return _with_runs(sweep, tuple(runs))
 
 
