@@ -30,7 +30,10 @@ sys.path.insert(0, str(REPO))
 
 
 def resized_copy(root: Path, sequence: str, size: tuple[int, int], out: Path) -> Path:
-    """A copy of ``root``'s sequence with images resized to ``size`` (w, h) and P0/P1 scaled."""
+    """A copy of ``root``'s sequence with images resized to ``size`` (w, h) and P0/P1 scaled.
+
+    ``cv2.resize`` maps pixel centres (x + 0.5) / s - 0.5 back to the source, so u' = s u + (s - 1) / 2:
+    the principal point moves by (s - 1) / 2 on top of the scaling (0.25 px at half size)."""
     import cv2
 
     from vo.kitti_format import Calib, format_calib, read_calib
@@ -40,7 +43,7 @@ def resized_copy(root: Path, sequence: str, size: tuple[int, int], out: Path) ->
     calib = read_calib(src / "calib.txt")
     first = cv2.imread(str(src / "image_0" / "000000.png"), cv2.IMREAD_GRAYSCALE)
     sx, sy = size[0] / first.shape[1], size[1] / first.shape[0]
-    S = np.diag([sx, sy, 1.0])
+    S = np.array([[sx, 0.0, (sx - 1.0) / 2.0], [0.0, sy, (sy - 1.0) / 2.0], [0.0, 0.0, 1.0]])
     for cam in ("image_0", "image_1"):
         (dst / cam).mkdir(parents=True)
         for p in sorted((src / cam).glob("*.png")):
