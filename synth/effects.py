@@ -7,8 +7,9 @@ worker process, or when resuming) and still gives the same bytes.
 Timing: frame i is exposed over ``[t_i - e/2, t_i + e/2]`` (e = ``motion_blur_exposure_s``), so the
 frame time t_i = i / rate_hz is mid-exposure; depth, LIDAR and ground-truth poses are at t_i.
 
-Order (a physical camera's): scene radiance averaged over the shutter (blur) -> exposure gain ->
-vignetting (lens falloff) -> sensor noise -> 8-bit quantisation.
+Order (a physical camera's): scene radiance averaged over each pixel's area (``supersample``, done
+by ``synth.render.Renderer``) and over the shutter (blur) -> exposure gain -> vignetting (lens
+falloff) -> sensor noise -> 8-bit quantisation.
 """
 
 from __future__ import annotations
@@ -33,6 +34,7 @@ def any_image_effect(effects: EffectsSpec) -> bool:
         or effects.exposure_change_gain != 1.0
         or effects.motion_blur_exposure_s > 0
         or effects.vignetting_strength > 0
+        or effects.supersample > 1
     )
 
 
@@ -82,13 +84,15 @@ def finish_image(
     rng: np.random.Generator | None,
     vignette: np.ndarray | None,
 ) -> np.ndarray:
-    """Combine rendered sub-frames (uint8, (H, W)) into the final 8-bit image with the effects on.
+    """Combine rendered sub-frames ((H, W): uint8, or float32 gray levels from a supersampled render)
+    into the final 8-bit image with the effects on.
 
-    Without any effect the single sub-frame is returned unchanged (no float round trip).
+    Without any effect a single uint8 sub-frame is returned unchanged (no float round trip).
     """
     gain = exposure_gain(effects, t_s)
     noise = float(effects.noise_std_dn)
-    if len(subframes) == 1 and gain == 1.0 and vignette is None and noise <= 0:
+    untouched = gain == 1.0 and vignette is None and noise <= 0
+    if len(subframes) == 1 and untouched and subframes[0].dtype == np.uint8:
         return subframes[0]
     acc = subframes[0].astype(np.float32)
     for img in subframes[1:]:

@@ -139,19 +139,23 @@ class Renderer:
     """
 
     def __init__(self, meshes, rig: CameraRig, draw_order=None, *, cull_back_faces: bool = False,
-                 reverse_faces: bool = False):
+                 reverse_faces: bool = False, supersample: int = 1):
         pyrender = import_pyrender()
         self._pyrender = pyrender
         self.rig = rig
         self.width_px = int(rig.width_px)
         self.height_px = int(rig.height_px)
+        self.supersample = int(supersample)
+        if self.supersample < 1 or self.supersample % 2 == 0:
+            raise ValueError(f"supersample must be odd and >= 1, got {supersample}")
         self.scene = pyrender.Scene(bg_color=[0.0, 0.0, 0.0, 1.0], ambient_light=[0.0, 0.0, 0.0])
         nodes = [self.scene.add(pyrender_mesh(m, not cull_back_faces, reverse_faces)) for m in meshes]
-        fx, fy, cx, cy = pyrender_intrinsics(rig)
+        fx, fy, cx, cy = pyrender_intrinsics(rig, self.supersample)
         camera = pyrender.IntrinsicsCamera(fx, fy, cx, cy, znear=float(rig.znear_m), zfar=float(rig.zfar_m))
         self.camera_node = self.scene.add(camera, pose=np.eye(4))
         self._flags = pyrender.RenderFlags.FLAT
-        self._renderer = pyrender.OffscreenRenderer(self.width_px, self.height_px)
+        n = self.supersample
+        self._renderer = pyrender.OffscreenRenderer(self.width_px * n, self.height_px * n)
         self._gray_textures = all(_is_gray(m) for m in meshes)
         self._platform = self._renderer._platform
         self._inner = self._renderer._renderer
@@ -186,14 +190,31 @@ class Renderer:
         Does what ``pyrender.OffscreenRenderer.render`` does on OSMesa (draw into the OSMesa buffer,
         read it back) but reads one channel when every texture is gray (R = G = B) and the depth
         buffer only when asked for. tests/test_render.py checks the output against the geometry.
-        """
-        from OpenGL import GL
 
+        With ``supersample`` n > 1 the image is rendered n times larger in each axis (``pyrender_intrinsics``)
+        and each pixel is the mean of its n x n samples, returned as float32 (the caller quantises
+        once, after the other effects); the depth is that of each pixel's centre sample (n is odd),
+        the point that a render without supersampling samples.
+        """
         self.scene.set_pose(self.camera_node, T_world_camgl_from_camcv(T_world_cam))
+        n = self.supersample
         if not self._osmesa:  # pragma: no cover
             color, z = self._renderer.render(self.scene, flags=self._flags)
-            return rgb_to_gray(color), (z if depth else None)
-        w, h = self.width_px, self.height_px
+            gray, z = rgb_to_gray(color), (centre_samples(z, n) if depth else None)
+        else:
+            gray, z = self._render_osmesa(depth)
+        if n == 1:
+            return gray, z
+        h, w = self.height_px, self.width_px
+        return gray.reshape(h, n, w, n).mean(axis=(1, 3), dtype=np.float32), z
+
+    def _render_osmesa(self, depth: bool) -> tuple[np.ndarray, np.ndarray | None]:
+        """Gray (uint8) of the whole OpenGL image and planar depth at the pixels' centre samples (or
+        None), on OSMesa."""
+        from OpenGL import GL
+
+        n = self.supersample
+        w, h = self.width_px * n, self.height_px * n
         self._platform.make_current()
         try:
             self._inner.viewport_width, self._inner.viewport_height = w, h
@@ -210,7 +231,7 @@ class Renderer:
             z = None
             if depth:
                 buf = GL.glReadPixels(0, 0, w, h, GL.GL_DEPTH_COMPONENT, GL.GL_FLOAT)
-                window_z = np.frombuffer(buf, dtype=np.float32).reshape(h, w)[::-1]
+                window_z = centre_samples(np.frombuffer(buf, dtype=np.float32).reshape(h, w)[::-1], n)
                 z = linear_depth(window_z, self.rig.znear_m, self.rig.zfar_m)
         finally:
             self._platform.make_uncurrent()
@@ -226,6 +247,14 @@ class Renderer:
 
     def __exit__(self, *exc):
         self.close()
+
+
+def centre_samples(image: np.ndarray, n: int) -> np.ndarray:
+    """The centre sample of each n x n block of ``image`` (n odd): a supersampled image's values at
+    the pixels' centres; ``image`` itself for n = 1."""
+    if n == 1:
+        return image
+    return np.ascontiguousarray(image[n // 2::n, n // 2::n])
 
 
 def linear_depth(window_z: np.ndarray, znear_m: float, zfar_m: float) -> np.ndarray:

@@ -29,15 +29,20 @@ def T_world_camgl_from_camcv(T_world_camcv: np.ndarray) -> np.ndarray:
     return np.asarray(T_world_camcv, dtype=float) @ T_CAMCV_CAMGL
 
 
-def pyrender_intrinsics(rig: CameraRig) -> tuple[float, float, float, float]:
+def pyrender_intrinsics(rig: CameraRig, supersample: int = 1) -> tuple[float, float, float, float]:
     """``(fx, fy, cx, cy)`` to give ``pyrender.IntrinsicsCamera`` so that a point projects to the
     OpenCV pixel ``K @ p`` (pixel (0, 0) is the *centre* of the top-left pixel).
 
     pyrender's projection maps ``u = fx x / z + cx`` to OpenGL window coordinates, whose pixel
     centres sit at ``i + 0.5``; OpenCV's pixel centres sit at ``i``. So the principal point moves by
     half a pixel in both axes (tested in tests/test_render.py with rendered markers and depth).
+
+    ``supersample`` n: the intrinsics of an image n times larger in each axis whose n x n blocks
+    tile the pixels, every window coordinate scaled by n (OpenCV's u = fx x / z + cx is at n (u + 0.5)
+    there); with n odd the centre of block i's middle sample is pixel i's centre.
     """
-    return rig.fx_px, rig.fy_px, rig.cx_px + 0.5, rig.cy_px + 0.5
+    n = float(supersample)
+    return n * rig.fx_px, n * rig.fy_px, n * (rig.cx_px + 0.5), n * (rig.cy_px + 0.5)
 
 
 def camera_poses(rig: CameraRig, T_world_body: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

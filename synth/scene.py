@@ -90,6 +90,10 @@ class EffectsSpec:
     motion_blur_subframes: int = 8
     vignetting_strength: float = 0.0
     """Relative darkening at the image corners (cos^4-like falloff scaled to this value)."""
+    supersample: int = 1
+    """Samples per pixel along each axis (odd): each pixel is the mean of ``supersample``^2 samples
+    spread evenly over its area, as a camera's pixel integrates the light on it (edges antialiased);
+    1: one sample at the pixel's centre. Depth stays the centre sample's."""
 
 
 @dataclass(frozen=True)
@@ -199,6 +203,7 @@ DEFAULTS: dict[str, Any] = {
         "motion_blur_exposure_s": 0.0,
         "motion_blur_subframes": 8,
         "vignetting_strength": 0.0,
+        "supersample": 1,
     },
     # What `vo validate` runs on this scene and the thresholds it must pass (null: no threshold).
     # Not used by the renderer; `per_mode` maps a mode to thresholds replacing these for that mode.
@@ -597,7 +602,7 @@ def _check_lidar(c: _Checker) -> dict[str, Any]:
     return out
 
 
-def _check_effects(c: _Checker) -> dict[str, Any]:
+def _check_effects(c: _Checker, rig: Mapping[str, Any]) -> dict[str, Any]:
     return {
         "noise_std_dn": c.num("effects.noise_std_dn", lo=0.0, hi=128.0),
         "exposure_change_start_s": c.num("effects.exposure_change_start_s", lo=0.0),
@@ -606,7 +611,27 @@ def _check_effects(c: _Checker) -> dict[str, Any]:
         "motion_blur_exposure_s": c.num("effects.motion_blur_exposure_s", lo=0.0, hi=1.0),
         "motion_blur_subframes": c.integer("effects.motion_blur_subframes", lo=1, hi=256),
         "vignetting_strength": c.num("effects.vignetting_strength", lo=0.0, hi=1.0),
+        "supersample": _check_supersample(c, rig),
     }
+
+
+MAX_RENDER_PX = 16384
+"""The largest side (px) of the image OpenGL renders: ``rig.resolution_px`` times ``effects.supersample``
+(llvmpipe's viewport limit)."""
+
+
+def _check_supersample(c: _Checker, rig: Mapping[str, Any]) -> int:
+    """``effects.supersample``: odd (a sample at every pixel's centre, where the depth is read), and
+    the image it renders no larger than ``MAX_RENDER_PX``."""
+    n = c.integer("effects.supersample", lo=1, hi=7)
+    if n % 2 == 0:
+        raise c.fail("effects.supersample",
+                     f"must be odd (1, 3, 5 or 7: a sample at each pixel's centre), got {n}")
+    side = n * max(rig["resolution_px"])
+    if side > MAX_RENDER_PX:
+        raise c.fail("effects.supersample", f"{n} x rig.resolution_px {rig['resolution_px']} renders "
+                     f"{side} px, above the {MAX_RENDER_PX} px OpenGL renders here")
+    return n
 
 
 def _check_thresholds(c: _Checker, key: str, node: Mapping[str, Any]) -> dict[str, Any]:
@@ -810,7 +835,7 @@ def _validate(doc: Mapping[str, Any], source: str) -> dict[str, Any]:
     out["rig"] = _check_rig(c)
     out["lidar"] = _check_lidar(c)
     out["imu"] = _check_imu(c)
-    out["effects"] = _check_effects(c)
+    out["effects"] = _check_effects(c, out["rig"])
     out["world"] = _check_world(c)
     out["trajectory"] = _check_trajectory(c)
     out["validate"] = _check_validate(c)

@@ -194,7 +194,8 @@ class FrameRenderer:
             self.pool.submit(int, 0)
         else:
             self.finisher = FrameFinisher(scene, world.collision_mesh, world.face_reflectance)
-        self.renderer = Renderer(world.render_meshes, scene.rig, cull_back_faces=True)
+        self.renderer = Renderer(world.render_meshes, scene.rig, cull_back_faces=True,
+                                 supersample=scene.effects.supersample)
 
     @property
     def scanner(self):

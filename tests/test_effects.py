@@ -93,3 +93,44 @@ def test_motion_blur_is_the_mean_of_subframe_renders():
     finally:
         fr.close()
         sharp.close()
+
+
+def test_supersampled_frame_is_the_box_mean_of_a_render_at_n_times_the_size():
+    """``effects.supersample`` 3: the frame's image is the rounded mean of each 3 x 3 block of a render
+    at 3x the resolution (focal length and principal point scaled about the pixel corners), computed
+    here independently; the depth is the one-sample render's at the pixels' centres (to a few steps
+    of the depth buffer: tests/test_render.py holds both to the exact depth); edges are antialiased,
+    so the images differ where the scene has edges."""
+    from synth.scene import CameraRig
+
+    world, traj = box_world(2), AcceleratingTrajectory(v0_mps=8.0)
+    scene = tiny_scene(width_px=160, height_px=64, lidar=False, effects=EffectsSpec(supersample=3))
+    sharp_scene = tiny_scene(width_px=160, height_px=64, lidar=False)
+    assert any_image_effect(scene.effects) and not any_image_effect(sharp_scene.effects)
+    r = sharp_scene.rig
+    big_rig = CameraRig(width_px=3 * r.width_px, height_px=3 * r.height_px, fx_px=3 * r.fx_px,
+                        fy_px=3 * r.fy_px, cx_px=3 * r.cx_px + 1.0, cy_px=3 * r.cy_px + 1.0,
+                        baseline_m=r.baseline_m, T_body_cam0=r.T_body_cam0, znear_m=r.znear_m,
+                        zfar_m=r.zfar_m)
+    fr, sharp = FrameRenderer(scene, world, traj), FrameRenderer(sharp_scene, world, traj)
+    from synth.render import Renderer
+
+    big = Renderer(world.render_meshes, big_rig, cull_back_faces=True)
+    try:
+        frame, sharp_frame = fr.render_frame(4), sharp.render_frame(4)
+        T_world_cam0 = traj.pose_at(0.4) @ r.T_body_cam0
+        hi, _ = big.render(T_world_cam0)
+        expected = np.rint(hi.reshape(64, 3, 160, 3).astype(np.float32).mean(axis=(1, 3)))
+        assert frame.left.dtype == np.uint8
+        assert np.abs(frame.left.astype(int) - expected.astype(int)).max() <= 1
+        assert (frame.left != sharp_frame.left).mean() > 0.01
+        both = (frame.depth_m > 0) & (sharp_frame.depth_m > 0)
+        assert both.mean() > 0.5 and ((frame.depth_m > 0) == (sharp_frame.depth_m > 0)).all()
+        z = sharp_frame.depth_m[both]
+        step = z * z / (r.znear_m * 2.0**24)  # the 24-bit depth buffer's step at z
+        # the same point, rasterised on another grid: its depth rounds differently by a few steps
+        assert (np.abs(frame.depth_m[both] - z) <= 4 * step + 1e-6).all()
+    finally:
+        fr.close()
+        sharp.close()
+        big.close()

@@ -59,8 +59,9 @@ def centroids(gray: np.ndarray, boxes: list[tuple[int, int, int, int]]) -> np.nd
     return np.array(out)
 
 
+@pytest.mark.parametrize("supersample", [1, 3])
 @pytest.mark.parametrize("camera", [0, 1])
-def test_marker_lands_where_K_R_t_projects_it(camera):
+def test_marker_lands_where_K_R_t_projects_it(camera, supersample):
     rig = make_rig()
     T_world_cam0, T_world_cam1 = camera_poses(rig, T_WORLD_BODY)
     T_world_cam = T_world_cam1 if camera == 1 else T_world_cam0
@@ -77,8 +78,9 @@ def test_marker_lands_where_K_R_t_projects_it(camera):
     x = np.column_stack([X_cam0, np.ones(len(X_cam0))]) @ P.T
     expected_px = x[:, :2] / x[:, 2:]
     assert np.all((expected_px > half_px + 2) & (expected_px < np.array([W_PX, H_PX]) - half_px - 2))
-    with Renderer(meshes, rig) as r:
+    with Renderer(meshes, rig, supersample=supersample) as r:
         gray, _ = r.render(T_world_cam)
+    assert gray.dtype == (np.uint8 if supersample == 1 else np.float32)
     boxes = [(int(u) - 20, int(u) + 21, int(v) - 20, int(v) + 21) for u, v in expected_px]
     got_px = centroids(gray, boxes)
     err_px = np.abs(got_px - expected_px)
@@ -86,9 +88,11 @@ def test_marker_lands_where_K_R_t_projects_it(camera):
     assert err_px.max() < 0.01, f"marker centroids off by {err_px.max():.4f} px:\n{got_px - expected_px}"
 
 
-def test_half_pixel_slip_would_be_caught():
+@pytest.mark.parametrize("supersample", [1, 3])
+def test_half_pixel_slip_would_be_caught(supersample):
     """The same measurement on a renderer that ignores the half-pixel shift sees ~0.5 px: the test
-    above is sensitive to exactly the bug it guards against."""
+    above is sensitive to exactly the bug it guards against. Supersampled, the slip is a half sample
+    not scaled with the image: (n - 1) / (2 n) px, a third of a pixel at n = 3."""
     rig = make_rig()
     T_world_cam0, _ = camera_poses(rig, T_WORLD_BODY)
     center = np.array([0.3, -0.2, 3.0])
@@ -97,17 +101,21 @@ def test_half_pixel_slip_would_be_caught():
     expected = expected[:2] / expected[2]
     import synth.render as render_mod
 
-    wrong = lambda r: (r.fx_px, r.fy_px, r.cx_px, r.cy_px)  # noqa: E731  (OpenGL's own convention)
+    if supersample == 1:
+        wrong = lambda r, n: (r.fx_px, r.fy_px, r.cx_px, r.cy_px)  # noqa: E731  (OpenGL's own convention)
+    else:
+        wrong = lambda r, n: (n * r.fx_px, n * r.fy_px, n * r.cx_px + 0.5, n * r.cy_px + 0.5)  # noqa: E731
     original = render_mod.pyrender_intrinsics
     render_mod.pyrender_intrinsics = wrong
     try:
-        with Renderer(meshes, rig) as r:
+        with Renderer(meshes, rig, supersample=supersample) as r:
             gray, _ = r.render(T_world_cam0)
     finally:
         render_mod.pyrender_intrinsics = original
     u, v = expected.astype(int)
     got = centroids(gray, [(u - 24, u + 25, v - 24, v + 25)])[0]
-    np.testing.assert_allclose(got - expected, [-0.5, -0.5], atol=0.02)
+    slip = -0.5 if supersample == 1 else -(supersample - 1) / (2 * supersample)
+    np.testing.assert_allclose(got - expected, [slip, slip], atol=0.02)
 
 
 def _plane_scene(T_world_cam, normal_cam, offset_m):
@@ -123,14 +131,16 @@ def _plane_scene(T_world_cam, normal_cam, offset_m):
     return mesh, n
 
 
+@pytest.mark.parametrize("supersample", [1, 3])
 @pytest.mark.parametrize("normal_cam", [[0.45, 0.0, -1.0], [0.0, -0.5, -1.0], [-0.3, 0.35, -1.0]])
-def test_depth_of_tilted_planes_is_exact_at_pixel_centres(normal_cam):
-    """A tilted plane's depth changes ~1 cm per pixel here, so a half-pixel slip shows as ~5 mm."""
+def test_depth_of_tilted_planes_is_exact_at_pixel_centres(normal_cam, supersample):
+    """A tilted plane's depth changes ~1 cm per pixel here, so a half-pixel slip shows as ~5 mm (a
+    third of a pixel, 3 mm, with the centre sample of a 3 x 3 supersampled render taken off by one)."""
     rig = make_rig()
     T_world_cam0, _ = camera_poses(rig, T_WORLD_BODY)
     offset = -3.0
     mesh, n = _plane_scene(T_world_cam0, normal_cam, offset)
-    with Renderer([mesh], rig) as r:
+    with Renderer([mesh], rig, supersample=supersample) as r:
         _, depth = r.render(T_world_cam0)
     v, u = np.mgrid[0:H_PX, 0:W_PX]
     rays = np.stack([(u - rig.cx_px) / rig.fx_px, (v - rig.cy_px) / rig.fy_px, np.ones_like(u, float)], -1)
@@ -143,7 +153,39 @@ def test_depth_of_tilted_planes_is_exact_at_pixel_centres(normal_cam):
     assert err.max() < 1e-3, f"depth off by up to {err.max() * 1000:.2f} mm"
 
 
-def test_depth_agrees_with_embree_ray_cast_on_a_box_world():
+@pytest.mark.parametrize("supersample", [1, 5])
+def test_supersampled_pixel_is_the_covered_fraction_of_its_area(supersample):
+    """A white plane whose vertical edge sits at u0 (OpenCV pixels, not on a pixel boundary) on black:
+    each pixel of the edge's column is white by the fraction of its area [u - 0.5, u + 0.5) right of
+    u0, to within the half sample (0.5 / n) that n samples across a pixel leave; without
+    supersampling the pixel is all or nothing (its centre decides)."""
+    rig = make_rig()
+    T_world_cam0, _ = camera_poses(rig, T_WORLD_BODY)
+    z, u0 = 4.0, 91.37
+    x0 = (u0 - rig.cx_px) / rig.fx_px * z
+    corners = np.array([[x0, -9.0, z], [x0 + 20.0, -9.0, z], [x0 + 20.0, 9.0, z], [x0, 9.0, z]])
+    plane = trimesh.Trimesh(transform_points(T_world_cam0, corners), [[0, 1, 2], [0, 2, 3]], process=False)
+    plane.visual.face_colors = [255, 255, 255, 255]
+    with Renderer([plane], rig, supersample=supersample) as r:
+        gray, depth = r.render(T_world_cam0)
+    u = np.arange(W_PX)
+    frac = np.clip(u + 0.5 - u0, 0.0, 1.0)
+    rows = slice(10, H_PX - 10)
+    got = np.asarray(gray, float)[rows] / 255.0
+    err = np.abs(got - frac[None, :])
+    assert err.max() <= 0.5 / supersample + 1e-6, f"coverage off by up to {err.max():.3f}"
+    edge = int(np.floor(u0 + 0.5))
+    assert 0.0 < frac[edge] < 1.0
+    if supersample == 1:
+        assert set(np.unique(got[:, edge]).tolist()) <= {0.0, 1.0}
+    else:  # pixel 91 is [90.5, 91.5), its samples at 90.6, 90.8, ..., 91.4: one of them right of 91.37
+        np.testing.assert_allclose(got[:, edge], 1 / 5, atol=1e-6)
+    np.testing.assert_array_equal(depth[rows, edge + 1:] > 0, True)
+    np.testing.assert_array_equal(depth[rows, :edge] > 0, False)
+
+
+@pytest.mark.parametrize("supersample", [1, 3])
+def test_depth_agrees_with_embree_ray_cast_on_a_box_world(supersample):
     from trimesh.ray.ray_pyembree import RayMeshIntersector
 
     rig = make_rig()
@@ -155,7 +197,7 @@ def test_depth_agrees_with_embree_ray_cast_on_a_box_world():
         T = T_world_cam0 @ make_T(so3_exp(rng.normal(size=3)), center_cam)
         boxes.append(trimesh.creation.box(extents=rng.uniform(0.5, 2.0, size=3), transform=T))
     world = trimesh.util.concatenate(boxes)
-    with Renderer([world], rig) as r:
+    with Renderer([world], rig, supersample=supersample) as r:
         _, depth = r.render(T_world_cam0)
     v, u = np.mgrid[0:H_PX, 0:W_PX]
     rays_cam = np.stack([(u - rig.cx_px) / rig.fx_px, (v - rig.cy_px) / rig.fy_px, np.ones(u.shape)], -1)

@@ -109,6 +109,10 @@ def test_set_can_switch_a_section_type(tmp_path: Path):
         ("lidar.elevation_min_deg=5", "lidar.elevation_min_deg"),
         ("lidar.max_range_m=0.5", "lidar.max_range_m"),
         ("effects.motion_blur_subframes=0", "effects.motion_blur_subframes"),
+        ("effects.supersample=0", "effects.supersample"),
+        ("effects.supersample=4", "effects.supersample"),
+        ("effects.supersample=9", "effects.supersample"),
+        ("effects.supersample=[3, 3]", "effects.supersample"),
         ("effects.exposure_change_gain=0", "effects.exposure_change_gain"),
         ("effects.noise_std_dn=-1", "effects.noise_std_dn"),
         ("world.type=forest", "world.type"),
@@ -130,6 +134,15 @@ def test_set_can_switch_a_section_type(tmp_path: Path):
 def test_bad_values_name_the_file_and_key(assignment: str, key: str):
     with pytest.raises(InputError, match=rf"kitti_urban\.yaml: {key}:"):
         load_scene(KITTI, [assignment])
+
+
+def test_supersample_is_recorded_and_bounded_by_what_opengl_renders():
+    assert load_scene(KITTI).effects.supersample == 1
+    scene = load_scene(KITTI, ["effects.supersample=3"])
+    assert scene.effects.supersample == 3 and scene.resolved["effects"]["supersample"] == 3
+    with pytest.raises(InputError, match=r"kitti_urban\.yaml: effects\.supersample: 5 x rig\.resolution_px "
+                       r"\[4000, 300\] renders 20000 px, above the 16384 px"):
+        load_scene(KITTI, ["rig.resolution_px=[4000, 300]", "rig.cx_px=2000", "effects.supersample=5"])
 
 
 @pytest.mark.parametrize(
