@@ -35,6 +35,7 @@ from vo.errors import CheckFailed, InputError
 from vo.geometry import inv_T, make_T, so3_exp
 from vo.kitti_format import (
     Calib,
+    cameras_there,
     check_png_chunks,
     frame_name,
     read_calib,
@@ -109,7 +110,7 @@ class Sequence:
 
 def _colour_pair_hint(seq_dir: Path) -> str:
     """What to say when the gray pair is not there but KITTI's colour pair is."""
-    if not all((seq_dir / f).is_dir() for f in ("image_2", "image_3")):
+    if (2, 3) not in cameras_there(seq_dir)[1]:
         return ""
     return ("; image_2/ and image_3/ are there (KITTI's colour pair): synth check reads the gray pair; "
             "vo run --cameras 2,3 runs on the colour one")

@@ -31,6 +31,7 @@ from vo.kitti_format import (
     Calib,
     camera_pair,
     camera_translation,
+    cameras_there,
     check_png_chunks,
     check_sequence_name,
     decode_gray,
@@ -308,11 +309,10 @@ def _frame_times(seq_dir: Path) -> np.ndarray:
 
 def _other_cameras_hint(seq_dir: Path) -> str:
     """Where the images of other KITTI cameras are, when the chosen camera's folder is not there."""
-    there = [c for c, f in CAMERA_FOLDERS.items() if (seq_dir / f).is_dir()]
+    there, pairs = cameras_there(seq_dir)
     if not there:
         return ""
     folders = " and ".join(f"{CAMERA_FOLDERS[c]}/" for c in there)
-    pairs = [p for p in ((0, 1), (2, 3)) if set(p) <= set(there)]
     run = f": --cameras {pairs[0][0]},{pairs[0][1]} runs on them" if pairs else f": --cameras {there[0]}"
     return f"; {folders} {'is' if len(there) == 1 else 'are'} there{run}"
 

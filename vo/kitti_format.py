@@ -126,6 +126,16 @@ def referenced_to_camera_0(calib: Calib) -> Calib:
 CAMERA_FOLDERS = {0: "image_0", 1: "image_1", 2: "image_2", 3: "image_3"}
 """KITTI's four cameras: 0 / 1 the gray pair, 2 / 3 the colour pair (``vo run --cameras``)."""
 
+CAMERA_PAIRS = ((0, 1), (2, 3))
+"""KITTI's two stereo pairs (left, right): the gray one and the colour one."""
+
+
+def cameras_there(seq_dir: str | os.PathLike) -> tuple[list[int], list[tuple[int, int]]]:
+    """The KITTI cameras whose image folders ``seq_dir`` holds, and the stereo pairs among them (for
+    the hints of ``synth check`` and ``vo run`` when the folders they read are not there)."""
+    there = [c for c, f in CAMERA_FOLDERS.items() if (Path(seq_dir) / f).is_dir()]
+    return there, [p for p in CAMERA_PAIRS if set(p) <= set(there)]
+
 
 def camera_pair(calib: Calib, cameras: tuple[int, ...], path: str | os.PathLike) -> Calib:
     """``calib`` with cameras ``cameras`` (left[, right]: indices of P0..P3) as P0 (and P1), P2 / P3
