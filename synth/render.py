@@ -129,7 +129,8 @@ class Renderer:
     """A persistent off-screen renderer of ``meshes`` (trimesh, world frame) seen through ``rig``.
 
     ``render(T_world_cam)`` takes an OpenCV-axes camera pose and returns ``(gray, depth_m)``:
-    (H, W) uint8 and (H, W) float32 planar depth in metres (0 = no surface). The meshes are drawn in
+    (H, W) uint8 (float32 gray levels with ``supersample`` > 1) and (H, W) float32 planar depth in
+    metres (0 = no surface). The meshes are drawn in
     the order of ``draw_order`` (indices into ``meshes``; default: their list order), every frame.
     ``reverse_faces``: each mesh's triangles in the opposite order (for the diagnostic below).
     ``cull_back_faces``: draw only the front of each face (counter-clockwise as seen), for meshes
