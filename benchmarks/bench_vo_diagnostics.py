@@ -21,6 +21,11 @@ KITTI: what limits the figures" and the issue-11 section). None is used by the e
    truth before its bundle adjustment (all but the newest fixed), printing the disparity offset
    the windows estimate: what the tracks alone say, without the pose errors the offset trades with
    (meaningful on rendered data, whose ground truth is exact).
+5. ``depth-jump-oracle``: on rendered data, the stereo VO twice: as it is, and with the new corners
+   that sit on a depth discontinuity (``depth_0`` in the 7x7 pixels around the corner varies by more
+   than ``JUMP_RATIO`` or holds no surface) not made landmarks. The oracle reads the ground truth,
+   so it is a diagnostic of where an error comes from, never an estimator: it prints each run's ATE
+   (SE3) and final disparity offset.
 """
 
 from __future__ import annotations
@@ -200,6 +205,54 @@ def offset_gt_poses(root: Path, sequence: str, sets: list[str]) -> None:
     print("  " + " ".join(f"{k}:{d:+.3f}" for k, d, _ in trace))
 
 
+JUMP_RATIO = 1.1
+"""``depth-jump-oracle``: a corner is on a depth discontinuity when the farthest depth of its 7x7
+neighbourhood is more than this times the nearest (steep but smooth surfaces stay below it)."""
+
+
+def depth_jump_oracle(root: Path, sequence: str, sets: list[str]) -> None:
+    import cv2
+    from bench_stability import score_poses
+
+    from vo.config import load_config
+    from vo.dataset import open_sequence
+    from vo.eval.io import read_kitti_poses
+    from vo.pipeline import Estimator
+
+    gt = read_kitti_poses(root / "poses" / f"{sequence}.txt")
+    depth_dir = root / "sequences" / sequence / "depth_0"
+    if not depth_dir.is_dir():
+        raise SystemExit(f"{depth_dir}: missing (depth-jump-oracle needs rendered data with depth)")
+
+    class Oracle(Estimator):
+        def _detect_stereo(self, view, tracks, guess_px, timer):
+            old, new = super()._detect_stereo(view, tracks, guess_px, timer)
+            if not len(new):
+                return old, new
+            depth = cv2.imread(str(depth_dir / f"{view.frame.index:06d}.png"), cv2.IMREAD_UNCHANGED)
+            depth = depth.astype(np.float32)
+            h, w = depth.shape
+            iu = np.clip(np.floor(new.uv[:, 0]).astype(int), 3, w - 4)
+            iv = np.clip(np.floor(new.uv[:, 1]).astype(int), 3, h - 4)
+            nb = np.stack([depth[iv + a, iu + b] for a in range(-3, 4) for b in range(-3, 4)])
+            jump = (nb.min(axis=0) <= 0) | (nb.max(axis=0) > JUMP_RATIO * nb.min(axis=0))
+            self.dropped += int(jump.sum())
+            self.created += len(new)
+            return old, new.subset(~jump)
+
+    ds = open_sequence(root, sequence)
+    cfg = load_config(None, sets)
+    for name, cls in (("as it is", Estimator), ("without depth-jump corners", Oracle)):
+        est = cls(cfg, ds.camera, "stereo")
+        est.dropped = est.created = 0
+        for i in range(len(ds)):
+            est.process(i, ds.load(i))
+        est.finish()
+        ate = score_poses(gt[: len(ds)], est.trajectory(), 1.0, 0).ate_m
+        extra = f", {est.dropped} of {est.created} new stereo points dropped" if cls is Oracle else ""
+        print(f"{name}: ATE {ate:.4f} m, disparity offset {est.disparity_offset_px:+.4f} px{extra}")
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     default = Path(os.environ.get("SYNTHVO_REFDATA", REPO.parent / "shared" / "data")) / "kitti-snippet"
@@ -207,7 +260,8 @@ def main() -> int:
     ap.add_argument("--sequence", default="00")
     ap.add_argument("--frames", type=int, default=None, help="gt-rotation: first N frames only")
     ap.add_argument("--check", nargs="+", default=["gt-rotation", "disparity-offset"],
-                    choices=["gt-rotation", "disparity-offset", "lk-disparity", "offset-gt-poses"])
+                    choices=["gt-rotation", "disparity-offset", "lk-disparity", "offset-gt-poses",
+                             "depth-jump-oracle"])
     ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
     a = ap.parse_args()
     if "gt-rotation" in a.check:
@@ -218,6 +272,9 @@ def main() -> int:
         lk_disparity(a.data, a.sequence, a.set)
     if "offset-gt-poses" in a.check:
         offset_gt_poses(a.data, a.sequence, a.set)
+    if "depth-jump-oracle" in a.check:
+        sys.path.insert(0, str(REPO / "benchmarks"))
+        depth_jump_oracle(a.data, a.sequence, a.set)
     return 0
 
 
