@@ -3,7 +3,7 @@
     python -m venv /tmp/bpyenv && /tmp/bpyenv/bin/pip install bpy==4.2.0
     /tmp/bpyenv/bin/python benchmarks/blender_street.py --out out/blender_street [--frames 200]
         [--samples 8] [--width 1241 --height 376] [--fx 718.856] [--baseline-m 0.537] [--seed 0]
-        [--denoise] [--self-check]
+        [--denoise] [--depth] [--self-check]
 
 Issue 11 asks for half VISO2-S's error on data no one here rendered, among them a sequence "rendered
 by another generator". synth rasterises (pyrender, one sample per pixel, flat-shaded procedural
@@ -19,6 +19,12 @@ Cost: about 1.05 s per sample and image at 1241x376 on two cores; 160 frames at 
 25 min (docs/vo_config.md, "A street rendered by another generator", has what it showed). Images
 already on disk are not rendered again, so an interrupted run continues where it stopped (a run
 killed while writing one leaves that image half-written: delete it first).
+
+``--depth`` adds depth_0/ (planar z, uint16 PNG of metres * 256 as synth writes it, 0 where
+nothing is within 256 m) for every frame of an existing output, from Cycles' depth pass at one
+sample at each pixel's centre (pixel filter 0.01 px): what the diagnostics that need exact depth
+read (``bench_vo_diagnostics.py --check lk-disparity depth-jump-oracle``). Same arguments as the
+render, so that the street is the same.
 
 The street: 10 Hz, about 1 m a frame, a road between two rows of façades of varying height and
 depth with parked boxes, poles and a few far buildings, on a path that weaves and turns. The rig is
@@ -288,6 +294,53 @@ def render_view(cam_ob, T_w_c_cv: np.ndarray, path: Path) -> None:
     bpy.ops.render.render(write_still=True)
 
 
+def render_depth(cam_ob, T_w_c_cv: np.ndarray, scratch: Path) -> np.ndarray:
+    """Cycles' depth pass (planar z, m; inf where no surface) of the view ``T_w_c_cv``, (h, w) float32.
+    Needs ``setup_depth`` first."""
+    import bpy
+    from mathutils import Matrix
+
+    cam_ob.matrix_world = Matrix((T_w_c_cv @ BLENDER_FROM_CV).tolist())
+    sc = bpy.context.scene
+    sc.render.filepath = str(scratch / "beauty.png")
+    for f in scratch.glob("depth_*.exr"):
+        f.unlink()
+    bpy.ops.render.render(write_still=True)
+    path = next(scratch.glob("depth_*.exr"))
+    im = bpy.data.images.load(str(path))
+    z = np.array(im.pixels[:], dtype=np.float32).reshape(im.size[1], im.size[0], im.channels)[::-1, :, 0]
+    bpy.data.images.remove(im)
+    return np.ascontiguousarray(z)
+
+
+def setup_depth(scratch: Path) -> None:
+    """One sample at each pixel's centre, and a compositor that writes the depth pass as OpenEXR."""
+    import bpy
+
+    sc = bpy.context.scene
+    sc.cycles.samples = 1
+    sc.render.filter_size = 0.01
+    sc.view_layers[0].use_pass_z = True
+    sc.use_nodes = True
+    nt = sc.node_tree
+    for node in list(nt.nodes):
+        nt.nodes.remove(node)
+    layers = nt.nodes.new("CompositorNodeRLayers")
+    out = nt.nodes.new("CompositorNodeOutputFile")
+    out.base_path = str(scratch)
+    out.format.file_format = "OPEN_EXR"
+    out.format.color_depth = "32"
+    out.format.color_mode = "RGB"
+    out.file_slots[0].path = "depth_"
+    nt.links.new(layers.outputs["Depth"], out.inputs[0])
+
+
+def depth_png(z: np.ndarray) -> np.ndarray:
+    """Planar depth (m) as synth's depth_0 PNG values: uint16 of metres * 256, 0 = no surface."""
+    q = np.where(np.isfinite(z) & (z > 0) & (z * 256.0 < 65535.5), np.rint(z * 256.0), 0.0)
+    return q.astype(np.uint16)
+
+
 def write_kitti(out: Path, K: np.ndarray, poses: np.ndarray, rate_hz: float,
                 baseline_m: float = BASELINE_M) -> None:
     seq = out / "sequences" / "00"
@@ -366,6 +419,7 @@ def main() -> int:
     ap.add_argument("--baseline-m", type=float, default=BASELINE_M)
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--denoise", action="store_true", help="OpenImageDenoise on every image")
+    ap.add_argument("--depth", action="store_true", help="add depth_0/ to an existing output")
     ap.add_argument("--self-check", action="store_true")
     args = ap.parse_args()
     if args.self_check:
@@ -396,9 +450,21 @@ def main() -> int:
     for d in ("image_0", "image_1"):
         (seq / d).mkdir(parents=True, exist_ok=True)
     write_kitti(args.out, intrinsics(args.width, args.height, args.fx), poses, args.rate_hz, args.baseline_m)
+    t0 = time.time()
+    if args.depth:
+        import tempfile
+
+        import cv2
+
+        scratch = Path(tempfile.mkdtemp())
+        setup_depth(scratch)
+        (seq / "depth_0").mkdir(exist_ok=True)
+        for i, T in enumerate(poses):
+            cv2.imwrite(str(seq / "depth_0" / f"{i:06d}.png"), depth_png(render_depth(cam, T, scratch)))
+            print(f"depth {i + 1}/{len(poses)} {time.time() - t0:.0f} s", file=sys.stderr, flush=True)
+        return 0
     right = np.eye(4)
     right[0, 3] = args.baseline_m
-    t0 = time.time()
     for i, T in enumerate(poses):
         for d, T_view in (("image_0", T), ("image_1", T @ right)):
             path = seq / d / f"{i:06d}.png"

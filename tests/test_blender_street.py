@@ -60,3 +60,12 @@ def test_written_layout_reads_back(tmp_path):
     assert np.allclose(gt[0], np.eye(4), atol=1e-12)
     want = np.linalg.inv(poses[0]) @ poses
     assert np.allclose(gt, want, rtol=0, atol=1e-9)
+
+
+def test_depth_png_is_synths_depth_encoding():
+    B = _module()
+    z = np.array([[1.0, 10.5, 255.99], [256.0, np.inf, 0.0]], dtype=np.float32)
+    q = B.depth_png(z)
+    assert q.dtype == np.uint16
+    assert q[0].tolist() == [256, 2688, 65533]  # metres * 256, rounded
+    assert q[1].tolist() == [0, 0, 0]  # beyond the encoding, no surface, none
