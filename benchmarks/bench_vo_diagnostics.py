@@ -146,6 +146,7 @@ def lk_disparity(root: Path, sequence: str, sets: list[str]) -> None:
     from vo.config import load_config
     from vo.dataset import open_sequence
     from vo.frontend import Tracks
+    from vo.kitti_format import read_depth
     from vo.pipeline import Estimator
 
     ds = open_sequence(root, sequence)
@@ -158,7 +159,7 @@ def lk_disparity(root: Path, sequence: str, sets: list[str]) -> None:
     for i in range(0, len(ds), 6):
         view = est.frontend.prepare(ds.load(i))
         st = est.frontend.stereo(view, est.frontend.detect(view, Tracks.empty()), None)
-        depth = cv2.imread(str(depth_dir / f"{i:06d}.png"), cv2.IMREAD_UNCHANGED).astype(np.float32) / 256.0
+        depth = read_depth(depth_dir / f"{i:06d}.png")
         uv = st.uv.astype(np.float32)
         u, v = np.round(uv[:, 0]).astype(int), np.round(uv[:, 1]).astype(int)
         nb = np.stack([depth[v + dv, u + du] for dv in (-1, 0, 1) for du in (-1, 0, 1)])
@@ -211,12 +212,12 @@ neighbourhood is more than this times the nearest (steep but smooth surfaces sta
 
 
 def depth_jump_oracle(root: Path, sequence: str, sets: list[str]) -> None:
-    import cv2
     from bench_stability import score_poses
 
     from vo.config import load_config
     from vo.dataset import open_sequence
     from vo.eval.io import read_kitti_poses
+    from vo.kitti_format import read_depth
     from vo.pipeline import Estimator
 
     gt = read_kitti_poses(root / "poses" / f"{sequence}.txt")
@@ -229,8 +230,7 @@ def depth_jump_oracle(root: Path, sequence: str, sets: list[str]) -> None:
             old, new = super()._detect_stereo(view, tracks, guess_px, timer)
             if not len(new):
                 return old, new
-            depth = cv2.imread(str(depth_dir / f"{view.frame.index:06d}.png"), cv2.IMREAD_UNCHANGED)
-            depth = depth.astype(np.float32)
+            depth = read_depth(depth_dir / f"{view.frame.index:06d}.png")
             h, w = depth.shape
             iu = np.clip(np.floor(new.uv[:, 0]).astype(int), 3, w - 4)
             iv = np.clip(np.floor(new.uv[:, 1]).astype(int), 3, h - 4)

@@ -12,8 +12,9 @@ image carries render noise that changes from frame to frame), Blender's 1.5 px B
 filter (antialiased edges), Blender's own procedural textures (noise, Voronoi, brick, wave) and
 lighting (a sun and a sky with bounced light and soft shadows), as BlenderProc-style pipelines
 make data. The output is the KITTI odometry layout that ``vo run`` reads (image_0, image_1,
-calib.txt, times.txt, poses/00.txt), nothing of synth is used, and the script runs in its own
-environment (bpy 4.2 wants Python 3.11 and brings its own numpy).
+calib.txt, times.txt, poses/00.txt, written by vo's writers of the layout), nothing of synth is
+used, and the script runs in its own environment (bpy 4.2 wants Python 3.11 and brings its own
+numpy; the repository is put on its path for ``vo.kitti_format`` and ``vo.eval.io``).
 
 Cost: about 1.05 s per sample and image at 1241x376 on two cores; 160 frames at 4 samples took
 25 min (docs/vo_config.md, "A street rendered by another generator", has what it showed). Images
@@ -48,6 +49,13 @@ import time
 from pathlib import Path
 
 import numpy as np
+
+REPO = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(REPO))  # vo's writers of the layout (numpy only); bpy's venv lacks the project
+
+from vo.eval.io import write_kitti_poses  # noqa: E402
+from vo.geometry import inv_T  # noqa: E402
+from vo.kitti_format import Calib, encode_depth, format_calib, format_times  # noqa: E402
 
 FX = 718.856
 BASELINE_M = 0.537
@@ -335,24 +343,17 @@ def setup_depth(scratch: Path) -> None:
     nt.links.new(layers.outputs["Depth"], out.inputs[0])
 
 
-def depth_png(z: np.ndarray) -> np.ndarray:
-    """Planar depth (m) as synth's depth_0 PNG values: uint16 of metres * 256, 0 = no surface."""
-    q = np.where(np.isfinite(z) & (z > 0) & (z * 256.0 < 65535.5), np.rint(z * 256.0), 0.0)
-    return q.astype(np.uint16)
-
-
 def write_kitti(out: Path, K: np.ndarray, poses: np.ndarray, rate_hz: float,
                 baseline_m: float = BASELINE_M) -> None:
+    """calib.txt, times.txt and poses/00.txt (``T_c0_ci``) through vo's writers of the layout."""
     seq = out / "sequences" / "00"
     P0 = np.hstack([K, np.zeros((3, 1))])
     P1 = P0.copy()
     P1[0, 3] = -K[0, 0] * baseline_m
-    fmt = lambda M: " ".join(f"{v:.12e}" for v in M.reshape(-1))  # noqa: E731
-    (seq / "calib.txt").write_text(f"P0: {fmt(P0)}\nP1: {fmt(P1)}\nP2: {fmt(P0)}\nP3: {fmt(P1)}\n")
-    (seq / "times.txt").write_text("".join(f"{i / rate_hz:.6e}\n" for i in range(len(poses))))
-    T0_inv = np.linalg.inv(poses[0])
+    (seq / "calib.txt").write_text(format_calib(Calib(P0, P1, P0.copy(), P1.copy())))
+    (seq / "times.txt").write_text(format_times(np.arange(len(poses)) / rate_hz))
     (out / "poses").mkdir(parents=True, exist_ok=True)
-    (out / "poses" / "00.txt").write_text("".join(fmt((T0_inv @ T)[:3]) + "\n" for T in poses))
+    write_kitti_poses(out / "poses" / "00.txt", inv_T(poses[0]) @ poses)
 
 
 def self_check(width: int, height: int, samples: int) -> int:
@@ -447,9 +448,6 @@ def main() -> int:
     build_street(length + 60.0, np.random.default_rng(args.seed))
     cam = add_camera(args.width, args.fx)
     seq = args.out / "sequences" / "00"
-    for d in ("image_0", "image_1"):
-        (seq / d).mkdir(parents=True, exist_ok=True)
-    write_kitti(args.out, intrinsics(args.width, args.height, args.fx), poses, args.rate_hz, args.baseline_m)
     t0 = time.time()
     if args.depth:
         import tempfile
@@ -460,9 +458,12 @@ def main() -> int:
         setup_depth(scratch)
         (seq / "depth_0").mkdir(exist_ok=True)
         for i, T in enumerate(poses):
-            cv2.imwrite(str(seq / "depth_0" / f"{i:06d}.png"), depth_png(render_depth(cam, T, scratch)))
+            cv2.imwrite(str(seq / "depth_0" / f"{i:06d}.png"), encode_depth(render_depth(cam, T, scratch)))
             print(f"depth {i + 1}/{len(poses)} {time.time() - t0:.0f} s", file=sys.stderr, flush=True)
         return 0
+    for d in ("image_0", "image_1"):
+        (seq / d).mkdir(parents=True, exist_ok=True)
+    write_kitti(args.out, intrinsics(args.width, args.height, args.fx), poses, args.rate_hz, args.baseline_m)
     right = np.eye(4)
     right[0, 3] = args.baseline_m
     for i, T in enumerate(poses):

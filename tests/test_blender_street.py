@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 
 from vo.eval.io import read_kitti_poses
-from vo.kitti_format import read_calib
+from vo.kitti_format import encode_depth, read_calib
 
 SCRIPT = Path(__file__).resolve().parents[1] / "benchmarks" / "blender_street.py"
 
@@ -62,10 +62,11 @@ def test_written_layout_reads_back(tmp_path):
     assert np.allclose(gt, want, rtol=0, atol=1e-9)
 
 
-def test_depth_png_is_synths_depth_encoding():
+def test_depth_is_written_in_synths_depth_encoding():
     B = _module()
+    assert B.encode_depth is encode_depth  # the layout's one encoder, not a copy
     z = np.array([[1.0, 10.5, 255.99], [256.0, np.inf, 0.0]], dtype=np.float32)
-    q = B.depth_png(z)
+    q = B.encode_depth(z)
     assert q.dtype == np.uint16
     assert q[0].tolist() == [256, 2688, 65533]  # metres * 256, rounded
     assert q[1].tolist() == [0, 0, 0]  # beyond the encoding, no surface, none
